@@ -1,0 +1,82 @@
+"""The ``hitl-bridge`` command line.
+
+User mistakes (a bad config, a bad argument) end with one line on stderr and exit code 2;
+tracebacks are for bugs only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from hitl_bridge import __version__
+from hitl_bridge.config import ConfigError
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    from hitl_bridge import config
+
+    failed = 0
+    for path in args.files:
+        try:
+            obj = config.load(path)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            failed += 1
+        else:
+            print(f"ok: {path} ({type(obj).__name__})")
+    return 2 if failed else 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from hitl_bridge import bench
+
+    return bench.run(args.only or None, as_json=args.json)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hitl-bridge",
+        description="PX4-compatible HIL/SITL bridge and plant for a dual-system hybrid UAV.",
+    )
+    parser.add_argument("--version", action="version", version=f"hitl-bridge {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("check-config", help="validate configuration files")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.set_defaults(func=_cmd_check_config)
+
+    p = sub.add_parser("bench", help="run the benchmarks and print their figures")
+    p.add_argument("--json", action="store_true", help="print one JSON object of figures")
+    p.add_argument("--only", action="append", metavar="NAME", help="run only this benchmark")
+    p.set_defaults(func=_cmd_bench)
+
+    # Further commands: add a sub-parser here and a _cmd_* function above.
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
