@@ -81,6 +81,7 @@ class GroundTruth:
     lat_deg: float
     lon_deg: float
     alt_msl_m: float
+    air_vel_frd_m_s: F64  # velocity relative to the air, body FRD (what a pitot tube sees)
     airspeed_m_s: float  # true airspeed
     indicated_airspeed_m_s: float
     alpha_rad: float
@@ -88,9 +89,27 @@ class GroundTruth:
     on_ground: bool
 
 
+class ActuatorInputError(ValueError):
+    """A plant actuator input is not finite or lies outside its physical range.
+
+    The plant refuses such input instead of clamping it; what to do (clamp, hold the last valid
+    command, count) is the link layer's policy. ``index`` names the input (see the constants
+    below), ``value`` is what was given.
+    """
+
+    def __init__(self, index: int, value: float, allowed: str):
+        super().__init__(f"actuator input {ACTUATOR_NAMES[index]} = {value!r}: expected {allowed}")
+        self.index = index
+        self.value = value
+
+
 #: Index of each plant actuator input in :class:`ActuatorInputs.values`.
 LIFT_1, LIFT_2, LIFT_3, LIFT_4, PUSHER, AILERON, RUDDERVATOR_RIGHT, RUDDERVATOR_LEFT = range(8)
 N_ACTUATORS = 8
+ACTUATOR_NAMES = (
+    "lift_1", "lift_2", "lift_3", "lift_4", "pusher", "aileron", "ruddervator_right",
+    "ruddervator_left",
+)
 
 
 @dataclass(slots=True)
