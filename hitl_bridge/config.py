@@ -271,9 +271,7 @@ def replace_path(obj: T, dotted: str, value: Any) -> T:
         raise KeyError(dotted)
     if rest:
         value = replace_path(getattr(obj, head), rest, value)
-    data = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}
-    data[head] = value
-    new = type(obj)(**data)
+    new: Any = dataclasses.replace(obj, **{head: value})  # type: ignore[type-var]
     validate = getattr(new, "validate", None)
     if validate is not None:
         validate()

@@ -1,0 +1,341 @@
+"""Outer loops and the flight-mode logic of a dual-system hybrid UAV (paper Section 4.2).
+
+The guidance turns a navigation command (where to go, in which configuration) and the state
+estimate into the attitude reference Θ_d and the two thrust commands the allocator needs:
+T_RW (sum of the lift rotors, along -z_b) and T_FW (the pusher, Remark 4).
+
+Modes (the VTOL states PX4 reports in EXTENDED_SYS_STATE):
+
+* ``MC`` (rotary wing): position -> velocity -> acceleration -> (φ_d, θ_d, T_RW), yaw held.
+* ``TRANSITION_FW`` (forward): pusher at full thrust, attitude reference zero (paper), altitude
+  held by the lift rotors; complete at V_a >= 18 m/s.
+* ``FW`` (fixed wing): airspeed -> T_FW, altitude -> pitch, course -> roll (or a roll program),
+  yaw reference from the coordinated turn ψ̇_d = g tan φ_d / V_a.
+* ``TRANSITION_MC`` (backward): pusher off, pitch reference from an airspeed PID limited to 2°
+  (paper), altitude held by the lift rotors; complete at V_a < 8 m/s.
+
+Choice (not in the paper): when FW begins, the lift rotors are not cut at once but faded out over
+``fw_blend_s`` (PX4's standard VTOL does the same after its transition airspeed), because at
+18 m/s with θ = 0 the wing carries only a quarter of the weight; cutting the rotors before the
+pitch loop has raised α would cost several metres of altitude.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hitl_bridge.config import num
+
+F64 = NDArray[np.float64]
+G_M_S2 = 9.80665
+
+
+class VtolState(enum.IntEnum):
+    """Values of MAV_VTOL_STATE (mavlink common.xml)."""
+
+    TRANSITION_FW = 1  # MAV_VTOL_STATE_TRANSITION_TO_FW
+    TRANSITION_MC = 2  # MAV_VTOL_STATE_TRANSITION_TO_MC
+    MC = 3
+    FW = 4
+
+
+class AllocMode(enum.Enum):
+    RW = "rw"
+    TRANSITION = "transition"
+    FW = "fw"
+
+
+@dataclass(frozen=True, kw_only=True)
+class GuidanceParams:
+    # --- rotary wing
+    pos_p_1_s: float = num(0.8, gt=0)
+    vel_p_1_s: float = num(1.8, gt=0)
+    vel_i_1_s2: float = num(0.4, ge=0)
+    vel_d: float = num(0.05, ge=0)
+    max_horizontal_speed_m_s: float = num(8.0, gt=0)
+    max_climb_rate_m_s: float = num(4.0, gt=0)
+    max_descent_rate_m_s: float = num(2.5, gt=0)
+    landing_descent_rate_m_s: float = num(0.7, gt=0)
+    #: below this height the descent slows to landing_descent_rate_m_s
+    landing_slow_height_m: float = num(6.0, gt=0)
+    alt_p_1_s: float = num(1.0, gt=0)
+    vz_p_1_s: float = num(3.0, gt=0)
+    vz_i_1_s2: float = num(1.5, ge=0)
+    max_tilt_deg: float = num(25.0, gt=0, lt=60)
+    max_accel_m_s2: float = num(4.0, gt=0)
+    # --- transitions
+    transition_fw_airspeed_m_s: float = num(18.0, gt=0)
+    transition_mc_airspeed_m_s: float = num(8.0, gt=0)
+    transition_pusher_thrust_n: float = num(80.0, gt=0)
+    back_transition_pitch_max_deg: float = num(2.0, ge=0)
+    back_transition_speed_p: float = num(0.02, ge=0)  # rad per m/s
+    back_transition_speed_i: float = num(0.005, ge=0)
+    back_transition_speed_d: float = num(0.0, ge=0)
+    fw_blend_s: float = num(1.5, ge=0)
+    # --- fixed wing
+    cruise_airspeed_m_s: float = num(21.0, gt=0)
+    airspeed_p_n_per_m_s: float = num(8.0, ge=0)
+    airspeed_i_n_per_m: float = num(3.0, ge=0)
+    max_pusher_thrust_n: float = num(84.0, gt=0)
+    #: pusher feed-forward D = k V^2: level-flight drag of the vehicle near cruise (~7.6 N at
+    #: 21 m/s from the vehicle's polar at the trim alpha)
+    drag_feedforward_n_s2_per_m2: float = num(0.0173, ge=0)
+    alt_to_pitch_p_rad_per_m: float = num(0.04, ge=0)
+    alt_to_pitch_i_rad_per_m_s: float = num(0.01, ge=0)
+    climb_to_pitch_d_rad_per_m_s: float = num(0.06, ge=0)
+    fw_pitch_trim_deg: float = num(4.0, ge=-10, le=15)
+    fw_pitch_max_deg: float = num(15.0, gt=0)
+    course_to_roll_p: float = num(1.2, ge=0)
+    fw_roll_max_deg: float = num(30.0, gt=0, lt=60)
+    #: minimum airspeed in the coordinated-turn yaw rate (avoid dividing by ~0)
+    turn_min_airspeed_m_s: float = num(10.0, gt=0)
+
+
+@dataclass(slots=True)
+class NavCommand:
+    """What the commander (mission sequencer or ground station) wants.
+
+    ``pos_ned_m``: target position relative to home (MC: hold/fly-to; FW: the point to fly
+    towards, its down component gives the altitude). ``yaw_rad``: MC heading (None: hold).
+    ``vtol``: the configuration wanted; the guidance runs the transition when it differs.
+    ``roll_program_rad``: FW roll reference overriding course guidance (the paper's sinusoid).
+    ``land``: MC descend to the ground at pos_ned_m's horizontal position.
+    """
+
+    pos_ned_m: F64 = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float | None = None
+    vtol: VtolState = VtolState.MC
+    airspeed_m_s: float | None = None
+    roll_program_rad: float | None = None
+    land: bool = False
+    #: fly at this horizontal velocity instead of to a position (MC), NED m/s
+    vel_ned_m_s: F64 | None = None
+
+
+@dataclass(slots=True)
+class Setpoint:
+    theta_d_rad: F64  # (3,) [φ_d, θ_d, ψ_d]
+    thrust_rw_n: float  # lift rotors, total
+    thrust_fw_n: float  # pusher
+    vtol_state: VtolState
+    alloc_mode: AllocMode
+    #: weight in [0, 1] on the lift rotors' upper bound (FW blending)
+    rotor_authority: float = 1.0
+
+
+def wrap_pi(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Guidance:
+    """Stateful outer loops. ``step`` once per control tick."""
+
+    def __init__(self, params: GuidanceParams, mass_kg: float, dt_s: float):
+        self.p = params
+        self.mass_kg = mass_kg
+        self.dt_s = dt_s
+        self.reset()
+
+    def reset(self, yaw_rad: float = 0.0, vtol: VtolState = VtolState.MC) -> None:
+        self.state = vtol
+        self.state_since_s = 0.0
+        self.time_s = 0.0
+        self.vel_int = np.zeros(3)
+        self.prev_vel_err = np.zeros(3)
+        self.vz_int = 0.0
+        self.hold_yaw_rad = yaw_rad
+        self.psi_d_rad = yaw_rad
+        self.airspeed_int = 0.0
+        self.alt_int = 0.0
+        self.back_int = 0.0
+        self.transition_log: list[tuple[VtolState, float, float]] = []  # (state, t start, alt)
+        self.hold_alt_m: float | None = None
+
+    # ------------------------------------------------------------------ mode logic
+    def _enter(self, state: VtolState, alt_m: float) -> None:
+        self.state = state
+        self.state_since_s = self.time_s
+        self.transition_log.append((state, self.time_s, alt_m))
+
+    def _update_mode(self, cmd: NavCommand, airspeed: float, alt_m: float) -> None:
+        p = self.p
+        s = self.state
+        if s == VtolState.MC and cmd.vtol == VtolState.FW:
+            self.hold_alt_m = alt_m
+            self._enter(VtolState.TRANSITION_FW, alt_m)
+        elif s == VtolState.TRANSITION_FW:
+            if cmd.vtol == VtolState.MC:
+                self._enter(VtolState.TRANSITION_MC, alt_m)
+            elif airspeed >= p.transition_fw_airspeed_m_s:
+                self.airspeed_int = 0.0
+                self.alt_int = 0.0
+                self._enter(VtolState.FW, alt_m)
+        elif s == VtolState.FW and cmd.vtol == VtolState.MC:
+            self.hold_alt_m = alt_m
+            self.back_int = 0.0
+            self._enter(VtolState.TRANSITION_MC, alt_m)
+        elif s == VtolState.TRANSITION_MC:
+            if airspeed < p.transition_mc_airspeed_m_s:
+                self.vel_int[:] = 0.0
+                self._enter(VtolState.MC, alt_m)
+            elif cmd.vtol == VtolState.FW:
+                self._enter(VtolState.TRANSITION_FW, alt_m)
+
+    # ------------------------------------------------------------------ loops
+    def step(
+        self,
+        pos_ned_m: F64,
+        vel_ned_m_s: F64,
+        euler_rad: F64,
+        airspeed_m_s: float,
+        cmd: NavCommand,
+        on_ground: bool = False,
+    ) -> Setpoint:
+        """One outer-loop tick. Positions relative to home (NED, m); returns the setpoint."""
+        self.time_s += self.dt_s
+        alt_m = -float(pos_ned_m[2])
+        self._update_mode(cmd, airspeed_m_s, alt_m)
+        s = self.state
+        if cmd.yaw_rad is not None and s == VtolState.MC:
+            self.hold_yaw_rad = cmd.yaw_rad
+        if s == VtolState.MC:
+            return self._mc(pos_ned_m, vel_ned_m_s, euler_rad, cmd, on_ground)
+        if s == VtolState.TRANSITION_FW:
+            return self._transition_fw(pos_ned_m, vel_ned_m_s, euler_rad)
+        if s == VtolState.FW:
+            return self._fw(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s, cmd)
+        return self._transition_mc(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s)
+
+    def _vertical_thrust(self, alt_sp_m: float | None, vz_sp: float | None,
+                         pos_ned_m: F64, vel_ned_m_s: F64, euler_rad: F64) -> tuple[float, float]:
+        """Altitude/climb-rate loop -> (desired down acceleration, T_RW for level attitude)."""
+        p = self.p
+        if vz_sp is None:
+            assert alt_sp_m is not None
+            vz_sp = -p.alt_p_1_s * (alt_sp_m - (-float(pos_ned_m[2])))
+        vz_sp = min(max(vz_sp, -p.max_climb_rate_m_s), p.max_descent_rate_m_s)
+        err = vz_sp - float(vel_ned_m_s[2])
+        self.vz_int = float(np.clip(self.vz_int + err * self.dt_s, -3.0, 3.0))
+        az = p.vz_p_1_s * err + p.vz_i_1_s2 * self.vz_int
+        az = min(max(az, -p.max_accel_m_s2), p.max_accel_m_s2)
+        return az, self.mass_kg * (G_M_S2 - az)
+
+    def _mc(self, pos: F64, vel: F64, euler: F64, cmd: NavCommand, on_ground: bool) -> Setpoint:
+        p = self.p
+        dt = self.dt_s
+        # horizontal: position -> velocity (or a velocity command)
+        if cmd.vel_ned_m_s is not None:
+            vel_sp_xy = np.array(cmd.vel_ned_m_s[:2], dtype=float)
+        else:
+            vel_sp_xy = p.pos_p_1_s * (cmd.pos_ned_m[:2] - pos[:2])
+        sp = float(np.hypot(vel_sp_xy[0], vel_sp_xy[1]))
+        if sp > p.max_horizontal_speed_m_s:
+            vel_sp_xy *= p.max_horizontal_speed_m_s / sp
+        err_xy = vel_sp_xy - vel[:2]
+        if on_ground:
+            self.vel_int[:2] = 0.0
+        else:
+            self.vel_int[:2] = np.clip(self.vel_int[:2] + err_xy * dt, -5.0, 5.0)
+        d_err = (err_xy - self.prev_vel_err[:2]) / dt
+        self.prev_vel_err[:2] = err_xy
+        a_xy = p.vel_p_1_s * err_xy + p.vel_i_1_s2 * self.vel_int[:2] + p.vel_d * d_err
+        # vertical
+        alt_sp = -float(cmd.pos_ned_m[2])
+        if cmd.land:
+            height = -float(pos[2])
+            rate = (p.landing_descent_rate_m_s if height < p.landing_slow_height_m
+                    else p.max_descent_rate_m_s)
+            az, _ = self._vertical_thrust(None, rate, pos, vel, euler)
+        else:
+            az, _ = self._vertical_thrust(alt_sp, None, pos, vel, euler)
+        if on_ground and cmd.land:
+            self.vz_int = min(self.vz_int, 0.0)
+        # acceleration -> attitude (thrust along -z_b), limited tilt
+        a_norm = float(np.hypot(a_xy[0], a_xy[1]))
+        a_max = G_M_S2 * math.tan(math.radians(p.max_tilt_deg))
+        if a_norm > a_max:
+            a_xy *= a_max / a_norm
+        psi = self.hold_yaw_rad
+        c, s = math.cos(psi), math.sin(psi)
+        ax_h = c * a_xy[0] + s * a_xy[1]
+        ay_h = -s * a_xy[0] + c * a_xy[1]
+        g_eff = G_M_S2 - az
+        theta_d = math.atan2(-ax_h, g_eff)
+        phi_d = math.atan2(ay_h * math.cos(theta_d), g_eff)
+        # the vertical share of the lift depends on the actual tilt, not the commanded one
+        tilt = math.cos(float(euler[0])) * math.cos(float(euler[1]))
+        thrust = self.mass_kg * g_eff / max(tilt, 0.7)
+        self.psi_d_rad = psi
+        return Setpoint(np.array([phi_d, theta_d, psi]), max(thrust, 0.0), 0.0,
+                        VtolState.MC, AllocMode.RW)
+
+    def _hold_altitude_thrust(self, pos: F64, vel: F64, euler: F64) -> float:
+        alt_sp = self.hold_alt_m if self.hold_alt_m is not None else -float(pos[2])
+        _, thrust = self._vertical_thrust(alt_sp, None, pos, vel, euler)
+        c = math.cos(float(euler[0])) * math.cos(float(euler[1]))
+        return max(thrust / max(c, 0.7), 0.0)
+
+    def _transition_fw(self, pos: F64, vel: F64, euler: F64) -> Setpoint:
+        thrust_rw = self._hold_altitude_thrust(pos, vel, euler)
+        return Setpoint(np.array([0.0, 0.0, self.psi_d_rad]), thrust_rw,
+                        self.p.transition_pusher_thrust_n, VtolState.TRANSITION_FW,
+                        AllocMode.TRANSITION)
+
+    def _transition_mc(self, pos: F64, vel: F64, euler: F64, airspeed: float) -> Setpoint:
+        p = self.p
+        # pitch up to bleed speed: PID on the airspeed above the target, limited to +-2 deg
+        err = airspeed - p.transition_mc_airspeed_m_s
+        self.back_int = float(np.clip(self.back_int + err * self.dt_s, -50.0, 50.0))
+        lim = math.radians(p.back_transition_pitch_max_deg)
+        theta_d = float(np.clip(p.back_transition_speed_p * err + p.back_transition_speed_i
+                                * self.back_int, -lim, lim))
+        thrust_rw = self._hold_altitude_thrust(pos, vel, euler)
+        return Setpoint(np.array([0.0, theta_d, self.psi_d_rad]), thrust_rw, 0.0,
+                        VtolState.TRANSITION_MC, AllocMode.TRANSITION)
+
+    def _fw(self, pos: F64, vel: F64, euler: F64, airspeed: float, cmd: NavCommand) -> Setpoint:
+        p = self.p
+        dt = self.dt_s
+        v_sp = cmd.airspeed_m_s if cmd.airspeed_m_s is not None else p.cruise_airspeed_m_s
+        # airspeed -> pusher thrust (PI)
+        err_v = v_sp - airspeed
+        self.airspeed_int = float(np.clip(self.airspeed_int + err_v * dt, -20.0, 20.0))
+        t_fw = float(np.clip(p.airspeed_p_n_per_m_s * err_v + p.airspeed_i_n_per_m
+                             * self.airspeed_int + p.drag_feedforward_n_s2_per_m2 * airspeed**2,
+                             0.0, p.max_pusher_thrust_n))
+        # altitude -> pitch (PI + climb-rate damping)
+        alt = -float(pos[2])
+        alt_sp = -float(cmd.pos_ned_m[2])
+        err_h = alt_sp - alt
+        self.alt_int = float(np.clip(self.alt_int + err_h * dt, -30.0, 30.0))
+        climb = -float(vel[2])
+        lim = math.radians(p.fw_pitch_max_deg)
+        theta_d = float(np.clip(math.radians(p.fw_pitch_trim_deg) + p.alt_to_pitch_p_rad_per_m
+                                * err_h + p.alt_to_pitch_i_rad_per_m_s * self.alt_int
+                                - p.climb_to_pitch_d_rad_per_m_s * climb, -lim, lim))
+        # course -> roll, or the roll program
+        roll_lim = math.radians(p.fw_roll_max_deg)
+        if cmd.roll_program_rad is not None:
+            phi_d = float(np.clip(cmd.roll_program_rad, -roll_lim, roll_lim))
+        else:
+            d = cmd.pos_ned_m[:2] - pos[:2]
+            chi_d = math.atan2(float(d[1]), float(d[0]))
+            chi = math.atan2(float(vel[1]), float(vel[0]))
+            phi_d = float(np.clip(p.course_to_roll_p * wrap_pi(chi_d - chi), -roll_lim, roll_lim))
+        # yaw reference from the coordinated turn
+        v_turn = max(airspeed, p.turn_min_airspeed_m_s)
+        self.psi_d_rad = wrap_pi(self.psi_d_rad + G_M_S2 * math.tan(phi_d) / v_turn * dt)
+        since = self.time_s - self.state_since_s
+        authority = 0.0 if p.fw_blend_s <= 0 else max(0.0, 1.0 - since / p.fw_blend_s)
+        thrust_rw = 0.0
+        mode = AllocMode.FW
+        if authority > 0.0:
+            thrust_rw = authority * self._hold_altitude_thrust(pos, vel, euler)
+            mode = AllocMode.TRANSITION
+        return Setpoint(np.array([phi_d, theta_d, self.psi_d_rad]), thrust_rw, t_fw,
+                        VtolState.FW, mode, authority)
