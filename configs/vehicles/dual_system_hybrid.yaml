@@ -103,3 +103,19 @@ ground:
   damping_n_s_per_m: 244.0
   friction_coefficient: 0.5
   tangential_damping_n_s_per_m: 200.0
+
+powertrain:                         # vtolsim Anaconda motor: KV 145, R 0.042 ohm, i0 1.5 A
+  motor_kv_rpm_per_v: 145.0
+  motor_resistance_ohm: 0.042
+  motor_no_load_current_a: 1.5
+  esc_efficiency: 0.95              # choice: a typical FOC ESC at mid load
+
+battery:
+  # choice: 12S (vtolsim's 12S) 16 Ah LiPo, two 6S 16 Ah packs in series, as 10-15 kg VTOLs
+  # carry; ~3 mohm per cell. Hover draws ~30 A (about 30 min), cruise ~5 A.
+  cells: 12
+  capacity_mah: 16000.0
+  internal_resistance_ohm: 0.036
+  initial_state_of_charge: 1.0
+  base_load_a: 0.5
+  low_threshold: 0.15

@@ -149,6 +149,26 @@ class Ground:
                           len(self.contact_points_frd_m))
 
 
+@dataclass(frozen=True, kw_only=True)
+class Powertrain:
+    motor_kv_rpm_per_v: float = num(gt=0)
+    motor_resistance_ohm: float = num(ge=0)
+    motor_no_load_current_a: float = num(ge=0)
+    esc_efficiency: float = num(0.95, gt=0, le=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BatteryParams:
+    cells: int = num(gt=0, le=24)
+    capacity_mah: float = num(gt=0)
+    internal_resistance_ohm: float = num(ge=0)
+    initial_state_of_charge: float = num(1.0, ge=0, le=1)
+    #: avionics, servos, radios
+    base_load_a: float = num(0.5, ge=0)
+    #: PX4 warns at 15 % by default (BAT_LOW_THR)
+    low_threshold: float = num(0.15, ge=0, le=1)
+
+
 @register_kind("vehicle")
 @dataclass(frozen=True, kw_only=True)
 class VehicleParams:
@@ -159,6 +179,8 @@ class VehicleParams:
     propulsion: Propulsion
     surfaces: Surfaces
     ground: Ground
+    powertrain: Powertrain
+    battery: BatteryParams
 
 
 # --------------------------------------------------------------------------- environment
@@ -187,6 +209,8 @@ class Dryden:
     wind_speed_at_6m_m_s: float = num(15.0 * 0.5144, ge=0)
     #: floor on the airspeed used in the filters (hover has V_a ~ 0)
     min_airspeed_m_s: float = num(5.0, gt=0)
+    #: wingspan b in the angular (p, q, r) filters; the vehicle's 2.8956 m (9.5 ft)
+    span_m: float = num(2.8956, gt=0)
 
 
 @dataclass(frozen=True, kw_only=True)

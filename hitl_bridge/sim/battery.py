@@ -1,0 +1,101 @@
+"""Battery and powertrain: what the rotors cost, so endurance and voltage sag are visible.
+
+Each motor is a DC motor (KV, winding resistance R, no-load current i0) driving its propeller:
+the shaft torque Q = c_M ϖ² needs the current I = Q / K_t + i0 (K_t = 1 / K_v in SI) at the
+voltage V = ϖ / K_v + I R. The ESC draws P = V I / η from the pack. The pack is ``cells`` LiPo
+cells in series: open-circuit voltage from the state of charge (a tabulated LiPo discharge
+curve), an internal resistance that makes the terminal voltage sag under load, and coulomb
+counting for the charge used.
+
+What is left out (stated so nobody relies on it): the pack voltage does not limit the motors'
+top speed (k_m is fixed), there is no thermal model, and the curve is one cell type's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from hitl_bridge.sim.params import BatteryParams, Powertrain
+
+F64 = NDArray[np.float64]
+
+#: LiPo cell open-circuit voltage (V) at state of charge 0, 0.05, ..., 1.0. A typical 1C
+#: discharge curve of a LiCoO2 pouch cell, read off manufacturers' datasheets.
+_LIPO_OCV_V = np.array(
+    [3.27, 3.61, 3.69, 3.71, 3.73, 3.75, 3.77, 3.79, 3.80, 3.82, 3.84, 3.85, 3.87, 3.91, 3.95,
+     3.98, 4.02, 4.08, 4.11, 4.15, 4.20]
+)
+
+
+@njit(cache=True)
+def motor_electrical_power_w(omega_rad_s: float, torque_nm: float, kv_rad_s_per_v: float,
+                             r_ohm: float, i0_a: float) -> float:
+    """Electrical input power of one motor at shaft speed ``omega`` and load ``torque``."""
+    if omega_rad_s <= 0.0:
+        return 0.0
+    current = abs(torque_nm) * kv_rad_s_per_v + i0_a
+    voltage = omega_rad_s / kv_rad_s_per_v + current * r_ohm
+    return voltage * current
+
+
+@njit(cache=True)
+def open_circuit_voltage(soc: float, table: F64) -> float:
+    s = min(max(soc, 0.0), 1.0) * (table.shape[0] - 1)
+    i = min(int(math.floor(s)), table.shape[0] - 2)
+    f = s - i
+    return float(table[i] * (1.0 - f) + table[i + 1] * f)
+
+
+class Battery:
+    """Stateful pack. ``step`` once per physics tick with the rotor speeds and torques."""
+
+    def __init__(self, params: BatteryParams, powertrain: Powertrain):
+        self.p = params
+        self.pt = powertrain
+        self._kv = powertrain.motor_kv_rpm_per_v * 2.0 * math.pi / 60.0  # rad/s per V
+        self.reset()
+
+    def reset(self) -> None:
+        self.consumed_mah = (1.0 - self.p.initial_state_of_charge) * self.p.capacity_mah
+        self.current_a = self.p.base_load_a
+        self.power_w = 0.0
+        self.voltage_v = self._terminal_voltage(self.current_a)
+
+    @property
+    def state_of_charge(self) -> float:
+        return max(0.0, 1.0 - self.consumed_mah / self.p.capacity_mah)
+
+    @property
+    def remaining(self) -> float:
+        """Fraction of the capacity left, 0..1 (BATTERY_STATUS.battery_remaining / 100)."""
+        return self.state_of_charge
+
+    @property
+    def cell_voltage_v(self) -> float:
+        return self.voltage_v / self.p.cells
+
+    def _terminal_voltage(self, current_a: float) -> float:
+        ocv = self.p.cells * open_circuit_voltage(self.state_of_charge, _LIPO_OCV_V)
+        return max(ocv - current_a * self.p.internal_resistance_ohm, 0.0)
+
+    def step(self, omega_rad_s: F64, torque_nm: F64, dt_s: float) -> None:
+        """Draw the power of the motors (shape (n,) speeds rad/s and shaft torques N m)."""
+        pt = self.pt
+        power = 0.0
+        for i in range(omega_rad_s.shape[0]):
+            power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_nm[i]),
+                                              self._kv, pt.motor_resistance_ohm,
+                                              pt.motor_no_load_current_a)
+        power /= pt.esc_efficiency
+        # Terminal voltage and current solve V = OCV - I R, I = P / V (+ base load); one
+        # fixed-point pass from the previous voltage is exact enough at 250 Hz.
+        v = max(self.voltage_v, 1.0)
+        current = power / v + self.p.base_load_a
+        self.voltage_v = self._terminal_voltage(current)
+        self.current_a = current
+        self.power_w = power
+        self.consumed_mah += current * dt_s / 3.6

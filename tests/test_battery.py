@@ -1,0 +1,58 @@
+"""Battery and powertrain: power balance and charge counting against hand-computed values."""
+
+import math
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from hitl_bridge import config
+from hitl_bridge.sim.battery import (
+    _LIPO_OCV_V,
+    Battery,
+    motor_electrical_power_w,
+    open_circuit_voltage,
+)
+from hitl_bridge.sim.params import VehicleParams
+
+VEHICLE = config.load("configs/vehicles/dual_system_hybrid.yaml", VehicleParams)
+
+
+def test_motor_power_matches_dc_motor_equations() -> None:
+    # KV 145 rpm/V -> 15.184 rad/s/V; hover rotor 367 rad/s carries Q = c_M w^2.
+    kv = 145 * 2 * math.pi / 60
+    w = 367.0
+    q = 5.68e-6 * w**2
+    current = q * kv + 1.5
+    voltage = w / kv + current * 0.042
+    assert_allclose(motor_electrical_power_w(w, q, kv, 0.042, 1.5), voltage * current, rtol=1e-12)
+    # a stopped rotor draws nothing
+    assert motor_electrical_power_w(0.0, 0.0, kv, 0.042, 1.5) == 0.0
+
+
+def test_open_circuit_voltage_interpolates_the_table() -> None:
+    table = _LIPO_OCV_V
+    assert_allclose(open_circuit_voltage(1.0, table), 4.20, rtol=1e-12)
+    assert_allclose(open_circuit_voltage(0.0, table), 3.27, rtol=1e-12)
+    assert_allclose(open_circuit_voltage(0.525, table), 0.5 * (3.84 + 3.85), rtol=1e-12)
+
+
+def test_hover_drain_sag_and_coulomb_count() -> None:
+    bat = Battery(VEHICLE.battery, VEHICLE.powertrain)
+    v_rest = bat.voltage_v
+    assert_allclose(v_rest, 12 * 4.20 - 0.5 * 0.036, rtol=1e-9)
+    w = np.array([367.0] * 4 + [0.0])
+    q = 5.68e-6 * w**2
+    dt = 0.004
+    for _ in range(250 * 60):  # one minute of hover
+        bat.step(w, q, dt)
+    # power drawn = four motors / ESC efficiency; current = P / V + base load
+    p_expected = 4 * motor_electrical_power_w(367.0, q[0], 145 * 2 * math.pi / 60, 0.042, 1.5)
+    assert_allclose(bat.power_w, p_expected / 0.95, rtol=1e-12)
+    # the terminal voltage sags by I R below the open-circuit voltage (fixed-point lag < 0.1 %)
+    ocv = 12 * open_circuit_voltage(bat.state_of_charge, _LIPO_OCV_V)
+    assert_allclose(bat.voltage_v, ocv - bat.current_a * 0.036, rtol=1e-3)
+    # charge used: the integral of the current (constant within 0.5 % over the minute)
+    assert_allclose(bat.consumed_mah, bat.current_a * 60 / 3.6, rtol=5e-3)
+    # a 1.4 kW hover from a 16 Ah 12S pack: 25-35 min endurance
+    endurance_min = VEHICLE.battery.capacity_mah / 1000 / bat.current_a * 60
+    assert 25 < endurance_min < 35
