@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.config import num
+from hitl_bridge.control.allocation import AllocationMode
 
 F64 = NDArray[np.float64]
 G_M_S2 = 9.80665
@@ -42,12 +43,6 @@ class VtolState(enum.IntEnum):
     TRANSITION_MC = 2  # MAV_VTOL_STATE_TRANSITION_TO_MC
     MC = 3
     FW = 4
-
-
-class AllocMode(enum.Enum):
-    RW = "rw"
-    TRANSITION = "transition"
-    FW = "fw"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,7 +118,7 @@ class Setpoint:
     thrust_rw_n: float  # lift rotors, total
     thrust_fw_n: float  # pusher
     vtol_state: VtolState
-    alloc_mode: AllocMode
+    alloc_mode: AllocationMode
     #: weight in [0, 1] on the lift rotors' upper bound (FW blending)
     rotor_authority: float = 1.0
 
@@ -272,7 +267,7 @@ class Guidance:
         thrust = self.mass_kg * g_eff / max(tilt, 0.7)
         self.psi_d_rad = psi
         return Setpoint(np.array([phi_d, theta_d, psi]), max(thrust, 0.0), 0.0,
-                        VtolState.MC, AllocMode.RW)
+                        VtolState.MC, AllocationMode.RW)
 
     def _hold_altitude_thrust(self, pos: F64, vel: F64, euler: F64) -> float:
         alt_sp = self.hold_alt_m if self.hold_alt_m is not None else -float(pos[2])
@@ -284,7 +279,7 @@ class Guidance:
         thrust_rw = self._hold_altitude_thrust(pos, vel, euler)
         return Setpoint(np.array([0.0, 0.0, self.psi_d_rad]), thrust_rw,
                         self.p.transition_pusher_thrust_n, VtolState.TRANSITION_FW,
-                        AllocMode.TRANSITION)
+                        AllocationMode.TRANSITION)
 
     def _transition_mc(self, pos: F64, vel: F64, euler: F64, airspeed: float) -> Setpoint:
         p = self.p
@@ -296,7 +291,7 @@ class Guidance:
                                 * self.back_int, -lim, lim))
         thrust_rw = self._hold_altitude_thrust(pos, vel, euler)
         return Setpoint(np.array([0.0, theta_d, self.psi_d_rad]), thrust_rw, 0.0,
-                        VtolState.TRANSITION_MC, AllocMode.TRANSITION)
+                        VtolState.TRANSITION_MC, AllocationMode.TRANSITION)
 
     def _fw(self, pos: F64, vel: F64, euler: F64, airspeed: float, cmd: NavCommand) -> Setpoint:
         p = self.p
@@ -333,9 +328,9 @@ class Guidance:
         since = self.time_s - self.state_since_s
         authority = 0.0 if p.fw_blend_s <= 0 else max(0.0, 1.0 - since / p.fw_blend_s)
         thrust_rw = 0.0
-        mode = AllocMode.FW
+        mode = AllocationMode.FW
         if authority > 0.0:
             thrust_rw = authority * self._hold_altitude_thrust(pos, vel, euler)
-            mode = AllocMode.TRANSITION
+            mode = AllocationMode.TRANSITION
         return Setpoint(np.array([phi_d, theta_d, self.psi_d_rad]), thrust_rw, t_fw,
                         VtolState.FW, mode, authority)

@@ -1,0 +1,1 @@
+"""Experiments: scenarios, metrics, logs, figures and the reproduction of the paper's tables."""
