@@ -102,7 +102,7 @@ def _import_schemas() -> None:
 
 
 #: Modules that register config kinds. Add yours here.
-_SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params"]
+_SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.outputs"]
 
 
 def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:

@@ -1,0 +1,381 @@
+"""PX4's HIL messages <-> the plant's dataclasses (SI inside, wire units only here).
+
+Simulator side (encode): HIL_SENSOR (107), HIL_GPS (113), HIL_STATE_QUATERNION (115); decode
+HIL_ACTUATOR_CONTROLS (93). Autopilot side (the stand-in autopilot): the inverse of each.
+
+Each message has two encoders with the same field mapping: ``encode_*`` returns a pymavlink
+message object (interoperable, ``msg.pack(mav)`` or :meth:`MavEndpoint.send`), and ``*_payload``
+returns the wire payload packed with pymavlink's own struct for that message, for
+:meth:`MavEndpoint.send_payload` (the per-step fast path, byte-identical on the wire).
+Decoders accept either a :class:`~hitl_bridge.link.mav.RawFrame` (fast: one ``struct.unpack``)
+or a pymavlink message object.
+
+Wire facts (PROTOCOL.md, mavlink common.xml): magnetometer in gauss, pressures in hPa,
+temperature in degC; GPS lat/lon degE7, alt mm MSL, velocities cm/s, cog cdeg (65535 unknown),
+eph/epv cm (PX4 divides by 100 and uses metres); HIL_STATE_QUATERNION accelerations in mG.
+Encoders raise ``ValueError`` for a non-finite value (a NaN must not reach the autopilot) and
+saturate integer fields to their wire type's range.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.link.mav import MAVLinkMessage, RawFrame
+from hitl_bridge.sim.measurements import (
+    F64,
+    AirspeedSample,
+    BaroSample,
+    GpsSample,
+    GroundTruth,
+    ImuSample,
+    MagSample,
+    SensorFrame,
+)
+
+HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
+HIL_GPS = mavlink2.MAVLink_hil_gps_message
+HIL_STATE_QUATERNION = mavlink2.MAVLink_hil_state_quaternion_message
+HIL_ACTUATOR_CONTROLS = mavlink2.MAVLink_hil_actuator_controls_message
+
+#: standard gravity used for mG (PX4's CONSTANTS_ONE_G)
+G0_M_S2 = 9.80665
+#: HIL_GPS.cog / eph / epv / vel "unknown"
+UINT16_UNKNOWN = 65535
+#: choice: below this ground speed the course over ground is noise; send it as unknown
+COG_MIN_GROUND_SPEED_M_S = 0.1
+#: HIL_GPS.fix_type of a 3D fix
+GPS_FIX_3D = 3
+
+
+class HilSensorFields(enum.IntFlag):
+    """HIL_SENSOR.fields_updated bits (mavlink HIL_SENSOR_UPDATED_FLAGS)."""
+
+    XACC = 1 << 0
+    YACC = 1 << 1
+    ZACC = 1 << 2
+    XGYRO = 1 << 3
+    YGYRO = 1 << 4
+    ZGYRO = 1 << 5
+    XMAG = 1 << 6
+    YMAG = 1 << 7
+    ZMAG = 1 << 8
+    ABS_PRESSURE = 1 << 9
+    DIFF_PRESSURE = 1 << 10
+    PRESSURE_ALT = 1 << 11
+    TEMPERATURE = 1 << 12
+    RESET = 1 << 31  #: the sender reset its sensor state (not used here)
+
+    ACCEL = XACC | YACC | ZACC
+    GYRO = XGYRO | YGYRO | ZGYRO
+    IMU = ACCEL | GYRO
+    MAG = XMAG | YMAG | ZMAG
+    #: PX4 takes the barometer only if all three are set
+    BARO = ABS_PRESSURE | PRESSURE_ALT | TEMPERATURE
+
+
+_IMU, _MAG, _BARO, _DIFF = (int(HilSensorFields.IMU), int(HilSensorFields.MAG),
+                             int(HilSensorFields.BARO), int(HilSensorFields.DIFF_PRESSURE))
+
+
+class HilActuatorControlsFlags(enum.IntFlag):
+    """HIL_ACTUATOR_CONTROLS.flags in SITL. (In HITL PX4 sends a bitmask of motor channels.)"""
+
+    LOCKSTEP = 1
+
+
+#: HIL_ACTUATOR_CONTROLS.mode bit PX4 sets while armed (MAV_MODE_FLAG_SAFETY_ARMED)
+MODE_FLAG_SAFETY_ARMED = 128
+N_CONTROLS = 16
+
+
+def _finite(values: tuple[float, ...] | list[float], what: str) -> None:
+    # One sum instead of a test per field: a NaN or inf anywhere makes the sum non-finite, and
+    # finite sensor values cannot add up to overflow float64.
+    if not math.isfinite(sum(values)):
+        bad = [v for v in values if not math.isfinite(v)]
+        raise ValueError(f"{what}: non-finite value {bad[0]!r} cannot be sent")
+
+
+def _int(x: float, lo: int, hi: int) -> int:
+    v = round(x)
+    return lo if v < lo else hi if v > hi else v
+
+
+def _wire(obj: RawFrame | MAVLinkMessage, cls: type[Any]) -> tuple[Any, ...]:
+    """The fields of ``obj`` (a frame or pymavlink message of type ``cls``) in wire order."""
+    if isinstance(obj, RawFrame):
+        if obj.msg_id != cls.id:
+            raise ValueError(f"expected a {cls.msgname} frame, got message id {obj.msg_id}")
+        return obj.unpack()
+    if obj.get_msgId() != cls.id:
+        raise ValueError(f"expected a {cls.msgname} message, got {obj.get_type()}")
+    out: list[Any] = []
+    for name in cls.ordered_fieldnames:
+        value = getattr(obj, name)
+        if isinstance(value, list | tuple):
+            out.extend(value)
+        else:
+            out.append(value)
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- HIL_SENSOR
+class HilSensorEncoder:
+    """SensorFrame -> HIL_SENSOR. Holds the last sample of each sensor: a sensor that did not
+    sample this tick is sent with its previous value and its ``fields_updated`` bits cleared
+    (zeros before its first sample). The barometer sets bits 9, 11 and 12 together, the
+    airspeed sensor bit 10. ``sensor_id`` 0 is PX4's lockstep clock."""
+
+    def __init__(self, sensor_id: int = 0) -> None:
+        if not 0 <= sensor_id <= 255:
+            raise ValueError(f"HIL_SENSOR id must be 0..255, got {sensor_id}")
+        self.sensor_id = sensor_id
+        self._imu = [0.0] * 6
+        self._mag = [0.0] * 3
+        self._baro = [0.0, 0.0, 0.0]  # abs_pressure hPa, pressure_alt m, temperature degC
+        self._diff = 0.0
+
+    def wire(self, frame: SensorFrame) -> tuple[Any, ...]:
+        """HIL_SENSOR fields in wire (= constructor) order."""
+        flags = 0
+        imu, mag, baro, air = frame.imu, frame.mag, frame.baro, frame.airspeed
+        if imu is not None:
+            self._imu = imu.accel_frd_m_s2.tolist() + imu.gyro_frd_rad_s.tolist()
+            _finite(self._imu, "HIL_SENSOR imu")
+            flags |= _IMU
+        if mag is not None:
+            self._mag = mag.mag_frd_gauss.tolist()
+            _finite(self._mag, "HIL_SENSOR mag")
+            flags |= _MAG
+        if baro is not None:
+            self._baro = [baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c]
+            _finite(self._baro, "HIL_SENSOR baro")
+            flags |= _BARO
+        if air is not None:
+            self._diff = air.diff_pressure_hpa
+            _finite([self._diff], "HIL_SENSOR diff_pressure")
+            flags |= _DIFF
+        b = self._baro
+        return (frame.time_us, *self._imu, *self._mag, b[0], self._diff, b[1], b[2], flags,
+                self.sensor_id)
+
+    def encode(self, frame: SensorFrame) -> MAVLinkMessage:
+        return HIL_SENSOR(*self.wire(frame))
+
+    def payload(self, frame: SensorFrame) -> bytes:
+        return bytes(HIL_SENSOR.unpacker.pack(*self.wire(frame)))
+
+
+def encode_hil_sensor(frame: SensorFrame, id: int = 0,
+                      encoder: HilSensorEncoder | None = None) -> MAVLinkMessage:
+    """One HIL_SENSOR from ``frame``. Pass the same ``encoder`` every tick to repeat the last
+    values of sensors that did not sample (see :class:`HilSensorEncoder`)."""
+    return (encoder if encoder is not None else HilSensorEncoder(id)).encode(frame)
+
+
+def decode_hil_sensor(msg: RawFrame | MAVLinkMessage) -> SensorFrame:
+    """HIL_SENSOR -> SensorFrame with only the sensors whose bits are all set (IMU needs all six
+    accel and gyro bits; baro needs 9, 11 and 12, as PX4). ``gps`` is None. Values are the
+    float32 of the wire."""
+    (t, ax, ay, az, gx, gy, gz, mx, my, mz, p_hpa, dp_hpa, p_alt, temp, flags,
+     _id) = _wire(msg, HIL_SENSOR)
+    out = SensorFrame(time_us=t)
+    if flags & _IMU == _IMU:
+        out.imu = ImuSample(t, np.array([ax, ay, az]), np.array([gx, gy, gz]))
+    if flags & _MAG == _MAG:
+        out.mag = MagSample(t, np.array([mx, my, mz]))
+    if flags & _BARO == _BARO:
+        out.baro = BaroSample(t, p_hpa, temp, p_alt)
+    if flags & _DIFF:
+        out.airspeed = AirspeedSample(t, dp_hpa)
+    return out
+
+
+def hil_sensor_id(msg: RawFrame | MAVLinkMessage) -> int:
+    """The ``id`` field (0 = the lockstep clock instance)."""
+    return int(_wire(msg, HIL_SENSOR)[-1])
+
+
+# --------------------------------------------------------------------------- HIL_GPS
+def _hil_gps_wire(gps: GpsSample, gps_id: int) -> tuple[Any, ...]:
+    vn, ve, vd = gps.vel_ned_m_s.tolist()
+    values = (gps.lat_deg, gps.lon_deg, gps.alt_msl_m, vn, ve, vd, gps.eph_m, gps.epv_m)
+    _finite(values, "HIL_GPS")
+    if not -90.0 <= gps.lat_deg <= 90.0 or not -180.0 <= gps.lon_deg <= 180.0:
+        raise ValueError(f"HIL_GPS: lat/lon ({gps.lat_deg}, {gps.lon_deg}) out of range")
+    ground_m_s = math.hypot(vn, ve)
+    if ground_m_s >= COG_MIN_GROUND_SPEED_M_S:
+        cog_cdeg = _int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
+    else:
+        cog_cdeg = UINT16_UNKNOWN
+    return (
+        gps.time_us,
+        _int(gps.lat_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(gps.lon_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(gps.alt_msl_m * 1000.0, -(2**31), 2**31 - 1),
+        _int(gps.eph_m * 100.0, 0, UINT16_UNKNOWN - 1),
+        _int(gps.epv_m * 100.0, 0, UINT16_UNKNOWN - 1),
+        _int(ground_m_s * 100.0, 0, UINT16_UNKNOWN - 1),
+        _int(vn * 100.0, -32767, 32767),
+        _int(ve * 100.0, -32767, 32767),
+        _int(vd * 100.0, -32767, 32767),
+        cog_cdeg,
+        gps.fix_type,
+        gps.satellites_visible,
+        gps_id,
+        0,  # yaw: 0 = not available (common.xml)
+    )
+
+
+def encode_hil_gps(gps: GpsSample, id: int = 0) -> MAVLinkMessage:
+    """GpsSample -> HIL_GPS (degE7, mm MSL, cm/s, cog cdeg or 65535 below
+    :data:`COG_MIN_GROUND_SPEED_M_S`, eph/epv cm, yaw 0 = unknown)."""
+    w = _hil_gps_wire(gps, id)
+    # constructor order: time_usec, fix_type, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog,
+    # satellites_visible, id, yaw
+    return HIL_GPS(w[0], w[11], *w[1:11], w[12], w[13], w[14])
+
+
+def hil_gps_payload(gps: GpsSample, id: int = 0) -> bytes:
+    return bytes(HIL_GPS.unpacker.pack(*_hil_gps_wire(gps, id)))
+
+
+def decode_hil_gps(msg: RawFrame | MAVLinkMessage) -> GpsSample:
+    """HIL_GPS -> GpsSample in SI (lat/lon to 1e-7 deg, alt to 1 mm, velocity to 1 cm/s)."""
+    t, lat, lon, alt, eph, epv, _vel, vn, ve, vd, _cog, fix, sats, _id, _yaw = _wire(msg, HIL_GPS)
+    return GpsSample(
+        time_us=t, lat_deg=lat * 1e-7, lon_deg=lon * 1e-7, alt_msl_m=alt * 1e-3,
+        vel_ned_m_s=np.array([vn, ve, vd], dtype=np.float64) * 0.01,
+        eph_m=eph * 0.01, epv_m=epv * 0.01, fix_type=fix, satellites_visible=sats,
+    )
+
+
+def hil_gps_cog_cdeg(msg: RawFrame | MAVLinkMessage) -> int:
+    """The course over ground field (cdeg, 65535 = unknown)."""
+    return int(_wire(msg, HIL_GPS)[10])
+
+
+# --------------------------------------------------------------------------- HIL_STATE_QUATERNION
+@dataclass(slots=True)
+class TruthSample:
+    """What HIL_STATE_QUATERNION carries of :class:`GroundTruth` (SI, float32/int precision)."""
+
+    time_us: int
+    q_wxyz: F64  # (4,), body FRD -> NED
+    omega_frd_rad_s: F64
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    vel_ned_m_s: F64
+    indicated_airspeed_m_s: float
+    airspeed_m_s: float  # true airspeed
+    accel_frd_m_s2: F64  # specific force
+
+
+def _hil_state_wire(truth: GroundTruth) -> tuple[Any, ...]:
+    q = truth.q_wxyz.tolist()
+    w = truth.omega_frd_rad_s.tolist()
+    v = truth.vel_ned_m_s.tolist()
+    a = truth.accel_frd_m_s2.tolist()
+    values = (*q, *w, *v, *a, truth.lat_deg, truth.lon_deg, truth.alt_msl_m,
+              truth.indicated_airspeed_m_s, truth.airspeed_m_s)
+    _finite(values, "HIL_STATE_QUATERNION")
+    mg = 1000.0 / G0_M_S2
+    return (
+        truth.time_us, *q, *w,
+        _int(truth.lat_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(truth.lon_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(truth.alt_msl_m * 1000.0, -(2**31), 2**31 - 1),
+        _int(v[0] * 100.0, -32767, 32767),
+        _int(v[1] * 100.0, -32767, 32767),
+        _int(v[2] * 100.0, -32767, 32767),
+        _int(truth.indicated_airspeed_m_s * 100.0, 0, 65535),
+        _int(truth.airspeed_m_s * 100.0, 0, 65535),
+        _int(a[0] * mg, -32767, 32767),
+        _int(a[1] * mg, -32767, 32767),
+        _int(a[2] * mg, -32767, 32767),
+    )
+
+
+def encode_hil_state_quaternion(truth: GroundTruth) -> MAVLinkMessage:
+    """GroundTruth -> HIL_STATE_QUATERNION (q w,x,y,z; rad/s; degE7; mm; cm/s; mG)."""
+    w = _hil_state_wire(truth)
+    return HIL_STATE_QUATERNION(w[0], list(w[1:5]), *w[5:])
+
+
+def hil_state_quaternion_payload(truth: GroundTruth) -> bytes:
+    return bytes(HIL_STATE_QUATERNION.unpacker.pack(*_hil_state_wire(truth)))
+
+
+def decode_hil_state_quaternion(msg: RawFrame | MAVLinkMessage) -> TruthSample:
+    (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
+     az) = _wire(msg, HIL_STATE_QUATERNION)
+    g = G0_M_S2 * 1e-3
+    return TruthSample(
+        time_us=t, q_wxyz=np.array([qw, qx, qy, qz]), omega_frd_rad_s=np.array([p, q, r]),
+        lat_deg=lat * 1e-7, lon_deg=lon * 1e-7, alt_msl_m=alt * 1e-3,
+        vel_ned_m_s=np.array([vx, vy, vz], dtype=np.float64) * 0.01,
+        indicated_airspeed_m_s=ias * 0.01, airspeed_m_s=tas * 0.01,
+        accel_frd_m_s2=np.array([ax, ay, az], dtype=np.float64) * g,
+    )
+
+
+# --------------------------------------------------------------------------- HIL_ACTUATOR_CONTROLS
+@dataclass(slots=True)
+class ActuatorControls:
+    """HIL_ACTUATOR_CONTROLS in SI: ``controls`` (16,) PX4 output channels 1..16 (motors 0..1,
+    servos -1..1, all 0 while disarmed), ``armed`` from mode bit 128, ``lockstep`` from flags
+    bit 0 (SITL only: in HITL ``flags`` is a motor-channel bitmask, kept raw in ``flags``)."""
+
+    time_us: int
+    controls: F64
+    armed: bool
+    lockstep: bool
+    mode: int
+    flags: int
+
+
+def _actuator_wire(time_us: int, controls: Any, armed: bool, lockstep: bool,
+                   mode: int | None) -> tuple[Any, ...]:
+    c = [float(x) for x in controls]
+    if len(c) != N_CONTROLS:
+        raise ValueError(f"HIL_ACTUATOR_CONTROLS needs {N_CONTROLS} controls, got {len(c)}")
+    if mode is None:
+        mode = MODE_FLAG_SAFETY_ARMED if armed else 0
+    elif armed:
+        mode |= MODE_FLAG_SAFETY_ARMED
+    flags = int(HilActuatorControlsFlags.LOCKSTEP) if lockstep else 0
+    # NaN is passed through on purpose: this is the autopilot side, and the simulator's
+    # channel map (outputs.py) has the policy for bad values; tests feed it NaN this way.
+    return (time_us, flags, *c, mode)
+
+
+def encode_hil_actuator_controls(time_us: int, controls: Any, armed: bool,
+                                 lockstep: bool = True, mode: int | None = None) -> MAVLinkMessage:
+    """Autopilot side: 16 controls -> HIL_ACTUATOR_CONTROLS (``mode`` defaults to just the
+    armed bit)."""
+    w = _actuator_wire(time_us, controls, armed, lockstep, mode)
+    return HIL_ACTUATOR_CONTROLS(w[0], list(w[2:18]), w[18], w[1])
+
+
+def hil_actuator_controls_payload(time_us: int, controls: Any, armed: bool,
+                                  lockstep: bool = True, mode: int | None = None) -> bytes:
+    return bytes(HIL_ACTUATOR_CONTROLS.unpacker.pack(
+        *_actuator_wire(time_us, controls, armed, lockstep, mode)))
+
+
+def decode_hil_actuator_controls(msg: RawFrame | MAVLinkMessage) -> ActuatorControls:
+    w = _wire(msg, HIL_ACTUATOR_CONTROLS)
+    flags, mode = int(w[1]), int(w[18])
+    return ActuatorControls(
+        time_us=int(w[0]), controls=np.array(w[2:18], dtype=np.float64),
+        armed=bool(mode & MODE_FLAG_SAFETY_ARMED),
+        lockstep=bool(flags & HilActuatorControlsFlags.LOCKSTEP), mode=mode, flags=flags,
+    )
