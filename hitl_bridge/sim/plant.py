@@ -1,0 +1,477 @@
+"""The plant: rigid body + propulsion + aerodynamics + ground in one fixed-step RK4 kernel,
+wrapped in a thin stateful shell that owns time, the wind model and the sensors.
+
+Kernel (pure, numba): :func:`derivatives` sums the subsystems' forces and moments and calls the
+rigid-body equations (MODEL.md eq. 1); :func:`step_kernel` advances one physics step: it
+advances rotor speeds (exact first-order lag) and surfaces (rate and position limited) once, holds
+them and the wind vector over the step, integrates x[0:13] with RK4 over ``n_sub`` sub-steps,
+renormalizes the quaternion, and evaluates the outputs (forces, specific force, air data) at
+the new state.  State, parameter and output layouts: :mod:`hitl_bridge.sim.layout`.
+
+Shell: :class:`Plant`.  Integer time, ``time_us = tick * dt_us``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from hitl_bridge.sim.aerodynamics import aero_forces
+from hitl_bridge.sim.atmosphere import isa
+from hitl_bridge.sim.geodesy import ned_to_geodetic
+from hitl_bridge.sim.ground import ground_forces
+from hitl_bridge.sim.layout import (
+    N_OUT,
+    N_RIGID,
+    N_ROTORS,
+    N_STATE,
+    N_WIND,
+    O_AIR_VEL,
+    O_ALPHA,
+    O_BETA,
+    O_F_AERO,
+    O_F_GROUND,
+    O_F_PROP,
+    O_M_AERO,
+    O_M_GROUND,
+    O_M_PROP,
+    O_MAX_PEN,
+    O_N_CONTACT,
+    O_PRESS_PA,
+    O_RHO,
+    O_SPECIFIC,
+    O_TEMP_K,
+    O_THRUST,
+    O_VA,
+    O_VEL_NED,
+    P_AERO_ON,
+    P_G,
+    P_GK,
+    P_GN,
+    P_GPTS,
+    P_GROUND_ON,
+    P_HOME_ALT,
+    P_ISA_DT,
+    P_MASS,
+    P_PROP_ON,
+    P_SURF_MAX,
+    P_SURF_RATE,
+    W_MOMENT,
+    W_SCALE,
+    X_OMEGA,
+    X_POS,
+    X_Q,
+    X_ROTOR,
+    X_SURF,
+    X_VEL,
+    pack_params,
+)
+from hitl_bridge.sim.measurements import (
+    N_ACTUATORS,
+    ActuatorInputError,
+    ActuatorInputs,
+    GroundTruth,
+    SensorFrame,
+)
+from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
+from hitl_bridge.sim.rigid_body import rigid_body_derivatives
+from hitl_bridge.sim.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
+
+F64 = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+RHO0_KG_M3 = 1.225  # ISA sea-level density, for indicated airspeed
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def check_inputs(u: F64, p: F64) -> int:
+    """Index of the first invalid actuator input (non-finite, throttle outside [0, 1],
+    |deflection| > max_deflection), or -1 when all 8 are valid. u (8,)."""
+    for i in range(N_ROTORS):
+        if not (0.0 <= u[i] <= 1.0):  # also false for NaN
+            return i
+    for k in range(3):
+        v = u[N_ROTORS + k]
+        if not (abs(v) <= p[P_SURF_MAX + k]):
+            return N_ROTORS + k
+    return -1
+
+
+@njit(cache=True)
+def derivatives(x: F64, wind: F64, rho: float, p: F64, xdot: F64, out: F64) -> None:
+    """d/dt x[0:13] into ``xdot[0:13]`` with rotor speeds and surfaces of ``x`` held.
+
+    x (21,) state; wind (13,) wind vector (layout W_*); rho air density kg/m³; p parameters.
+    ``out`` (40,) receives every subsystem's force and moment (FRD), thrusts, air data and the
+    specific force (F_a + F_p + F_ground)/m (the accelerometer's truth; the paper's F_d = 0).
+    """
+    r = quat_to_rotmat(x[X_Q:X_Q + 4])
+    vel = x[X_VEL:X_VEL + 3]
+    omega = x[X_OMEGA:X_OMEGA + 3]
+    f_a = out[O_F_AERO:O_F_AERO + 3]
+    m_a = out[O_M_AERO:O_M_AERO + 3]
+    f_p = out[O_F_PROP:O_F_PROP + 3]
+    m_p = out[O_M_PROP:O_M_PROP + 3]
+    f_g = out[O_F_GROUND:O_F_GROUND + 3]
+    m_g = out[O_M_GROUND:O_M_GROUND + 3]
+    aero_forces(vel, omega, r, x[X_SURF:X_SURF + 3], wind, rho, p, f_a, m_a, out)
+    if p[P_AERO_ON] == 0.0:
+        f_a[:] = 0.0
+        m_a[:] = 0.0
+    propulsion_forces(x[X_ROTOR:X_ROTOR + N_ROTORS], p, f_p, m_p,
+                      out[O_THRUST:O_THRUST + N_ROTORS])
+    if p[P_PROP_ON] == 0.0:
+        f_p[:] = 0.0
+        m_p[:] = 0.0
+    ground_forces(x[X_POS:X_POS + 3], vel, omega, r, p, f_g, m_g, out)
+    if p[P_GROUND_ON] == 0.0:
+        f_g[:] = 0.0
+        m_g[:] = 0.0
+    f = np.empty(3)
+    m = np.empty(3)
+    inv_m = 1.0 / p[P_MASS]
+    for k in range(3):
+        f[k] = f_a[k] + f_p[k] + f_g[k]
+        m[k] = m_a[k] + m_p[k] + m_g[k] + wind[W_MOMENT + k]
+        out[O_SPECIFIC + k] = f[k] * inv_m
+    rigid_body_derivatives(x, r, f, m, p, xdot)
+    for i in range(3):
+        out[O_VEL_NED + i] = xdot[X_POS + i]
+
+
+@njit(cache=True)
+def surface_update(x: F64, u: F64, p: F64, dt_s: float) -> None:
+    """Move the surfaces x[18:21] toward their commands u[5:8], rate and position limited."""
+    for k in range(3):
+        step = p[P_SURF_RATE + k] * dt_s
+        d = min(step, max(-step, u[N_ROTORS + k] - x[X_SURF + k]))
+        lim = p[P_SURF_MAX + k]
+        x[X_SURF + k] = min(lim, max(-lim, x[X_SURF + k] + d))
+
+
+@njit(cache=True)
+def air_density(x: F64, p: F64, out: F64) -> float:
+    """ISA density at the vehicle's altitude (home altitude − pos_d); fills T and p in ``out``."""
+    t_k, p_pa, rho = isa(p[P_HOME_ALT] - x[X_POS + 2], p[P_ISA_DT])
+    out[O_TEMP_K] = t_k
+    out[O_PRESS_PA] = p_pa
+    out[O_RHO] = rho
+    return float(rho)
+
+
+@njit(cache=True)
+def step_kernel(x: F64, u: F64, wind: F64, p: F64, dt_s: float, n_sub: int, ws: F64,
+                out: F64) -> int:
+    """One physics step in place on ``x`` (21,); returns -1, or the index of an invalid input
+    in ``u`` (8,) and then leaves ``x`` and ``out`` untouched.
+
+    wind (13,) is held over the step; ws (5, 21) is scratch; out (40,) gets the outputs at the
+    new state.
+    """
+    bad = check_inputs(u, p)
+    if bad >= 0:
+        return bad
+    motor_update(x, u, p)
+    surface_update(x, u, p, dt_s)
+    rho = air_density(x, p, out)
+    h = dt_s / n_sub
+    k1, k2, k3, k4, xs = ws[0], ws[1], ws[2], ws[3], ws[4]
+    for i in range(N_RIGID, N_STATE):
+        xs[i] = x[i]
+    for _ in range(n_sub):
+        derivatives(x, wind, rho, p, k1, out)
+        for i in range(N_RIGID):
+            xs[i] = x[i] + 0.5 * h * k1[i]
+        derivatives(xs, wind, rho, p, k2, out)
+        for i in range(N_RIGID):
+            xs[i] = x[i] + 0.5 * h * k2[i]
+        derivatives(xs, wind, rho, p, k3, out)
+        for i in range(N_RIGID):
+            xs[i] = x[i] + h * k3[i]
+        derivatives(xs, wind, rho, p, k4, out)
+        for i in range(N_RIGID):
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        n = math.sqrt(x[X_Q] ** 2 + x[X_Q + 1] ** 2 + x[X_Q + 2] ** 2 + x[X_Q + 3] ** 2)
+        for i in range(4):
+            x[X_Q + i] /= n
+    derivatives(x, wind, rho, p, k1, out)  # outputs at the new state
+    return -1
+
+
+# --------------------------------------------------------------------------- shell
+def _vec(value: ArrayLike, n: int, name: str) -> F64:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
+    return arr.copy()
+
+
+class StillAir:
+    """Stand-in wind model (calm air, no disturbance) when none is composed."""
+
+    def __init__(self) -> None:
+        self._w = np.zeros(N_WIND)
+        self._w[W_SCALE] = 1.0
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, time_us: int, airspeed_m_s: float, height_agl_m: float,
+             ground_speed_m_s: float) -> F64:
+        return self._w
+
+
+class Plant:
+    """The simulated vehicle in its environment.
+
+    ``Plant(vehicle, sim, rng, substeps=1)``: ``rng`` spawns one child generator each for the
+    wind model and the sensor suite. Physics at ``sim.physics_rate_hz``; ``substeps`` RK4
+    sub-steps per physics step (actuators and wind held over the whole step).
+
+    Attributes for logging (float64 views, updated in place every step; copy to keep):
+    :attr:`x` the state (layout in :mod:`hitl_bridge.sim.layout`), :attr:`outputs` (forces,
+    moments, thrusts, air data).
+    """
+
+    def __init__(self, vehicle: VehicleParams, sim: SimParams, rng: np.random.Generator,
+                 *, substeps: int = 1, wind_model: Any = None, sensor_suite: Any = None):
+        if substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        self.vehicle = vehicle
+        self.sim = sim
+        self.dt_us = sim.dt_us
+        self.dt_s = self.dt_us * 1e-6
+        self.substeps = int(substeps)
+        self.p = pack_params(vehicle, sim, self.dt_s)
+        wind_rng, sensor_rng = rng.spawn(2)
+        self._wind = wind_model if wind_model is not None else _make_wind(sim, wind_rng)
+        self._sensors = sensor_suite if sensor_suite is not None else _make_sensors(sim,
+                                                                                   sensor_rng)
+        self.x = np.zeros(N_STATE)
+        self.outputs = np.zeros(N_OUT)
+        self.wind_vector = np.zeros(N_WIND)
+        self.wind_vector[W_SCALE] = 1.0
+        self._ws = np.zeros((5, N_STATE))
+        self._xdot = np.zeros(N_STATE)
+        self.tick = 0
+        self._truth: GroundTruth | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, pos_ned_m: ArrayLike = (0.0, 0.0, 0.0),
+              euler_rad: ArrayLike = (0.0, 0.0, 0.0),
+              vel_b_m_s: ArrayLike = (0.0, 0.0, 0.0),
+              omega_frd_rad_s: ArrayLike = (0.0, 0.0, 0.0),
+              on_ground: bool = False,
+              rotor_rad_s: ArrayLike | None = None,
+              surfaces_rad: ArrayLike | None = None) -> None:
+        """Set the state and time 0; reset the wind model and the sensors.
+
+        pos_ned_m (3,) from home; euler_rad (3,) ZYX [φ, θ, ψ]; vel_b_m_s (3,) FRD;
+        omega_frd_rad_s (3,); rotor_rad_s (5,) initial rotor speeds (default 0);
+        surfaces_rad (3,) initial aileron, right, left ruddervator. With ``on_ground`` the
+        down position is replaced so that the lowest contact point rests at the static
+        compression m g / (n k) (exact for gear symmetric about the centre of mass).
+        Raises ``ValueError`` for non-finite or misshapen arguments.
+        """
+        pos = _vec(pos_ned_m, 3, "pos_ned_m")
+        eul = _vec(euler_rad, 3, "euler_rad")
+        x = np.zeros(N_STATE)
+        x[X_POS:X_POS + 3] = pos
+        x[X_VEL:X_VEL + 3] = _vec(vel_b_m_s, 3, "vel_b_m_s")
+        x[X_Q:X_Q + 4] = euler_to_quat(eul[0], eul[1], eul[2])
+        x[X_OMEGA:X_OMEGA + 3] = _vec(omega_frd_rad_s, 3, "omega_frd_rad_s")
+        if rotor_rad_s is not None:
+            x[X_ROTOR:X_ROTOR + N_ROTORS] = _vec(rotor_rad_s, N_ROTORS, "rotor_rad_s")
+        if surfaces_rad is not None:
+            x[X_SURF:X_SURF + 3] = _vec(surfaces_rad, 3, "surfaces_rad")
+        if on_ground:
+            n_pts = int(self.p[P_GN])
+            pts = self.p[P_GPTS:P_GPTS + 3 * n_pts].reshape(n_pts, 3)
+            r = quat_to_rotmat(x[X_Q:X_Q + 4])
+            lowest = float(np.max(pts @ r[2]))
+            static = self.p[P_MASS] * self.p[P_G] / (n_pts * self.p[P_GK])
+            x[X_POS + 2] = static - lowest
+        self.x[:] = x
+        self.tick = 0
+        self._wind.reset()
+        self._sensors.reset()
+        self.wind_vector[:] = 0.0
+        self.wind_vector[W_SCALE] = 1.0
+        self._evaluate()
+
+    def _evaluate(self) -> None:
+        rho = air_density(self.x, self.p, self.outputs)
+        derivatives(self.x, self.wind_vector, rho, self.p, self._xdot, self.outputs)
+        self._truth = None
+
+    def step(self, u: ActuatorInputs) -> None:
+        """Advance one physics step (dt_us) with the inputs held (zero-order hold).
+
+        ``u.values`` (8,): throttles 1-5 in [0, 1], aileron / right / left ruddervator in rad
+        within ±max_deflection. Raises :class:`ActuatorInputError` for a non-finite or
+        out-of-range input before any state (plant, wind, time) changes.
+        """
+        vals = u.values
+        if vals.shape != (N_ACTUATORS,) or vals.dtype != np.float64:
+            vals = np.ascontiguousarray(vals, dtype=np.float64)
+            if vals.shape != (N_ACTUATORS,):
+                raise ValueError(f"ActuatorInputs.values must have shape (8,), got {vals.shape}")
+        bad = check_inputs(vals, self.p)
+        if bad >= 0:
+            self._raise_input(bad, float(vals[bad]))
+        out = self.outputs
+        x = self.x
+        vn, ve, vd = out[O_VEL_NED], out[O_VEL_NED + 1], out[O_VEL_NED + 2]
+        wind = self._wind.step(self.tick * self.dt_us, float(out[O_VA]), float(-x[X_POS + 2]),
+                               math.sqrt(vn * vn + ve * ve + vd * vd))
+        self.wind_vector[:] = wind
+        step_kernel(x, vals, self.wind_vector, self.p, self.dt_s, self.substeps, self._ws, out)
+        self.tick += 1
+        self._truth = None
+
+    def _raise_input(self, index: int, value: float) -> None:
+        if index < N_ROTORS:
+            allowed = "a throttle in [0, 1]"
+        else:
+            lim = math.degrees(self.p[P_SURF_MAX + index - N_ROTORS])
+            allowed = f"a finite deflection within +-{lim:g} deg (in rad)"
+        raise ActuatorInputError(index, value, allowed)
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def time_us(self) -> int:
+        return self.tick * self.dt_us
+
+    @property
+    def specific_force_frd_m_s2(self) -> F64:
+        """(F_a + F_p + F_ground) / m at the current state, FRD m/s² (copy)."""
+        return self.outputs[O_SPECIFIC:O_SPECIFIC + 3].copy()
+
+    @property
+    def rotor_speeds_rad_s(self) -> F64:
+        """Rotor speeds (5,): lift 1-4 (PX4 quad-X order), pusher, rad/s (copy)."""
+        return self.x[X_ROTOR:X_ROTOR + N_ROTORS].copy()
+
+    @property
+    def thrusts_n(self) -> F64:
+        """Rotor thrusts (5,), N (copy)."""
+        return self.outputs[O_THRUST:O_THRUST + N_ROTORS].copy()
+
+    @property
+    def surfaces_rad(self) -> F64:
+        """Surface positions (3,): aileron, right, left ruddervator, rad (copy)."""
+        return self.x[X_SURF:X_SURF + 3].copy()
+
+    def forces_frd_n(self) -> dict[str, F64]:
+        """Forces and moments of each subsystem at the current state, FRD (copies)."""
+        o = self.outputs
+        return {
+            "aero_force_n": o[O_F_AERO:O_F_AERO + 3].copy(),
+            "prop_force_n": o[O_F_PROP:O_F_PROP + 3].copy(),
+            "ground_force_n": o[O_F_GROUND:O_F_GROUND + 3].copy(),
+            "aero_moment_nm": o[O_M_AERO:O_M_AERO + 3].copy(),
+            "prop_moment_nm": o[O_M_PROP:O_M_PROP + 3].copy(),
+            "ground_moment_nm": o[O_M_GROUND:O_M_GROUND + 3].copy(),
+        }
+
+    @property
+    def on_ground(self) -> bool:
+        return bool(self.outputs[O_N_CONTACT] > 0)
+
+    @property
+    def ground_penetration_m(self) -> float:
+        """Deepest contact-point penetration, m (negative: lowest point's height above ground)."""
+        return float(self.outputs[O_MAX_PEN])
+
+    def euler_rad(self) -> F64:
+        """ZYX Euler angles [φ, θ, ψ] (3,), rad."""
+        return np.asarray(quat_to_euler(self.x[X_Q:X_Q + 4]))
+
+    def truth(self) -> GroundTruth:
+        """The true state at the current tick (built once per tick, arrays are copies)."""
+        if self._truth is None:
+            self._truth = self._build_truth()
+        return self._truth
+
+    def _build_truth(self) -> GroundTruth:
+        x, o = self.x, self.outputs
+        snap = np.concatenate((x[:N_RIGID], o))  # one copy; the fields are views of it
+        pos = snap[X_POS:X_POS + 3]
+        home = self.sim.home
+        lat, lon, alt = ned_to_geodetic(float(pos[0]), float(pos[1]), float(pos[2]),
+                                         home.lat_deg, home.lon_deg, home.alt_msl_m)
+        b = N_RIGID
+        va = float(o[O_VA])
+        return GroundTruth(
+            time_us=self.tick * self.dt_us,
+            pos_ned_m=pos,
+            vel_ned_m_s=snap[b + O_VEL_NED:b + O_VEL_NED + 3],
+            q_wxyz=snap[X_Q:X_Q + 4],
+            omega_frd_rad_s=snap[X_OMEGA:X_OMEGA + 3],
+            accel_frd_m_s2=snap[b + O_SPECIFIC:b + O_SPECIFIC + 3],
+            lat_deg=float(lat),
+            lon_deg=float(lon),
+            alt_msl_m=float(alt),
+            air_vel_frd_m_s=snap[b + O_AIR_VEL:b + O_AIR_VEL + 3],
+            airspeed_m_s=va,
+            indicated_airspeed_m_s=va * math.sqrt(float(o[O_RHO]) / RHO0_KG_M3),
+            alpha_rad=float(o[O_ALPHA]),
+            beta_rad=float(o[O_BETA]),
+            on_ground=bool(o[O_N_CONTACT] > 0),
+        )
+
+    def sample_sensors(self) -> SensorFrame:
+        """The sensor suite's samples for the current tick (from :meth:`truth`)."""
+        frame: SensorFrame = self._sensors.sample(self.truth(), self.tick)
+        return frame
+
+
+# --------------------------------------------------------------------------- composition
+def _make_wind(sim: SimParams, rng: np.random.Generator) -> Any:
+    try:
+        from hitl_bridge.sim.wind import WindModel
+    except ImportError:
+        log.warning("hitl_bridge.sim.wind not available: calm air")
+        return StillAir()
+    return WindModel(sim.wind, sim.physics_rate_hz, rng)
+
+
+class NoSensors:
+    """Stand-in sensor suite that samples nothing (frames carry only the time)."""
+
+    def reset(self) -> None:
+        pass
+
+    def sample(self, truth: GroundTruth, tick: int) -> SensorFrame:
+        return SensorFrame(time_us=truth.time_us)
+
+
+def _make_sensors(sim: SimParams, rng: np.random.Generator) -> Any:
+    try:
+        from hitl_bridge.sim.sensors import SensorSuite  # type: ignore[import-not-found]
+    except ImportError:
+        log.warning("hitl_bridge.sim.sensors not available: no sensor samples")
+        return NoSensors()
+    return SensorSuite(sim, rng)
+
+
+def zero_wind() -> F64:
+    """Calm-air wind vector (13,): no wind, turbulence or disturbance, coefficient scale 1."""
+    w = np.zeros(N_WIND)
+    w[W_SCALE] = 1.0
+    return w
+
+
+__all__: Sequence[str] = (
+    "Plant", "StillAir", "NoSensors", "check_inputs", "derivatives", "step_kernel",
+    "air_density", "zero_wind",
+)
