@@ -1,0 +1,88 @@
+"""Every file under configs/ loads; each class of mistake is a one-line ConfigError naming the
+file and the key path; the CLI prints that line and exits 2 without a traceback."""
+
+from __future__ import annotations
+
+import copy
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hitl_bridge import config
+from hitl_bridge.config import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "configs").glob("**/*.yaml"))
+VEHICLE = ROOT / "configs/vehicles/dual_system_hybrid.yaml"
+SIM = ROOT / "configs/sim/default.yaml"
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[str(p.relative_to(ROOT)) for p in CONFIGS])
+def test_every_config_file_loads(path: Path) -> None:
+    assert config.load(path) is not None
+
+
+def _base(path: Path) -> dict[str, Any]:
+    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    assert isinstance(data, dict)
+    return data
+
+
+def _set(data: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
+    out = copy.deepcopy(data)
+    node = out
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        node = node[k]
+    if value is _DELETE:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return out
+
+
+_DELETE = object()
+
+BAD = [
+    # (base file, dotted key to change, new value, key path the error must name)
+    (VEHICLE, "inertia.jyy_typo_kg_m2", 1.0, "inertia.jyy_typo_kg_m2"),  # unknown key
+    (VEHICLE, "aero.C_L_alpha", _DELETE, "aero.C_L_alpha"),  # missing key
+    (VEHICLE, "mass_kg", "eleven", "mass_kg"),  # wrong type
+    (VEHICLE, "aero.C_m_q", float("nan"), "aero.C_m_q"),  # NaN
+    (VEHICLE, "mass_kg", -11.0, "mass_kg"),  # negative mass
+    (VEHICLE, "inertia.jxz_kg_m2", 2.0, "inertia.jxz_kg_m2"),  # non-PD inertia
+    (SIM, "sensors.gps.rate_hz", 7, "sensors.gps.rate_hz"),  # rate not dividing 250 Hz
+    (SIM, "sensors.barometer.rate_hz", 50.5, "sensors.barometer.rate_hz"),  # int expected
+]
+
+
+@pytest.mark.parametrize("base,key,value,path_named", BAD, ids=[b[1] for b in BAD])
+def test_bad_config_is_one_line_error_naming_file_and_key(
+    tmp_path: Path, base: Path, key: str, value: Any, path_named: str
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(_set(_base(base), key, value)), encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        config.load(bad)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg.startswith(str(bad))
+    assert f": {path_named}:" in msg
+
+
+def test_cli_check_config_prints_one_line_and_exits_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(_set(_base(VEHICLE), "mass_kg", -1.0)), encoding="utf-8")
+    proc = subprocess.run(
+        [sys.executable, "-m", "hitl_bridge", "check-config", str(bad)],
+        capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "mass_kg" in lines[0] and str(bad) in lines[0]
