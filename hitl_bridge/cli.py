@@ -36,6 +36,33 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return bench.run(args.only or None, as_json=args.json)
 
 
+def _cmd_plant_demo(args: argparse.Namespace) -> int:
+    from hitl_bridge.sim import demo
+
+    for line in demo.run(args.vehicle, args.sim, seed=args.seed):
+        print(line)
+    return 0
+
+
+def _cmd_px4_params(args: argparse.Namespace) -> int:
+    from hitl_bridge.link import px4_params
+
+    params: list[px4_params.Px4Param] = []
+    for path in args.files:
+        try:
+            got = px4_params.read_param_file(path)
+        except (px4_params.ParamFileError, OSError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"ok: {path} ({len(got)} parameters)")
+        params.extend(got)
+    if not args.apply:
+        return 0
+    result = px4_params.apply_params(args.apply, params, timeout_s=args.timeout)
+    print(result.summary())
+    return 0 if result.ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hitl-bridge",
@@ -53,6 +80,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object of figures")
     p.add_argument("--only", action="append", metavar="NAME", help="run only this benchmark")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("plant-demo", help="drop, hover and cruise the plant open loop; report")
+    p.add_argument("--vehicle", default="configs/vehicles/dual_system_hybrid.yaml")
+    p.add_argument("--sim", default="configs/sim/default.yaml")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_plant_demo)
+
+    p = sub.add_parser("px4-params", help="validate PX4 .params files; --apply sends them")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--apply", metavar="URL",
+                   help="send PARAM_SET over this link, e.g. udpout://127.0.0.1:14580")
+    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                   help="wait per attempt for the PARAM_VALUE echo (s)")
+    p.set_defaults(func=_cmd_px4_params)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser

@@ -341,3 +341,15 @@ def test_apply_params_rejects_bad_arguments() -> None:
         apply_params("memory://x", [], timeout_s=0.0)
     with pytest.raises(ValueError, match="retries"):
         apply_params("memory://x", [], timeout_s=0.1, retries=-1)
+
+
+def test_cli_px4_params(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from hitl_bridge.cli import main
+
+    assert main(["px4-params", str(PARAMS), str(HITL_PARAMS)]) == 0
+    assert "ok:" in capsys.readouterr().out
+    bad = tmp_path / "bad.params"
+    bad.write_text("1\t1\tVT_TYPE\t2\t7\n")
+    assert main(["px4-params", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{bad}:1: expected type 6" in err
