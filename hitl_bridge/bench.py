@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 
 BENCHMARKS: list[tuple[str, str]] = [
+    ("plant", "hitl_bridge.sim.bench_plant:run"),
     ("allocator", "hitl_bridge.control.bench_allocation:run"),
 ]
 

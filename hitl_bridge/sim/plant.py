@@ -206,6 +206,23 @@ def step_kernel(x: F64, u: F64, wind: F64, p: F64, dt_s: float, n_sub: int, ws: 
     return -1
 
 
+@njit(cache=True)
+def truth_snapshot(x: F64, out: F64, lat0_deg: float, lon0_deg: float, alt0_m: float) -> F64:
+    """Fresh array (13 + 40 + 3,): x[0:13], ``out``, then (lat deg, lon deg, alt m) of the
+    position via the WGS-84 NED -> geodetic conversion about home."""
+    snap = np.empty(N_RIGID + N_OUT + 3)
+    for i in range(N_RIGID):
+        snap[i] = x[i]
+    for i in range(N_OUT):
+        snap[N_RIGID + i] = out[i]
+    lat, lon, alt = ned_to_geodetic(x[X_POS], x[X_POS + 1], x[X_POS + 2], lat0_deg, lon0_deg,
+                                    alt0_m)
+    snap[N_RIGID + N_OUT] = lat
+    snap[N_RIGID + N_OUT + 1] = lon
+    snap[N_RIGID + N_OUT + 2] = alt
+    return snap
+
+
 # --------------------------------------------------------------------------- shell
 def _vec(value: ArrayLike, n: int, name: str) -> F64:
     arr = np.asarray(value, dtype=np.float64).reshape(-1)
@@ -304,8 +321,7 @@ class Plant:
         self.tick = 0
         self._wind.reset()
         self._sensors.reset()
-        self.wind_vector[:] = 0.0
-        self.wind_vector[W_SCALE] = 1.0
+        self.wind_vector = zero_wind()
         self._evaluate()
 
     def _evaluate(self) -> None:
@@ -333,8 +349,11 @@ class Plant:
         vn, ve, vd = out[O_VEL_NED], out[O_VEL_NED + 1], out[O_VEL_NED + 2]
         wind = self._wind.step(self.tick * self.dt_us, float(out[O_VA]), float(-x[X_POS + 2]),
                                math.sqrt(vn * vn + ve * ve + vd * vd))
-        self.wind_vector[:] = wind
-        step_kernel(x, vals, self.wind_vector, self.p, self.dt_s, self.substeps, self._ws, out)
+        if wind.shape != (N_WIND,) or wind.dtype != np.float64:
+            raise TypeError(f"wind model returned {wind.dtype} {wind.shape}, "
+                            "expected float64 (13,)")
+        self.wind_vector = wind  # held over the step; kept for logging
+        step_kernel(x, vals, wind, self.p, self.dt_s, self.substeps, self._ws, out)
         self.tick += 1
         self._truth = None
 
@@ -403,24 +422,23 @@ class Plant:
         return self._truth
 
     def _build_truth(self) -> GroundTruth:
-        x, o = self.x, self.outputs
-        snap = np.concatenate((x[:N_RIGID], o))  # one copy; the fields are views of it
-        pos = snap[X_POS:X_POS + 3]
+        o = self.outputs
         home = self.sim.home
-        lat, lon, alt = ned_to_geodetic(float(pos[0]), float(pos[1]), float(pos[2]),
-                                         home.lat_deg, home.lon_deg, home.alt_msl_m)
+        # one numba call, one allocation; the array fields are views of that fresh snapshot
+        snap = truth_snapshot(self.x, o, home.lat_deg, home.lon_deg, home.alt_msl_m)
         b = N_RIGID
+        g = N_RIGID + N_OUT
         va = float(o[O_VA])
         return GroundTruth(
             time_us=self.tick * self.dt_us,
-            pos_ned_m=pos,
+            pos_ned_m=snap[X_POS:X_POS + 3],
             vel_ned_m_s=snap[b + O_VEL_NED:b + O_VEL_NED + 3],
             q_wxyz=snap[X_Q:X_Q + 4],
             omega_frd_rad_s=snap[X_OMEGA:X_OMEGA + 3],
             accel_frd_m_s2=snap[b + O_SPECIFIC:b + O_SPECIFIC + 3],
-            lat_deg=float(lat),
-            lon_deg=float(lon),
-            alt_msl_m=float(alt),
+            lat_deg=float(snap[g]),
+            lon_deg=float(snap[g + 1]),
+            alt_msl_m=float(snap[g + 2]),
             air_vel_frd_m_s=snap[b + O_AIR_VEL:b + O_AIR_VEL + 3],
             airspeed_m_s=va,
             indicated_airspeed_m_s=va * math.sqrt(float(o[O_RHO]) / RHO0_KG_M3),
