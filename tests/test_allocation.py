@@ -339,7 +339,14 @@ def test_bad_inputs_raise_and_leave_the_state(vehicle: VehicleParams) -> None:
         alloc.solve(np.zeros(4), -1.0, AllocationMode.RW)
     with pytest.raises(ValueError, match="finite"):
         alloc.solve(np.zeros(4), 0.0, AllocationMode.RW, np.full(7, np.inf))
+    with pytest.raises(ValueError, match="shape"):
+        alloc.solve(np.zeros(3), 0.0, AllocationMode.RW)
+    with pytest.raises(ValueError, match="shape"):
+        alloc.solve(np.zeros(4), 0.0, AllocationMode.RW, np.zeros(6))
     assert np.array_equal(alloc.u_prev, before)
+    # lists and ints are accepted
+    u = alloc.solve([0, 0, 0, 100], 0, AllocationMode.RW)
+    assert_allclose(u[3:], 25.0, rtol=1e-6)  # 100 N shared by a symmetric quad
     with pytest.raises(ValueError, match="position limits"):
         alloc.reset(np.array([0, 0, 0, -1.0, 0, 0, 0]))
     with pytest.raises(ValueError, match="dt_s"):

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hitl_bridge.config import Invalid, num
 from hitl_bridge.sim.params import Motor, VehicleParams
@@ -450,6 +450,13 @@ def _pack_params(
     return p
 
 
+def _as_vector(x: object, n: int, name: str) -> NDArray[np.float64]:
+    arr = np.ascontiguousarray(x, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got shape {arr.shape}")
+    return arr
+
+
 class WlsAllocator:
     """Stateful shell of :func:`wls_allocate`: keeps the previous solution and working set.
 
@@ -564,23 +571,29 @@ class WlsAllocator:
 
     def solve(
         self,
-        v_c: NDArray[np.float64],
+        v_c: ArrayLike,
         q_bar_pa: float,
         mode: AllocationMode,
-        u_d: NDArray[np.float64] | None = None,
+        u_d: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
         """Allocate the effort ``v_c`` (4,) [M_x, M_y, M_z N m (FRD), T_RW N] at dynamic
         pressure ``q_bar_pa`` (Pa) in ``mode``; ``u_d`` (7,) is the preferred u (default 0:
         surfaces neutral, least thrust). Returns u (7,) [delta_a, delta_tr, delta_tl rad,
         T1..T4 N], always within this step's bounds.
 
-        Raises ValueError on a non-finite ``v_c`` or ``u_d``, a negative or non-finite
-        ``q_bar_pa``; TypeError/ValueError from numba on wrong shapes or dtypes.
+        Raises ValueError on a wrong shape, a non-finite ``v_c`` or ``u_d``, a negative or
+        non-finite ``q_bar_pa``; the previous solution and working set are then unchanged.
         """
+        # Fast path for the usual float64 arrays; the kernel does no bounds checking.
+        if not (type(v_c) is np.ndarray and v_c.shape == (N_V,) and v_c.dtype == np.float64):
+            v_c = _as_vector(v_c, N_V, "v_c")
         if u_d is None:
             u_d = self._u_d_zero
+        elif not (type(u_d) is np.ndarray and u_d.shape == (N_U,) and u_d.dtype == np.float64):
+            u_d = _as_vector(u_d, N_U, "u_d")
         status, n_iter, hit, sat = wls_allocate(
-            self._p, q_bar_pa, mode.value, v_c, u_d, self._max_iter, self._u, self._ws, self._w
+            self._p, float(q_bar_pa), mode.value, v_c, u_d, self._max_iter, self._u, self._ws,
+            self._w,
         )
         if status != STATUS_OK:
             self._raise_bad_input(status, v_c, q_bar_pa, u_d)

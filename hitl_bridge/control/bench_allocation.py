@@ -99,5 +99,5 @@ def run(n: int = 20_000, dt_s: float = 0.004, seed: int = 1) -> dict[str, float 
         "allocator_iteration_limit_hits": int(alloc.iteration_limit_hits),
         "allocator_saturated_fraction": saturated / n,
     }
-    log.info("allocator benchmark: %s", figures)
+    log.debug("allocator benchmark: %s", figures)
     return figures
