@@ -1,0 +1,61 @@
+"""The plant composed with the real WindModel and SensorSuite (hitl_bridge.sim.wind/sensors)."""
+
+import numpy as np
+from numpy.testing import assert_allclose
+from plant_fixtures import sim, vehicle
+
+from hitl_bridge import config
+from hitl_bridge.sim.layout import G_M_S2, N_OUT, N_STATE, P_J, W_MOMENT, X_OMEGA, X_ROTOR
+from hitl_bridge.sim.measurements import ActuatorInputs
+from hitl_bridge.sim.plant import Plant, air_density, derivatives
+from hitl_bridge.sim.trim import hover_trim
+
+
+def _turbulent_hover(seed: int) -> np.ndarray:
+    s = config.replace_path(sim(), "wind.dryden.enabled", True)
+    pl = Plant(vehicle(), s, np.random.default_rng(seed))
+    trim = hover_trim(pl.p, altitude_m=20.0)
+    pl.reset(pos_ned_m=trim.x[:3], rotor_rad_s=trim.x[X_ROTOR:X_ROTOR + 5])
+    u = ActuatorInputs(trim.inputs.copy())
+    for _ in range(500):
+        pl.sample_sensors()
+        pl.step(u)
+    return pl.x.copy()
+
+
+def test_same_seed_same_run_bit_for_bit_and_turbulence_moves_the_vehicle() -> None:
+    a, b, c = _turbulent_hover(7), _turbulent_hover(7), _turbulent_hover(8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.linalg.norm(a[X_OMEGA:X_OMEGA + 3]) > 0.0  # the Dryden rates reached the body
+
+
+def test_imu_at_rest_reads_minus_g_within_noise() -> None:
+    pl = Plant(vehicle(), sim(), np.random.default_rng(1))
+    pl.reset(on_ground=True)
+    acc = []
+    u = ActuatorInputs.zeros()
+    for _ in range(500):
+        frame = pl.sample_sensors()
+        if frame.imu is not None:
+            acc.append(frame.imu.accel_frd_m_s2)
+        pl.step(u)
+    mean = np.mean(acc, axis=0)
+    # noise 0.035 m/s^2 over 500 samples -> 0.0016 standard error; the initial bias has std
+    # 0.02 m/s^2 per axis: 0.1 m/s^2 is 5 sigma of both together
+    assert_allclose(mean, [0.0, 0.0, -G_M_S2], atol=0.1)
+
+
+def test_disturbance_moment_enters_the_angular_dynamics() -> None:
+    s = config.replace_path(sim(), "wind.disturbance_moment.enabled", True)
+    pl = Plant(vehicle(), s, np.random.default_rng(2))
+    trim = hover_trim(pl.p, altitude_m=20.0)
+    pl.reset(pos_ned_m=trim.x[:3], rotor_rad_s=trim.x[X_ROTOR:X_ROTOR + 5])
+    pl.step(ActuatorInputs(trim.inputs.copy()))
+    md = pl.wind_vector[W_MOMENT:W_MOMENT + 3]
+    assert np.linalg.norm(md) > 0.1  # the paper's M_d(0) = [0.7, 1.1, 0.7] N m
+    out, xdot = np.zeros(N_OUT), np.zeros(N_STATE)
+    derivatives(trim.x, pl.wind_vector, air_density(trim.x, pl.p, out), pl.p, xdot, out)
+    j = pl.p[P_J:P_J + 9].reshape(3, 3)
+    # at the hover trim all other moments vanish: J omega_dot = M_d (1e-9: trim residual)
+    assert_allclose(j @ xdot[X_OMEGA:X_OMEGA + 3], md, atol=1e-9)
