@@ -13,8 +13,11 @@ import sys
 from collections.abc import Callable
 
 BENCHMARKS: list[tuple[str, str]] = [
+    ("codec", "hitl_bridge.link.bench_link:run"),
     ("plant", "hitl_bridge.sim.bench_plant:run"),
     ("allocator", "hitl_bridge.control.bench_allocation:run"),
+    ("sensors", "hitl_bridge.sim.bench_sim_io:bench_sensors"),
+    ("wind", "hitl_bridge.sim.bench_sim_io:bench_wind"),
 ]
 
 
