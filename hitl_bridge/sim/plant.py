@@ -83,6 +83,7 @@ from hitl_bridge.sim.params import SimParams, VehicleParams
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 from hitl_bridge.sim.rigid_body import rigid_body_derivatives
 from hitl_bridge.sim.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
+from hitl_bridge.sim.wind import WindModel
 
 F64 = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -251,7 +252,9 @@ class Plant:
 
     ``Plant(vehicle, sim, rng, substeps=1)``: ``rng`` spawns one child generator each for the
     wind model and the sensor suite. Physics at ``sim.physics_rate_hz``; ``substeps`` RK4
-    sub-steps per physics step (actuators and wind held over the whole step).
+    sub-steps per physics step (actuators and wind held over the whole step). ``wind_model`` /
+    ``sensor_suite`` replace the default :class:`~hitl_bridge.sim.wind.WindModel` /
+    ``SensorSuite`` (tests inject :class:`StillAir` and :class:`NoSensors`).
 
     Attributes for logging (float64 views, updated in place every step; copy to keep):
     :attr:`x` the state (layout in :mod:`hitl_bridge.sim.layout`), :attr:`outputs` (forces,
@@ -269,7 +272,8 @@ class Plant:
         self.substeps = int(substeps)
         self.p = pack_params(vehicle, sim, self.dt_s)
         wind_rng, sensor_rng = rng.spawn(2)
-        self._wind = wind_model if wind_model is not None else _make_wind(sim, wind_rng)
+        self._wind = (wind_model if wind_model is not None
+                      else WindModel(sim.wind, sim.physics_rate_hz, wind_rng))
         self._sensors = sensor_suite if sensor_suite is not None else _make_sensors(sim,
                                                                                    sensor_rng)
         self.x = np.zeros(N_STATE)
@@ -454,15 +458,6 @@ class Plant:
 
 
 # --------------------------------------------------------------------------- composition
-def _make_wind(sim: SimParams, rng: np.random.Generator) -> Any:
-    try:
-        from hitl_bridge.sim.wind import WindModel
-    except ImportError:
-        log.warning("hitl_bridge.sim.wind not available: calm air")
-        return StillAir()
-    return WindModel(sim.wind, sim.physics_rate_hz, rng)
-
-
 class NoSensors:
     """Stand-in sensor suite that samples nothing (frames carry only the time)."""
 
