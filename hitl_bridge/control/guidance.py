@@ -110,6 +110,10 @@ class NavCommand:
     land: bool = False
     #: fly at this horizontal velocity instead of to a position (MC), NED m/s
     vel_ned_m_s: F64 | None = None
+    #: attitude reference program [φ_d, θ_d, ψ_d] (rad) replacing the position/course loops
+    #: (the paper's step tests); altitude (MC) and airspeed (FW) are still held, and in FW the
+    #: yaw reference still comes from the coordinated turn, as in the paper
+    attitude_rad: F64 | None = None
 
 
 @dataclass(slots=True)
@@ -138,7 +142,8 @@ class Guidance:
 
     def reset(self, yaw_rad: float = 0.0, vtol: VtolState = VtolState.MC) -> None:
         self.state = vtol
-        self.state_since_s = 0.0
+        # started in a mode, not entered from another: no FW blending
+        self.state_since_s = -math.inf
         self.time_s = 0.0
         self.vel_int = np.zeros(3)
         self.prev_vel_err = np.zeros(3)
@@ -266,6 +271,8 @@ class Guidance:
         tilt = math.cos(float(euler[0])) * math.cos(float(euler[1]))
         thrust = self.mass_kg * g_eff / max(tilt, 0.7)
         self.psi_d_rad = psi
+        if cmd.attitude_rad is not None:
+            phi_d, theta_d, psi = (float(a) for a in cmd.attitude_rad)
         return Setpoint(np.array([phi_d, theta_d, psi]), max(thrust, 0.0), 0.0,
                         VtolState.MC, AllocationMode.RW)
 
@@ -315,7 +322,9 @@ class Guidance:
                                 - p.climb_to_pitch_d_rad_per_m_s * climb, -lim, lim))
         # course -> roll, or the roll program
         roll_lim = math.radians(p.fw_roll_max_deg)
-        if cmd.roll_program_rad is not None:
+        if cmd.attitude_rad is not None:
+            phi_d, theta_d = float(cmd.attitude_rad[0]), float(cmd.attitude_rad[1])
+        elif cmd.roll_program_rad is not None:
             phi_d = float(np.clip(cmd.roll_program_rad, -roll_lim, roll_lim))
         else:
             d = cmd.pos_ned_m[:2] - pos[:2]
