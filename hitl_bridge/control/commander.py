@@ -1,0 +1,893 @@
+"""The stand-in autopilot's commander: flight modes, arming, landing detection and missions.
+
+The commander sits above :class:`hitl_bridge.control.guidance.Guidance`: once per control tick
+``step(t_s, pos_ned_m, vel_ned_m_s, vtol_state, landed)`` turns the mode, the ground station's
+requests and the mission into a :class:`NavCommand` (or ``None`` while disarmed: motors off).
+It knows nothing of MAVLink framing; :mod:`hitl_bridge.link.gcs` maps messages onto its methods.
+The numbers it shares with MAVLink (PX4 custom modes, MAV_CMD, MAV_FRAME, MAV_LANDED_STATE,
+MAV_MISSION_RESULT, MAV_SEVERITY) are spelled as enums here with the protocol's values.
+
+Frames: positions are NED metres relative to the simulation's origin (the sim's ``Home``,
+:class:`GeoPoint`); ``home_ned_m`` is where the vehicle was armed (PX4 sets home at arming) and
+is where RTL returns and relative altitudes count from.
+
+Behaviour modelled on PX4 (v1.14/1.15 commander and navigator), simplified:
+
+* Modes: Position (no stick input in the stand-in: holds like Hold), Hold (MC: hold a point;
+  FW: clockwise loiter circle), Takeoff (MC climb, then Hold), Mission, Land (a FW vehicle
+  first transitions back), RTL (climb to the return altitude, fly home, transition back near
+  home, land). Manual is not supported (no RC input).
+* Arming: pre-arm checks (estimator valid, on ground, a mode that can be armed in, a mission
+  for Mission mode); ``force`` skips them like PX4's 21196. Disarming in the air needs force.
+* Landing detection: ``landed`` from the caller (ground contact / the autopilot's detector) or,
+  while a descent is commanded, a vehicle that has stopped moving; either must hold for
+  ``land_detect_time_s``. Auto-disarm ``disarm_after_land_s`` after landing and
+  ``disarm_preflight_s`` after arming without taking off (PX4's COM_DISARM_LAND/PRFLT).
+* Mission: NAV_TAKEOFF, NAV_VTOL_TAKEOFF, NAV_WAYPOINT, NAV_LOITER_TIME/UNLIM, NAV_LAND,
+  NAV_VTOL_LAND, NAV_RETURN_TO_LAUNCH, DO_VTOL_TRANSITION, DO_CHANGE_SPEED; camera commands are
+  accepted as no-ops (a QGroundControl survey contains them; no payload is simulated). FW
+  waypoints are approached by course and count as reached inside the FW acceptance radius or
+  once passed (the along-track distance to the previous leg's end turns negative), so that a
+  turn radius larger than the acceptance radius does not make the vehicle circle a waypoint.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import enum
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hitl_bridge.config import num
+from hitl_bridge.control.guidance import NavCommand, VtolState
+from hitl_bridge.sim.geodesy import geodetic_to_ned as _geodetic_to_ned
+from hitl_bridge.sim.geodesy import ned_to_geodetic as _ned_to_geodetic
+
+log = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+
+# --------------------------------------------------------------------------- protocol enums
+class FlightMode(enum.Enum):
+    """Stand-in modes with their PX4 custom mode (main, sub) from PX4's px4_custom_mode.h."""
+
+    MANUAL = (1, 0)  # PX4_CUSTOM_MAIN_MODE_MANUAL: not supported (no RC input)
+    POSCTL = (3, 0)  # PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_POSCTL_POSCTL
+    HOLD = (4, 3)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER
+    TAKEOFF = (4, 2)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
+    MISSION = (4, 4)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+    RTL = (4, 5)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_RTL
+    LAND = (4, 6)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND
+
+    @property
+    def px4_main(self) -> int:
+        return int(self.value[0])
+
+    @property
+    def px4_sub(self) -> int:
+        return int(self.value[1])
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode as PX4 packs it: main << 16 | sub << 24."""
+        return (self.px4_main << 16) | (self.px4_sub << 24)
+
+    @classmethod
+    def from_px4(cls, main: int, sub: int) -> FlightMode | None:
+        """The mode of a PX4 (main, sub) pair, or None if the stand-in has no such mode.
+
+        PX4 accepts POSCTL with sub 0 only; AUTO needs a sub mode.
+        """
+        for mode in cls:
+            if mode.value == (main, sub):
+                return mode
+        return None
+
+    @classmethod
+    def from_custom_mode(cls, custom_mode: int) -> FlightMode | None:
+        return cls.from_px4((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class Severity(enum.IntEnum):
+    """MAV_SEVERITY (STATUSTEXT)."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class MavCmd(enum.IntEnum):
+    """The MAV_CMD values of the mission items the commander executes."""
+
+    NAV_WAYPOINT = 16
+    NAV_LOITER_UNLIM = 17
+    NAV_LOITER_TIME = 19
+    NAV_RETURN_TO_LAUNCH = 20
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    NAV_VTOL_TAKEOFF = 84
+    NAV_VTOL_LAND = 85
+    DO_CHANGE_SPEED = 178
+    DO_DIGICAM_CONTROL = 203
+    DO_SET_CAM_TRIGG_DIST = 206
+    SET_CAMERA_MODE = 530
+    IMAGE_START_CAPTURE = 2000
+    IMAGE_STOP_CAPTURE = 2001
+    DO_VTOL_TRANSITION = 3000
+
+
+class MavFrame(enum.IntEnum):
+    """MAV_FRAME values a mission item may use."""
+
+    GLOBAL = 0
+    LOCAL_NED = 1
+    MISSION = 2
+    GLOBAL_RELATIVE_ALT = 3
+    GLOBAL_INT = 5
+    GLOBAL_RELATIVE_ALT_INT = 6
+
+
+class MissionItemError(enum.IntEnum):
+    """Why an item is refused; the values are MAV_MISSION_RESULT's."""
+
+    UNSUPPORTED_FRAME = 2
+    UNSUPPORTED = 3
+    NO_SPACE = 4
+    INVALID_PARAM1 = 6
+    INVALID_PARAM2 = 7
+    INVALID_PARAM3 = 8
+    INVALID_PARAM4 = 9
+    INVALID_PARAM5_X = 10
+    INVALID_PARAM6_Y = 11
+    INVALID_PARAM7 = 12
+
+
+_NAV_COMMANDS = frozenset({MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM, MavCmd.NAV_LOITER_TIME,
+                           MavCmd.NAV_LAND, MavCmd.NAV_TAKEOFF, MavCmd.NAV_VTOL_TAKEOFF,
+                           MavCmd.NAV_VTOL_LAND})
+_NO_OP_COMMANDS = frozenset({MavCmd.DO_DIGICAM_CONTROL, MavCmd.DO_SET_CAM_TRIGG_DIST,
+                             MavCmd.SET_CAMERA_MODE, MavCmd.IMAGE_START_CAPTURE,
+                             MavCmd.IMAGE_STOP_CAPTURE})
+_SUPPORTED_COMMANDS = frozenset(int(c) for c in MavCmd)
+_GLOBAL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT, MavFrame.GLOBAL_RELATIVE_ALT,
+                            MavFrame.GLOBAL_RELATIVE_ALT_INT})
+_RELATIVE_FRAMES = frozenset({MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT})
+_ARMABLE_MODES = frozenset({FlightMode.POSCTL, FlightMode.HOLD, FlightMode.TAKEOFF,
+                            FlightMode.MISSION})
+
+
+# --------------------------------------------------------------------------- data
+@dataclass(frozen=True, slots=True)
+class GeoPoint:
+    """A WGS-84 point: latitude/longitude in degrees, ellipsoidal height in metres."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> F64:
+        """(3,) NED metres of a geodetic point in the frame at this origin."""
+        return np.array(_geodetic_to_ned(lat_deg, lon_deg, alt_m, self.lat_deg, self.lon_deg,
+                                         self.alt_m))
+
+    def from_ned(self, pos_ned_m: F64) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m) of a (3,) NED position in the frame at this origin."""
+        return _ned_to_geodetic(float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]),
+                                self.lat_deg, self.lon_deg, self.alt_m)
+
+
+@dataclass(frozen=True, slots=True)
+class MissionItem:
+    """One mission item as MISSION_ITEM_INT carries it (``x``/``y`` are degE7 in global
+    frames; ``z`` is metres, relative to home in the relative-altitude frames)."""
+
+    command: int
+    frame: int = MavFrame.GLOBAL_RELATIVE_ALT_INT
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    autocontinue: bool = True
+
+
+@dataclass(frozen=True, kw_only=True)
+class CommanderParams:
+    """Mode-logic settings (PX4's names in comments: the GCS exposes them under those)."""
+
+    takeoff_alt_m: float = num(10.0, gt=0)  # MIS_TAKEOFF_ALT
+    acceptance_radius_mc_m: float = num(2.0, gt=0)
+    acceptance_radius_fw_m: float = num(40.0, gt=0)  # NAV_ACC_RAD
+    alt_acceptance_mc_m: float = num(1.0, gt=0)  # NAV_MC_ALT_RAD
+    alt_acceptance_fw_m: float = num(10.0, gt=0)  # NAV_FW_ALT_RAD
+    loiter_radius_fw_m: float = num(80.0, gt=0)  # NAV_LOITER_RAD
+    rtl_return_alt_m: float = num(30.0, gt=0)  # RTL_RETURN_ALT
+    #: a FW vehicle landing somewhere starts its back transition this far from the point
+    back_transition_dist_m: float = num(150.0, gt=0)
+    land_detect_time_s: float = num(1.0, gt=0)
+    land_max_horizontal_speed_m_s: float = num(0.5, gt=0)
+    land_max_vertical_speed_m_s: float = num(0.3, gt=0)
+    disarm_after_land_s: float = num(2.0, ge=0)  # COM_DISARM_LAND
+    #: disarm when armed on the ground this long without taking off (0: never)
+    disarm_preflight_s: float = num(10.0, ge=0)  # COM_DISARM_PRFLT
+    max_mission_items: int = num(500, gt=0)
+
+
+class _Phase(enum.Enum):
+    """Sub-steps inside a mode or a mission item."""
+
+    START = "start"
+    CLIMB = "climb"
+    GO = "go"
+    TRANSITION = "transition"
+    APPROACH = "approach"
+    HOLD = "hold"
+    LAND = "land"
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+# --------------------------------------------------------------------------- commander
+class Commander:
+    """Flight modes, arming, landing detection, missions. ``step`` once per control tick.
+
+    Methods that a ground station calls return ``(ok, reason)``; ``reason`` is a short
+    user-facing text (PX4-like, for a STATUSTEXT) when ``ok`` is False. Events for the ground
+    station (mode changes, arming, mission progress) queue up in :meth:`pop_events`; reached
+    mission items in :meth:`pop_reached`.
+
+    Attributes the autopilot sets: ``estimator_valid`` (a pre-arm check).
+    """
+
+    def __init__(self, params: CommanderParams, origin: GeoPoint | None = None):
+        self.p = params
+        self.origin = origin if origin is not None else GeoPoint(0.0, 0.0, 0.0)
+        self.estimator_valid = False
+        self.armed = False
+        self.mode = FlightMode.HOLD
+        self.landed_state = LandedState.ON_GROUND
+        self.vtol_state = VtolState.MC
+        self.home_ned_m = np.zeros(3)
+        self.t_s = 0.0
+        self.pos_ned_m = np.zeros(3)
+        self.vel_ned_m_s = np.zeros(3)
+        self.mission: list[MissionItem] = []
+        self.mission_index = 0
+        self._events: collections.deque[tuple[Severity, str]] = collections.deque(maxlen=64)
+        self._reached_items: collections.deque[int] = collections.deque(maxlen=64)
+        self._want_vtol = VtolState.MC
+        self._hold_ned_m = np.zeros(3)
+        self._hold_orbit = False
+        self._hold_yaw_rad: float | None = None
+        self._airspeed_m_s: float | None = None
+        self._takeoff_rel_alt_m = params.takeoff_alt_m
+        self._target_ned_m = np.zeros(3)
+        self._phase = _Phase.START
+        self._phase_t_s = 0.0
+        self._leg_start_ned_m = np.zeros(3)
+        self._maybe_landed_since: float | None = None
+        self._ground_since: float | None = None
+        self._was_in_air = False
+        self._armed_t_s = 0.0
+        self._descending = False
+        self._prev_vtol = VtolState.MC
+        self._approach_d_m = 0.0
+        self._takeoff_xy = np.zeros(2)
+
+    # ------------------------------------------------------------------ events
+    def _event(self, severity: Severity, text: str) -> None:
+        log.info("commander: %s", text)
+        self._events.append((severity, text))
+
+    def pop_events(self) -> list[tuple[Severity, str]]:
+        """Events since the last call (severity, text up to 50 characters)."""
+        out = list(self._events)
+        self._events.clear()
+        return out
+
+    def pop_reached(self) -> list[int]:
+        """Indices of mission items reached since the last call."""
+        out = list(self._reached_items)
+        self._reached_items.clear()
+        return out
+
+    # ------------------------------------------------------------------ state queries
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF,
+                                     LandedState.LANDING)
+
+    @property
+    def home_geo(self) -> tuple[float, float, float]:
+        """Home as (lat deg, lon deg, alt m)."""
+        return self.origin.from_ned(self.home_ned_m)
+
+    def prearm_failure(self) -> str | None:
+        """The first failing pre-arm check as a user text, None if arming is allowed."""
+        if not self.estimator_valid:
+            return "Arming denied: estimator not ready"
+        if self.landed_state != LandedState.ON_GROUND:
+            return "Arming denied: not landed"
+        if self.mode not in _ARMABLE_MODES:
+            return f"Arming denied: not possible in {self.mode.name} mode"
+        if self.mode == FlightMode.MISSION and not self.mission:
+            return "Arming denied: no valid mission"
+        return None
+
+    # ------------------------------------------------------------------ GCS requests
+    def arm(self, force: bool = False) -> tuple[bool, str]:
+        """Arm (pre-arm checks unless ``force``). Arming when armed succeeds."""
+        if self.armed:
+            return True, ""
+        why = self.prearm_failure()
+        if why is not None and not force:
+            self._event(Severity.CRITICAL, why)
+            return False, why
+        self.armed = True
+        self.home_ned_m = self.pos_ned_m.copy()
+        self._hold_ned_m = self.pos_ned_m.copy()
+        self._hold_orbit = False
+        self._armed_t_s = self.t_s
+        self._was_in_air = self.in_air
+        self._ground_since = self.t_s if not self.in_air else None
+        if self.mode == FlightMode.TAKEOFF:
+            self._start_takeoff()
+        if self.mode == FlightMode.MISSION:
+            if self.mission_index >= len(self.mission):
+                self.mission_index = 0
+            self._phase = _Phase.START
+        self._event(Severity.INFO, "Armed")
+        return True, ""
+
+    def disarm(self, force: bool = False) -> tuple[bool, str]:
+        """Disarm; in the air only with ``force`` (motors stop: the vehicle falls)."""
+        if not self.armed:
+            return True, ""
+        if self.in_air and not force:
+            why = "Disarming denied: not landed"
+            self._event(Severity.CRITICAL, why)
+            return False, why
+        self._disarm("Disarmed")
+        return True, ""
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self._descending = False
+        if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF):
+            self.mode = FlightMode.HOLD
+        self._event(Severity.INFO, text)
+
+    def _set_mode(self, mode: FlightMode) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self._event(Severity.INFO, f"Mode {mode.name}")
+        self._phase = _Phase.START
+        self._phase_t_s = self.t_s
+
+    def takeoff(self, alt_m: float | None = None) -> tuple[bool, str]:
+        """Take off (MC) to ``alt_m`` above home (None/NaN: ``takeoff_alt_m``), then Hold.
+
+        Accepted while disarmed like PX4: the climb starts when the vehicle is armed.
+        """
+        alt = self.p.takeoff_alt_m if alt_m is None or math.isnan(alt_m) else float(alt_m)
+        if not math.isfinite(alt) or alt <= 0.0:
+            return False, "Takeoff denied: altitude must be above home"
+        if self.in_air and self.vtol_state != VtolState.MC:
+            return False, "Takeoff denied: not in multicopter mode"
+        self._takeoff_rel_alt_m = alt
+        self._set_mode(FlightMode.TAKEOFF)
+        self._start_takeoff()
+        return True, ""
+
+    def _start_takeoff(self) -> None:
+        self._target_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1],
+                                       self.home_ned_m[2] - self._takeoff_rel_alt_m])
+
+    def transition(self, target: VtolState) -> tuple[bool, str]:
+        """Request the VTOL configuration ``target`` (``VtolState.FW`` or ``VtolState.MC``)."""
+        if target not in (VtolState.FW, VtolState.MC):
+            return False, "Transition denied: target must be FW or MC"
+        if not self.armed or not self.in_air:
+            return False, "Transition denied: not in air"
+        if self.mode in (FlightMode.LAND, FlightMode.TAKEOFF) and target == VtolState.FW:
+            return False, f"Transition denied in {self.mode.name} mode"
+        self._want_vtol = target
+        return True, ""
+
+    def land(self) -> tuple[bool, str]:
+        """Land here (a FW vehicle transitions back first)."""
+        if not self.armed:
+            return False, "Land denied: disarmed"
+        self._set_mode(FlightMode.LAND)
+        self._target_ned_m = self.pos_ned_m.copy()
+        return True, ""
+
+    def rtl(self) -> tuple[bool, str]:
+        """Return to home at ``rtl_return_alt_m`` (or higher) and land there."""
+        if not self.armed or not self.in_air:
+            return False, "RTL denied: not in air"
+        self._set_mode(FlightMode.RTL)
+        return True, ""
+
+    def hold(self) -> tuple[bool, str]:
+        """Hold here (MC) or loiter around here (FW)."""
+        self._set_mode(FlightMode.HOLD)
+        self._hold_here()
+        return True, ""
+
+    def _hold_here(self) -> None:
+        self._hold_ned_m = self.pos_ned_m.copy()
+        self._hold_orbit = False
+        if self.vtol_state == VtolState.FW:
+            self._hold_ned_m = self._orbit_center_here()
+            self._hold_orbit = True
+
+    def reposition(self, pos_ned_m: F64, yaw_rad: float | None = None) -> tuple[bool, str]:
+        """Go to ``pos_ned_m`` (3,) NED m and hold (FW: loiter) there; mode becomes Hold."""
+        pos = np.asarray(pos_ned_m, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            return False, "Reposition denied: invalid position"
+        if not self.armed or not self.in_air:
+            return False, "Reposition denied: not in air"
+        self._set_mode(FlightMode.HOLD)
+        self._hold_ned_m = pos.copy()
+        self._hold_orbit = self.vtol_state != VtolState.MC
+        self._hold_yaw_rad = yaw_rad
+        return True, ""
+
+    def set_mode(self, mode: FlightMode) -> tuple[bool, str]:
+        """Switch to ``mode`` (the same as the specific requests above)."""
+        if mode == FlightMode.MANUAL:
+            return False, "Manual mode not supported (no RC input)"
+        if mode == FlightMode.TAKEOFF:
+            return self.takeoff(None)
+        if mode == FlightMode.LAND:
+            return self.land()
+        if mode == FlightMode.RTL:
+            return self.rtl()
+        if mode == FlightMode.MISSION:
+            return self.start_mission()
+        ok, why = self.hold()
+        if ok and mode == FlightMode.POSCTL:
+            self.mode = FlightMode.POSCTL
+        return ok, why
+
+    # ------------------------------------------------------------------ mission
+    def validate_item(self, item: MissionItem) -> MissionItemError | None:
+        """None if the commander can fly ``item``, else why not (a MAV_MISSION_RESULT)."""
+        cmd = item.command
+        if cmd not in _SUPPORTED_COMMANDS:
+            return MissionItemError.UNSUPPORTED
+        if cmd in _NAV_COMMANDS:
+            if item.frame not in _GLOBAL_FRAMES:
+                return MissionItemError.UNSUPPORTED_FRAME
+            if not -900_000_000 <= item.x <= 900_000_000:
+                return MissionItemError.INVALID_PARAM5_X
+            if not -1_800_000_000 <= item.y <= 1_800_000_000:
+                return MissionItemError.INVALID_PARAM6_Y
+            if not math.isfinite(item.z) or abs(item.z) > 20_000.0:
+                return MissionItemError.INVALID_PARAM7
+        if cmd in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
+            if not (math.isfinite(item.param1) and item.param1 >= 0.0):
+                return MissionItemError.INVALID_PARAM1
+        if cmd == MavCmd.NAV_WAYPOINT and (item.param2 < 0.0 or math.isinf(item.param2)):
+            return MissionItemError.INVALID_PARAM2
+        if cmd == MavCmd.NAV_LOITER_TIME and math.isinf(item.param3):
+            return MissionItemError.INVALID_PARAM3
+        if cmd == MavCmd.DO_VTOL_TRANSITION and item.param1 not in (VtolState.MC, VtolState.FW):
+            return MissionItemError.INVALID_PARAM1
+        if cmd == MavCmd.DO_CHANGE_SPEED and not math.isfinite(item.param2):
+            return MissionItemError.INVALID_PARAM2
+        return None
+
+    def set_mission(self, items: list[MissionItem]) -> MissionItemError | None:
+        """Replace the mission (all items valid, else nothing changes and the error is
+        returned). An empty list clears it; Mission mode then falls back to Hold."""
+        if len(items) > self.p.max_mission_items:
+            return MissionItemError.NO_SPACE
+        for item in items:
+            err = self.validate_item(item)
+            if err is not None:
+                return err
+        self.mission = list(items)
+        self.mission_index = 0
+        self._phase = _Phase.START
+        if self.mode == FlightMode.MISSION and not items:
+            self.hold()
+        return None
+
+    def set_mission_current(self, index: int) -> tuple[bool, str]:
+        if not 0 <= index < len(self.mission):
+            return False, "Mission item out of range"
+        self.mission_index = index
+        self._phase = _Phase.START
+        return True, ""
+
+    def start_mission(self) -> tuple[bool, str]:
+        if not self.mission:
+            return False, "Mission denied: no mission"
+        if self.mission_index >= len(self.mission):
+            self.mission_index = 0
+        self._set_mode(FlightMode.MISSION)
+        return True, ""
+
+    def _item_ned(self, item: MissionItem) -> F64:
+        """NED target of a global-frame item; lat = lon = 0 means "here" (PX4's convention
+        for take-off and landing items)."""
+        if item.x == 0 and item.y == 0 and item.command != MavCmd.NAV_WAYPOINT:
+            n, e = float(self.pos_ned_m[0]), float(self.pos_ned_m[1])
+            d_abs = self.origin.alt_m - item.z
+        else:
+            n, e, d_abs = (float(v) for v in self.origin.to_ned(item.x * 1e-7, item.y * 1e-7,
+                                                                 item.z))
+        if item.frame in _RELATIVE_FRAMES:
+            d = float(self.home_ned_m[2]) - item.z
+        else:
+            d = d_abs
+        return np.array([n, e, d])
+
+    # ------------------------------------------------------------------ the tick
+    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol_state: VtolState,
+             landed: bool) -> NavCommand | None:
+        """One tick. ``pos_ned_m``/``vel_ned_m_s``: (3,) NED m, m/s from the origin;
+        ``vtol_state``: the guidance's current state; ``landed``: ground contact as the
+        autopilot sees it. Returns the navigation command, or None while disarmed."""
+        self.t_s = float(t_s)
+        self.pos_ned_m = np.asarray(pos_ned_m, dtype=float).copy()
+        self.vel_ned_m_s = np.asarray(vel_ned_m_s, dtype=float).copy()
+        self._prev_vtol, self.vtol_state = self.vtol_state, vtol_state
+        self._detect_land(landed)
+        if not self.armed:
+            self.home_ned_m = self.pos_ned_m.copy()  # home follows the vehicle until arming
+            self._want_vtol = VtolState.MC
+            return None
+        if self._auto_disarm():
+            return None
+        if self.vtol_state != self._prev_vtol and self.mode in (FlightMode.HOLD,
+                                                               FlightMode.POSCTL):
+            if self.vtol_state == VtolState.FW:
+                self._hold_here()
+            elif self.vtol_state == VtolState.MC:
+                self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1],
+                                             self._hold_ned_m[2]])
+                self._hold_orbit = False
+        cmd = self._mode_command()
+        self._descending = cmd.land
+        if self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+            self.landed_state = (LandedState.LANDING if cmd.land else
+                                 LandedState.TAKEOFF if self.mode == FlightMode.TAKEOFF
+                                 else LandedState.IN_AIR)
+        return cmd
+
+    def _detect_land(self, landed: bool) -> None:
+        p = self.p
+        v = self.vel_ned_m_s
+        still = (float(np.hypot(v[0], v[1])) < p.land_max_horizontal_speed_m_s
+                 and abs(float(v[2])) < p.land_max_vertical_speed_m_s)
+        maybe = landed or (self._descending and still)
+        if not self.armed:
+            maybe = maybe or still
+        if maybe:
+            if self._maybe_landed_since is None:
+                self._maybe_landed_since = self.t_s
+            if (self.landed_state != LandedState.ON_GROUND
+                    and self.t_s - self._maybe_landed_since >= p.land_detect_time_s):
+                self.landed_state = LandedState.ON_GROUND
+                self._ground_since = self.t_s
+                if self.armed:
+                    self._event(Severity.INFO, "Landing detected")
+        else:
+            self._maybe_landed_since = None
+            if self.landed_state == LandedState.ON_GROUND and self.armed:
+                self.landed_state = LandedState.IN_AIR
+                self._ground_since = None
+                self._was_in_air = True
+
+    def _auto_disarm(self) -> bool:
+        p = self.p
+        if self.landed_state != LandedState.ON_GROUND or self._ground_since is None:
+            return False
+        on_ground_s = self.t_s - self._ground_since
+        if self._was_in_air and on_ground_s >= p.disarm_after_land_s:
+            if self.mode == FlightMode.MISSION:
+                if self.mission_index < len(self.mission):  # landed by a LAND/RTL item
+                    self.mission_index = len(self.mission) - 1
+                    self._advance()
+                self.mode = FlightMode.HOLD
+            self._disarm("Disarmed after landing")
+            return True
+        lifting = self.mode in (FlightMode.TAKEOFF, FlightMode.MISSION)
+        if (not self._was_in_air and not lifting and p.disarm_preflight_s > 0
+                and self.t_s - self._armed_t_s >= p.disarm_preflight_s):
+            self._disarm("Disarmed: no takeoff")
+            return True
+        return False
+
+    # ------------------------------------------------------------------ building blocks
+    def _cmd(self, pos_ned_m: F64, land: bool = False) -> NavCommand:
+        want = self._want_vtol
+        return NavCommand(pos_ned_m=np.asarray(pos_ned_m, dtype=float).copy(),
+                          yaw_rad=self._hold_yaw_rad, vtol=want,
+                          airspeed_m_s=self._airspeed_m_s, land=land)
+
+    def _orbit_center_here(self) -> F64:
+        """Centre of a clockwise circle through the current position (to the right of the
+        course), at the current altitude."""
+        v = self.vel_ned_m_s
+        speed = float(np.hypot(v[0], v[1]))
+        if speed < 1.0:
+            right = np.array([0.0, 1.0])
+        else:
+            right = np.array([-v[1], v[0]]) / speed
+        c = self.pos_ned_m[:2] + self.p.loiter_radius_fw_m * right
+        return np.array([c[0], c[1], self.pos_ned_m[2]])
+
+    def _orbit_point(self, center_ned_m: F64, radius_m: float) -> F64:
+        """Carrot on a clockwise circle, half a radius ahead of the vehicle's projection."""
+        r = self.pos_ned_m[:2] - center_ned_m[:2]
+        dist = float(np.hypot(r[0], r[1]))
+        angle = math.atan2(float(r[1]), float(r[0])) if dist > 1e-3 else 0.0
+        lead = 0.5 if dist < 2.0 * radius_m else 0.0  # rad: fly straight to the circle first
+        a = angle + lead
+        return np.array([center_ned_m[0] + radius_m * math.cos(a),
+                         center_ned_m[1] + radius_m * math.sin(a), center_ned_m[2]])
+
+    def _hold_command(self, center_ned_m: F64, orbit: bool, radius_m: float | None = None
+                      ) -> NavCommand:
+        if orbit and self.vtol_state != VtolState.MC:
+            return self._cmd(self._orbit_point(center_ned_m, radius_m or
+                                               self.p.loiter_radius_fw_m))
+        return self._cmd(center_ned_m)
+
+    def _horizontal_dist(self, target_ned_m: F64) -> float:
+        d = target_ned_m[:2] - self.pos_ned_m[:2]
+        return float(np.hypot(d[0], d[1]))
+
+    def _reached(self, target_ned_m: F64, radius_m: float | None = None,
+                 leg_start_ned_m: F64 | None = None) -> bool:
+        p = self.p
+        alt_err = abs(float(target_ned_m[2] - self.pos_ned_m[2]))
+        if self.vtol_state == VtolState.MC:
+            r = radius_m if radius_m else p.acceptance_radius_mc_m
+            return self._horizontal_dist(target_ned_m) <= r and alt_err <= p.alt_acceptance_mc_m
+        r = max(radius_m or 0.0, p.acceptance_radius_fw_m)
+        if alt_err > p.alt_acceptance_fw_m:
+            return False
+        if self._horizontal_dist(target_ned_m) <= r:
+            return True
+        if leg_start_ned_m is not None:
+            leg = target_ned_m[:2] - leg_start_ned_m[:2]
+            if float(np.hypot(leg[0], leg[1])) > 1.0:
+                return float(np.dot(target_ned_m[:2] - self.pos_ned_m[:2], leg)) < 0.0
+        return False
+
+    def _land_at(self, target_ned_m: F64) -> NavCommand:
+        """Fly to ``target_ned_m``'s horizontal position (transitioning back when near, if in
+        FW) and descend there. Uses ``_phase``: GO -> TRANSITION -> APPROACH -> LAND."""
+        if self._phase in (_Phase.START, _Phase.GO):
+            self._phase = _Phase.GO
+            if self.vtol_state == VtolState.MC and self._want_vtol == VtolState.MC:
+                self._phase = _Phase.TRANSITION
+            elif self._horizontal_dist(target_ned_m) <= self.p.back_transition_dist_m:
+                self._phase = _Phase.TRANSITION
+            else:
+                return self._cmd(target_ned_m)
+        if self._phase == _Phase.TRANSITION:
+            self._want_vtol = VtolState.MC
+            if self.vtol_state != VtolState.MC:
+                return self._cmd(np.array([self.pos_ned_m[0], self.pos_ned_m[1],
+                                           target_ned_m[2]]))
+            self._approach_d_m = float(self.pos_ned_m[2])
+            self._phase = _Phase.APPROACH
+        if self._phase == _Phase.APPROACH:
+            if self._horizontal_dist(target_ned_m) > self.p.acceptance_radius_mc_m:
+                return self._cmd(np.array([target_ned_m[0], target_ned_m[1],
+                                           self._approach_d_m]))
+            self._phase = _Phase.LAND
+        return self._cmd(np.array([target_ned_m[0], target_ned_m[1], 0.0]), land=True)
+
+    # ------------------------------------------------------------------ modes
+    def _mode_command(self) -> NavCommand:
+        mode = self.mode
+        if not self.in_air and mode not in (FlightMode.TAKEOFF, FlightMode.MISSION):
+            # armed on the ground: keep the rotors idle on the ground
+            return self._cmd(np.array([self.pos_ned_m[0], self.pos_ned_m[1], 0.0]), land=True)
+        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+            return self._hold_command(self._hold_ned_m, self._hold_orbit)
+        if mode == FlightMode.TAKEOFF:
+            self._want_vtol = VtolState.MC
+            if self.in_air and (abs(float(self._target_ned_m[2] - self.pos_ned_m[2]))
+                                <= self.p.alt_acceptance_mc_m):
+                self._event(Severity.INFO, "Takeoff complete")
+                self._set_mode(FlightMode.HOLD)
+                self._hold_ned_m = self._target_ned_m.copy()
+                self._hold_orbit = False
+            return self._cmd(self._target_ned_m)
+        if mode == FlightMode.LAND:
+            if self._phase == _Phase.START:
+                self._phase = _Phase.TRANSITION
+                self._hold_ned_m = self.pos_ned_m.copy()
+            if self._phase == _Phase.TRANSITION:
+                self._want_vtol = VtolState.MC
+                if self.vtol_state != VtolState.MC:
+                    return self._cmd(self.pos_ned_m)
+                self._target_ned_m = self.pos_ned_m.copy()
+                self._phase = _Phase.LAND
+            return self._cmd(np.array([self._target_ned_m[0], self._target_ned_m[1], 0.0]),
+                             land=True)
+        if mode == FlightMode.RTL:
+            return self._rtl_command()
+        return self._mission_command()
+
+    def _rtl_command(self) -> NavCommand:
+        p = self.p
+        home = self.home_ned_m
+        alt_d = min(float(self.pos_ned_m[2]) if self._phase == _Phase.START
+                    else float(self._hold_ned_m[2]), float(home[2]) - p.rtl_return_alt_m)
+        if self._phase == _Phase.START:
+            self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1], alt_d])
+            self._phase = _Phase.CLIMB if self.vtol_state == VtolState.MC else _Phase.GO
+        if self._phase == _Phase.CLIMB:
+            if abs(float(self.pos_ned_m[2]) - alt_d) > p.alt_acceptance_mc_m:
+                return self._cmd(self._hold_ned_m)
+            self._phase = _Phase.GO
+        target = np.array([home[0], home[1], alt_d])
+        if self._phase == _Phase.GO and self.vtol_state != VtolState.MC:
+            if self._horizontal_dist(target) > p.back_transition_dist_m:
+                return self._cmd(target)
+        if self._phase == _Phase.GO:
+            self._phase = _Phase.TRANSITION
+        return self._land_at(target)
+
+    def _next_nav_target(self) -> F64 | None:
+        for item in self.mission[self.mission_index + 1:]:
+            if item.command in _NAV_COMMANDS:
+                return self._item_ned(item)
+        return None
+
+    def _advance(self) -> None:
+        self._reached_items.append(self.mission_index)
+        self._leg_start_ned_m = self.pos_ned_m.copy()
+        self.mission_index += 1
+        self._phase = _Phase.START
+        self._phase_t_s = self.t_s
+        if self.mission_index >= len(self.mission):
+            self._event(Severity.INFO, "Mission finished")
+
+    def _mission_command(self) -> NavCommand:
+        # Items that complete at once (DO commands) are consumed in the same tick; the bound
+        # keeps a pathological mission from looping forever.
+        for _ in range(len(self.mission) + 1):
+            if self.mission_index >= len(self.mission):
+                if self.in_air:
+                    self._set_mode(FlightMode.HOLD)
+                    self._hold_here()
+                    return self._hold_command(self._hold_ned_m, self._hold_orbit)
+                return self._cmd(np.array([self.pos_ned_m[0], self.pos_ned_m[1], 0.0]),
+                                 land=True)
+            cmd = self._item_command(self.mission[self.mission_index])
+            if cmd is not None:
+                return cmd
+        return self._cmd(self.pos_ned_m)
+
+    def _item_command(self, item: MissionItem) -> NavCommand | None:
+        """NavCommand for the current item, or None when it completed this tick."""
+        p = self.p
+        c = item.command
+        if c == MavCmd.DO_CHANGE_SPEED:
+            if item.param2 > 0:
+                self._airspeed_m_s = float(item.param2)
+            elif item.param2 == -2:
+                self._airspeed_m_s = None
+            self._advance()
+            return None
+        if c in _NO_OP_COMMANDS:
+            self._advance()
+            return None
+        if c == MavCmd.DO_VTOL_TRANSITION:
+            self._want_vtol = VtolState(int(item.param1))
+            if self.vtol_state == self._want_vtol:
+                self._advance()
+                return None
+            if self._phase == _Phase.START:
+                self._phase = _Phase.TRANSITION
+                nxt = self._next_nav_target()
+                if nxt is None or self._want_vtol == VtolState.MC:
+                    v = self.vel_ned_m_s[:2]
+                    sp = float(np.hypot(v[0], v[1]))
+                    ahead = v / sp * 1000.0 if sp > 1.0 else np.array([1000.0, 0.0])
+                    nxt = np.array([self.pos_ned_m[0] + ahead[0], self.pos_ned_m[1] + ahead[1],
+                                    self.pos_ned_m[2]])
+                    if self._want_vtol == VtolState.MC:
+                        nxt = self.pos_ned_m.copy()
+                self._target_ned_m = nxt
+            return self._cmd(self._target_ned_m)
+        if c == MavCmd.NAV_RETURN_TO_LAUNCH:  # the RTL sequence, inside the mission
+            return self._rtl_command()
+        target = self._item_ned(item)
+        if self._phase == _Phase.START:
+            self._target_ned_m = target
+            self._phase_t_s = self.t_s
+            self._phase = _Phase.CLIMB if c in (MavCmd.NAV_TAKEOFF,
+                                                MavCmd.NAV_VTOL_TAKEOFF) else _Phase.GO
+            self._takeoff_xy = self.pos_ned_m[:2].copy()
+            if c in (MavCmd.NAV_LAND, MavCmd.NAV_VTOL_LAND):
+                self._phase = _Phase.GO
+                self._hold_ned_m = self.pos_ned_m.copy()
+            if c == MavCmd.NAV_LAND and self.vtol_state != VtolState.MC:
+                # PX4 lands a FW vehicle after a back transition where it is
+                self._phase = _Phase.TRANSITION
+        target = self._target_ned_m
+        if c in (MavCmd.NAV_TAKEOFF, MavCmd.NAV_VTOL_TAKEOFF):
+            climb_to = np.array([self._takeoff_xy[0], self._takeoff_xy[1], target[2]])
+            if self._phase == _Phase.CLIMB:
+                self._want_vtol = VtolState.MC
+                if self.in_air and abs(float(target[2] - self.pos_ned_m[2])) \
+                        <= p.alt_acceptance_mc_m:
+                    if c == MavCmd.NAV_TAKEOFF:
+                        self._advance()
+                        return None
+                    self._phase = _Phase.TRANSITION
+                else:
+                    return self._cmd(climb_to)
+            # VTOL take-off: transition towards the item's location, done once in FW
+            self._want_vtol = VtolState.FW
+            if self.vtol_state == VtolState.FW:
+                self._advance()
+                return None
+            far = target if self._horizontal_dist(target) > 1.0 else climb_to
+            return self._cmd(far)
+        if c in (MavCmd.NAV_LAND, MavCmd.NAV_VTOL_LAND):
+            if self.landed_state == LandedState.ON_GROUND and self._phase == _Phase.LAND:
+                self._advance()
+                return None
+            return self._land_at(target)
+        # waypoint and loiters
+        if self._phase == _Phase.GO:
+            radius = item.param2 if c == MavCmd.NAV_WAYPOINT and item.param2 > 0 else None
+            leg = self._leg_start_ned_m if c == MavCmd.NAV_WAYPOINT else None
+            if not self._reached(target, radius, leg):
+                return self._cmd(target)
+            self._phase = _Phase.HOLD
+            self._phase_t_s = self.t_s
+            if c == MavCmd.NAV_WAYPOINT and (item.param1 <= 0 or self.vtol_state != VtolState.MC):
+                self._advance()
+                return None
+        hold_s = item.param1 if c in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME) else math.inf
+        if c == MavCmd.NAV_LOITER_UNLIM:
+            hold_s = math.inf
+        if self.t_s - self._phase_t_s >= hold_s:
+            self._advance()
+            return None
+        radius_m = abs(item.param3) if c != MavCmd.NAV_WAYPOINT and item.param3 else None
+        return self._hold_command(target, orbit=True, radius_m=radius_m)
+
+    # ------------------------------------------------------------------ parameters
+    def replace_params(self, **changes: float) -> None:
+        """Change settings in flight (the parameter protocol's setter); raises ValueError for
+        an unknown name."""
+        self.p = dataclasses.replace(self.p, **changes)  # type: ignore[arg-type]

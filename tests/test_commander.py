@@ -1,0 +1,209 @@
+"""Commander: modes, arming, landing detection, missions, flown by a kinematic test double."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from point_mass_double import PointMassVehicleDouble
+
+from hitl_bridge.control.commander import (
+    Commander,
+    CommanderParams,
+    FlightMode,
+    GeoPoint,
+    LandedState,
+    MavCmd,
+    MavFrame,
+    MissionItem,
+    MissionItemError,
+)
+from hitl_bridge.control.guidance import VtolState
+
+ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
+
+
+class Rig:
+    def __init__(self, **params: float) -> None:
+        self.veh = PointMassVehicleDouble(dt_s=0.05)
+        self.cmdr = Commander(CommanderParams(**params), ORIGIN)  # type: ignore[arg-type]
+        self.cmdr.estimator_valid = True
+        self.tick()
+
+    def tick(self) -> None:
+        v = self.veh
+        cmd = self.cmdr.step(v.t_s, v.pos_ned_m, v.vel_ned_m_s, v.vtol, v.landed)
+        v.step(cmd)
+
+    def run_until(self, cond: object, max_s: float) -> float:
+        assert callable(cond)
+        t0 = self.veh.t_s
+        while not cond():
+            assert self.veh.t_s - t0 < max_s, f"timed out after {max_s} s"
+            self.tick()
+        return self.veh.t_s - t0
+
+    def run(self, seconds: float) -> None:
+        for _ in range(round(seconds / self.veh.dt_s)):
+            self.tick()
+
+
+def geo_item(cmd: int, n_m: float, e_m: float, rel_alt_m: float, **kw: float) -> MissionItem:
+    lat, lon, _ = ORIGIN.from_ned(np.array([n_m, e_m, 0.0]))
+    return MissionItem(command=cmd, frame=MavFrame.GLOBAL_RELATIVE_ALT_INT,
+                       x=round(lat * 1e7), y=round(lon * 1e7), z=rel_alt_m, **kw)
+
+
+def test_px4_custom_modes() -> None:
+    # values from PX4's px4_custom_mode.h; custom_mode = main << 16 | sub << 24
+    assert FlightMode.MISSION.custom_mode == (4 << 16) | (4 << 24)
+    assert FlightMode.POSCTL.custom_mode == 3 << 16
+    assert FlightMode.HOLD.px4_sub == 3 and FlightMode.RTL.px4_sub == 5
+    for mode in FlightMode:
+        assert FlightMode.from_custom_mode(mode.custom_mode) is mode
+    assert FlightMode.from_px4(4, 0) is None  # AUTO needs a sub mode
+
+
+def test_prearm_checks_and_disarmed_means_no_command() -> None:
+    r = Rig()
+    r.cmdr.estimator_valid = False
+    ok, why = r.cmdr.arm()
+    assert not ok and "estimator" in why
+    assert r.cmdr.step(0.1, np.zeros(3), np.zeros(3), VtolState.MC, True) is None
+    r.cmdr.estimator_valid = True
+    r.cmdr.set_mode(FlightMode.MISSION)  # refused: no mission, mode unchanged
+    assert r.cmdr.mode == FlightMode.HOLD
+    assert r.cmdr.arm() == (True, "")
+    assert r.cmdr.disarm() == (True, "")
+
+
+def test_takeoff_hold_land_and_auto_disarm() -> None:
+    r = Rig()
+    assert r.cmdr.arm()[0]
+    assert r.cmdr.takeoff(20.0)[0]
+    r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)
+    assert r.cmdr.landed_state == LandedState.IN_AIR
+    # takeoff completes inside the MC altitude acceptance (1 m)
+    assert_allclose(-r.veh.pos_ned_m[2], 20.0, atol=1.0)
+    ok, why = r.cmdr.disarm()
+    assert not ok and "not landed" in why  # no disarm in the air without force
+    r.run(5.0)
+    assert_allclose(r.veh.pos_ned_m, [0, 0, -20], atol=0.3)  # Hold holds (double settles)
+    assert r.cmdr.land()[0]
+    r.run_until(lambda: not r.cmdr.armed, 60.0)
+    assert r.cmdr.landed_state == LandedState.ON_GROUND
+    assert r.veh.pos_ned_m[2] == 0.0
+    assert any("Disarmed after landing" in t for _, t in r.cmdr.pop_events())
+
+
+def test_preflight_auto_disarm() -> None:
+    r = Rig(disarm_preflight_s=3.0)
+    assert r.cmdr.arm()[0]
+    t = r.run_until(lambda: not r.cmdr.armed, 10.0)
+    assert_allclose(t, 3.0, atol=0.1)  # one 50 ms tick of resolution plus the arm tick
+
+
+def test_transition_fw_loiters_then_rtl_lands_home() -> None:
+    r = Rig(rtl_return_alt_m=40.0)
+    r.cmdr.arm()
+    r.cmdr.takeoff(30.0)
+    r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)
+    assert r.cmdr.transition(VtolState.FW)[0]
+    r.run_until(lambda: r.veh.vtol == VtolState.FW, 30.0)
+    r.run(20.0)  # settle on the circle
+    center = r.cmdr._hold_ned_m.copy()
+    radii = []
+    for _ in range(1200):  # one minute of loitering
+        r.tick()
+        radii.append(float(np.hypot(*(r.veh.pos_ned_m[:2] - center[:2]))))
+    # the carrot-on-circle law flies a circle close to the loiter radius (80 m); the double's
+    # bank-limited turn radius is 21^2/(g tan 30) = 78 m, so a 15 % band is tight enough to
+    # catch a wrong centre or a spiral
+    assert 0.85 * 80 < min(radii) and max(radii) < 1.15 * 80
+    r.cmdr.reposition(np.array([600.0, 300.0, -35.0]))
+    r.run(60.0)
+    assert r.cmdr.rtl()[0]
+    r.run_until(lambda: not r.cmdr.armed, 300.0)
+    # landed at home inside the MC acceptance radius, back in MC
+    assert np.hypot(*r.veh.pos_ned_m[:2]) < 2.0
+    assert r.veh.vtol == VtolState.MC
+
+
+def test_vtol_mission_with_transitions() -> None:
+    r = Rig()
+    items = [
+        geo_item(MavCmd.NAV_VTOL_TAKEOFF, 300.0, 0.0, 40.0),
+        MissionItem(command=MavCmd.DO_CHANGE_SPEED, frame=MavFrame.MISSION, param1=0,
+                    param2=20.0, param3=-1),
+        geo_item(MavCmd.NAV_WAYPOINT, 800.0, 0.0, 50.0),
+        geo_item(MavCmd.NAV_WAYPOINT, 800.0, 600.0, 50.0),
+        geo_item(MavCmd.NAV_WAYPOINT, 0.0, 600.0, 50.0),
+        MissionItem(command=MavCmd.IMAGE_START_CAPTURE, frame=MavFrame.MISSION),
+        geo_item(MavCmd.NAV_WAYPOINT, -300.0, 300.0, 50.0),
+        MissionItem(command=MavCmd.DO_VTOL_TRANSITION, frame=MavFrame.MISSION,
+                    param1=float(VtolState.MC)),
+        geo_item(MavCmd.NAV_VTOL_LAND, -200.0, 200.0, 0.0),
+    ]
+    assert r.cmdr.set_mission(items) is None
+    assert r.cmdr.set_mode(FlightMode.MISSION)[0]
+    assert r.cmdr.arm()[0]
+    passed: list[tuple[int, np.ndarray, VtolState]] = []
+    t0 = r.veh.t_s
+    while r.cmdr.armed:
+        r.tick()
+        for i in r.cmdr.pop_reached():
+            passed.append((i, r.veh.pos_ned_m.copy(), r.veh.vtol))
+        assert r.veh.t_s - t0 < 600.0
+    assert [i for i, _, _ in passed] == list(range(len(items)))
+    wp = {i: pos for i, pos, _ in passed}
+    # FW waypoints: reached inside NAV_ACC_RAD (40 m) horizontally and the FW altitude band
+    for i, (n, e) in {2: (800, 0), 3: (800, 600), 4: (0, 600), 6: (-300, 300)}.items():
+        assert np.hypot(wp[i][0] - n, wp[i][1] - e) <= 40.0 + 21.0 * 0.05
+        assert abs(-wp[i][2] - 50.0) <= 10.0
+    assert passed[0][2] == VtolState.FW  # VTOL take-off ends in FW
+    assert passed[7][2] == VtolState.MC  # transition item waits for MC
+    # landed at the VTOL_LAND point inside the MC acceptance radius (2 m)
+    assert np.hypot(r.veh.pos_ned_m[0] + 200.0, r.veh.pos_ned_m[1] - 200.0) < 2.0
+    assert r.veh.pos_ned_m[2] == 0.0
+    assert r.cmdr.mode == FlightMode.HOLD
+
+
+def test_mc_mission_waypoint_hold_time_and_rtl_item() -> None:
+    r = Rig()
+    items = [geo_item(MavCmd.NAV_TAKEOFF, 0, 0, 15.0),
+             geo_item(MavCmd.NAV_WAYPOINT, 40.0, 0.0, 15.0, param1=5.0),
+             MissionItem(command=MavCmd.NAV_RETURN_TO_LAUNCH, frame=MavFrame.MISSION)]
+    assert r.cmdr.set_mission(items) is None
+    r.cmdr.set_mode(FlightMode.MISSION)
+    r.cmdr.arm()
+    times: dict[int, float] = {}
+    while r.cmdr.armed:
+        r.tick()
+        for i in r.cmdr.pop_reached():
+            times[i] = r.veh.t_s
+        assert r.veh.t_s < 300.0
+    assert sorted(times) == [0, 1, 2]
+    assert np.hypot(*r.veh.pos_ned_m[:2]) < 2.0
+
+
+@pytest.mark.parametrize(("item", "err"), [
+    (MissionItem(command=183), MissionItemError.UNSUPPORTED),  # DO_SET_SERVO
+    (MissionItem(command=MavCmd.NAV_WAYPOINT, frame=MavFrame.LOCAL_NED),
+     MissionItemError.UNSUPPORTED_FRAME),
+    (MissionItem(command=MavCmd.NAV_WAYPOINT, x=950_000_000), MissionItemError.INVALID_PARAM5_X),
+    (MissionItem(command=MavCmd.NAV_WAYPOINT, y=-1_900_000_000),
+     MissionItemError.INVALID_PARAM6_Y),
+    (MissionItem(command=MavCmd.NAV_WAYPOINT, z=math.nan), MissionItemError.INVALID_PARAM7),
+    (MissionItem(command=MavCmd.NAV_LOITER_TIME, param1=-1.0), MissionItemError.INVALID_PARAM1),
+    (MissionItem(command=MavCmd.DO_VTOL_TRANSITION, param1=7.0),
+     MissionItemError.INVALID_PARAM1),
+])
+def test_invalid_items_refused_and_mission_kept(item: MissionItem, err: MissionItemError) -> None:
+    r = Rig()
+    good = [geo_item(MavCmd.NAV_TAKEOFF, 0, 0, 10.0)]
+    assert r.cmdr.set_mission(good) is None
+    assert r.cmdr.validate_item(item) == err
+    assert r.cmdr.set_mission([*good, item]) == err
+    assert r.cmdr.mission == good
