@@ -36,7 +36,8 @@ def run(selected: list[str] | None = None, as_json: bool = False) -> int:
         figures.update(result)
         if not as_json:
             for key, value in result.items():
-                print(f"{key:40s} {value:.4g}" if isinstance(value, float) else f"{key:40s} {value}")
+                text = f"{value:.4g}" if isinstance(value, float) else str(value)
+                print(f"{key:40s} {text}")
     if as_json:
         print(json.dumps(figures, sort_keys=True))
     return 0

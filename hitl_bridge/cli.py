@@ -21,7 +21,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     failed = 0
     for path in args.files:
         try:
-            obj = config.load(path)
+            obj: object = config.load(path)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             failed += 1

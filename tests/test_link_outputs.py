@@ -32,9 +32,10 @@ def test_standard_vtol_map_order_and_scaling() -> None:
     c[5:8] = [1.0, -0.5, 0.25]
     c[8:] = 0.9  # unmapped channels do not reach the plant
     v = cm.decode_actuators(c, armed=True).values
-    # exact up to one multiplication by radians(20)
-    assert_allclose(v, [0.1, 0.2, 0.3, 0.4, 0.5, MAX_DEF_RAD, -0.5 * MAX_DEF_RAD,
-                        0.25 * MAX_DEF_RAD], rtol=1e-15)
+    # exact up to one multiplication by radians(20); the ruddervators are reversed (PX4 counts
+    # trailing edge up as positive, the plant trailing edge down)
+    assert_allclose(v, [0.1, 0.2, 0.3, 0.4, 0.5, MAX_DEF_RAD, 0.5 * MAX_DEF_RAD,
+                        -0.25 * MAX_DEF_RAD], rtol=1e-15)
     assert cm.counters.clamped == 0 and cm.counters.nonfinite == 0
 
 
@@ -49,7 +50,7 @@ def test_out_of_range_is_clamped_and_counted() -> None:
     c[0], c[4], c[6] = 1.5, -0.2, -3.0
     v = cm.decode_actuators(c, armed=True).values
     assert (v[0], v[4]) == (1.0, 0.0)
-    assert_allclose(v[6], -MAX_DEF_RAD, rtol=1e-15)
+    assert_allclose(v[6], MAX_DEF_RAD, rtol=1e-15)  # reversed channel
     assert cm.counters.clamped == 3
     assert cm.counters.clamped_by_control[0] == cm.counters.clamped_by_control[6] == 1
 

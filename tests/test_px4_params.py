@@ -117,9 +117,6 @@ def test_output_functions_follow_channel_map() -> None:
     assert [p["CA_SV_CS0_TYPE"], p["CA_SV_CS1_TYPE"], p["CA_SV_CS2_TYPE"]] == [15, 14, 13]
 
 
-@pytest.mark.xfail(strict=True, reason="configs/outputs/standard_vtol.yaml (another helper's "
-                   "file) maps +1 to trailing edge down on the ruddervators; PX4's convention "
-                   "is up = positive, so channels 6 and 7 need reversed: true")
 def test_surface_torque_signs_match_plant() -> None:
     """+1 on each PX4 servo, through the output map and the plant's aero coefficients, must
     produce torques with the signs PX4's CA_SV_CSn_TRQ_* promise (roll, pitch, yaw)."""

@@ -6,8 +6,10 @@
 # module.yaml), so: ch6 aileron, ch7 right ruddervator, ch8 left ruddervator.
 # controls[i] is PX4 output i+1. Motors take 0..1, servos -1..1; a servo's full scale is the
 # vehicle's surfaces.<name>.max_deflection_deg unless max_deflection_deg is given here.
-# Sign (choice): +1 servo command = positive deflection (trailing edge down, Beard & McLain);
-# flip with reversed: true if PX4's surface convention for a channel is the opposite.
+# Signs: the plant's positive deflection is trailing edge down (Beard & McLain). PX4 counts a
+# surface's deflection positive when it moves up (ActuatorEffectivenessControlSurfaces), so
+# the ruddervators are reversed: +1 from PX4 = trailing edge up = nose up. The single aileron
+# channel (type 15) is +1 = roll right in both conventions.
 kind: outputs
 name: standard_vtol_a_tail
 channels:
@@ -17,5 +19,5 @@ channels:
   - {control: 3, actuator: lift_4, input: motor}              # motor 4 rear-right CW
   - {control: 4, actuator: pusher, input: motor}              # motor 5 pusher
   - {control: 5, actuator: aileron, input: servo}             # servo 1, CA_SV_CS0_TYPE 15
-  - {control: 6, actuator: ruddervator_right, input: servo}   # servo 2, CA_SV_CS1_TYPE 14
-  - {control: 7, actuator: ruddervator_left, input: servo}    # servo 3, CA_SV_CS2_TYPE 13
+  - {control: 6, actuator: ruddervator_right, input: servo, reversed: true}  # servo 2, type 14
+  - {control: 7, actuator: ruddervator_left, input: servo, reversed: true}   # servo 3, type 13

@@ -42,4 +42,5 @@ def isa(alt_msl_m: float, temperature_offset_k: float = 0.0) -> tuple[float, flo
 @njit(cache=True)
 def pressure_altitude_m(pressure_pa: float) -> float:
     """ISA (troposphere) geopotential altitude of a static pressure, the baro altimeter."""
-    return (T0_K / LAPSE_K_M) * ((pressure_pa / P0_PA) ** (-LAPSE_K_M * R_AIR_J_KG_K / G0_M_S2) - 1.0)
+    ratio: float = (pressure_pa / P0_PA) ** (-LAPSE_K_M * R_AIR_J_KG_K / G0_M_S2)
+    return (T0_K / LAPSE_K_M) * (ratio - 1.0)
