@@ -18,6 +18,7 @@ BENCHMARKS: list[tuple[str, str]] = [
     ("allocator", "hitl_bridge.control.bench_allocation:run"),
     ("sensors", "hitl_bridge.sim.bench_sim_io:bench_sensors"),
     ("wind", "hitl_bridge.sim.bench_sim_io:bench_wind"),
+    ("estimator", "hitl_bridge.control.bench_estimator:run"),
 ]
 
 

@@ -164,7 +164,8 @@ S_RHO = 35
 S_ACC_WEIGHT = 36
 S_HAVE_GPS_PREV = 37
 S_T_GPS_RX = 38  # time the last fused fix arrived (for the timeout)
-N_S = 39
+S_YAW_RATE = 39  # rotation rate about NED down, rad/s
+N_S = 40
 
 # Output vector o (views of it are the StateEstimate arrays)
 O_Q, O_EULER, O_OMEGA, O_POS, O_VEL, O_ACC = 0, 4, 7, 10, 13, 16
@@ -443,7 +444,8 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         _align(s, p, f, have_mag)
     if s[S_KF_ON] == 0.0:
         _kf_init(s, p, ring_t, ring_x, ring_p, t_us)
-        s[S_T_ALIGN] = t_us  # start of the raised-gain phase
+        if s[S_T_ALIGN] == 0.0:  # aligned from this sample: start the raised-gain phase
+            s[S_T_ALIGN] = t_us
         dt = 0.0
     else:
         dt = (t_us - s[S_T_IMU]) * 1e-6
@@ -520,6 +522,15 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         _qmul_right(q, math.cos(half), wc0 * sk, wc1 * sk, wc2 * sk)
         _rot(q, r)
 
+    # Yaw rate about NED down; turns the GPS-derived acceleration with the flight path.
+    yr = r[2, 0] * s[S_OMEGA] + r[2, 1] * s[S_OMEGA + 1] + r[2, 2] * s[S_OMEGA + 2]
+    s[S_YAW_RATE] = yr
+    if dt > 0.0 and yr != 0.0:
+        ca, sa = math.cos(yr * dt), math.sin(yr * dt)
+        an, ae = s[S_ACOMP], s[S_ACOMP + 1]
+        s[S_ACOMP] = ca * an - sa * ae
+        s[S_ACOMP + 1] = sa * an + ca * ae
+
     # Kinematic acceleration a = R f + g (NED), drives the Kalman filter.
     for i in range(3):
         a_ned[i] = r[i, 0] * f[0] + r[i, 1] * f[1] + r[i, 2] * f[2]
@@ -569,10 +580,21 @@ def _gps_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         dtg = (t_fix_us - s[S_T_GPS_PREV]) * 1e-6
         if 0.0 < dtg <= 0.5:
             alpha = dtg / (p[P_COMP_TAU] + dtg)
-            for i in range(3):
-                a_raw = (vel[i] - s[S_GPS_VEL_PREV + i]) / dtg
-                s[S_ACOMP + i] += alpha * (a_raw - s[S_ACOMP + i])
-        elif dtg > 0.5:
+            a_n = (vel[0] - s[S_GPS_VEL_PREV]) / dtg
+            a_e = (vel[1] - s[S_GPS_VEL_PREV + 1]) / dtg
+            a_d = (vel[2] - s[S_GPS_VEL_PREV + 2]) / dtg
+            # The difference is the acceleration at the interval's middle, lag seconds ago. In
+            # a turn the horizontal acceleration turns with the velocity: rotate it forward by
+            # the yaw rate over the lag (and the filter state turns at the yaw rate every IMU
+            # tick), so a steady turn is compensated without lag.
+            lag = (t_now_us - t_fix_us) * 1e-6 + 0.5 * dtg
+            ang = s[S_YAW_RATE] * lag
+            ca, sa = math.cos(ang), math.sin(ang)
+            a_n, a_e = ca * a_n - sa * a_e, sa * a_n + ca * a_e
+            s[S_ACOMP] += alpha * (a_n - s[S_ACOMP])
+            s[S_ACOMP + 1] += alpha * (a_e - s[S_ACOMP + 1])
+            s[S_ACOMP + 2] += alpha * (a_d - s[S_ACOMP + 2])
+        elif dtg > 0.5:  # a GPS outage: restart from the next difference
             s[S_ACOMP:S_ACOMP + 3] = 0.0
     for i in range(3):
         s[S_GPS_VEL_PREV + i] = vel[i]
@@ -789,9 +811,10 @@ class Estimator:
         self.reset()
 
     def reset(self, q_wxyz: F64 | None = None, gyro_bias_frd_rad_s: F64 | None = None) -> None:
-        """Forget everything. With ``q_wxyz`` (4,) the attitude starts there (no alignment from
-        the first samples, heading treated as aligned), e.g. to test convergence from a wrong
-        guess; ``gyro_bias_frd_rad_s`` (3,) seeds the bias estimate."""
+        """Forget everything. With ``q_wxyz`` (4,) the attitude starts there: no alignment from
+        the first samples and no raised-gain phase (the heading is taken as aligned);
+        ``gyro_bias_frd_rad_s`` (3,) seeds the bias estimate. Raises ValueError on a
+        non-finite or wrongly shaped argument."""
         s = self._s
         s[:] = 0.0
         s[S_Q] = 1.0
@@ -805,6 +828,7 @@ class Estimator:
             s[S_Q:S_Q + 4] = q / np.linalg.norm(q)
             s[S_ALIGNED] = 1.0
             s[S_HEADING_ALIGNED] = 1.0
+            s[S_T_ALIGN] = -1e18  # a given attitude: no raised-gain phase
         if gyro_bias_frd_rad_s is not None:
             b = np.asarray(gyro_bias_frd_rad_s, dtype=np.float64)
             if b.shape != (3,) or not np.all(np.isfinite(b)):
