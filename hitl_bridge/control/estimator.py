@@ -17,10 +17,12 @@ Choices (what a reader would ask first):
   ``a_ned`` is the low-passed finite difference of consecutive GPS velocities (the ArduPilot DCM
   approach), which is independent of the attitude estimate (differentiating the filter's own
   velocity would be circular: that velocity is integrated from the rotated accelerometer). The
+  GPS difference describes the interval's middle, ~0.15 s ago: it is turned forward by the
+  yaw rate over that lag and the filtered value keeps turning at the yaw rate every IMU tick,
+  so a steady turn is compensated without lag (a change of along-track acceleration still
+  lags ~0.45 s: see the tests). The
   correction is further weighted down, to zero, as ``|f|`` departs from ``|a_ned - g|``
   (``accel_norm_tolerance``). Without GPS the compensation is zero and only the weighting acts.
-  The GPS-derived acceleration lags by the GPS delay plus the low-pass time constant; fine for
-  the slow bank changes of the paper's mission (10 deg, 20 s period), see the tests for figures.
 * **Heading.** The magnetometer is rotated to NED, only its horizontal direction is compared
   with the declination, and the correction is applied as a rotation about the NED down axis
   (``R^T [0, 0, e_psi]`` in body axes), so a disturbed or inclined field never tilts the estimate.
@@ -31,10 +33,9 @@ Choices (what a reader would ask first):
 * **Position/velocity** is a linear Kalman filter, one 3-state ``[pos, vel, accel bias]`` filter
   per NED axis, driven at the IMU rate by the rotated accelerometer plus gravity. GPS position and
   velocity (N, E; velocity only on D) are fused at the fix's *validity time*: the filter keeps a
-  ring of its past states and covariances, the update is done against the stored state at that
-  time and the correction is carried to every later entry through the exact transition matrix
-  ``F(t_j - t_k)`` (the model is linear and time-invariant, so this equals re-propagation,
-  apart from baro updates in between, which are kept but not re-weighted).
+  ring (``history_s``) of its past states, covariances, IMU inputs and baro measurements; the
+  fix updates the stored entry at its validity time and the entries after it are re-propagated
+  and their baro updates re-applied, which is exactly the filter that had the fix in time.
 * **Height** is the baro altitude relative to its value at the first baro sample (the filter's
   down position at that moment, 0 at home): PX4's default baro height reference. GPS altitude is
   used only when no baro sample was ever accepted.
