@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import re
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -102,7 +103,20 @@ def _import_schemas() -> None:
 
 
 #: Modules that register config kinds. Add yours here.
-_SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.outputs"]
+_SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.outputs",
+                               "hitl_bridge.control.attitude", "hitl_bridge.control.autopilot"]
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e6`` and ``1.0e6`` as numbers (YAML 1.2 does; PyYAML's
+    YAML 1.1 resolver wants ``1.0e+6`` and would hand the user a string)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
 
 
 def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
@@ -115,7 +129,7 @@ def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
     except OSError as exc:
         raise ConfigError(file, "", f"a readable file ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" (line {mark.line + 1})" if mark is not None else ""

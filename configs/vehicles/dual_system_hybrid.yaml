@@ -83,12 +83,16 @@ propulsion:
   pusher: {position_frd_m: [-0.3, 0.0, 0.0], spin: cw}  # vtolsim; spin seen from behind
 
 surfaces:
-  # Deflection: +-20 deg as ArduPilot's SIM_Plane (0.3491 rad). Rate (choice): no public figure;
-  # hobby servos manage 300-600 deg/s, we take the slow end, 300 deg/s (0.10 s per 60 deg at
-  # 5 V), so the allocator's rate limits bind as a real servo's would.
-  aileron: {max_deflection_deg: 20.0, max_rate_deg_s: 300.0}
-  ruddervator_right: {max_deflection_deg: 20.0, max_rate_deg_s: 300.0}
-  ruddervator_left: {max_deflection_deg: 20.0, max_rate_deg_s: 300.0}
+  # Deflection (choice): +-30 deg, as PX4's Gazebo standard VTOL. ArduPilot's SIM_Plane uses
+  # +-20 deg, but the Aerosonde coefficients trim at 21 m/s with delta_e = -15 deg (alpha 5.75
+  # deg), and on an A-tail each ruddervator carries elevator and rudder together: +-20 deg would
+  # leave 5 deg for pitch and yaw control combined.
+  # Rate (choice): no public figure; hobby servos manage 300-600 deg/s, we take the slow end,
+  # 300 deg/s (0.10 s per 60 deg at 5 V), so the allocator's rate limits bind as a real servo's
+  # would.
+  aileron: {max_deflection_deg: 30.0, max_rate_deg_s: 300.0}
+  ruddervator_right: {max_deflection_deg: 30.0, max_rate_deg_s: 300.0}
+  ruddervator_left: {max_deflection_deg: 30.0, max_rate_deg_s: 300.0}
 
 ground:
   # choice: four gear points 0.25 m below the centre of mass under the booms. Stiffness gives a

@@ -83,7 +83,7 @@ class GuidanceParams:
     alt_to_pitch_p_rad_per_m: float = num(0.04, ge=0)
     alt_to_pitch_i_rad_per_m_s: float = num(0.01, ge=0)
     climb_to_pitch_d_rad_per_m_s: float = num(0.06, ge=0)
-    fw_pitch_trim_deg: float = num(4.0, ge=-10, le=15)
+    fw_pitch_trim_deg: float = num(5.75, ge=-10, le=15)  # cruise trim at 21 m/s
     fw_pitch_max_deg: float = num(15.0, gt=0)
     course_to_roll_p: float = num(1.2, ge=0)
     fw_roll_max_deg: float = num(30.0, gt=0, lt=60)
