@@ -19,6 +19,7 @@ BENCHMARKS: list[tuple[str, str]] = [
     ("sensors", "hitl_bridge.sim.bench_sim_io:bench_sensors"),
     ("wind", "hitl_bridge.sim.bench_sim_io:bench_wind"),
     ("estimator", "hitl_bridge.control.bench_estimator:run"),
+    ("attitude", "hitl_bridge.control.bench_attitude:run"),
 ]
 
 
