@@ -1,0 +1,330 @@
+"""The stand-in autopilot: estimator -> modes and outer loops -> attitude law -> allocation.
+
+One object that turns sensor measurements into actuator commands, in the order of the paper's
+Figure 2::
+
+    estimate = estimator.update(frame)                      # sensors alone (or ground truth)
+    nav      = commander.step(t, estimate ...)              # mission or ground station
+    setpoint = guidance.step(estimate, nav)                 # Θ_d, T_RW, T_FW, VTOL state
+    M_c      = attitude.step(AttitudeInput(Θ, ω, Θ_d ...))  # FxTDO-FxTISMC, NDI or FTDO-NTSMC
+    u        = allocator.solve([M_c, T_RW], q̄, mode)        # WLS, eqs. 52-58
+    outputs  = channel_map.encode_actuators(u)              # PX4 channel order, normalized
+
+Bad input policy: a non-finite measurement never produces a non-finite command. The estimator
+rejects such samples; if anything downstream still refuses (the attitude law raises
+:class:`AttitudeInputError`, the allocator a ``ValueError``) or produces a non-finite value, the
+autopilot holds its last valid command, counts the event in :attr:`invalid_steps` and logs it
+once.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Protocol
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from hitl_bridge import config
+from hitl_bridge.config import num, register_kind
+from hitl_bridge.control.allocation import AllocationMode, AllocatorParams, WlsAllocator
+from hitl_bridge.control.attitude import (
+    AttitudeController,
+    AttitudeInput,
+    AttitudeInputError,
+    ControllerConfig,
+    make_controller,
+)
+from hitl_bridge.control.estimator import (
+    Estimator,
+    EstimatorParams,
+    IdealEstimator,
+    StateEstimate,
+)
+from hitl_bridge.control.guidance import (
+    Guidance,
+    GuidanceParams,
+    NavCommand,
+    Setpoint,
+    VtolState,
+)
+from hitl_bridge.control.mission import PaperMission, PaperMissionParams
+from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
+from hitl_bridge.paths import resolve_config
+from hitl_bridge.sim.atmosphere import isa
+from hitl_bridge.sim.measurements import ActuatorInputs, GroundTruth, SensorFrame
+from hitl_bridge.sim.params import SimParams, VehicleParams
+
+log = logging.getLogger(__name__)
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class LandDetectorParams:
+    #: height above home below which the vehicle may be landed, m (CG ~0.26 m above ground)
+    max_height_m: float = num(0.6, gt=0)
+    max_vertical_speed_m_s: float = num(0.3, gt=0)
+    #: lift-rotor thrust below this fraction of the weight counts as "not flying"
+    max_thrust_fraction: float = num(0.7, gt=0, le=1.2)
+    #: conditions must hold this long, s
+    hold_s: float = num(1.0, ge=0)
+    #: height above which the vehicle counts as airborne at once, m
+    takeoff_height_m: float = num(1.0, gt=0)
+
+
+@register_kind("autopilot")
+@dataclass(frozen=True, kw_only=True)
+class AutopilotParams:
+    """``kind: autopilot``: what the stand-in runs besides the attitude law."""
+
+    #: "sensors": the HITL-like estimator on the noisy sensors; "ideal": ground truth
+    estimator: Literal["sensors", "ideal"] = "sensors"
+    estimator_gains: EstimatorParams = field(default_factory=EstimatorParams)
+    guidance: GuidanceParams = field(default_factory=GuidanceParams)
+    allocator: AllocatorParams = field(default_factory=AllocatorParams)
+    mission: PaperMissionParams = field(default_factory=PaperMissionParams)
+    land_detector: LandDetectorParams = field(default_factory=LandDetectorParams)
+    #: channel map shared with the link layer
+    outputs: str = "configs/outputs/standard_vtol.yaml"
+
+
+class Commander(Protocol):
+    """Whatever decides where to fly: the paper's mission or a ground station's commands.
+    Returns None while disarmed (all outputs zero)."""
+
+    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
+             landed: bool) -> NavCommand | None: ...
+
+
+class MissionCommander:
+    """The paper's full mission, armed from t = 0, disarmed once it has landed."""
+
+    def __init__(self, mission: PaperMission):
+        self.mission = mission
+
+    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
+             landed: bool) -> NavCommand | None:
+        cmd = self.mission.step(t_s, pos_ned_m, vel_ned_m_s, vtol, landed)
+        return None if self.mission.done else cmd
+
+
+class FixedCommander:
+    """A constant navigation command (step tests, hover, cruise)."""
+
+    def __init__(self, cmd: NavCommand):
+        self.cmd = cmd
+
+    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
+             landed: bool) -> NavCommand | None:
+        return self.cmd
+
+
+@njit(cache=True)
+def aero_moment_estimate(vel_ned: F64, q: F64, omega: F64, rho: float, c: F64,
+                         out: F64) -> float:
+    """Model aerodynamic moment M_a(x̂) (3,) N m FRD without control terms, for NDI, from the
+    estimated velocity (still air assumed), attitude and rates; returns q̄ (Pa) from the same
+    air data. ``c``: [S, b, c̄, C_l0, C_lβ, C_lp, C_lr, C_m0, C_mα, C_mq, C_n0, C_nβ, C_np,
+    C_nr, V_min]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # v_b = R^T v_ned
+    r00 = 1 - 2 * (y * y + z * z)
+    r01 = 2 * (x * y - w * z)
+    r02 = 2 * (x * z + w * y)
+    r10 = 2 * (x * y + w * z)
+    r11 = 1 - 2 * (x * x + z * z)
+    r12 = 2 * (y * z - w * x)
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    ub = r00 * vel_ned[0] + r10 * vel_ned[1] + r20 * vel_ned[2]
+    vb = r01 * vel_ned[0] + r11 * vel_ned[1] + r21 * vel_ned[2]
+    wb = r02 * vel_ned[0] + r12 * vel_ned[1] + r22 * vel_ned[2]
+    va = math.sqrt(ub * ub + vb * vb + wb * wb)
+    qbar = 0.5 * rho * va * va
+    if va < 1e-6:
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+        return qbar
+    alpha = math.atan2(wb, ub)
+    beta = math.asin(max(-1.0, min(1.0, vb / va)))
+    s, b, cb = c[0], c[1], c[2]
+    if va > c[14]:
+        pn = omega[0] * b / (2 * va)
+        qn = omega[1] * cb / (2 * va)
+        rn = omega[2] * b / (2 * va)
+    else:
+        pn = 0.0
+        qn = 0.0
+        rn = 0.0
+    out[0] = qbar * s * b * (c[3] + c[4] * beta + c[5] * pn + c[6] * rn)
+    out[1] = qbar * s * cb * (c[7] + c[8] * alpha + c[9] * qn)
+    out[2] = qbar * s * b * (c[10] + c[11] * beta + c[12] * pn + c[13] * rn)
+    return qbar
+
+
+class StandInAutopilot:
+    """The software flight controller of loopback runs. ``step`` once per HIL_SENSOR tick."""
+
+    def __init__(self, vehicle: VehicleParams, sim: SimParams, params: AutopilotParams,
+                 controller: ControllerConfig | str | Path, commander: Commander | None = None):
+        self.vehicle = vehicle
+        self.sim = sim
+        self.params = params
+        self.dt_s = sim.dt_us * 1e-6
+        self.J = vehicle.inertia.matrix()
+        if isinstance(controller, str | Path):
+            controller = config.load(resolve_config(controller), ControllerConfig)
+        self.controller_config = controller
+        self.controller_name = controller.type
+        self.attitude: AttitudeController = make_controller(controller, self.J, self.dt_s)
+        self.estimator: Estimator | None = None
+        self.ideal: IdealEstimator | None = None
+        if params.estimator == "sensors":
+            self.estimator = Estimator(sim, params.estimator_gains)
+        else:
+            self.ideal = IdealEstimator(sim)
+        self.guidance = Guidance(params.guidance, vehicle.mass_kg, self.dt_s)
+        self.allocator = WlsAllocator(vehicle, params.allocator, self.dt_s)
+        self.channel_map = ChannelMap(
+            config.load(resolve_config(params.outputs), OutputMapConfig), vehicle
+        )
+        self.commander: Commander = commander or MissionCommander(PaperMission(params.mission))
+        a = vehicle.aero
+        self._aero = np.array([a.wing_area_m2, a.span_m, a.chord_m, a.C_ell_0, a.C_ell_beta,
+                               a.C_ell_p, a.C_ell_r, a.C_m_0, a.C_m_alpha, a.C_m_q, a.C_n_0,
+                               a.C_n_beta, a.C_n_p, a.C_n_r, a.rate_terms_min_airspeed_m_s])
+        self._m_aero = np.zeros(3)
+        self._v_c = np.zeros(4)
+        self.invalid_steps = 0
+        self._warned = False
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, vtol: VtolState = VtolState.MC, yaw_rad: float = 0.0,
+              landed: bool = True) -> None:
+        if self.estimator is not None:
+            self.estimator.reset()
+        if self.ideal is not None:
+            self.ideal.reset()
+        self.guidance.reset(yaw_rad=yaw_rad, vtol=vtol)
+        self.allocator.reset()
+        self.attitude.reset(np.zeros(3), np.zeros(3))
+        self.landed = landed
+        self._land_timer_s = 0.0
+        self.armed = False
+        self.time_s = 0.0
+        self.saturated = False
+        self.last_inputs = ActuatorInputs.zeros()
+        self.last_setpoint: Setpoint | None = None
+        self.last_estimate: StateEstimate | None = None
+        self.last_moment = np.zeros(3)
+        self.last_u = np.zeros(7)
+        self.q_bar_pa = 0.0
+        self._controller_reset_pending = True
+
+    # ------------------------------------------------------------------ the loop
+    def estimate(self, frame: SensorFrame | None, truth: GroundTruth | None) -> StateEstimate:
+        if self.ideal is not None:
+            if truth is None:
+                raise ValueError("the ideal estimator needs ground truth")
+            return self.ideal.update_truth(truth)
+        assert self.estimator is not None
+        if frame is None:
+            raise ValueError("the sensor estimator needs a sensor frame")
+        return self.estimator.update(frame)
+
+    def step(self, time_us: int, frame: SensorFrame | None,
+             truth: GroundTruth | None = None) -> ActuatorInputs:
+        """One control tick at sim time ``time_us``; returns the physical plant inputs."""
+        self.time_s = time_us * 1e-6
+        est = self.estimate(frame, truth)
+        self.last_estimate = est
+        try:
+            inputs = self._control(est)
+        except (AttitudeInputError, ValueError) as exc:
+            return self._hold(f"{type(exc).__name__}: {exc}")
+        if not np.all(np.isfinite(inputs.values)):
+            return self._hold("non-finite command")
+        self.last_inputs = inputs
+        return inputs
+
+    def _hold(self, why: str) -> ActuatorInputs:
+        self.invalid_steps += 1
+        if not self._warned:
+            log.warning("autopilot: holding the last valid command (%s); further events are "
+                        "only counted", why)
+            self._warned = True
+        return self.last_inputs
+
+    def _control(self, est: StateEstimate) -> ActuatorInputs:
+        vtol = self.guidance.state
+        cmd = self.commander.step(self.time_s, est.pos_ned_m, est.vel_ned_m_s, vtol, self.landed)
+        if cmd is None:
+            self.armed = False
+            self._controller_reset_pending = True
+            self.allocator.reset()
+            return ActuatorInputs.zeros()
+        self.armed = True
+        sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
+                                cmd, on_ground=self.landed)
+        self.last_setpoint = sp
+        self._update_landed(est, sp)
+        if self.landed or self._controller_reset_pending:
+            # on the ground the contact holds the attitude: keep the attitude law (and its
+            # integrals and observers) from winding up against it
+            self.attitude.reset(est.euler_rad, est.omega_frd_rad_s)
+            self._controller_reset_pending = self.landed
+        _, _, rho = isa(est.alt_msl_m, self.sim.isa_temperature_offset_k)
+        self.q_bar_pa = aero_moment_estimate(est.vel_ned_m_s, est.q_wxyz, est.omega_frd_rad_s,
+                                             rho, self._aero, self._m_aero)
+        moment = self.attitude.step(AttitudeInput(
+            theta_rad=est.euler_rad, omega_frd_rad_s=est.omega_frd_rad_s,
+            theta_d_rad=sp.theta_d_rad, dt_s=self.dt_s, moment_aero_hat_frd_n_m=self._m_aero,
+            saturated=self.saturated,
+        ))
+        self.last_moment = moment
+        v = self._v_c
+        v[0:3] = moment
+        v[3] = sp.thrust_rw_n
+        u = self.allocator.solve(v, self.q_bar_pa, sp.alloc_mode)
+        self.last_u = u
+        self.saturated = bool(self.allocator.saturated)
+        out = np.empty(8)
+        out[0:4] = self.allocator.lift_throttles(u)
+        out[4] = self.allocator.pusher_throttle(sp.thrust_fw_n, sp.alloc_mode)
+        out[5:8] = u[0:3]
+        return ActuatorInputs(out)
+
+    def _update_landed(self, est: StateEstimate, sp: Setpoint) -> None:
+        p = self.params.land_detector
+        height = -float(est.pos_ned_m[2])
+        weight = self.vehicle.mass_kg * 9.80665
+        if self.landed:
+            if height > p.takeoff_height_m:
+                self.landed = False
+                self._land_timer_s = 0.0
+            return
+        low = (height < p.max_height_m and abs(float(est.vel_ned_m_s[2]))
+               < p.max_vertical_speed_m_s and sp.thrust_rw_n < p.max_thrust_fraction * weight
+               and sp.vtol_state == VtolState.MC)
+        self._land_timer_s = self._land_timer_s + self.dt_s if low else 0.0
+        if self._land_timer_s >= p.hold_s:
+            self.landed = True
+
+    def controls(self) -> F64:
+        """The last command as HIL_ACTUATOR_CONTROLS.controls (16,), PX4 channel order."""
+        return self.channel_map.encode_actuators(self.last_inputs)
+
+    @property
+    def vtol_state(self) -> VtolState:
+        return self.guidance.state
+
+    @property
+    def alloc_mode(self) -> AllocationMode | None:
+        return None if self.last_setpoint is None else self.last_setpoint.alloc_mode
