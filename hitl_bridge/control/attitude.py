@@ -78,6 +78,11 @@ class AttitudeInput:
     moment_aero_hat_frd_n_m: (3,) estimate of the aerodynamic moment M_a (FRD), N m, or None
         (0); used by NDI.
     saturated: the allocator could not produce the previous command (anti-windup).
+    moment_shortfall_frd_n_m: (3,) what the allocator achieved minus what was commanded at the
+        previous step, N m, FRD (B u - M_c), or None. An observer that integrates the control
+        input must integrate the input the vehicle actually received: fed the commanded one
+        while the surfaces saturate, it takes the shortfall for a disturbance and its estimate
+        winds up (in FW, where the surfaces saturate often, this diverged).
     All arrays float64.
     """
 
@@ -87,6 +92,7 @@ class AttitudeInput:
     dt_s: float
     moment_aero_hat_frd_n_m: F64 | None = None
     saturated: bool = False
+    moment_shortfall_frd_n_m: F64 | None = None
 
 
 @runtime_checkable
@@ -162,6 +168,28 @@ def moment_from_euler_accel(theta: F64, theta_dot: F64, omega: F64, u: F64, J: F
         out[0] += omega[1] * h2 - omega[2] * h1
         out[1] += omega[2] * h0 - omega[0] * h2
         out[2] += omega[0] * h1 - omega[1] * h0
+
+
+@njit(cache=True)
+def add_moment_shortfall(theta: F64, dm: F64, J_inv: F64, u: F64) -> bool:
+    """u += R2(Θ) J^-1 dm: the converted-input change (rad/s^2) that a moment change ``dm``
+    (3,) N m FRD makes, exact because M_c is affine in u at a given state (eq. 12). Returns
+    False (and leaves ``u`` alone) when an input is not finite or the attitude is singular."""
+    for i in range(3):
+        if not (math.isfinite(theta[i]) and math.isfinite(dm[i])):
+            return False
+    cth = math.cos(theta[1])
+    if abs(cth) < COS_PITCH_MIN:
+        return False
+    a0 = J_inv[0, 0] * dm[0] + J_inv[0, 1] * dm[1] + J_inv[0, 2] * dm[2]
+    a1 = J_inv[1, 0] * dm[0] + J_inv[1, 1] * dm[1] + J_inv[1, 2] * dm[2]
+    a2 = J_inv[2, 0] * dm[0] + J_inv[2, 1] * dm[1] + J_inv[2, 2] * dm[2]
+    sphi, cphi = math.sin(theta[0]), math.cos(theta[0])
+    tth = math.tan(theta[1])
+    u[0] += a0 + sphi * tth * a1 + cphi * tth * a2
+    u[1] += cphi * a1 - sphi * a2
+    u[2] += (sphi * a1 + cphi * a2) / cth
+    return True
 
 
 # --------------------------------------------------------------------------- registry

@@ -31,7 +31,12 @@ from numpy.typing import NDArray
 
 from hitl_bridge import config
 from hitl_bridge.config import num, register_kind
-from hitl_bridge.control.allocation import AllocationMode, AllocatorParams, WlsAllocator
+from hitl_bridge.control.allocation import (
+    AllocationMode,
+    AllocatorParams,
+    WlsAllocator,
+    effectiveness_into,
+)
 from hitl_bridge.control.attitude import (
     AttitudeController,
     AttitudeInput,
@@ -201,6 +206,9 @@ class StandInAutopilot:
                                a.C_n_beta, a.C_n_p, a.C_n_r, a.rate_terms_min_airspeed_m_s])
         self._m_aero = np.zeros(3)
         self._v_c = np.zeros(4)
+        self._B = np.zeros((4, 7))
+        self._shortfall = np.zeros(3)
+        self.allocator_params_vector = self.allocator._p
         self.invalid_steps = 0
         self._warned = False
         self.reset()
@@ -226,6 +234,7 @@ class StandInAutopilot:
         self.last_moment = np.zeros(3)
         self.last_u = np.zeros(7)
         self.q_bar_pa = 0.0
+        self._shortfall[:] = 0.0
         self._controller_reset_pending = True
 
     # ------------------------------------------------------------------ the loop
@@ -286,7 +295,7 @@ class StandInAutopilot:
         moment = self.attitude.step(AttitudeInput(
             theta_rad=est.euler_rad, omega_frd_rad_s=est.omega_frd_rad_s,
             theta_d_rad=sp.theta_d_rad, dt_s=self.dt_s, moment_aero_hat_frd_n_m=self._m_aero,
-            saturated=self.saturated,
+            saturated=self.saturated, moment_shortfall_frd_n_m=self._shortfall,
         ))
         self.last_moment = moment
         v = self._v_c
@@ -295,6 +304,10 @@ class StandInAutopilot:
         u = self.allocator.solve(v, self.q_bar_pa, sp.alloc_mode)
         self.last_u = u
         self.saturated = bool(self.allocator.saturated)
+        # what the allocator achieved (B u) against what was asked: the observers integrate
+        # the applied input, so a saturated surface is not mistaken for a disturbance
+        effectiveness_into(self.allocator_params_vector, self.q_bar_pa, self._B)
+        self._shortfall[:] = self._B[0:3] @ u - moment
         out = np.empty(8)
         out[0:4] = self.allocator.lift_throttles(u)
         out[4] = self.allocator.pusher_throttle(sp.thrust_fw_n, sp.alloc_mode)

@@ -32,6 +32,7 @@ from hitl_bridge.config import num
 from hitl_bridge.control.attitude import (
     STATUS_OK,
     AttitudeInput,
+    add_moment_shortfall,
     check_inputs,
     euler_rates,
     moment_from_euler_accel,
@@ -202,6 +203,7 @@ class FxtdoFxtismc:
         ])
         assert self._P.shape == (N_PAR,)
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)
+        self._J_inv: F64 = np.ascontiguousarray(np.linalg.inv(self._J), dtype=np.float64)
         self._st = np.zeros((N_ROWS, 3))
         self._out = np.zeros(3)
 
@@ -212,6 +214,10 @@ class FxtdoFxtismc:
 
     def step(self, inp: AttitudeInput) -> F64:
         """(3,) moment command, N m, FRD. Raises AttitudeInputError (state untouched)."""
+        if inp.moment_shortfall_frd_n_m is not None and self._st[R_FLAG, 0] != 0.0:
+            # the observer's auxiliary system integrates the input actually applied
+            add_moment_shortfall(inp.theta_rad, inp.moment_shortfall_frd_n_m, self._J_inv,
+                                 self._st[R_UPREV])
         status = fxtdo_fxtismc_step(self._st, inp.theta_rad, inp.omega_frd_rad_s,
                                     inp.theta_d_rad, inp.dt_s, inp.saturated, self._P, self._J,
                                     self._out)

@@ -25,6 +25,7 @@ from hitl_bridge.config import Invalid, num
 from hitl_bridge.control.attitude import (
     STATUS_OK,
     AttitudeInput,
+    add_moment_shortfall,
     check_inputs,
     euler_rates,
     moment_from_euler_accel,
@@ -117,6 +118,7 @@ class FtdoNtsmc:
         self._P = np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
                             o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0])
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)
+        self._J_inv: F64 = np.ascontiguousarray(np.linalg.inv(self._J), dtype=np.float64)
         self._st = np.zeros((N_ROWS, 3))
         self._out = np.zeros(3)
 
@@ -127,6 +129,10 @@ class FtdoNtsmc:
 
     def step(self, inp: AttitudeInput) -> F64:
         """(3,) moment command, N m, FRD. Raises AttitudeInputError (state untouched)."""
+        if inp.moment_shortfall_frd_n_m is not None and self._st[R_FLAG, 0] != 0.0:
+            # the Levant observer integrates the input actually applied (see AttitudeInput)
+            add_moment_shortfall(inp.theta_rad, inp.moment_shortfall_frd_n_m, self._J_inv,
+                                 self._st[R_U])
         status = ntsmc_step(self._st, inp.theta_rad, inp.omega_frd_rad_s, inp.theta_d_rad,
                             inp.dt_s, self._P, self._J, self._out)
         if status:
