@@ -612,7 +612,8 @@ class Commander:
         if self.landed_state != LandedState.ON_GROUND or self._ground_since is None:
             return False
         on_ground_s = self.t_s - self._ground_since
-        if self._was_in_air and on_ground_s >= p.disarm_after_land_s:
+        landing_mode = self.mode in (FlightMode.LAND, FlightMode.RTL)
+        if (self._was_in_air or landing_mode) and on_ground_s >= p.disarm_after_land_s:
             if self.mode == FlightMode.MISSION:
                 if self.mission_index < len(self.mission):  # landed by a LAND/RTL item
                     self.mission_index = len(self.mission) - 1

@@ -1,0 +1,1093 @@
+"""The stand-in autopilot's ground-station side: what QGroundControl and MAVSDK talk to.
+
+:class:`GcsServer` serves one or more ground-station links (transport URLs; PX4 SITL's
+defaults are ``udpout://127.0.0.1:14550`` for QGroundControl and ``udpout://127.0.0.1:14540``
+for APIs) as a PX4 vehicle would (PROTOCOL.md, "What a ground station needs from a vehicle"):
+
+* identity: HEARTBEAT at 1 Hz from (sysid, compid 1), MAV_AUTOPILOT_PX4,
+  MAV_TYPE_VTOL_FIXEDROTOR, base_mode (custom mode enabled, armed, PX4's auto/guided/stabilize
+  flags), custom_mode = PX4 main << 16 | sub << 24; AUTOPILOT_VERSION on request.
+* telemetry at per-link rates (SET_MESSAGE_INTERVAL on a link changes that link only, like
+  PX4), scheduled on the WALL clock so a ground station is served the same whether the
+  simulation runs in real time or faster.
+* commands (COMMAND_LONG and COMMAND_INT) with a COMMAND_ACK each; unknown ones are answered
+  MAV_RESULT_UNSUPPORTED at once.
+* the PARAM protocol over a :class:`~hitl_bridge.link.param_store.ParamStore` (int32 values
+  encoded bytewise, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, as PX4).
+* the MISSION protocol (int items; float MISSION_ITEM/REQUEST answered too) for the mission;
+  fence and rally answer as empty lists and accept an empty upload, but refuse items
+  (MAV_MISSION_UNSUPPORTED): the stand-in enforces no geofence, and storing one silently
+  would pretend it does.
+* MAVLink 2 signing when a key is configured: every incoming frame must carry a valid signature
+  (unsigned, wrongly signed, MAVLink 1 and replayed frames are dropped and counted; no reply,
+  as PX4 and ArduPilot do); outgoing frames are signed. The key is never logged.
+
+Threading: one thread owns the server (``poll`` and the vehicle/commander it reads); pymavlink
+keeps per-link sequence numbers and signing timestamps without locks (PROTOCOL.md).
+
+Known limits (see the module's tests for what is verified): no MAVLink FTP, no component
+metadata, no MANUAL_CONTROL / RC input, no parameter-file caching (_HASH_CHECK).
+"""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import hmac
+import logging
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.control.commander import (
+    Commander,
+    FlightMode,
+    LandedState,
+    MissionItem,
+    MissionItemError,
+    Severity,
+)
+from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.link.mav import IFLAG_SIGNED, STX_V1, MavEndpoint, MAVLinkMessage, RawFrame
+from hitl_bridge.link.param_store import ParamStore, ParamType
+from hitl_bridge.link.transport import LinkCounters, open_transport
+
+log = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+
+#: MAV_TYPE_VTOL_FIXEDROTOR (22; "VTOL_RESERVED2" in older dialects, pymavlink's included):
+#: the quadplane type PX4's standard VTOL reports
+MAV_TYPE_VTOL_FIXEDROTOR = 22
+#: PX4 v1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL (major << 24 | minor << 16 | patch << 8 | type)
+PX4_FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
+#: seconds between 1970-01-01 and 2015-01-01 (the MAVLink signing epoch)
+_SIGNING_EPOCH_UNIX_S = 1420070400
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces (PX4: skips the checks)
+_FORCE_MAGIC = 21196
+_INT32_MAX = 2**31 - 1
+
+CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+
+MAX_READS_PER_POLL = 16  #: transport reads per link per poll (bounds the time in poll)
+PARAMS_PER_POLL = 24  #: PARAM_VALUEs per link per poll while a list is streaming
+MISSION_RETRY_S = 1.0  #: re-request a mission item after this long without an answer
+MISSION_RETRIES = 5
+MIN_INTERVAL_S = 0.004  #: fastest telemetry rate accepted (250 Hz)
+
+# Messages the server streams, default rate (Hz; 0 = off until requested). Defaults near PX4's
+# "normal" GCS link profile.
+DEFAULT_RATES_HZ: dict[int, float] = {
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    mavlink2.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mavlink2.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+}
+
+# MAV_SYS_STATUS_SENSOR bits the stand-in reports present/enabled/healthy
+_SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink2.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+            | mavlink2.MAV_SYS_STATUS_SENSOR_GPS | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | mavlink2.MAV_SYS_STATUS_AHRS | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
+            | mavlink2.MAV_SYS_STATUS_PREARM_CHECK)
+
+
+# --------------------------------------------------------------------------- vehicle snapshot
+def _zeros(n: int) -> Callable[[], F64]:
+    return lambda: np.zeros(n)
+
+
+@dataclass(slots=True)
+class VehicleView:
+    """What the ground station shows, filled by the autopilot each tick (assign a new one or
+    update this one in place: ``server.vehicle`` is read at every ``poll``).
+
+    Armed state, mode, VTOL state, landed state and home come from the :class:`Commander`
+    (the object the commands change), so that an ACK and the next HEARTBEAT never disagree.
+    """
+
+    time_s: float = 0.0  #: simulation time since boot (s)
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_msl_m: float = 0.0  #: altitude (the project's "MSL": WGS-84 ellipsoidal height)
+    pos_ned_m: F64 = field(default_factory=_zeros(3))  #: (3,) NED from the sim origin
+    vel_ned_m_s: F64 = field(default_factory=_zeros(3))  #: (3,) NED velocity
+    q_wxyz: F64 = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))  #: FRD->NED
+    euler_rad: F64 = field(default_factory=_zeros(3))  #: (3,) roll, pitch, yaw (ZYX)
+    omega_frd_rad_s: F64 = field(default_factory=_zeros(3))  #: (3,) body rates
+    airspeed_m_s: float = 0.0
+    throttle: float = 0.0  #: 0..1 (VFR_HUD)
+    battery_voltage_v: float = math.nan
+    battery_current_a: float = math.nan
+    battery_remaining_pct: float = -1.0  #: -1 unknown
+    battery_consumed_mah: float = -1.0  #: -1 unknown
+    servo_output_us: tuple[int, ...] = ()  #: up to 16 outputs, PWM µs (SERVO_OUTPUT_RAW)
+    gps_fix_type: int = 3  #: GPS_FIX_TYPE (3 = 3D)
+    gps_satellites: int = 12
+    gps_hdop: float = 0.8
+    gps_vdop: float = 1.2
+
+    @property
+    def groundspeed_m_s(self) -> float:
+        return float(np.hypot(self.vel_ned_m_s[0], self.vel_ned_m_s[1]))
+
+    @property
+    def heading_deg(self) -> float:
+        """Yaw in degrees, 0..360."""
+        return math.degrees(float(self.euler_rad[2])) % 360.0
+
+
+# --------------------------------------------------------------------------- counters
+@dataclass(slots=True)
+class GcsCounters:
+    """Protocol-level counters (framing counters are each link's :class:`LinkCounters`)."""
+
+    messages_in: int = 0
+    messages_out: int = 0
+    undecodable: int = 0  #: CRC-valid frames pymavlink could not decode
+    unsigned_refused: int = 0  #: MAVLink 2 frames without a signature on a signed link
+    mavlink1_refused: int = 0  #: MAVLink 1 frames on a signed link
+    bad_signature: int = 0
+    replayed: int = 0  #: signature timestamp not newer than the stream's last one
+    stale_stream: int = 0  #: a new signed stream more than a minute behind our clock
+    not_for_us: int = 0  #: addressed to another system/component, or our own echo
+    handler_errors: int = 0  #: a handler raised: logged, the link goes on
+    commands: int = 0
+    commands_unsupported: int = 0
+    commands_refused: int = 0
+    params_set: int = 0
+    params_refused: int = 0
+    mission_uploads: int = 0
+    mission_errors: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- signing
+def load_signing_key(source: bytes | str | Path) -> bytes:
+    """The 32-byte signing key: raw ``bytes``, or a file holding 32 raw bytes or 64 hex
+    digits (whitespace ignored). Raises ValueError naming the file, never showing the key."""
+    if isinstance(source, bytes):
+        data = source
+        where = "signing key"
+    else:
+        path = Path(source)
+        where = f"signing key file {path}"
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ValueError(f"{where}: cannot read ({exc.strerror})") from None
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise ValueError(f"{where}: expected 32 raw bytes or 64 hex digits")
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """MAVLink signing timestamp (10 µs units since 2015-01-01) of a Unix time."""
+    return int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+class _Codec(mavlink2.MAVLink):  # type: ignore[misc]
+    """pymavlink's codec with a signature check that verifies the signature BEFORE it records
+    the stream's timestamp: pymavlink's own check stores the timestamp first, so one forged
+    frame with a future timestamp would lock the real ground station out."""
+
+    def __init__(self, src_system: int, src_component: int) -> None:
+        super().__init__(None, src_system, src_component)
+        self.last_failure = ""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        signing = self.signing
+        h = hashlib.sha256()
+        h.update(signing.secret_key)
+        h.update(bytes(msgbuf[:-6]))
+        if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):
+            self.last_failure = "bad_signature"
+            return False
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        key = (link_id, srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(key)
+        if last is not None:
+            if timestamp <= last:
+                self.last_failure = "replayed"
+                return False
+        elif timestamp + 6_000_000 < signing.timestamp:  # 60 s in 10 µs units
+            self.last_failure = "stale_stream"
+            return False
+        signing.stream_timestamps[key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
+# --------------------------------------------------------------------------- links
+class _Link:
+    def __init__(self, url: str, endpoint: MavEndpoint, index: int) -> None:
+        self.url = url
+        self.ep = endpoint
+        self.index = index
+        self.intervals_s: dict[int, float] = {
+            mid: (1.0 / hz if hz > 0 else -1.0) for mid, hz in DEFAULT_RATES_HZ.items()}
+        self.next_due_s: dict[int, float] = {}
+        self.next_heartbeat_s = 0.0
+        self.param_queue: collections.deque[int] = collections.deque()
+
+    @property
+    def codec(self) -> _Codec:
+        codec: _Codec = self.ep.mav
+        return codec
+
+
+@dataclass(slots=True)
+class _Upload:
+    link: _Link
+    partner: tuple[int, int]
+    mission_type: int
+    count: int
+    items: list[MissionItem]
+    last_s: float
+    retries: int = 0
+
+
+@dataclass(slots=True)
+class _Cmd:
+    """A command normalised from COMMAND_LONG or COMMAND_INT."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    is_int: bool
+    frame: int  #: COMMAND_INT's frame; COMMAND_LONG: MAV_FRAME_GLOBAL (PX4's reading)
+    x: int  #: COMMAND_INT x (degE7 in global frames)
+    y: int
+
+
+def _encode_param(ptype: ParamType, value: float) -> float:
+    if ptype == ParamType.INT32:  # bytewise: the int's bytes in the float field (PX4)
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+_INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
+def _decode_param(wire_type: int, raw: float) -> float:
+    fmt = _INT_FORMATS.get(wire_type)
+    if fmt is None:
+        return float(raw)
+    buf = struct.pack("<f", raw)
+    return float(struct.unpack_from(fmt, buf)[0])
+
+
+class GcsServer:
+    """Serves ground-station links for one vehicle. Call :meth:`poll` often (each control
+    tick); it never blocks and does bounded work (see the ``*_PER_POLL`` constants).
+
+    ``links``: transport URLs (see :func:`hitl_bridge.link.transport.open_transport`).
+    ``signing_key``: None (no signing), 32 key bytes, or a key file path
+    (:func:`load_signing_key`). Raises ValueError for a bad URL or key, OSError if a port
+    cannot be opened.
+    """
+
+    def __init__(self, links: list[str], vehicle: VehicleView, commander: Commander,
+                 params: ParamStore, sysid: int = 1, compid: int = 1,
+                 signing_key: bytes | str | Path | None = None) -> None:
+        if not 1 <= sysid <= 255 or not 1 <= compid <= 255:
+            raise ValueError("sysid and compid must be 1..255 (QGC ignores 0)")
+        self.vehicle = vehicle
+        self.commander = commander
+        self.params = params
+        self.sysid, self.compid = sysid, compid
+        self.counters = GcsCounters()
+        self._key = load_signing_key(signing_key) if signing_key is not None else None
+        self._links: list[_Link] = []
+        try:
+            for i, url in enumerate(links):
+                ep = MavEndpoint(open_transport(url), sysid, compid)
+                ep.mav = _Codec(sysid, compid)
+                if self._key is not None:
+                    s = ep.mav.signing
+                    s.secret_key = self._key
+                    s.sign_outgoing = True
+                    s.link_id = i & 0xFF
+                    s.timestamp = signing_timestamp(time.time())
+                    log.info("%s: MAVLink 2 signing on", url)
+                self._links.append(_Link(url, ep, i))
+        except BaseException:
+            self.close()
+            raise
+        self._upload: _Upload | None = None
+        self._fence: list[MissionItem] = []
+        self._last_mission_current: tuple[int, int] | None = None
+        self._last_state = (commander.armed, commander.mode)
+        self._handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
+            mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
+            mavlink2.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
+            mavlink2.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+            mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            mavlink2.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            mavlink2.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
+            mavlink2.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_mission_item,
+            mavlink2.MAVLINK_MSG_ID_MISSION_ITEM: self._on_mission_item,
+            mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
+            mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request,
+            mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request,
+            mavlink2.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
+            mavlink2.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_mission_set_current,
+            mavlink2.MAVLINK_MSG_ID_MISSION_ACK: lambda link, msg, now: None,
+        }
+        self._builders: dict[int, Callable[[], MAVLinkMessage | None]] = {
+            mavlink2.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
+            mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            mavlink2.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            mavlink2.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
+            mavlink2.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            mavlink2.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+        }
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def link_urls(self) -> list[str]:
+        return [link.url for link in self._links]
+
+    def link_counters(self, index: int) -> LinkCounters:
+        """Framing counters (bytes, frames, bad CRCs, unknown ids, garbage) of link ``index``."""
+        return self._links[index].ep.counters
+
+    def close(self) -> None:
+        for link in self._links:
+            link.ep.close()
+
+    def poll(self, now_wall_s: float) -> None:
+        """Receive and answer what arrived, then send what is due at ``now_wall_s`` (a
+        monotonic wall-clock time in seconds, e.g. ``time.monotonic()``)."""
+        if self._key is not None:
+            ts = signing_timestamp(time.time())
+            for link in self._links:
+                s = link.codec.signing
+                s.timestamp = max(s.timestamp, ts)
+        for link in self._links:
+            for _ in range(MAX_READS_PER_POLL):
+                frames = link.ep.recv_frames(0.0)
+                if not frames:
+                    break
+                for frame in frames:
+                    self._on_frame(link, frame, now_wall_s)
+        self._send_events()
+        self._check_upload(now_wall_s)
+        for link in self._links:
+            self._send_due(link, now_wall_s)
+
+    # ------------------------------------------------------------------ sending
+    def _send(self, link: _Link, msg: MAVLinkMessage) -> None:
+        link.ep.send(msg)
+        self.counters.messages_out += 1
+
+    def _broadcast(self, msg: MAVLinkMessage) -> None:
+        for link in self._links:
+            self._send(link, msg)
+
+    def statustext(self, severity: Severity, text: str) -> None:
+        """Send a STATUSTEXT (at most 50 characters are kept) on every link."""
+        data = text.encode("ascii", "replace")[:50]
+        self._broadcast(mavlink2.MAVLink_statustext_message(int(severity), data, 0, 0))
+
+    def _send_events(self) -> None:
+        for severity, text in self.commander.pop_events():
+            self.statustext(severity, text)
+        for seq in self.commander.pop_reached():
+            self._broadcast(mavlink2.MAVLink_mission_item_reached_message(seq))
+        state = (self.commander.armed, self.commander.mode)
+        if state != self._last_state:  # e.g. auto-disarm, takeoff done: tell them at once
+            self._last_state = state
+            self._broadcast(self._heartbeat())
+        cur = (self.commander.mission_index, len(self.commander.mission))
+        if cur != self._last_mission_current:
+            self._last_mission_current = cur
+            self._broadcast(self._mission_current())
+
+    def _send_due(self, link: _Link, now: float) -> None:
+        if now >= link.next_heartbeat_s:
+            self._send(link, self._heartbeat())
+            link.next_heartbeat_s = max(link.next_heartbeat_s + 1.0, now)
+        for mid, interval in link.intervals_s.items():
+            if interval <= 0:
+                continue
+            due = link.next_due_s.get(mid, now)
+            if now >= due:
+                msg = self._builders[mid]()
+                if msg is not None:
+                    self._send(link, msg)
+                # keep the phase, but never try to catch up a backlog after a stall
+                nxt = due + interval
+                link.next_due_s[mid] = nxt if nxt > now else now + interval
+        n = len(self.params)
+        for _ in range(min(PARAMS_PER_POLL, len(link.param_queue))):
+            i = link.param_queue.popleft()
+            if i < n:
+                self._send(link, self._param_value(i))
+
+    # ------------------------------------------------------------------ receiving
+    def _on_frame(self, link: _Link, frame: RawFrame, now: float) -> None:
+        c = self.counters
+        codec = link.codec
+        try:
+            msg = link.ep.decode(frame)
+        except mavlink2.MAVError as exc:
+            if self._key is not None and "signature" in str(exc):
+                raw = frame.frame
+                if raw[0] == STX_V1:
+                    c.mavlink1_refused += 1
+                elif raw[2] & IFLAG_SIGNED:
+                    name = codec.last_failure or "bad_signature"
+                    setattr(c, name, getattr(c, name) + 1)
+                else:
+                    c.unsigned_refused += 1
+            else:
+                c.undecodable += 1
+            codec.last_failure = ""
+            return
+        c.messages_in += 1
+        if frame.sysid == self.sysid and frame.compid == self.compid:
+            c.not_for_us += 1  # our own frames coming back (a loop in the network)
+            return
+        handler = self._handlers.get(frame.msg_id)
+        if handler is None:
+            return
+        try:
+            handler(link, msg, now)
+        except Exception:  # a malformed but CRC-valid message must not stop the vehicle
+            c.handler_errors += 1
+            log.exception("%s: error handling %s", link.url, msg.get_type())
+
+    def _for_us(self, msg: MAVLinkMessage, mission: bool = False) -> bool:
+        ts = int(getattr(msg, "target_system", 0))
+        tc = int(getattr(msg, "target_component", 0))
+        comps = (0, self.compid, mavlink2.MAV_COMP_ID_MISSIONPLANNER) if mission else (
+            0, self.compid)
+        if ts in (0, self.sysid) and tc in comps:
+            return True
+        self.counters.not_for_us += 1
+        return False
+
+    # ------------------------------------------------------------------ commands
+    def _on_command_long(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        cmd = _Cmd(int(msg.command), (msg.param1, msg.param2, msg.param3, msg.param4,
+                                      msg.param5, msg.param6, msg.param7), False,
+                   mavlink2.MAV_FRAME_GLOBAL, 0, 0)
+        self._command(link, msg, cmd)
+
+    def _on_command_int(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        cmd = _Cmd(int(msg.command), (msg.param1, msg.param2, msg.param3, msg.param4,
+                                      float(msg.x), float(msg.y), msg.z), True, int(msg.frame),
+                   int(msg.x), int(msg.y))
+        self._command(link, msg, cmd)
+
+    def _on_set_mode(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if int(msg.target_system) != self.sysid:
+            self.counters.not_for_us += 1
+            return
+        cmd = _Cmd(mavlink2.MAV_CMD_DO_SET_MODE,
+                   (float(msg.base_mode), float((msg.custom_mode >> 16) & 0xFF),
+                    float((msg.custom_mode >> 24) & 0xFF), 0.0, 0.0, 0.0, 0.0), False,
+                   mavlink2.MAV_FRAME_GLOBAL, 0, 0)
+        self._command(link, msg, cmd)
+
+    def _command(self, link: _Link, msg: MAVLinkMessage, cmd: _Cmd) -> None:
+        c = self.counters
+        c.commands += 1
+        after: list[MAVLinkMessage] = []
+        result, reason = self._run_command(link, cmd, after)
+        if result == mavlink2.MAV_RESULT_UNSUPPORTED:
+            c.commands_unsupported += 1
+        elif result != mavlink2.MAV_RESULT_ACCEPTED:
+            c.commands_refused += 1
+        self._send(link, mavlink2.MAVLink_command_ack_message(
+            cmd.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        for extra in after:
+            self._send(link, extra)
+        if reason and cmd.command != mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.statustext(Severity.WARNING, reason)  # the commander reports arming itself
+
+    def _run_command(self, link: _Link, cmd: _Cmd, after: list[MAVLinkMessage]
+                     ) -> tuple[int, str]:
+        p = cmd.params
+        cm = self.commander
+        ok_res = mavlink2.MAV_RESULT_ACCEPTED
+        denied = mavlink2.MAV_RESULT_DENIED
+        k = cmd.command
+        if k == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(p[1]) == _FORCE_MAGIC if math.isfinite(p[1]) else False
+            if p[0] == 1.0:
+                ok, why = cm.arm(force)
+                return (ok_res, "") if ok else (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, why)
+            if p[0] == 0.0:
+                ok, why = cm.disarm(force)
+                return (ok_res, "") if ok else (denied, why)
+            return denied, "Arm/disarm: param1 must be 0 or 1"
+        if k == mavlink2.MAV_CMD_NAV_TAKEOFF:
+            alt = p[6]
+            rel: float | None = None
+            if math.isfinite(alt):
+                rel = alt if self._relative_frame(cmd) else alt - cm.home_geo[2]
+            return self._ok(cm.takeoff(rel))
+        if k == mavlink2.MAV_CMD_DO_VTOL_TRANSITION:
+            if p[0] not in (float(VtolState.MC), float(VtolState.FW)):
+                return denied, "Transition: param1 must be 3 (MC) or 4 (FW)"
+            return self._ok(cm.transition(VtolState(int(p[0]))))
+        if k == mavlink2.MAV_CMD_NAV_LAND:
+            return self._ok(cm.land())
+        if k == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._ok(cm.rtl())
+        if k == mavlink2.MAV_CMD_DO_SET_MODE:
+            custom = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if not math.isfinite(p[0]) or not int(p[0]) & custom:
+                return denied, "Only PX4 custom modes are supported"
+            main = int(p[1]) if math.isfinite(p[1]) else -1
+            sub = int(p[2]) if math.isfinite(p[2]) else -1
+            mode = FlightMode.from_px4(main, sub)
+            if mode is None:
+                return denied, f"Mode {main}/{sub} not supported"
+            return self._ok(cm.set_mode(mode))
+        if k == mavlink2.MAV_CMD_DO_REPOSITION:
+            return self._reposition(cmd)
+        if k == mavlink2.MAV_CMD_MISSION_START:
+            return self._ok(cm.start_mission())
+        if k == mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if not math.isfinite(p[0]):
+                return denied, "Mission item out of range"
+            return self._ok(cm.set_mission_current(int(p[0])))
+        if k == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(link, p[0], p[1])
+        if k == mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            if mid not in link.intervals_s:
+                return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+            iv = link.intervals_s[mid]
+            after.append(mavlink2.MAVLink_message_interval_message(
+                mid, int(round(iv * 1e6)) if iv > 0 else -1))
+            return ok_res, ""
+        if k in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            mid = mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            if k == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+                mid = int(p[0]) if math.isfinite(p[0]) else -1
+            builder = self._builders.get(mid)
+            if builder is None:
+                return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+            out = builder()
+            if out is None:
+                return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, ""
+            after.append(out)
+            return ok_res, ""
+        return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+
+    @staticmethod
+    def _ok(outcome: tuple[bool, str]) -> tuple[int, str]:
+        ok, why = outcome
+        return (mavlink2.MAV_RESULT_ACCEPTED, "") if ok else (mavlink2.MAV_RESULT_DENIED, why)
+
+    @staticmethod
+    def _relative_frame(cmd: _Cmd) -> bool:
+        return cmd.is_int and cmd.frame in (mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+    def _reposition(self, cmd: _Cmd) -> tuple[int, str]:
+        cm = self.commander
+        p = cmd.params
+        if cmd.is_int and cmd.frame not in (
+                mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT,
+                mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return mavlink2.MAV_RESULT_UNSUPPORTED, "Reposition: unsupported frame"
+        if cmd.is_int:
+            unset = (cmd.x == 0 and cmd.y == 0) or _INT32_MAX in (cmd.x, cmd.y)
+            lat, lon = (math.nan, math.nan) if unset else (cmd.x * 1e-7, cmd.y * 1e-7)
+        else:
+            lat, lon = p[4], p[5]
+        alt = p[6]
+        here = cm.pos_ned_m
+        if math.isfinite(lat) and math.isfinite(lon):
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                return mavlink2.MAV_RESULT_DENIED, "Reposition: invalid position"
+            target = cm.origin.to_ned(lat, lon, cm.origin.alt_m)
+        else:
+            target = here.copy()
+        if math.isfinite(alt):
+            if self._relative_frame(cmd):
+                target[2] = float(cm.home_ned_m[2]) - alt
+            else:
+                target[2] = cm.origin.alt_m - alt
+        else:
+            target[2] = here[2]
+        yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
+        return self._ok(cm.reposition(target, yaw))
+
+    def _set_interval(self, link: _Link, mid_f: float, interval_us: float) -> tuple[int, str]:
+        mid = int(mid_f) if math.isfinite(mid_f) else -1
+        if mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            return mavlink2.MAV_RESULT_DENIED, "HEARTBEAT stays at 1 Hz"
+        if mid not in DEFAULT_RATES_HZ or not math.isfinite(interval_us):
+            return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+        if interval_us == 0:  # the default rate
+            hz = DEFAULT_RATES_HZ[mid]
+            link.intervals_s[mid] = 1.0 / hz if hz > 0 else -1.0
+        elif interval_us < 0:
+            link.intervals_s[mid] = -1.0
+        else:
+            link.intervals_s[mid] = max(interval_us * 1e-6, MIN_INTERVAL_S)
+        link.next_due_s.pop(mid, None)
+        return mavlink2.MAV_RESULT_ACCEPTED, ""
+
+    # ------------------------------------------------------------------ parameters
+    def _param_value(self, index: int) -> MAVLinkMessage:
+        prm = self.params.param(index)
+        value = _encode_param(prm.ptype, prm.getter())
+        return mavlink2.MAVLink_param_value_message(prm.name.encode("ascii"), value,
+                                                    int(prm.ptype), len(self.params), index)
+
+    def _on_param_request_list(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if self._for_us(msg):
+            link.param_queue = collections.deque(range(len(self.params)))
+
+    @staticmethod
+    def _param_name(msg: MAVLinkMessage) -> str:
+        name = msg.param_id
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        return str(name).rstrip("\0")
+
+    def _on_param_request_read(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        index = int(msg.param_index)
+        if index < 0:
+            name = self._param_name(msg)
+            if name not in self.params:
+                self.counters.params_refused += 1
+                self.statustext(Severity.WARNING, f"unknown parameter {name}")
+                return
+            index = self.params.index_of(name)
+        if index >= len(self.params):
+            self.counters.params_refused += 1
+            return
+        self._send(link, self._param_value(index))
+
+    def _on_param_set(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        name = self._param_name(msg)
+        value = _decode_param(int(msg.param_type), float(msg.param_value))
+        ok, why = self.params.set(name, value)
+        if ok:
+            self.counters.params_set += 1
+            log.info("parameter %s = %g", name, value)
+        else:
+            self.counters.params_refused += 1
+            self.statustext(Severity.WARNING, why)
+            if name not in self.params:
+                return  # no value to report back
+        # the current value (new, or old after a refusal) goes to every link, like PX4
+        self._broadcast(self._param_value(self.params.index_of(name)))
+
+    # ------------------------------------------------------------------ missions
+    def _mission_ack(self, link: _Link, msg: MAVLinkMessage, result: int,
+                     mission_type: int) -> None:
+        if result != mavlink2.MAV_MISSION_ACCEPTED:
+            self.counters.mission_errors += 1
+        self._send(link, mavlink2.MAVLink_mission_ack_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), result, mission_type))
+
+    def _stored(self, mission_type: int) -> list[MissionItem] | None:
+        if mission_type == mavlink2.MAV_MISSION_TYPE_MISSION:
+            return self.commander.mission
+        if mission_type in (mavlink2.MAV_MISSION_TYPE_FENCE, mavlink2.MAV_MISSION_TYPE_RALLY):
+            return []
+        return None
+
+    def _request_item(self, up: _Upload, seq: int) -> None:
+        self._send(up.link, mavlink2.MAVLink_mission_request_int_message(
+            up.partner[0], up.partner[1], seq, up.mission_type))
+
+    def _on_mission_count(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        mtype = int(getattr(msg, "mission_type", 0))
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._upload is not None and (self._upload.partner != partner
+                                         or self._upload.link is not link):
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_DENIED, mtype)
+            return
+        self._upload = None
+        count = int(msg.count)
+        if self._stored(mtype) is None:
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if mtype != mavlink2.MAV_MISSION_TYPE_MISSION and count > 0:
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
+            self.statustext(Severity.WARNING, "Geofence/rally points not supported")
+            return
+        if count > self.commander.p.max_mission_items:
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_NO_SPACE, mtype)
+            return
+        if count == 0:
+            if mtype == mavlink2.MAV_MISSION_TYPE_MISSION:
+                self.commander.set_mission([])
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+            return
+        self._upload = _Upload(link, partner, mtype, count, [], now)
+        self._request_item(self._upload, 0)
+
+    def _on_mission_item(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        up = self._upload
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if up is None or up.partner != partner or up.link is not link:
+            return  # a late duplicate after the upload ended
+        mtype = int(getattr(msg, "mission_type", 0))
+        seq = int(msg.seq)
+        if mtype != up.mission_type or seq != len(up.items):
+            self._request_item(up, len(up.items))  # out of order: ask again for ours
+            up.last_s = now
+            return
+        item = self._item_from_msg(msg)
+        err: MissionItemError | None
+        if item is None:
+            err = MissionItemError.UNSUPPORTED_FRAME
+        else:
+            err = self.commander.validate_item(item)
+        if err is not None or item is None:
+            self._upload = None
+            self._mission_ack(link, msg, int(err or MissionItemError.UNSUPPORTED), mtype)
+            why = err.name if err is not None else "?"
+            self.statustext(Severity.WARNING, f"Mission item {seq} refused ({why})")
+            return
+        up.items.append(item)
+        up.last_s = now
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request_item(up, len(up.items))
+            return
+        self._upload = None
+        err2 = self.commander.set_mission(up.items)
+        if err2 is not None:
+            self._mission_ack(link, msg, int(err2), mtype)
+            return
+        self.counters.mission_uploads += 1
+        self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+
+    @staticmethod
+    def _item_from_msg(msg: MAVLinkMessage) -> MissionItem | None:
+        frame = int(msg.frame)
+        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_ITEM:
+            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+                return None
+            global_frame = frame in (mavlink2.MAV_FRAME_GLOBAL,
+                                     mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+            scale = 1e7 if global_frame else 1.0
+            if abs(msg.x * scale) > _INT32_MAX or abs(msg.y * scale) > _INT32_MAX:
+                return None
+            x, y = round(msg.x * scale), round(msg.y * scale)
+            # the float message names its global frames without _INT; store the int ones
+            frame = {mavlink2.MAV_FRAME_GLOBAL: mavlink2.MAV_FRAME_GLOBAL_INT,
+                     mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT:
+                         mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}.get(frame, frame)
+        else:
+            x, y = int(msg.x), int(msg.y)
+        return MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
+                           param2=float(msg.param2), param3=float(msg.param3),
+                           param4=float(msg.param4), x=x, y=y, z=float(msg.z),
+                           autocontinue=bool(msg.autocontinue))
+
+    def _check_upload(self, now: float) -> None:
+        up = self._upload
+        if up is None or now - up.last_s < MISSION_RETRY_S:
+            return
+        if up.retries >= MISSION_RETRIES:
+            log.warning("%s: mission upload timed out at item %d", up.link.url, len(up.items))
+            self._upload = None
+            self.counters.mission_errors += 1
+            self._send(up.link, mavlink2.MAVLink_mission_ack_message(
+                up.partner[0], up.partner[1], mavlink2.MAV_MISSION_OPERATION_CANCELLED,
+                up.mission_type))
+            return
+        up.retries += 1
+        up.last_s = now
+        self._request_item(up, len(up.items))
+
+    def _on_mission_request_list(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        mtype = int(getattr(msg, "mission_type", 0))
+        items = self._stored(mtype)
+        if items is None:
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        self._send(link, mavlink2.MAVLink_mission_count_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), len(items), mtype))
+
+    def _on_mission_request(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        mtype = int(getattr(msg, "mission_type", 0))
+        items = self._stored(mtype)
+        seq = int(msg.seq)
+        if items is None or not 0 <= seq < len(items):
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        it = items[seq]
+        current = int(seq == self.commander.mission_index)
+        dst = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT:
+            out = mavlink2.MAVLink_mission_item_int_message(
+                dst[0], dst[1], seq, it.frame, it.command, current, int(it.autocontinue),
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype)
+        else:
+            frame = {mavlink2.MAV_FRAME_GLOBAL_INT: mavlink2.MAV_FRAME_GLOBAL,
+                     mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+                         mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT}.get(it.frame, it.frame)
+            scale = 1e-7 if frame in (mavlink2.MAV_FRAME_GLOBAL,
+                                      mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT) else 1.0
+            out = mavlink2.MAVLink_mission_item_message(
+                dst[0], dst[1], seq, frame, it.command, current, int(it.autocontinue),
+                it.param1, it.param2, it.param3, it.param4, it.x * scale, it.y * scale, it.z,
+                mtype)
+        self._send(link, out)
+
+    def _on_mission_clear_all(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype in (mavlink2.MAV_MISSION_TYPE_MISSION, mavlink2.MAV_MISSION_TYPE_ALL):
+            self.commander.set_mission([])
+        elif self._stored(mtype) is None:
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+
+    def _on_mission_set_current(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        if not self._for_us(msg, mission=True):
+            return
+        ok, why = self.commander.set_mission_current(int(msg.seq))
+        if not ok:
+            self.statustext(Severity.WARNING, why)
+        self._send(link, self._mission_current())
+
+    # ------------------------------------------------------------------ messages
+    def _time_boot_ms(self) -> int:
+        return int(self.vehicle.time_s * 1000.0) & 0xFFFFFFFF
+
+    def _time_usec(self) -> int:
+        return int(self.vehicle.time_s * 1e6)
+
+    def _heartbeat(self) -> MAVLinkMessage:
+        cm = self.commander
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if cm.armed:
+            base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        assisted = (mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+                    | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED)
+        if cm.mode == FlightMode.POSCTL:
+            base |= mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | assisted
+        elif cm.mode != FlightMode.MANUAL:
+            base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | assisted
+        status = mavlink2.MAV_STATE_ACTIVE if cm.armed else mavlink2.MAV_STATE_STANDBY
+        return mavlink2.MAVLink_heartbeat_message(MAV_TYPE_VTOL_FIXEDROTOR,
+                                                  mavlink2.MAV_AUTOPILOT_PX4, base,
+                                                  cm.mode.custom_mode, status, 3)
+
+    def _autopilot_version(self) -> MAVLinkMessage:
+        uid = int.from_bytes(hashlib.sha256(f"hitl-bridge-{self.sysid}".encode()).digest()[:8],
+                             "little")
+        return mavlink2.MAVLink_autopilot_version_message(
+            CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, list(b"standin\0"), [0] * 8,
+            [0] * 8, 0, 0, uid, [0] * 18)
+
+    def _sys_status(self) -> MAVLinkMessage:
+        v = self.vehicle
+        health = _SENSORS
+        if self.commander.prearm_failure() is not None and not self.commander.armed:
+            health &= ~mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+        mv = int(v.battery_voltage_v * 1000) if math.isfinite(v.battery_voltage_v) else 0xFFFF
+        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
+        return mavlink2.MAVLink_sys_status_message(
+            _SENSORS, _SENSORS, health, 0, min(mv, 0xFFFF), max(min(ca, 32767), -1),
+            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, 0, 0, 0, 0)
+
+    def _battery_status(self) -> MAVLinkMessage:
+        v = self.vehicle
+        volts = [0xFFFF] * 10
+        if math.isfinite(v.battery_voltage_v):
+            volts[0] = min(int(v.battery_voltage_v * 1000), 0xFFFE)
+        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
+        return mavlink2.MAVLink_battery_status_message(
+            0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 32767, volts,
+            max(min(ca, 32767), -1), int(v.battery_consumed_mah), -1,
+            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, [0] * 4, 0, 0)
+
+    def _attitude(self) -> MAVLinkMessage:
+        v = self.vehicle
+        e, w = v.euler_rad, v.omega_frd_rad_s
+        return mavlink2.MAVLink_attitude_message(self._time_boot_ms(), e[0], e[1], e[2],
+                                                 w[0], w[1], w[2])
+
+    def _attitude_quaternion(self) -> MAVLinkMessage:
+        v = self.vehicle
+        q, w = v.q_wxyz, v.omega_frd_rad_s
+        return mavlink2.MAVLink_attitude_quaternion_message(
+            self._time_boot_ms(), q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0] * 4)
+
+    def _rel_alt_m(self) -> float:
+        return float(self.commander.home_ned_m[2] - self.vehicle.pos_ned_m[2])
+
+    def _global_position_int(self) -> MAVLinkMessage:
+        v = self.vehicle
+        vel = v.vel_ned_m_s
+        return mavlink2.MAVLink_global_position_int_message(
+            self._time_boot_ms(), round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
+            round(v.alt_msl_m * 1000), round(self._rel_alt_m() * 1000),
+            *(_i16(x * 100) for x in vel), round(v.heading_deg * 100) % 36000)
+
+    def _local_position_ned(self) -> MAVLinkMessage:
+        v = self.vehicle
+        p, vel = v.pos_ned_m, v.vel_ned_m_s
+        return mavlink2.MAVLink_local_position_ned_message(self._time_boot_ms(), p[0], p[1],
+                                                           p[2], vel[0], vel[1], vel[2])
+
+    def _gps_raw_int(self) -> MAVLinkMessage:
+        v = self.vehicle
+        vel = v.vel_ned_m_s
+        cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0 if v.groundspeed_m_s > 0.5 \
+            else None
+        return mavlink2.MAVLink_gps_raw_int_message(
+            self._time_usec(), v.gps_fix_type, round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
+            round(v.alt_msl_m * 1000), min(int(v.gps_hdop * 100), 0xFFFE),
+            min(int(v.gps_vdop * 100), 0xFFFE), min(int(v.groundspeed_m_s * 100), 0xFFFE),
+            0xFFFF if cog is None else int(cog * 100) % 36000, v.gps_satellites,
+            round(v.alt_msl_m * 1000), 0, 0, 0, 0, 0)
+
+    def _vfr_hud(self) -> MAVLinkMessage:
+        v = self.vehicle
+        return mavlink2.MAVLink_vfr_hud_message(
+            v.airspeed_m_s, v.groundspeed_m_s, int(v.heading_deg) % 360,
+            int(max(min(v.throttle, 1.0), 0.0) * 100), v.alt_msl_m, -float(v.vel_ned_m_s[2]))
+
+    def _altitude(self) -> MAVLinkMessage:
+        v = self.vehicle
+        return mavlink2.MAVLink_altitude_message(
+            self._time_usec(), v.alt_msl_m, v.alt_msl_m, -float(v.pos_ned_m[2]),
+            self._rel_alt_m(), math.nan, math.nan)
+
+    def _home_position(self) -> MAVLinkMessage:
+        cm = self.commander
+        lat, lon, alt = cm.home_geo
+        h = cm.home_ned_m
+        return mavlink2.MAVLink_home_position_message(
+            round(lat * 1e7), round(lon * 1e7), round(alt * 1000), h[0], h[1], h[2],
+            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self._time_usec())
+
+    def _extended_sys_state(self) -> MAVLinkMessage:
+        cm = self.commander
+        landed = cm.landed_state if cm.armed or cm.landed_state == LandedState.ON_GROUND \
+            else LandedState.IN_AIR
+        return mavlink2.MAVLink_extended_sys_state_message(int(cm.vtol_state), int(landed))
+
+    def _servo_output_raw(self) -> MAVLinkMessage:
+        out = [min(max(int(u), 0), 0xFFFF) for u in self.vehicle.servo_output_us[:16]]
+        out += [0] * (16 - len(out))
+        return mavlink2.MAVLink_servo_output_raw_message(self._time_usec() & 0xFFFFFFFF, 0, *out)
+
+    def _mission_current(self) -> MAVLinkMessage:
+        cm = self.commander
+        n = len(cm.mission)
+        if n == 0:
+            state = mavlink2.MISSION_STATE_NO_MISSION
+        elif cm.mission_index >= n:
+            state = mavlink2.MISSION_STATE_COMPLETE
+        elif cm.mode == FlightMode.MISSION and cm.armed:
+            state = mavlink2.MISSION_STATE_ACTIVE
+        else:
+            state = mavlink2.MISSION_STATE_NOT_STARTED
+        return mavlink2.MAVLink_mission_current_message(
+            min(cm.mission_index, max(n - 1, 0)), n, state,
+            1 if cm.mode == FlightMode.MISSION else 2)
+
+
+def _i16(x: float) -> int:
+    return max(min(round(x), 32767), -32768)
+
+
+def commander_params(store: ParamStore, commander: Commander) -> None:
+    """Expose the commander's settings under PX4's names (MAVSDK's ``set_takeoff_altitude``
+    and ``set_return_to_launch_altitude`` write MIS_TAKEOFF_ALT and RTL_RETURN_ALT)."""
+    for name, fld in (("MIS_TAKEOFF_ALT", "takeoff_alt_m"),
+                      ("RTL_RETURN_ALT", "rtl_return_alt_m"),
+                      ("NAV_ACC_RAD", "acceptance_radius_fw_m"),
+                      ("NAV_MC_ALT_RAD", "alt_acceptance_mc_m"),
+                      ("NAV_FW_ALT_RAD", "alt_acceptance_fw_m"),
+                      ("NAV_LOITER_RAD", "loiter_radius_fw_m"),
+                      ("COM_DISARM_LAND", "disarm_after_land_s"),
+                      ("COM_DISARM_PRFLT", "disarm_preflight_s")):
+        store.add_field(name, commander, "p", fld)
+
+
+def view_from_state(commander: Commander, time_s: float, pos_ned_m: F64, vel_ned_m_s: F64,
+                    q_wxyz: F64, omega_frd_rad_s: F64, airspeed_m_s: float,
+                    **extra: Any) -> VehicleView:
+    """A :class:`VehicleView` from a state in the commander's NED frame: geodetic position
+    from the commander's origin, ZYX Euler angles from ``q_wxyz`` (FRD -> NED). ``extra``:
+    other VehicleView fields (battery, servos, GPS quality)."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    lat, lon, alt = commander.origin.from_ned(pos_ned_m)
+    return VehicleView(time_s=time_s, lat_deg=lat, lon_deg=lon, alt_msl_m=alt,
+                       pos_ned_m=np.array(pos_ned_m, dtype=float),
+                       vel_ned_m_s=np.array(vel_ned_m_s, dtype=float),
+                       q_wxyz=np.array(q_wxyz, dtype=float),
+                       euler_rad=np.array([roll, pitch, yaw]),
+                       omega_frd_rad_s=np.array(omega_frd_rad_s, dtype=float),
+                       airspeed_m_s=airspeed_m_s, **extra)
