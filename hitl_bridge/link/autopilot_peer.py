@@ -1,0 +1,256 @@
+"""The stand-in autopilot as a MAVLink peer, speaking PX4 SITL's side of simulator_mavlink.
+
+On every new connection: one HEARTBEAT (compid 1, MAV_AUTOPILOT_PX4, MAV_TYPE_VTOL_FIXEDROTOR)
+and COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, interval), in one write,
+and the autopilot reset (a connection is a boot). Then: HIL_GPS and HIL_STATE_QUATERNION are
+kept as the latest of their kind; each HIL_SENSOR with ``id == 0`` (the clock) runs
+:meth:`StandInAutopilot.step` once at ``time_usec`` and is answered with one
+HIL_ACTUATOR_CONTROLS (``flags = LOCKSTEP``, ``mode`` = 128 while armed, all controls and mode 0
+while disarmed), stamped with that ``time_usec``.
+
+The autopilot sees only what came over the wire (float32 sensor fields, degE7, cm/s, mG), in
+the in-process loopback as over TCP, which is what makes the two bit-for-bit equal. In ideal
+estimator mode the :class:`GroundTruth` is rebuilt from the latest HIL_STATE_QUATERNION
+(position from lat/lon/alt through :func:`hitl_bridge.sim.geodesy.geodetic_to_ned` about the
+sim's home); it asks for the truth every physics tick, sensor mode at PX4's 5000 us.
+
+Policies: a HIL_SENSOR with another id is counted and ignored; in ideal mode, before any truth
+arrived, the answer is disarmed zeros (counted in ``no_truth``); every other frame is counted
+and kept in :attr:`received` (the last 256) for whoever serves the ground station.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.control.autopilot import FixedCommander, StandInAutopilot
+from hitl_bridge.control.guidance import NavCommand
+from hitl_bridge.link.hil import (
+    HIL_ACTUATOR_CONTROLS,
+    HIL_GPS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
+    MODE_FLAG_SAFETY_ARMED,
+    decode_hil_gps,
+    decode_hil_sensor,
+    decode_hil_state_quaternion,
+)
+from hitl_bridge.link.mav import MavEndpoint, RawFrame, TlogWriter
+from hitl_bridge.link.transport import Transport, open_transport
+from hitl_bridge.sim.geodesy import geodetic_to_ned
+from hitl_bridge.sim.measurements import (
+    GpsSample,
+    GroundTruth,
+    ImuSample,
+    MagSample,
+    SensorFrame,
+)
+
+log = logging.getLogger(__name__)
+
+PX4_STATE_INTERVAL_US = 5000  #: what PX4 SITL asks for on connect (PROTOCOL.md)
+
+_ID_SENSOR = int(HIL_SENSOR.id)
+_ID_GPS = int(HIL_GPS.id)
+_ID_STATE = int(HIL_STATE_QUATERNION.id)
+_ACT_PACK = HIL_ACTUATOR_CONTROLS.unpacker.pack
+_ZEROS16 = (0.0,) * 16
+#: MAV_TYPE_VTOL_FIXEDROTOR (22; pymavlink 2.4's common.xml still calls it VTOL_RESERVED2),
+#: what PX4 reports for a standard VTOL
+MAV_TYPE_VTOL_FIXEDROTOR = int(getattr(mavlink2, "MAV_TYPE_VTOL_FIXEDROTOR", 22))
+
+
+@dataclass(slots=True)
+class PeerCounters:
+    connections: int = 0
+    sensors_in: int = 0  #: HIL_SENSOR id 0 (each one a control step)
+    other_sensor_ids: int = 0
+    gps_in: int = 0
+    state_in: int = 0
+    actuators_out: int = 0
+    no_truth: int = 0
+    other_in: int = 0  #: non-HIL frames (commands, heartbeats, acks)
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) -> GroundTruth:
+    """GroundTruth as far as HIL_STATE_QUATERNION carries it (``home`` = lat deg, lon deg,
+    alt m of the NED origin). Fields the message lacks: air velocity = the true airspeed
+    along body x, alpha = beta = 0, ``on_ground`` False."""
+    s = decode_hil_state_quaternion(state_frame)
+    n, e, d = geodetic_to_ned(s.lat_deg, s.lon_deg, s.alt_msl_m, home[0], home[1], home[2])
+    return GroundTruth(
+        time_us=s.time_us, pos_ned_m=np.array([n, e, d]), vel_ned_m_s=s.vel_ned_m_s,
+        q_wxyz=s.q_wxyz, omega_frd_rad_s=s.omega_frd_rad_s, accel_frd_m_s2=s.accel_frd_m_s2,
+        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_msl_m=s.alt_msl_m,
+        air_vel_frd_m_s=np.array([s.airspeed_m_s, 0.0, 0.0]), airspeed_m_s=s.airspeed_m_s,
+        indicated_airspeed_m_s=s.indicated_airspeed_m_s, alpha_rad=0.0, beta_rad=0.0,
+        on_ground=False,
+    )
+
+
+class AutopilotPeer:
+    """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
+
+    ``link``: ``tcp://127.0.0.1:4560`` (client, retries like PX4), ``memory://name`` or an open
+    :class:`Transport` (owned from then on). ``state_interval_us``: what to ask
+    HIL_STATE_QUATERNION at (default: every tick in ideal mode, PX4's 5000 us otherwise).
+    ``reset_kwargs``: passed to ``autopilot.reset`` on each connection.
+    """
+
+    def __init__(self, autopilot: StandInAutopilot, link: str | Transport, *,
+                 src_system: int = 1, state_interval_us: int | None = None,
+                 tlog: str | Path | TlogWriter | None = None,
+                 reset_kwargs: dict[str, object] | None = None) -> None:
+        self.autopilot = autopilot
+        self.transport = open_transport(link) if isinstance(link, str) else link
+        writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
+        self.ep = MavEndpoint(self.transport, src_system, 1, tlog=writer)
+        self.ideal = autopilot.params.estimator == "ideal"
+        if state_interval_us is None:
+            state_interval_us = autopilot.sim.dt_us if self.ideal else PX4_STATE_INTERVAL_US
+        self.state_interval_us = state_interval_us
+        home = autopilot.sim.home
+        self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
+        self.reset_kwargs = reset_kwargs or {}
+        self.counters = PeerCounters()
+        self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
+        self._seen_epoch = 0
+        self._gps: GpsSample | None = None
+        self._state: RawFrame | None = None
+        self._truth: GroundTruth | None = None
+
+    # ------------------------------------------------------------------ connection
+    def _on_connect(self) -> None:
+        self.counters.connections += 1
+        self.autopilot.reset(**self.reset_kwargs)  # type: ignore[arg-type]
+        self._gps = None
+        self._state = None
+        self._truth = None
+        mav = self.ep.mav
+        hb = mavlink2.MAVLink_heartbeat_message(
+            MAV_TYPE_VTOL_FIXEDROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
+            mavlink2.MAV_STATE_BOOT, 3)
+        cmd = mavlink2.MAVLink_command_long_message(
+            0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(_ID_STATE),
+            float(self.state_interval_us), 0, 0, 0, 0, 0)
+        frames = []
+        for msg in (hb, cmd):
+            frames.append(msg.pack(mav))
+            mav.seq = (mav.seq + 1) & 0xFF
+        self.transport.send(b"".join(frames))  # one write: the bridge sees both at once
+        self.ep.counters.frames_out += 2
+        if self.ep.tlog is not None:
+            for fr in frames:
+                self.ep.tlog.write(fr)
+        log.info("autopilot: connected to %s (connection %d)", self.transport.url,
+                 self.counters.connections)
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        """Retry connecting for up to ``timeout_s`` (client transports; others: connected)."""
+        waiter = getattr(self.transport, "wait_connected", None)
+        if waiter is not None:
+            return bool(waiter(timeout_s))
+        return self.transport.connected
+
+    # ------------------------------------------------------------------ the loop
+    def service(self, timeout_s: float) -> int:
+        """Read what arrived within ``timeout_s`` and answer every clock HIL_SENSOR. Returns
+        the number of control steps run."""
+        frames = self.ep.recv_frames(timeout_s)
+        if self.transport.epoch != self._seen_epoch:
+            self._seen_epoch = self.transport.epoch
+            self._on_connect()
+        steps = 0
+        for f in frames:
+            mid = f.msg_id
+            if mid == _ID_SENSOR:
+                steps += self._sensor(f)
+            elif mid == _ID_GPS:
+                self.counters.gps_in += 1
+                self._gps = decode_hil_gps(f)
+            elif mid == _ID_STATE:
+                self.counters.state_in += 1
+                self._state = f
+                self._truth = None
+            else:
+                self.counters.other_in += 1
+                self.received.append(f)
+        return steps
+
+    def _sensor(self, f: RawFrame) -> int:
+        c = self.counters
+        if f.payload[-1] != 0:  # the id field is the payload's last byte (uint8)
+            c.other_sensor_ids += 1
+            return 0
+        c.sensors_in += 1
+        frame = decode_hil_sensor(f)
+        if self._gps is not None:
+            frame.gps = self._gps
+            self._gps = None
+        t = frame.time_us
+        ap = self.autopilot
+        truth = None
+        if self.ideal:
+            if self._state is not None and self._truth is None:
+                self._truth = truth_from_state(self._state, self.home)
+            truth = self._truth
+        if self.ideal and truth is None:
+            c.no_truth += 1
+            controls: tuple[float, ...] = _ZEROS16
+            armed = False
+        else:
+            ap.step(t, frame, truth)
+            armed = ap.armed
+            controls = tuple(ap.controls().tolist()) if armed else _ZEROS16
+        payload = _ACT_PACK(t, 1, *controls, MODE_FLAG_SAFETY_ARMED if armed else 0)
+        self.ep.send_payload(HIL_ACTUATOR_CONTROLS, payload)
+        c.actuators_out += 1
+        return 1
+
+    def run(self, *, stop: object = None, poll_s: float = 0.05,
+            max_steps: int | None = None) -> dict[str, int]:
+        """Serve until ``stop()`` (a callable) is true or ``max_steps`` control steps ran."""
+        n = 0
+        while not (callable(stop) and stop()):
+            n += self.service(poll_s)
+            if max_steps is not None and n >= max_steps:
+                break
+        return self.counters.as_dict()
+
+    def close(self) -> None:
+        self.ep.close()
+
+
+def warm_up(autopilot: StandInAutopilot) -> None:
+    """Run one step of a throwaway copy of ``autopilot`` so that numba's compiled kernels are
+    loaded before the link comes up (the first call otherwise takes most of a second, during
+    which PX4's bridge would keep pacing real time). ``autopilot`` itself is untouched."""
+    spare = StandInAutopilot(autopilot.vehicle, autopilot.sim, autopilot.params,
+                             autopilot.controller_config,
+                             commander=FixedCommander(NavCommand(pos_ned_m=np.zeros(3))))
+    g = 9.80665
+    frame = SensorFrame(time_us=0, imu=ImuSample(0, np.array([0.0, 0.0, -g]), np.zeros(3)),
+                        mag=MagSample(0, np.array([0.2, 0.0, 0.4])))
+    truth = GroundTruth(
+        time_us=0, pos_ned_m=np.zeros(3), vel_ned_m_s=np.zeros(3),
+        q_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), omega_frd_rad_s=np.zeros(3),
+        accel_frd_m_s2=np.array([0.0, 0.0, -g]), lat_deg=autopilot.sim.home.lat_deg,
+        lon_deg=autopilot.sim.home.lon_deg, alt_msl_m=autopilot.sim.home.alt_msl_m,
+        air_vel_frd_m_s=np.zeros(3), airspeed_m_s=0.0, indicated_airspeed_m_s=0.0,
+        alpha_rad=0.0, beta_rad=0.0, on_ground=True)
+    for k in range(3):
+        spare.step(k * autopilot.sim.dt_us, frame, truth)
+    spare.controls()
+    geodetic_to_ned(truth.lat_deg, truth.lon_deg, truth.alt_msl_m, truth.lat_deg,
+                    truth.lon_deg, truth.alt_msl_m)
+    assert math.isfinite(float(spare.last_inputs.values.sum()))

@@ -1,0 +1,132 @@
+"""Loopback: the plant and the stand-in autopilot in one process, one thread, deterministic.
+
+``codec=True``: :class:`~hitl_bridge.link.lockstep.SimBridge` and
+:class:`~hitl_bridge.link.autopilot_peer.AutopilotPeer` over a ``memory://`` pair: the same
+code, the same bytes as ``hitl-bridge sitl`` + ``hitl-bridge autopilot --connect`` over TCP, so
+both give the same result bit for bit for the same seed (the autopilot sees only float32 wire
+values either way). The scheduler is stepped by hand (bridge, peer, bridge, ...), so nothing
+depends on thread timing.
+
+``codec=False``: the objects are handed over directly (``plant.sample_sensors()`` ->
+``autopilot.step`` -> channel map -> ``plant.step``): the same loop without MAVLink encoding,
+framing, transport and decoding, for ``loopback_realtime_factor_nocodec``. Its result differs
+from the codec run in the last bits (float64 instead of float32 sensor values).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hitl_bridge import config
+from hitl_bridge.control.autopilot import (
+    AutopilotParams,
+    Commander,
+    FixedCommander,
+    StandInAutopilot,
+)
+from hitl_bridge.control.guidance import NavCommand
+from hitl_bridge.link.autopilot_peer import AutopilotPeer
+from hitl_bridge.link.lockstep import SimBridge, load_channel_map, reset_on_ground
+from hitl_bridge.link.transport import memory_pair
+from hitl_bridge.paths import controller_config, resolve_config
+from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.sim.plant import Plant
+
+DEFAULT_VEHICLE = "configs/vehicles/dual_system_hybrid.yaml"
+DEFAULT_SIM = "configs/sim/default.yaml"
+DEFAULT_AUTOPILOT = "configs/autopilot/default.yaml"
+DEFAULT_CONTROLLER = "fxtdo_fxtismc"
+
+
+def build_plant(vehicle: str | Path = DEFAULT_VEHICLE, sim: str | Path = DEFAULT_SIM,
+                seed: int = 0) -> Plant:
+    """The plant with its default wind model and sensors, seeded, at rest on the ground."""
+    v = config.load(resolve_config(vehicle), VehicleParams)
+    s = config.load(resolve_config(sim), SimParams)
+    plant = Plant(v, s, np.random.default_rng(seed))
+    reset_on_ground(plant)
+    return plant
+
+
+def build_autopilot(vehicle: str | Path = DEFAULT_VEHICLE, sim: str | Path = DEFAULT_SIM,
+                    autopilot: str | Path = DEFAULT_AUTOPILOT,
+                    controller: str = DEFAULT_CONTROLLER, *, hover_alt_m: float | None = None,
+                    estimator: str | None = None) -> StandInAutopilot:
+    """The stand-in autopilot. ``hover_alt_m``: hold position at that height above home
+    (the "RW hover" scenario) instead of flying the paper's mission. ``estimator``: override
+    the config's ("sensors" or "ideal")."""
+    v = config.load(resolve_config(vehicle), VehicleParams)
+    s = config.load(resolve_config(sim), SimParams)
+    p = config.load(resolve_config(autopilot), AutopilotParams)
+    if estimator is not None:
+        if estimator not in ("sensors", "ideal"):
+            raise ValueError(f"estimator must be 'sensors' or 'ideal', got {estimator!r}")
+        p = dataclasses.replace(p, estimator=estimator)  # type: ignore[arg-type]
+    commander: Commander | None = None
+    if hover_alt_m is not None:
+        commander = FixedCommander(NavCommand(pos_ned_m=np.array([0.0, 0.0, -hover_alt_m])))
+    return StandInAutopilot(v, s, p, controller_config(controller), commander=commander)
+
+
+@dataclass(slots=True)
+class LoopbackResult:
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    realtime_factor: float
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *,
+                 codec: bool = True, tlog_path: str | Path | None = None,
+                 on_tick: Callable[[Plant, StandInAutopilot], None] | None = None,
+                 reset: Callable[[Plant], None] = reset_on_ground) -> LoopbackResult:
+    """Fly ``duration_s`` of sim time in one thread; ``on_tick(plant, autopilot)`` after each
+    plant step. The plant is re-initialised by ``reset`` first (as every SITL epoch is).
+    ``tlog_path`` (codec only): every frame of the autopilot link. Returns the counters (the
+    bridge's :meth:`~SimBridge.summary` with the codec, a minimal one without)."""
+    n_steps = round(duration_s * 1e6) // plant.dt_us
+    if codec:
+        a, b = memory_pair("loopback", max_bytes=1 << 22)
+        bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, status_interval_s=1e9)
+        peer = AutopilotPeer(autopilot, b)
+        t0 = time.perf_counter()
+        try:
+            bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello
+            while bridge.counters.steps < n_steps:
+                peer.service(0.0)
+                if bridge.service(0.0) and on_tick is not None:
+                    on_tick(plant, autopilot)
+            wall = time.perf_counter() - t0
+            summary = bridge.summary()
+            summary["peer"] = peer.counters.as_dict()
+        finally:
+            bridge.close()
+            peer.close()
+    else:
+        reset(plant)
+        autopilot.reset()
+        channel_map = load_channel_map(plant)
+        need_truth = autopilot.params.estimator == "ideal"
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            frame = plant.sample_sensors()
+            autopilot.step(plant.time_us, frame, plant.truth() if need_truth else None)
+            armed = autopilot.armed
+            controls = autopilot.controls() if armed else np.zeros(16)
+            plant.step(channel_map.decode_actuators(controls, armed))
+            if on_tick is not None:
+                on_tick(plant, autopilot)
+        wall = time.perf_counter() - t0
+        summary = {"steps": n_steps}
+    sim_s = n_steps * plant.dt_s
+    return LoopbackResult(steps=n_steps, sim_time_s=sim_s, wall_time_s=wall,
+                          realtime_factor=sim_s / wall if wall > 0 else float("inf"),
+                          summary=summary)
