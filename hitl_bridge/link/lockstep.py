@@ -89,7 +89,7 @@ _ID_STATE = int(HIL_STATE_QUATERNION.id)
 _ID_ACT = int(HIL_ACTUATOR_CONTROLS.id)
 _ID_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
 _ID_COMMAND_LONG = mavlink2.MAVLINK_MSG_ID_COMMAND_LONG
-_HIL_IDS = frozenset({_ID_SENSOR, _ID_GPS, _ID_STATE, _ID_ACT,
+HIL_IDS = frozenset({_ID_SENSOR, _ID_GPS, _ID_STATE, _ID_ACT,
                       mavlink2.MAVLINK_MSG_ID_HIL_CONTROLS})
 _LOCKSTEP = int(HilActuatorControlsFlags.LOCKSTEP)
 _ARMED = MODE_FLAG_SAFETY_ARMED
@@ -382,7 +382,7 @@ class SimBridge:
         mid = f.msg_id
         if mid == _ID_ACT:
             return self._actuators(f, now)
-        if mid in _HIL_IDS:
+        if mid in HIL_IDS:
             self.counters.unexpected_hil += 1  # simulator-side HIL traffic from the peer
             return 0
         self.counters.non_hil_in += 1

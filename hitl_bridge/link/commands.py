@@ -1,0 +1,223 @@
+"""Bodies of ``hitl-bridge sitl``, ``hitl-bridge hitl`` and ``hitl-bridge autopilot``.
+
+Each prints where it listens or connects and what connected (INFO logging, stderr), a status
+line every few seconds, and at the end one summary line on stdout. Ctrl-C and SIGTERM end the
+loop cleanly (the tlog is flushed and closed); a bad argument ends with one line on stderr and
+exit code 2 (:class:`UsageError`, turned into that by the CLI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import types
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from hitl_bridge.link.forward import DEFAULT_GCS_URLS
+
+log = logging.getLogger(__name__)
+
+
+class UsageError(Exception):
+    """A user mistake: one line, exit code 2."""
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[Callable[[], bool]]:
+    """Yield ``stopped()``; SIGINT and SIGTERM set it instead of killing the process."""
+    event = threading.Event()
+
+    def handler(signum: int, frame: types.FrameType | None) -> None:
+        log.info("signal %d: stopping", signum)
+        event.set()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield event.is_set
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _open(what: str, factory: Callable[[], object]) -> object:
+    try:
+        return factory()
+    except (ValueError, OSError) as exc:
+        raise UsageError(f"{what}: {exc}") from None
+
+
+def _write_summary(path: str | None, summary: dict[str, object]) -> None:
+    if path:
+        Path(path).write_text(json.dumps(summary, indent=1, sort_keys=True, default=str))
+
+
+def cmd_sitl(args: argparse.Namespace) -> int:
+    """Wait for PX4 SITL (or the stand-in) on ``--listen`` and fly the plant in lockstep."""
+    from hitl_bridge.link import px4_params
+    from hitl_bridge.link.lockstep import SimBridge
+    from hitl_bridge.link.loopback import build_plant
+
+    if args.speed is not None and not args.speed > 0:
+        raise UsageError(f"--speed must be > 0, got {args.speed}")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0, got {args.duration}")
+    params: list[px4_params.Px4Param] = []
+    if args.px4_params:
+        try:
+            params = px4_params.read_param_file(args.px4_params)
+        except (px4_params.ParamFileError, OSError) as exc:
+            raise UsageError(str(exc)) from None
+    plant = build_plant(args.vehicle, args.sim, args.seed)
+    threads: list[threading.Thread] = []
+
+    def apply_in_background(bridge: SimBridge) -> None:
+        if not params or threads:
+            return
+
+        def work() -> None:
+            # its own socket and thread: the lockstep loop must not wait for PARAM_VALUEs
+            result = px4_params.apply_params(args.px4_params_url, params, timeout_s=1.0)
+            log.info("px4 params: %s", result.summary())
+
+        t = threading.Thread(target=work, name="px4-params", daemon=True)
+        threads.append(t)
+        t.start()
+
+    gcs = args.gcs if args.gcs is not None else []
+    bridge = _open("sitl", lambda: SimBridge(
+        plant, args.listen, speed_factor=args.speed, prelock_speed=args.prelock_speed,
+        timeout_s=args.timeout, tlog=args.tlog, gcs=gcs, on_lock=apply_in_background))
+    assert isinstance(bridge, SimBridge)
+    port = getattr(bridge.transport, "port", None)
+    print(f"sitl: listening on {args.listen}" + (f" (port {port})" if port is not None else "")
+          + "; start PX4 SITL or `hitl-bridge autopilot`", flush=True)
+    try:
+        with _stop_on_signals() as stopped:
+            summary = bridge.run(args.duration, stop=stopped)
+    finally:
+        line = bridge.summary_line()
+        bridge.close()
+    _write_summary(args.summary_json, summary)
+    print(line, flush=True)
+    if summary["epochs"]:
+        print("sitl: the bridge closed the simulator link: restart PX4 before the next run",
+              file=sys.stderr)
+    return 0
+
+
+def cmd_hitl(args: argparse.Namespace) -> int:
+    """Real-time HIL against a flight controller on a serial port, forwarding to GCS."""
+    from hitl_bridge.link.loopback import build_plant
+    from hitl_bridge.link.realtime import RealtimeBridge
+
+    if args.baud <= 0:
+        raise UsageError(f"--baud must be > 0, got {args.baud}")
+    url = args.device if "://" in args.device else f"serial://{args.device}?baud={args.baud}"
+    plant = build_plant(args.vehicle, args.sim, args.seed)
+    gcs = args.gcs if args.gcs is not None else list(DEFAULT_GCS_URLS)
+    bridge = _open("hitl", lambda: RealtimeBridge(plant, url, gcs=gcs, tlog=args.tlog))
+    assert isinstance(bridge, RealtimeBridge)
+    print(f"hitl: {url} open, forwarding to {', '.join(gcs) or 'no ground station'}",
+          flush=True)
+    duration = args.duration if args.duration is not None else 1e9
+    try:
+        with _stop_on_signals() as stopped:
+            bridge.run(duration, stop=stopped)
+    finally:
+        line = bridge.summary_line()
+        summary = bridge.summary()
+        bridge.close()
+    _write_summary(args.summary_json, summary)
+    print(line, flush=True)
+    return 0
+
+
+def cmd_autopilot(args: argparse.Namespace) -> int:
+    """The stand-in autopilot as PX4's side of the SITL link."""
+    from hitl_bridge.config import ConfigError
+    from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
+    from hitl_bridge.link.loopback import build_autopilot
+
+    try:
+        ap = build_autopilot(args.vehicle, args.sim, args.autopilot, args.controller,
+                             hover_alt_m=args.hover, estimator=args.estimator)
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise UsageError(str(exc)) from None
+    warm_up(ap)
+    peer = _open("autopilot", lambda: AutopilotPeer(ap, args.connect, tlog=args.tlog))
+    assert isinstance(peer, AutopilotPeer)
+    print(f"autopilot: connecting to {args.connect} ({ap.controller_name}, estimator "
+          f"{ap.params.estimator})", flush=True)
+    try:
+        with _stop_on_signals() as stopped:
+            counters = peer.run(stop=stopped)
+    finally:
+        peer.close()
+    print(f"autopilot: {counters['connections']} connection(s), {counters['sensors_in']} "
+          f"sensor steps, {counters['actuators_out']} actuator msgs", flush=True)
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
+                wrap: Callable[[Callable[[argparse.Namespace], int]],
+                               Callable[[argparse.Namespace], int]]) -> None:
+    """Register the three sub-commands on the CLI's sub-parser set."""
+    from hitl_bridge.link.loopback import (
+        DEFAULT_AUTOPILOT,
+        DEFAULT_CONTROLLER,
+        DEFAULT_SIM,
+        DEFAULT_VEHICLE,
+    )
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--vehicle", default=DEFAULT_VEHICLE)
+        p.add_argument("--sim", default=DEFAULT_SIM)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--tlog", metavar="PATH", help="write every frame of the link")
+        p.add_argument("--summary-json", metavar="PATH", help="write the final counters")
+
+    p = sub.add_parser("sitl", help="lockstep simulator for PX4 SITL (or the stand-in)")
+    p.add_argument("--listen", default="tcpin://127.0.0.1:4560", metavar="URL")
+    common(p)
+    p.add_argument("--duration", type=float, metavar="S", help="sim seconds (default: forever)")
+    p.add_argument("--speed", type=float, metavar="X",
+                   help="real-time factor once locked (default: as fast as possible)")
+    p.add_argument("--prelock-speed", type=float, default=1.0, metavar="X",
+                   help="pacing before the first actuator message, x real time (default 1)")
+    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                   help="warn when an actuator message takes longer (s)")
+    p.add_argument("--px4-params", metavar="FILE",
+                   help="apply this PX4 .params file once PX4 answers")
+    p.add_argument("--px4-params-url", default="udpout://127.0.0.1:14580", metavar="URL")
+    p.add_argument("--gcs", action="append", metavar="URL",
+                   help="forward non-HIL traffic to this endpoint (repeatable)")
+    p.set_defaults(func=wrap(cmd_sitl))
+
+    p = sub.add_parser("hitl", help="real-time HIL with a flight controller on a serial port")
+    p.add_argument("--device", default="/dev/ttyACM0")
+    p.add_argument("--baud", type=int, default=921600)
+    common(p)
+    p.add_argument("--duration", type=float, metavar="S", help="seconds (default: forever)")
+    p.add_argument("--gcs", action="append", metavar="URL",
+                   help="ground-station endpoint (repeatable; default udpout 14550 and 14540)")
+    p.set_defaults(func=wrap(cmd_hitl))
+
+    p = sub.add_parser("autopilot", help="the stand-in autopilot as a PX4-like SITL peer")
+    p.add_argument("--connect", default="tcp://127.0.0.1:4560", metavar="URL")
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE)
+    p.add_argument("--sim", default=DEFAULT_SIM)
+    p.add_argument("--autopilot", default=DEFAULT_AUTOPILOT, metavar="FILE")
+    p.add_argument("--controller", default=DEFAULT_CONTROLLER, metavar="NAME")
+    p.add_argument("--estimator", choices=("sensors", "ideal"))
+    p.add_argument("--hover", type=float, metavar="M",
+                   help="hold a hover at M metres (default: the paper's mission)")
+    p.add_argument("--tlog", metavar="PATH")
+    p.set_defaults(func=wrap(cmd_autopilot))

@@ -1,0 +1,190 @@
+"""The HITL scheduler: the plant in real time against a flight controller on a serial link.
+
+There is no lockstep on NuttX (PROTOCOL.md): the controller stamps data with its own clock.
+Step ``k`` is due at the absolute deadline ``start + k * dt`` (never "last + dt": no drift).
+At its deadline the bridge sends tick ``k``'s HIL messages (``time_usec = k * dt_us``), then
+advances the plant one step with the **latest** HIL_ACTUATOR_CONTROLS received (zero-order
+hold; zeros before the first). In HITL ``flags`` is a bitmask of motor channels, not the
+lockstep bit: it is kept raw and not interpreted; armed is mode bit 128.
+
+Lateness: ``jitter = actual start - deadline`` is recorded for every step; a step that starts
+more than one period late is a missed deadline (counted). A late step is **caught up**, run at
+once, never dropped: every tick goes out, in order, with its own sim time, and the schedule
+returns to the absolute grid afterwards.
+
+While waiting for a deadline the bridge reads the link (actuator messages; everything else is
+relayed to the ground stations, see :mod:`.forward`) and the ground stations (relayed to the
+flight controller). Bad actuator values follow :class:`ChannelMap`'s policy.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hitl_bridge.link.forward import Forwarder
+from hitl_bridge.link.hil import HIL_ACTUATOR_CONTROLS, MODE_FLAG_SAFETY_ARMED
+from hitl_bridge.link.lockstep import (
+    HIL_IDS,
+    BridgeCounters,
+    HilSender,
+    handle_set_message_interval,
+    load_channel_map,
+)
+from hitl_bridge.link.mav import MavEndpoint, RawFrame, TlogWriter
+from hitl_bridge.link.outputs import ChannelMap
+from hitl_bridge.link.transport import Transport, open_transport
+from hitl_bridge.sim.measurements import ActuatorInputs
+from hitl_bridge.sim.plant import Plant
+
+log = logging.getLogger(__name__)
+
+_ID_ACT = int(HIL_ACTUATOR_CONTROLS.id)
+
+
+@dataclass(slots=True)
+class JitterStats:
+    """Start-time lateness of the steps, microseconds (actual - deadline, >= 0 mostly)."""
+
+    steps: int
+    p50_us: float
+    p99_us: float
+    max_us: float
+    missed_deadlines: int  #: steps that started more than one period late
+
+
+class RealtimeBridge:
+    """Plant in real time over ``link`` (``serial:///dev/ttyACM0?baud=921600`` or any URL /
+    :class:`Transport`), with forwarding to ``gcs`` (module doc for the schedule).
+
+    ``on_step(k)`` is called before step ``k`` runs (tests inject delays there).
+    """
+
+    def __init__(self, plant: Plant, link: str | Transport, *,
+                 channel_map: ChannelMap | None = None, gcs: Sequence[str | Transport] = (),
+                 tlog: str | Path | TlogWriter | None = None,
+                 on_step: Callable[[int], None] | None = None,
+                 status_interval_s: float = 5.0, src_system: int = 1,
+                 src_component: int = 51) -> None:
+        self.plant = plant
+        self.channel_map = channel_map if channel_map is not None else load_channel_map(plant)
+        self.transport = open_transport(link) if isinstance(link, str) else link
+        writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
+        self.ep = MavEndpoint(self.transport, src_system, src_component, tlog=writer)
+        try:
+            self.forwarder = Forwarder(gcs)
+        except (OSError, ValueError):
+            self.ep.close()
+            raise
+        self.counters = BridgeCounters()
+        self.sender = HilSender(self.ep, self.counters)
+        self.on_step = on_step
+        self.status_interval_s = status_interval_s
+        self.dt_s = plant.dt_s
+        self._inputs = ActuatorInputs.zeros()
+        self.last_flags = 0
+        self.armed = False
+        self._jitter: list[float] = []
+        self.missed = 0
+        self.wall_time_s = 0.0
+
+    def _handle(self, f: RawFrame) -> None:
+        if f.msg_id == _ID_ACT:
+            w = f.unpack()
+            self.counters.actuator_in += 1
+            self.last_flags = int(w[1])  # HITL: motor bitmask, not interpreted
+            self.armed = bool(w[18] & MODE_FLAG_SAFETY_ARMED)
+            self._inputs = self.channel_map.decode_actuators(w[2:18], self.armed)
+            return
+        if f.msg_id in HIL_IDS:
+            self.counters.unexpected_hil += 1
+            return
+        self.counters.non_hil_in += 1
+        if not handle_set_message_interval(self.ep, self.sender, f):
+            self.forwarder.to_gcs(f)
+
+    def _pump(self, timeout_s: float) -> None:
+        for f in self.ep.recv_frames(max(0.0, timeout_s)):
+            self._handle(f)
+        if self.forwarder.enabled:
+            self.forwarder.poll(self.ep)
+
+    def run(self, duration_s: float, *, stop: Callable[[], bool] | None = None) -> JitterStats:
+        """Run ``duration_s`` of real time (rounded to whole steps) or until ``stop()``."""
+        n = round(duration_s / self.dt_s)
+        dt = self.dt_s
+        jitter = np.zeros(n)
+        start = time.monotonic()
+        status_next = start + self.status_interval_s
+        k = 0
+        while k < n:
+            if stop is not None and stop():
+                break
+            deadline = start + k * dt
+            now = time.monotonic()
+            while now < deadline:
+                self._pump(deadline - now)
+                now = time.monotonic()
+            # a late step is run now, not dropped; pending input is still read first
+            self._pump(0.0)
+            if self.on_step is not None:
+                self.on_step(k)
+            late = time.monotonic() - deadline
+            jitter[k] = late
+            if late > dt:
+                self.missed += 1
+            self.sender.send_tick(self.plant)
+            self.plant.step(self._inputs)
+            self.counters.steps += 1
+            k += 1
+            if now >= status_next:
+                status_next = now + self.status_interval_s
+                self._status(k, now - start)
+        self.wall_time_s = time.monotonic() - start
+        self._jitter = (jitter[:k] * 1e6).tolist()
+        return self.jitter_stats()
+
+    def jitter_stats(self) -> JitterStats:
+        j: NDArray[np.float64] = np.asarray(self._jitter)
+        if j.size == 0:
+            return JitterStats(0, 0.0, 0.0, 0.0, self.missed)
+        return JitterStats(int(j.size), float(np.percentile(j, 50)),
+                           float(np.percentile(j, 99)), float(j.max()), self.missed)
+
+    def _status(self, k: int, wall_s: float) -> None:
+        lc = self.transport.counters
+        log.info("hitl: sim %.1f s, %.2fx real time, HIL_SENSOR %d out, actuators %d in, "
+                 "missed deadlines %d, dropped %d, bad frames %d, forwarded %d/%d",
+                 self.plant.time_us * 1e-6, k * self.dt_s / max(wall_s, 1e-9),
+                 self.counters.sensor_out, self.counters.actuator_in, self.missed, lc.dropped,
+                 lc.bad_crc + lc.unknown_ids, self.forwarder.counters.to_gcs,
+                 self.forwarder.counters.from_gcs)
+
+    def summary(self) -> dict[str, Any]:
+        js = self.jitter_stats()
+        return {
+            "sim_time_s": self.plant.time_us * 1e-6, "wall_time_s": self.wall_time_s,
+            "bridge": self.counters.as_dict(), "link": self.transport.counters.as_dict(),
+            "forward": self.forwarder.counters.as_dict(),
+            "jitter_us_p50": js.p50_us, "jitter_us_p99": js.p99_us, "jitter_us_max": js.max_us,
+            "missed_deadlines": js.missed_deadlines,
+        }
+
+    def summary_line(self) -> str:
+        s = self.summary()
+        return (f"hitl: sim {s['sim_time_s']:.2f} s, {s['bridge']['steps']} steps, jitter p50 "
+                f"{s['jitter_us_p50']:.0f} us p99 {s['jitter_us_p99']:.0f} us, missed "
+                f"{s['missed_deadlines']}, actuators in {s['bridge']['actuator_in']}, forwarded "
+                f"{s['forward']['to_gcs']} out / {s['forward']['from_gcs']} in, dropped "
+                f"{s['link']['dropped']}")
+
+    def close(self) -> None:
+        self.ep.close()
+        self.forwarder.close()
