@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from hitl_bridge import __version__
 from hitl_bridge.config import ConfigError
@@ -63,6 +63,22 @@ def _cmd_px4_params(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
+def _link_command(func: Callable[[argparse.Namespace], int]
+                  ) -> Callable[[argparse.Namespace], int]:
+    """sitl / hitl / autopilot (hitl_bridge.link.commands): a UsageError is one line, exit 2."""
+
+    def run(args: argparse.Namespace) -> int:
+        from hitl_bridge.link.commands import UsageError
+
+        try:
+            return func(args)
+        except UsageError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hitl-bridge",
@@ -94,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="wait per attempt for the PARAM_VALUE echo (s)")
     p.set_defaults(func=_cmd_px4_params)
+
+    from hitl_bridge.link import commands as link_commands
+
+    link_commands.add_parsers(sub, _link_command)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser
