@@ -1,0 +1,142 @@
+"""The SITL bridge against separate processes over real TCP on loopback: bit-for-bit equality
+with the in-process loopback, and an autopilot killed and restarted ten times."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import plant_fixtures
+import pytest
+
+from hitl_bridge.link.lockstep import SimBridge
+from hitl_bridge.link.loopback import build_autopilot, build_plant, run_loopback
+
+pytestmark = pytest.mark.network
+
+PY = sys.executable
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def _read_port(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> int:
+    deadline = time.monotonic() + timeout_s
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if "(port " in line:
+            return int(line.split("(port ")[1].split(")")[0])
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError("sitl did not print its port")
+
+
+def test_two_processes_over_tcp_equal_the_in_process_loopback(tmp_path: Path) -> None:
+    """`hitl-bridge sitl` + `hitl-bridge autopilot` over TCP fly the RW hover with the same
+    actuator stream and final plant state, bit for bit, as run_loopback with the same seed.
+    (Pre-lock pacing slowed to 0.05x so that the lock tick does not depend on how long the
+    autopilot process takes to answer its first sensor frame.)"""
+    seed, duration = 3, 2.0
+    summary = tmp_path / "sitl.json"
+    sitl = subprocess.Popen(
+        [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--seed",
+         str(seed), "--duration", str(duration), "--prelock-speed", "0.05",
+         "--summary-json", str(summary), "--tlog", str(tmp_path / "sitl.tlog")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    ap = None
+    try:
+        port = _read_port(sitl)
+        ap = subprocess.Popen(
+            [PY, "-m", "hitl_bridge", "autopilot", "--connect", f"tcp://127.0.0.1:{port}",
+             "--hover", "5", "--estimator", "ideal"],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert sitl.wait(timeout=60) == 0
+    finally:
+        for p in (sitl, ap):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=10)
+    got = json.loads(summary.read_text())
+    plant = build_plant(seed=seed)
+    r = run_loopback(plant, build_autopilot(hover_alt_m=5.0, estimator="ideal"), duration)
+    assert got["bridge"]["steps"] == r.steps == 500
+    assert got["bridge"]["prelock_steps"] == 0
+    assert got["actuator_sha256"] == r.summary["actuator_sha256"]
+    assert got["state_sha256"] == r.summary["state_sha256"]
+    assert (tmp_path / "sitl.tlog").stat().st_size > 500 * 77  # every frame, both ways
+
+
+# A minimal PX4-like peer (pymavlink only: starts in a fraction of a second): HEARTBEAT on
+# connect, then one lockstep HIL_ACTUATOR_CONTROLS per clock HIL_SENSOR.
+PEER = r"""
+import socket, sys, time
+from pymavlink.dialects.v20 import common as m
+port = int(sys.argv[1])
+while True:
+    try:
+        s = socket.create_connection(("127.0.0.1", port), timeout=0.5); break
+    except OSError:
+        time.sleep(0.0005)
+s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+mav = m.MAVLink(None, 1, 1)
+s.sendall(m.MAVLink_heartbeat_message(22, 12, 0, 0, 0, 3).pack(mav))
+mav.robust_parsing = True
+while True:
+    data = s.recv(65536)
+    if not data:
+        break
+    for msg in mav.parse_buffer(data) or []:
+        if msg.get_msgId() == 107 and msg.id == 0:
+            s.sendall(m.MAVLink_hil_actuator_controls_message(
+                msg.time_usec, [0.0] * 16, 0, 1).pack(mav))
+"""
+
+
+def test_autopilot_killed_and_restarted_ten_times(tmp_path: Path) -> None:
+    """Each new connection is a new epoch (time from 0, counted); the bridge never hangs
+    (every wait below is bounded) and leaks no descriptor or thread."""
+    script = tmp_path / "peer.py"
+    script.write_text(PEER)
+    plant = plant_fixtures.plant()
+    fds0, threads0 = _fds(), threading.active_count()
+    bridge = SimBridge(plant, "tcpin://127.0.0.1:0", timeout_s=0.2, status_interval_s=1e9)
+    port = bridge.transport.port  # type: ignore[attr-defined]
+    stop = threading.Event()
+    worker = threading.Thread(target=bridge.run, kwargs={"stop": stop.is_set, "poll_s": 0.02})
+    worker.start()
+    steps_per_epoch: list[int] = []
+    try:
+        for i in range(10):
+            proc = subprocess.Popen([PY, str(script), str(port)])
+            try:
+                deadline = time.monotonic() + 20.0
+                while not (bridge.counters.epochs == i + 1 and plant.tick >= 25):
+                    assert time.monotonic() < deadline, f"epoch {i + 1} never ran"
+                    time.sleep(0.01)
+                steps_per_epoch.append(plant.tick)
+            finally:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait(timeout=10)
+            deadline = time.monotonic() + 10.0
+            while bridge.counters.disconnects < i + 1:
+                assert time.monotonic() < deadline, "the bridge did not notice the kill"
+                time.sleep(0.01)
+            assert _fds() <= fds0 + 2  # listener + the old client at most: nothing piles up
+    finally:
+        stop.set()
+        worker.join(timeout=10)
+        bridge.close()
+    assert not worker.is_alive()
+    assert bridge.counters.epochs == 10 and bridge.transport.counters.reconnects == 9
+    assert bridge.counters.disconnects == 10
+    assert bridge.counters.prelock_steps >= 0 and min(steps_per_epoch) >= 25
+    assert _fds() == fds0 and threading.active_count() == threads0
