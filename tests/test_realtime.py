@@ -1,0 +1,108 @@
+"""HITL real-time scheduler over a real pseudo-terminal pair (os.openpty) at 250 Hz: every
+step goes out, in order, with its sim time; a late step is caught up, not dropped; the latest
+actuator command is applied; forwarding between the serial link and a UDP ground station."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import threading
+import time
+import tty
+
+import numpy as np
+import plant_fixtures
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.link.hil import (
+    HIL_ACTUATOR_CONTROLS,
+    HIL_SENSOR,
+    hil_actuator_controls_payload,
+)
+from hitl_bridge.link.mav import Framer, MavEndpoint
+from hitl_bridge.link.realtime import RealtimeBridge
+from hitl_bridge.link.transport import memory_pair
+
+DT_US = 4000
+
+
+@pytest.mark.serial
+def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
+    master, slave = os.openpty()
+    tty.setraw(master)
+    gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs_sock.bind(("127.0.0.1", 0))
+    gcs_port = gcs_sock.getsockname()[1]
+    plant = plant_fixtures.plant()
+    plant.reset(on_ground=True)
+    n_steps = 500  # 2 s at 250 Hz
+    delayed_step = 200
+
+    def late(k: int) -> None:
+        if k == delayed_step:
+            time.sleep(0.03)  # 7.5 periods: this step and the next ones start late
+
+    bridge = RealtimeBridge(plant, f"serial://{os.ttyname(slave)}?baud=921600", on_step=late,
+                            gcs=[f"udpout://127.0.0.1:{gcs_port}"], status_interval_s=1e9)
+    result: dict[str, object] = {}
+    worker = threading.Thread(target=lambda: result.update(stats=bridge.run(n_steps * 0.004)))
+    # the "flight controller" end: HIL_SENSOR in, one armed command with 0.6 throttle
+    fc = MavEndpoint(memory_pair("unused")[0], 1, 1)  # only its framing is used
+    framer = Framer()
+    times: list[int] = []
+    cmd = np.zeros(16)
+    cmd[:4] = 0.6
+    command = fc.frame_payload(HIL_ACTUATOR_CONTROLS,
+                               hil_actuator_controls_payload(0, cmd, True, lockstep=False))
+    heartbeat = mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3).pack(fc.mav)
+    worker.start()
+    try:
+        os.write(master, heartbeat + command)
+        deadline = time.monotonic() + 10.0
+        while len(times) < n_steps and time.monotonic() < deadline:
+            if select.select([master], [], [], 0.05)[0]:
+                for f in framer.feed(os.read(master, 65536)):
+                    if f.msg_id == HIL_SENSOR.id:
+                        times.append(int(f.unpack()[0]))
+    finally:
+        worker.join(timeout=10)
+        bridge.close()
+        os.close(master)
+        os.close(slave)
+    assert not worker.is_alive()
+    assert times == [k * DT_US for k in range(n_steps)]  # every step, in order, its sim time
+    stats = result["stats"]
+    assert stats.steps == n_steps  # type: ignore[attr-defined]
+    assert stats.missed_deadlines >= 1  # type: ignore[attr-defined]  # the injected delay
+    assert plant.tick == n_steps
+    # the command was applied from its arrival on: the lift rotors spun up
+    assert np.all(plant.rotor_speeds_rad_s[:4] > 100.0)
+    assert bridge.counters.actuator_in == 1 and bridge.last_flags == 0
+    # the flight controller's heartbeat reached the ground station, no HIL traffic did
+    gcs_sock.settimeout(1.0)
+    data, _ = gcs_sock.recvfrom(65536)
+    ids = [f.msg_id for f in Framer().feed(data)]
+    gcs_sock.close()
+    assert ids == [mavlink2.MAVLINK_MSG_ID_HEARTBEAT]
+    assert bridge.forwarder.counters.to_gcs == 1
+
+
+@pytest.mark.serial
+def test_deadlines_are_absolute() -> None:
+    """Step k is never started before start + k*dt (lower bound: deterministic), so N steps
+    take at least (N - 1) periods whatever the load; the jitter record has N entries."""
+    a, b = memory_pair("rt")
+    plant = plant_fixtures.plant()
+    bridge = RealtimeBridge(plant, a, status_interval_s=1e9)
+    t0 = time.monotonic()
+    stats = bridge.run(0.2)
+    wall = time.monotonic() - t0
+    bridge.close()
+    assert stats.steps == 50 and plant.tick == 50
+    assert wall >= 49 * DT_US * 1e-6
+    assert stats.p50_us >= 0.0
+    frames = MavEndpoint(b, 1, 1).recv_frames(0.0)
+    assert [int(f.unpack()[0]) for f in frames if f.msg_id == HIL_SENSOR.id] == \
+        [k * DT_US for k in range(50)]
