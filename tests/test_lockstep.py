@@ -274,3 +274,55 @@ def test_in_process_loopback_is_deterministic_and_hovers() -> None:
     assert r.summary["bridge"]["steps"] == 750 and r.summary["peer"]["sensors_in"] == 750
     np.testing.assert_allclose(-plant.x[2], 5.0, atol=0.5)
     np.testing.assert_allclose(plant.x[0:2], 0.0, atol=0.2)  # no horizontal drift
+
+
+def test_fast_framer_equals_the_general_framer_on_clean_and_noisy_streams() -> None:
+    """The lockstep fast path must give the same frames and counters as Framer, chunk by
+    chunk, whatever the chunking and the noise."""
+    from hitl_bridge.link.lockstep import FastFramer
+    from hitl_bridge.link.mav import Framer
+
+    rng = np.random.default_rng(11)
+    ep = MavEndpoint(memory_pair("ff")[0], 1, 1)
+    chunks = []
+    for k in range(3000):
+        good = ep.frame_payload(HIL_ACTUATOR_CONTROLS, HIL_ACTUATOR_CONTROLS.unpacker.pack(
+            k, 1, *rng.standard_normal(16).tolist(), 128))
+        r = rng.integers(6)
+        if r == 0:
+            good = rng.integers(0, 256, 40, dtype=np.uint8).tobytes() + good
+        elif r == 1:
+            good = good[: rng.integers(1, len(good))]
+        elif r == 2:
+            bad = bytearray(good)
+            bad[rng.integers(len(bad))] ^= 0x10
+            good = bytes(bad)
+        chunks.append(good + (good if r == 3 else b""))
+    a, b = Framer(), FastFramer()
+    for c in chunks:
+        fa, fb = a.feed(c), b.feed(c)
+        assert fa == fb
+    assert a.counters == b.counters
+
+
+def test_truth_from_state_undoes_the_wire_units() -> None:
+    """HIL_STATE_QUATERNION -> GroundTruth: quaternion and rates float32-exact, position
+    within the 1e-7 deg (1.1 cm) lat/lon and 1 mm alt quantisation, velocity within 1 cm/s."""
+    from hitl_bridge.link.autopilot_peer import truth_from_state
+    from hitl_bridge.link.hil import hil_state_quaternion_payload
+    from hitl_bridge.link.mav import Framer
+
+    plant = plant_fixtures.plant()
+    plant.reset(pos_ned_m=(120.0, -45.0, -150.0), euler_rad=(0.1, -0.2, 2.0),
+                vel_b_m_s=(20.0, 1.0, -0.5), omega_frd_rad_s=(0.1, 0.2, -0.3))
+    truth = plant.truth()
+    ep = MavEndpoint(memory_pair("tq")[0], 1, 1)
+    (f,) = Framer().feed(ep.frame_payload(HIL_STATE_QUATERNION,
+                                          hil_state_quaternion_payload(truth)))
+    home = plant.sim.home
+    got = truth_from_state(f, (home.lat_deg, home.lon_deg, home.alt_msl_m))
+    np.testing.assert_allclose(got.q_wxyz, truth.q_wxyz, atol=1e-7)  # float32
+    np.testing.assert_allclose(got.omega_frd_rad_s, truth.omega_frd_rad_s, atol=1e-7)
+    np.testing.assert_allclose(got.pos_ned_m, truth.pos_ned_m, atol=0.012)
+    np.testing.assert_allclose(got.vel_ned_m_s, truth.vel_ned_m_s, atol=0.0051)
+    assert got.time_us == truth.time_us

@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from hitl_bridge.control.autopilot import FixedCommander, StandInAutopilot
 from hitl_bridge.control.guidance import NavCommand
 from hitl_bridge.link.hil import (
+    G0_M_S2,
     HIL_ACTUATOR_CONTROLS,
     HIL_GPS,
     HIL_SENSOR,
@@ -40,9 +41,9 @@ from hitl_bridge.link.hil import (
     MODE_FLAG_SAFETY_ARMED,
     decode_hil_gps,
     decode_hil_sensor,
-    decode_hil_state_quaternion,
 )
-from hitl_bridge.link.mav import MavEndpoint, RawFrame, TlogWriter
+from hitl_bridge.link.lockstep import endpoint
+from hitl_bridge.link.mav import RawFrame, TlogWriter
 from hitl_bridge.link.transport import Transport, open_transport
 from hitl_bridge.sim.geodesy import geodetic_to_ned
 from hitl_bridge.sim.measurements import (
@@ -82,19 +83,30 @@ class PeerCounters:
         return asdict(self)
 
 
+_STATE_UNPACK = HIL_STATE_QUATERNION.unpacker.unpack
+_MG_TO_M_S2 = G0_M_S2 * 1e-3
+
+
 def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) -> GroundTruth:
     """GroundTruth as far as HIL_STATE_QUATERNION carries it (``home`` = lat deg, lon deg,
-    alt m of the NED origin). Fields the message lacks: air velocity = the true airspeed
-    along body x, alpha = beta = 0, ``on_ground`` False."""
-    s = decode_hil_state_quaternion(state_frame)
-    n, e, d = geodetic_to_ned(s.lat_deg, s.lon_deg, s.alt_msl_m, home[0], home[1], home[2])
+    alt m of the NED origin), the wire units undone as in
+    :func:`~hitl_bridge.link.hil.decode_hil_state_quaternion` (one unpack, no intermediate
+    object: this runs every tick in ideal mode). Fields the message lacks: air velocity = the
+    true airspeed along body x, alpha = beta = 0, ``on_ground`` False."""
+    (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
+     az) = _STATE_UNPACK(state_frame.payload)
+    lat_deg, lon_deg, alt_m = lat * 1e-7, lon * 1e-7, alt * 1e-3
+    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, home[0], home[1], home[2])
+    g = _MG_TO_M_S2
+    tas_m_s = tas * 0.01
     return GroundTruth(
-        time_us=s.time_us, pos_ned_m=np.array([n, e, d]), vel_ned_m_s=s.vel_ned_m_s,
-        q_wxyz=s.q_wxyz, omega_frd_rad_s=s.omega_frd_rad_s, accel_frd_m_s2=s.accel_frd_m_s2,
-        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_msl_m=s.alt_msl_m,
-        air_vel_frd_m_s=np.array([s.airspeed_m_s, 0.0, 0.0]), airspeed_m_s=s.airspeed_m_s,
-        indicated_airspeed_m_s=s.indicated_airspeed_m_s, alpha_rad=0.0, beta_rad=0.0,
-        on_ground=False,
+        time_us=t, pos_ned_m=np.array((n, e, d)),
+        vel_ned_m_s=np.array((vx * 0.01, vy * 0.01, vz * 0.01)),
+        q_wxyz=np.array((qw, qx, qy, qz)), omega_frd_rad_s=np.array((p, q, r)),
+        accel_frd_m_s2=np.array((ax * g, ay * g, az * g)),
+        lat_deg=lat_deg, lon_deg=lon_deg, alt_msl_m=alt_m,
+        air_vel_frd_m_s=np.array((tas_m_s, 0.0, 0.0)), airspeed_m_s=tas_m_s,
+        indicated_airspeed_m_s=ias * 0.01, alpha_rad=0.0, beta_rad=0.0, on_ground=False,
     )
 
 
@@ -114,7 +126,7 @@ class AutopilotPeer:
         self.autopilot = autopilot
         self.transport = open_transport(link) if isinstance(link, str) else link
         writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
-        self.ep = MavEndpoint(self.transport, src_system, 1, tlog=writer)
+        self.ep = endpoint(self.transport, src_system, 1, writer)
         self.ideal = autopilot.params.estimator == "ideal"
         if state_interval_us is None:
             state_interval_us = autopilot.sim.dt_us if self.ideal else PX4_STATE_INTERVAL_US

@@ -68,7 +68,17 @@ from hitl_bridge.link.hil import (
     hil_gps_payload,
     hil_state_quaternion_payload,
 )
-from hitl_bridge.link.mav import MavEndpoint, RawFrame, TlogWriter
+from hitl_bridge.link.mav import (
+    _CRC_EXTRA,
+    _MSG_MAP,
+    HEADER_LEN_V2,
+    STX_V2,
+    Framer,
+    MavEndpoint,
+    RawFrame,
+    TlogWriter,
+    _mcrf4xx,
+)
 from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.link.transport import Transport, open_transport
 from hitl_bridge.paths import resolve_config
@@ -203,6 +213,56 @@ def handle_set_message_interval(ep: MavEndpoint, sender: HilSender, frame: RawFr
     return True
 
 
+class FastFramer(Framer):
+    """:class:`Framer` with a fast path for the common case of a lockstep link: the buffer is
+    empty and the bytes read are whole, CRC-valid, unsigned MAVLink 2 frames (one write of the
+    peer per read). Anything else (a partial frame, noise, v1, signed) takes the general
+    scanner, with the same counters and the same result."""
+
+    def feed(self, data: bytes) -> list[RawFrame]:
+        if self._buf or not data:
+            return super().feed(data)
+        out: list[RawFrame] = []
+        n = len(data)
+        i = 0
+        crc_extra = _CRC_EXTRA
+        msg_map = _MSG_MAP
+        mv = memoryview(data)
+        while i < n:
+            if data[i] != STX_V2 or i + HEADER_LEN_V2 > n or data[i + 2]:
+                return self._general(out, data, i)
+            plen = data[i + 1]
+            end = i + HEADER_LEN_V2 + plen
+            msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            extra = crc_extra.get(msg_id)
+            if extra is None or end + 2 > n or _mcrf4xx(extra, _mcrf4xx(mv[i + 1:end], 0xFFFF)) \
+                    != data[end] | (data[end + 1] << 8):
+                return self._general(out, data, i)
+            size = msg_map[msg_id].unpacker.size
+            payload = data[i + HEADER_LEN_V2:end]
+            if plen < size:
+                payload += bytes(size - plen)
+            elif plen > size:
+                payload = payload[:size]
+            out.append(RawFrame(msg_id, data[i + 5], data[i + 6], data[i + 4], payload,
+                                data[i:end + 2]))
+            i = end + 2
+        self.counters.frames_in += len(out)
+        return out
+
+    def _general(self, out: list[RawFrame], data: bytes, i: int) -> list[RawFrame]:
+        self.counters.frames_in += len(out)
+        return out + super().feed(data[i:])
+
+
+def endpoint(transport: Transport, src_system: int, src_component: int,
+             tlog: TlogWriter | None = None) -> MavEndpoint:
+    """A :class:`MavEndpoint` whose framer is a :class:`FastFramer`."""
+    ep = MavEndpoint(transport, src_system, src_component, tlog=tlog)
+    ep.framer = FastFramer(ep.counters)
+    return ep
+
+
 _IDLE, _HELLO, _RUN = range(3)
 
 
@@ -240,7 +300,7 @@ class SimBridge:
         self.channel_map = channel_map if channel_map is not None else load_channel_map(plant)
         self.transport = open_transport(link) if isinstance(link, str) else link
         writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
-        self.ep = MavEndpoint(self.transport, src_system, src_component, tlog=writer)
+        self.ep = endpoint(self.transport, src_system, src_component, writer)
         try:
             self.forwarder = Forwarder(gcs)
         except (OSError, ValueError):
