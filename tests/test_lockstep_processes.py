@@ -140,3 +140,56 @@ def test_autopilot_killed_and_restarted_ten_times(tmp_path: Path) -> None:
     assert bridge.counters.disconnects == 10
     assert bridge.counters.prelock_steps >= 0 and min(steps_per_epoch) >= 25
     assert _fds() == fds0 and threading.active_count() == threads0
+
+
+@pytest.mark.parametrize("argv", [
+    ["sitl", "--listen", "foo://x"],
+    ["sitl", "--speed", "-1"],
+    ["sitl", "--listen", "tcpin://127.0.0.1:0", "--px4-params", "/nonexistent.params"],
+    ["hitl", "--device", "/dev/nonexistent_tty", "--duration", "1"],
+    ["autopilot", "--connect", "bogus"],
+    ["autopilot", "--controller", "no_such_controller"],
+])
+def test_bad_arguments_are_one_line_and_exit_2(argv: list[str]) -> None:
+    p = subprocess.run([PY, "-m", "hitl_bridge", *argv], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "Traceback" not in p.stderr
+
+
+def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None:
+    """SIGTERM while an autopilot is connected: exit 0, one summary line, and a tlog that
+    pymavlink reads back to the last complete record."""
+    from pymavlink import mavutil
+
+    tlog = tmp_path / "run.tlog"
+    script = tmp_path / "peer.py"
+    script.write_text(PEER)
+    sitl = subprocess.Popen(
+        [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--tlog",
+         str(tlog)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    peer = None
+    try:
+        port = _read_port(sitl)
+        peer = subprocess.Popen([PY, str(script), str(port)])
+        deadline = time.monotonic() + 20
+        while (not tlog.exists() or tlog.stat().st_size < 20000) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sitl.send_signal(signal.SIGTERM)
+        out, _ = sitl.communicate(timeout=20)
+    finally:
+        for p in (sitl, peer):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    assert sitl.returncode == 0
+    assert sum(ln.startswith("sitl: 1 epoch(s)") for ln in out.splitlines()) == 1
+    log = mavutil.mavlink_connection(str(tlog))
+    n = {"HIL_SENSOR": 0, "HIL_ACTUATOR_CONTROLS": 0}
+    while (m := log.recv_match()) is not None:
+        if m.get_type() in n:
+            n[m.get_type()] += 1
+    log.close()
+    assert n["HIL_SENSOR"] > 100
+    assert n["HIL_SENSOR"] - n["HIL_ACTUATOR_CONTROLS"] in (0, 1)  # lockstep, last in flight

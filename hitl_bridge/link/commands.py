@@ -143,17 +143,21 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
     from hitl_bridge.config import ConfigError
     from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
     from hitl_bridge.link.loopback import build_autopilot
+    from hitl_bridge.link.transport import Transport, open_transport
 
+    # the URL first: a typo should not wait for the control stack to load
+    transport = _open("autopilot", lambda: open_transport(args.connect))
+    assert isinstance(transport, Transport)
     try:
         ap = build_autopilot(args.vehicle, args.sim, args.autopilot, args.controller,
                              hover_alt_m=args.hover, estimator=args.estimator)
     except (OSError, ValueError) as exc:
+        transport.close()
         if isinstance(exc, ConfigError):
             raise
         raise UsageError(str(exc)) from None
     warm_up(ap)
-    peer = _open("autopilot", lambda: AutopilotPeer(ap, args.connect, tlog=args.tlog))
-    assert isinstance(peer, AutopilotPeer)
+    peer = AutopilotPeer(ap, transport, tlog=args.tlog)
     print(f"autopilot: connecting to {args.connect} ({ap.controller_name}, estimator "
           f"{ap.params.estimator})", flush=True)
     try:
