@@ -193,3 +193,41 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
     log.close()
     assert n["HIL_SENSOR"] > 100
     assert n["HIL_SENSOR"] - n["HIL_ACTUATOR_CONTROLS"] in (0, 1)  # lockstep, last in flight
+
+
+def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path) -> None:
+    """--px4-params: PARAM_SET goes out on its own socket once the autopilot answered, while
+    the lockstep keeps running (the fake PX4 API port never echoes: the loop must not wait)."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from hitl_bridge.link.mav import Framer
+
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", 0))
+    api.settimeout(15.0)
+    script = tmp_path / "peer.py"
+    script.write_text(PEER)
+    summary = tmp_path / "s.json"
+    sitl = subprocess.Popen(
+        [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--duration", "4",
+         "--px4-params", str(ROOT / "configs/px4/dual_system_hybrid.params"),
+         "--px4-params-url", f"udpout://127.0.0.1:{api.getsockname()[1]}",
+         "--summary-json", str(summary)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    peer = None
+    try:
+        port = _read_port(sitl)
+        peer = subprocess.Popen([PY, str(script), str(port)])
+        data, _ = api.recvfrom(65536)
+        assert sitl.wait(timeout=60) == 0
+    finally:
+        api.close()
+        for p in (sitl, peer):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    assert [f.msg_id for f in Framer().feed(data)] == [mavlink2.MAVLINK_MSG_ID_PARAM_SET]
+    got = json.loads(summary.read_text())
+    assert got["bridge"]["steps"] == 1000 and got["bridge"]["timeouts"] == 0
