@@ -16,7 +16,12 @@ import plant_fixtures
 import pytest
 
 from hitl_bridge.link.lockstep import SimBridge
-from hitl_bridge.link.loopback import build_autopilot, build_plant, run_loopback
+from hitl_bridge.link.loopback import (
+    build_autopilot,
+    build_plant,
+    run_loopback,
+    run_two_processes,
+)
 
 pytestmark = pytest.mark.network
 
@@ -40,34 +45,20 @@ def _read_port(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> int:
     raise AssertionError("sitl did not print its port")
 
 
-def test_two_processes_over_tcp_equal_the_in_process_loopback(tmp_path: Path) -> None:
+@pytest.mark.parametrize("estimator", ["ideal", "sensors"])
+def test_two_processes_over_tcp_equal_the_in_process_loopback(tmp_path: Path,
+                                                              estimator: str) -> None:
     """`hitl-bridge sitl` + `hitl-bridge autopilot` over TCP fly the RW hover with the same
-    actuator stream and final plant state, bit for bit, as run_loopback with the same seed.
-    (Pre-lock pacing slowed to 0.05x so that the lock tick does not depend on how long the
-    autopilot process takes to answer its first sensor frame.)"""
+    actuator stream and final plant state, bit for bit, as run_loopback with the same seed,
+    with the truth-fed estimator (HIL_STATE_QUATERNION every tick) and with the sensor
+    estimator (HIL_SENSOR + HIL_GPS). (Pre-lock pacing slowed to 0.05x so that the lock tick
+    does not depend on how long the autopilot process takes to answer its first frame.)"""
     seed, duration = 3, 2.0
-    summary = tmp_path / "sitl.json"
-    sitl = subprocess.Popen(
-        [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--seed",
-         str(seed), "--duration", str(duration), "--prelock-speed", "0.05",
-         "--summary-json", str(summary), "--tlog", str(tmp_path / "sitl.tlog")],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    ap = None
-    try:
-        port = _read_port(sitl)
-        ap = subprocess.Popen(
-            [PY, "-m", "hitl_bridge", "autopilot", "--connect", f"tcp://127.0.0.1:{port}",
-             "--hover", "5", "--estimator", "ideal"],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        assert sitl.wait(timeout=60) == 0
-    finally:
-        for p in (sitl, ap):
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                p.wait(timeout=10)
-    got = json.loads(summary.read_text())
+    got = run_two_processes(seed, duration, workdir=tmp_path,
+                            autopilot_args=["--hover", "5", "--estimator", estimator],
+                            sitl_args=["--tlog", str(tmp_path / "sitl.tlog")])
     plant = build_plant(seed=seed)
-    r = run_loopback(plant, build_autopilot(hover_alt_m=5.0, estimator="ideal"), duration)
+    r = run_loopback(plant, build_autopilot(hover_alt_m=5.0, estimator=estimator), duration)
     assert got["bridge"]["steps"] == r.steps == 500
     assert got["bridge"]["prelock_steps"] == 0
     assert got["actuator_sha256"] == r.summary["actuator_sha256"]

@@ -16,8 +16,12 @@ from the codec run in the last bits (float64 instead of float32 sensor values).
 from __future__ import annotations
 
 import dataclasses
+import json
+import signal
+import subprocess
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,3 +134,56 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
     return LoopbackResult(steps=n_steps, sim_time_s=sim_s, wall_time_s=wall,
                           realtime_factor=sim_s / wall if wall > 0 else float("inf"),
                           summary=summary)
+
+
+def run_two_processes(seed: int, duration_s: float, *, autopilot_args: Sequence[str] = (),
+                      sitl_args: Sequence[str] = (), workdir: str | Path,
+                      timeout_s: float = 120.0) -> dict[str, Any]:
+    """``hitl-bridge sitl`` and ``hitl-bridge autopilot --connect`` as two processes over TCP
+    on loopback (an ephemeral port); returns the sitl summary (same keys as
+    :meth:`SimBridge.summary`). Pre-lock pacing is slowed to 0.05x so that the lock tick does
+    not depend on process start-up time. Raises ``RuntimeError`` if sitl fails or times out;
+    both processes are ended in any case."""
+    workdir = Path(workdir)
+    summary = workdir / "sitl_summary.json"
+    root = Path(__file__).resolve().parents[2]
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0",
+         "--seed", str(seed), "--duration", str(duration_s), "--prelock-speed", "0.05",
+         "--summary-json", str(summary), *sitl_args],
+        cwd=root, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    ap: subprocess.Popen[bytes] | None = None
+    try:
+        port = None
+        deadline = time.monotonic() + timeout_s
+        assert sitl.stdout is not None
+        while port is None and time.monotonic() < deadline:
+            line = sitl.stdout.readline()
+            if "(port " in line:
+                port = int(line.split("(port ")[1].split(")")[0])
+            elif not line and sitl.poll() is not None:
+                break
+        if port is None:
+            raise RuntimeError("hitl-bridge sitl did not start listening")
+        ap = subprocess.Popen(
+            [sys.executable, "-m", "hitl_bridge", "autopilot", "--connect",
+             f"tcp://127.0.0.1:{port}", *autopilot_args],
+            cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        rc = sitl.wait(timeout=max(1.0, deadline - time.monotonic()))
+        if rc != 0:
+            raise RuntimeError(f"hitl-bridge sitl exited with {rc}")
+    except subprocess.TimeoutExpired:
+        raise RuntimeError("hitl-bridge sitl did not finish in time") from None
+    finally:
+        for p in (sitl, ap):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=10)
+        if sitl.stdout is not None:
+            sitl.stdout.close()
+    result: dict[str, Any] = json.loads(summary.read_text())
+    return result
