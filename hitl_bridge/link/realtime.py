@@ -64,16 +64,20 @@ class RealtimeBridge:
     """Plant in real time over ``link`` (``serial:///dev/ttyACM0?baud=921600`` or any URL /
     :class:`Transport`), with forwarding to ``gcs`` (module doc for the schedule).
 
-    ``on_step(k)`` is called before step ``k`` runs (tests inject delays there).
+    ``on_step(k)`` is called before step ``k`` runs (tests inject delays there). ``spin_s``:
+    the last part of each wait is spent polling instead of sleeping in ``select`` (which
+    wakes late by up to ~0.1 ms): lower jitter for ``spin_s / dt`` of one core (7.5 % at
+    the default 0.3 ms and 250 Hz); 0 = never spin.
     """
 
     def __init__(self, plant: Plant, link: str | Transport, *,
                  channel_map: ChannelMap | None = None, gcs: Sequence[str | Transport] = (),
                  tlog: str | Path | TlogWriter | None = None,
                  on_step: Callable[[int], None] | None = None,
-                 status_interval_s: float = 5.0, src_system: int = 1,
-                 src_component: int = 51) -> None:
+                 status_interval_s: float = 5.0, spin_s: float = 0.0003,
+                 src_system: int = 1, src_component: int = 51) -> None:
         self.plant = plant
+        self.spin_s = spin_s
         self.channel_map = channel_map if channel_map is not None else load_channel_map(plant)
         self.transport = open_transport(link) if isinstance(link, str) else link
         writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
@@ -130,7 +134,10 @@ class RealtimeBridge:
             deadline = start + k * dt
             now = time.monotonic()
             while now < deadline:
-                self._pump(deadline - now)
+                remaining = deadline - now
+                # select() wakes up to ~0.1 ms late: sleep in it until spin_s before the
+                # deadline, then poll
+                self._pump(remaining - self.spin_s if remaining > self.spin_s else 0.0)
                 now = time.monotonic()
             # a late step is run now, not dropped; pending input is still read first
             self._pump(0.0)
