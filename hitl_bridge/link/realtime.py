@@ -14,7 +14,9 @@ returns to the absolute grid afterwards.
 
 While waiting for a deadline the bridge reads the link (actuator messages; everything else is
 relayed to the ground stations, see :mod:`.forward`) and the ground stations (relayed to the
-flight controller). Bad actuator values follow :class:`ChannelMap`'s policy.
+flight controller). Bad actuator values follow :class:`ChannelMap`'s policy. A reopened port
+(``epoch`` of the transport) zeroes the held command: a rebooted controller comes back
+disarmed. The plant itself keeps running in real time (HITL has no epochs of sim time).
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ class RealtimeBridge:
         self.status_interval_s = status_interval_s
         self.dt_s = plant.dt_s
         self._inputs = ActuatorInputs.zeros()
+        self._epoch = 0
         self.last_flags = 0
         self.armed = False
         self._jitter: list[float] = []
@@ -115,7 +118,18 @@ class RealtimeBridge:
             self.forwarder.to_gcs(f)
 
     def _pump(self, timeout_s: float) -> None:
-        for f in self.ep.recv_frames(max(0.0, timeout_s)):
+        frames = self.ep.recv_frames(max(0.0, timeout_s))
+        if self.transport.epoch != self._epoch:
+            self._epoch = self.transport.epoch
+            self.counters.epochs += 1
+            if self.counters.epochs > 1:
+                # the flight controller rebooted or the port was replugged: it comes back
+                # disarmed, so the last command from before must not keep flying
+                self._inputs = ActuatorInputs.zeros()
+                self.channel_map.reset()
+                log.warning("hitl: %s reconnected (epoch %d): inputs zeroed until the next "
+                            "HIL_ACTUATOR_CONTROLS", self.transport.url, self.counters.epochs)
+        for f in frames:
             self._handle(f)
         if self.forwarder.enabled:
             self.forwarder.poll(self.ep)
