@@ -104,7 +104,8 @@ def _import_schemas() -> None:
 
 #: Modules that register config kinds. Add yours here.
 _SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.outputs",
-                               "hitl_bridge.control.attitude", "hitl_bridge.control.autopilot"]
+                               "hitl_bridge.control.attitude", "hitl_bridge.control.autopilot",
+                               "hitl_bridge.experiments.scenario"]
 
 
 class _Loader(yaml.SafeLoader):
@@ -188,7 +189,8 @@ def _build(tp: Any, value: Any, file: str, key: str) -> Any:
             return tuple(_build(args[0], v, file, _join(key, i)) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(file, key, f"a list of {len(args)} items", value)
-        return tuple(_build(a, v, file, _join(key, i)) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(_build(a, v, file, _join(key, i))
+                     for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(file, key, "a mapping", value)
@@ -256,7 +258,8 @@ def _build_dataclass(cls: type[Any], value: Any, file: str, key: str) -> Any:
     unknown = [k for k in value if k not in fields]
     if unknown:
         raise ConfigError(
-            file, _join(key, str(unknown[0])), "one of the keys " + ", ".join(fields), "an unknown key"
+            file, _join(key, str(unknown[0])), "one of the keys " + ", ".join(fields),
+            "an unknown key",
         )
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():

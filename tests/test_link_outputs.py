@@ -18,7 +18,7 @@ from hitl_bridge.sim.params import VehicleParams
 ROOT = Path(__file__).resolve().parents[1]
 MAP_FILE = ROOT / "configs/outputs/standard_vtol.yaml"
 VEHICLE = config.load(ROOT / "configs/vehicles/dual_system_hybrid.yaml", VehicleParams)
-MAX_DEF_RAD = math.radians(20.0)  # vehicle surfaces.*.max_deflection_deg
+MAX_DEF_RAD = math.radians(VEHICLE.surfaces.aileron.max_deflection_deg)  # all surfaces alike
 
 
 def channel_map() -> ChannelMap:
@@ -89,7 +89,7 @@ def test_encode_is_the_inverse_of_decode() -> None:
     assert controls.shape == (16,) and (controls[8:] == 0).all()
     assert_allclose(cm.decode_actuators(controls, armed=True).values, inputs.values, rtol=1e-14)
     with pytest.raises(ValueError, match="aileron"):
-        cm.encode_actuators(ActuatorInputs(np.array([0, 0, 0, 0, 0, 0.5, 0, 0.0])))
+        cm.encode_actuators(ActuatorInputs(np.array([0, 0, 0, 0, 0, 1.2 * MAX_DEF_RAD, 0, 0.0])))
 
 
 def test_reversal_and_explicit_deflection() -> None:

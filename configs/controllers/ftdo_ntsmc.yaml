@@ -1,13 +1,13 @@
 # FTDO-NTSMC baseline: s = e1 + (1/beta) sig^(p/q)(e2), power-rate + exponential reaching law
 # v = -k_s s - k_p sig^rho(s), Levant super-twisting disturbance observer.
-# Fair tuning (how): p/q = 5/3 (Feng et al.'s usual choice; 7/5 gave the same settling with
-# overshoot), rho = 0.5, k_s = k_p = k, beta = 1; then k by bisection so that the undisturbed
-# 3 deg step on the nominal attitude model (hitl_bridge.control.bench_attitude.step_response
-# with t_step_s=0, RW hover, vehicle inertia, 1 kHz) settles in the 2 % band, on its slowest
-# axis, at the same time as the FxTDO-FxTISMC with Table 1 gains: FxTISMC 3.362 s, NTSMC 3.362 s
-# (roll/yaw; pitch 2.35 s), both 0 % overshoot. The NTSMC's last percent is a slow creep
-# (s-dot ~ |e2|^(p/q-1) -> 0), so its settling time is very sensitive to k: k = 1.237 settles
-# pitch at 3.36 s but roll/yaw only at 4.6 s.
+# Fair tuning (how): p/q = 5/3 (Feng et al.'s usual choice), rho = 0.5, beta = 1,
+# k_s = k_p = k and the shared reference TD; then the smallest k on a grid (2.5, 3, 3.5, 4, 5,
+# 6, 7) whose mean 2 % settling time over roll, pitch and yaw, on the full plant in the
+# undisturbed RW-hover 3 deg step (configs/scenarios/step_rw_clean.yaml, ideal state), is no
+# longer than FxTDO-FxTISMC's with Table 1 gains (mean 0.824 s): k = 3 gives 0.920/0.728/
+# 0.696 s (mean 0.781 s), k = 2.5 gives 0.892 s (slower). (A first tuning on the
+# double-integrator model from a step at reset gave k = 1.315, which settles roll in 4.2 s on
+# the plant.)
 # Observer: Levant's lambda0 = 1.1, lambda1 = 1.5; L = 5 rad/s^3 is ~4x the paper's M_d rate
 # bound (|M_d-dot| <= 0.4 pi N m/s over J_yy = 1.135 kg m^2 -> 1.1 rad/s^3). L sets the discrete
 # chattering of d_hat (~lambda0 L dt per step), so it is not made larger than needed.
@@ -17,14 +17,14 @@ gains:
   beta: 1.0
   p: 5
   q: 3
-  k_s: 1.315
-  k_p: 1.315
+  k_s: 3.0
+  k_p: 3.0
   rho: 0.5
   observer:
     lipschitz: 5.0
     lambda0: 1.1
     lambda1: 1.5
   reference_td:        # same as fxtdo_fxtismc.yaml
-    r: 20.0
-    h0_s: 0.004
+    r: 2.0
+    h0_s: 0.02
   compensate_kinematics: true

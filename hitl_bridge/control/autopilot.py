@@ -20,7 +20,6 @@ once.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Protocol
@@ -60,9 +59,13 @@ from hitl_bridge.control.guidance import (
 from hitl_bridge.control.mission import PaperMission, PaperMissionParams
 from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.paths import resolve_config
+from hitl_bridge.sim.aerodynamics import aero_forces
 from hitl_bridge.sim.atmosphere import isa
+from hitl_bridge.sim.layout import N_OUT, O_VA, pack_params
 from hitl_bridge.sim.measurements import ActuatorInputs, GroundTruth, SensorFrame
 from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.sim.plant import zero_wind
+from hitl_bridge.sim.rotations import quat_to_rotmat
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
@@ -129,48 +132,20 @@ class FixedCommander:
 
 
 @njit(cache=True)
-def aero_moment_estimate(vel_ned: F64, q: F64, omega: F64, rho: float, c: F64,
-                         out: F64) -> float:
-    """Model aerodynamic moment M_a(x̂) (3,) N m FRD without control terms, for NDI, from the
-    estimated velocity (still air assumed), attitude and rates; returns q̄ (Pa) from the same
-    air data. ``c``: [S, b, c̄, C_l0, C_lβ, C_lp, C_lr, C_m0, C_mα, C_mq, C_n0, C_nβ, C_np,
-    C_nr, V_min]."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    # v_b = R^T v_ned
-    r00 = 1 - 2 * (y * y + z * z)
-    r01 = 2 * (x * y - w * z)
-    r02 = 2 * (x * z + w * y)
-    r10 = 2 * (x * y + w * z)
-    r11 = 1 - 2 * (x * x + z * z)
-    r12 = 2 * (y * z - w * x)
-    r20 = 2 * (x * z - w * y)
-    r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    ub = r00 * vel_ned[0] + r10 * vel_ned[1] + r20 * vel_ned[2]
-    vb = r01 * vel_ned[0] + r11 * vel_ned[1] + r21 * vel_ned[2]
-    wb = r02 * vel_ned[0] + r12 * vel_ned[1] + r22 * vel_ned[2]
-    va = math.sqrt(ub * ub + vb * vb + wb * wb)
-    qbar = 0.5 * rho * va * va
-    if va < 1e-6:
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = 0.0
-        return qbar
-    alpha = math.atan2(wb, ub)
-    beta = math.asin(max(-1.0, min(1.0, vb / va)))
-    s, b, cb = c[0], c[1], c[2]
-    if va > c[14]:
-        pn = omega[0] * b / (2 * va)
-        qn = omega[1] * cb / (2 * va)
-        rn = omega[2] * b / (2 * va)
-    else:
-        pn = 0.0
-        qn = 0.0
-        rn = 0.0
-    out[0] = qbar * s * b * (c[3] + c[4] * beta + c[5] * pn + c[6] * rn)
-    out[1] = qbar * s * cb * (c[7] + c[8] * alpha + c[9] * qn)
-    out[2] = qbar * s * b * (c[10] + c[11] * beta + c[12] * pn + c[13] * rn)
-    return qbar
+def aero_moment_estimate(vel_ned: F64, q: F64, omega: F64, rho: float, p: F64, calm: F64,
+                         zero3: F64, force: F64, moment: F64, out: F64) -> float:
+    """Model aerodynamic moment M_a(x̂) (3,) N m FRD into ``moment``, without control-surface
+    terms, for NDI's model term: the vehicle's own aerodynamic model (the plant's equations,
+    stall blending included, nominal coefficients, still air assumed) evaluated on the
+    estimated velocity, attitude and rates. Returns q̄ (Pa) of the same air data.
+    ``p``: the packed vehicle parameters; ``calm``: a zero wind vector (coefficient scale 1)."""
+    r = quat_to_rotmat(q)
+    v_b = np.empty(3)
+    for i in range(3):
+        v_b[i] = r[0, i] * vel_ned[0] + r[1, i] * vel_ned[1] + r[2, i] * vel_ned[2]
+    aero_forces(v_b, omega, r, zero3, calm, rho, p, force, moment, out)
+    va: float = out[O_VA]
+    return 0.5 * rho * va * va
 
 
 class StandInAutopilot:
@@ -200,10 +175,11 @@ class StandInAutopilot:
             config.load(resolve_config(params.outputs), OutputMapConfig), vehicle
         )
         self.commander: Commander = commander or MissionCommander(PaperMission(params.mission))
-        a = vehicle.aero
-        self._aero = np.array([a.wing_area_m2, a.span_m, a.chord_m, a.C_ell_0, a.C_ell_beta,
-                               a.C_ell_p, a.C_ell_r, a.C_m_0, a.C_m_alpha, a.C_m_q, a.C_n_0,
-                               a.C_n_beta, a.C_n_p, a.C_n_r, a.rate_terms_min_airspeed_m_s])
+        self._p_model = pack_params(vehicle, sim, self.dt_s)
+        self._calm = zero_wind()
+        self._zero3 = np.zeros(3)
+        self._force = np.zeros(3)
+        self._aero_out = np.zeros(N_OUT)
         self._m_aero = np.zeros(3)
         self._v_c = np.zeros(4)
         self._B = np.zeros((4, 7))
@@ -291,7 +267,8 @@ class StandInAutopilot:
             self._controller_reset_pending = self.landed
         _, _, rho = isa(est.alt_msl_m, self.sim.isa_temperature_offset_k)
         self.q_bar_pa = aero_moment_estimate(est.vel_ned_m_s, est.q_wxyz, est.omega_frd_rad_s,
-                                             rho, self._aero, self._m_aero)
+                                             rho, self._p_model, self._calm, self._zero3,
+                                             self._force, self._m_aero, self._aero_out)
         moment = self.attitude.step(AttitudeInput(
             theta_rad=est.euler_rad, omega_frd_rad_s=est.omega_frd_rad_s,
             theta_d_rad=sp.theta_d_rad, dt_s=self.dt_s, moment_aero_hat_frd_n_m=self._m_aero,

@@ -67,18 +67,19 @@ def td_reset(state: NDArray[np.float64], v: NDArray[np.float64]) -> None:
 @njit(cache=True)
 def td_step(
     state: NDArray[np.float64], v: NDArray[np.float64], r: float, h0: float, h: float,
-    wrap_yaw: bool,
+    wrap_yaw: bool, r_yaw: float = -1.0,
 ) -> None:
     """Advance the (3, 3) TD ``state`` by one step ``h`` (s) towards input ``v`` (3,), in place.
 
     With ``wrap_yaw`` axis 2 is an angle: its error is wrapped to [-pi, pi) and x1 stays wrapped,
     so a yaw reference crossing +-180 deg does not make the TD slew the long way round.
+    ``r_yaw`` > 0 replaces ``r`` on axis 2.
     """
     for i in range(3):
         err = state[TD_X1, i] - v[i]
         if wrap_yaw and i == 2:
             err = wrap_pi(err)
-        acc = fhan(err, state[TD_X2, i], r, h0)
+        acc = fhan(err, state[TD_X2, i], r_yaw if (i == 2 and r_yaw > 0.0) else r, h0)
         x1 = state[TD_X1, i] + h * state[TD_X2, i]
         if wrap_yaw and i == 2:
             x1 = wrap_pi(x1)

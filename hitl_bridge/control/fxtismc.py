@@ -137,8 +137,9 @@ class FxTISMCLaw:
 # ---- controller state rows and flat parameters
 R_REF, R_OBS, R_INT, R_UPREV, R_FLAG, R_S = 0, 3, 11, 12, 13, 14
 N_ROWS = 15
-Q_K1, Q_K2, Q_MU, Q_SIG, Q_UPS, Q_RREF, Q_H0REF, Q_COMP = (OBS_NPAR + i for i in range(8))
-N_PAR = OBS_NPAR + 8
+Q_K1, Q_K2, Q_MU, Q_SIG, Q_UPS, Q_RREF, Q_H0REF, Q_COMP, Q_RYAW = (OBS_NPAR + i
+                                                                   for i in range(9))
+N_PAR = OBS_NPAR + 9
 
 
 @njit(cache=True)
@@ -162,7 +163,7 @@ def fxtdo_fxtismc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float,
         fxtdo_reset(obs, theta, thd)
     else:
         fxtdo_advance(obs, st[R_UPREV], dt, pobs)
-    td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True)
+    td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True, P[Q_RYAW])
     fxtdo_update(obs, theta, thd, dt, pobs, thd, True)
     e1 = np.empty(3)
     e2 = np.empty(3)
@@ -199,7 +200,8 @@ class FxtdoFxtismc:
         self._P = np.concatenate([
             fxtdo_params(gains.observer, gains.y_td),
             [c.k1, c.k2, c.mu, c.sigma, c.upsilon, gains.reference_td.r,
-             gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0],
+             gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0,
+             gains.reference_td.r_yaw or -1.0],
         ])
         assert self._P.shape == (N_PAR,)
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)

@@ -57,7 +57,8 @@ N_ROWS = 5
 
 @njit(cache=True)
 def ndi_step(st: F64, theta: F64, omega: F64, theta_d: F64, m_a_hat: F64, dt: float,
-             kp: float, kd: float, r_ref: float, h0_ref: float, J: F64, out: F64) -> int:
+             kp: float, kd: float, r_ref: float, h0_ref: float, J: F64, out: F64,
+             r_yaw: float = -1.0) -> int:
     """One NDI step; moment command (3,) N m FRD into ``out``; returns a status."""
     status = check_inputs(theta, omega, theta_d, m_a_hat, dt)
     if status != STATUS_OK:
@@ -68,7 +69,7 @@ def ndi_step(st: F64, theta: F64, omega: F64, theta_d: F64, m_a_hat: F64, dt: fl
     if st[R_FLAG, 0] == 0.0:
         td_reset(ref, theta_d)
         st[R_FLAG, 0] = 1.0
-    td_step(ref, theta_d, r_ref, h0_ref, dt, True)
+    td_step(ref, theta_d, r_ref, h0_ref, dt, True, r_yaw)
     u = st[R_U]
     for i in range(3):
         d1 = theta[i] - ref[TD_X1, i]
@@ -108,7 +109,8 @@ class Ndi:
         m_a = self._zero3 if inp.moment_aero_hat_frd_n_m is None else inp.moment_aero_hat_frd_n_m
         td = self.gains.reference_td
         status = ndi_step(self._st, inp.theta_rad, inp.omega_frd_rad_s, inp.theta_d_rad, m_a,
-                          inp.dt_s, self._kp, self._kd, td.r, td.h0_s, self._J, self._out)
+                          inp.dt_s, self._kp, self._kd, td.r, td.h0_s, self._J, self._out,
+                          td.r_yaw or -1.0)
         if status:
             raise_status(self.name, status)
         return self._out.copy()

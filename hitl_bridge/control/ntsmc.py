@@ -69,7 +69,7 @@ class NtsmcGains:
 R_REF, R_LEV, R_FLAG, R_U, R_S = 0, 3, 6, 7, 8
 N_ROWS = 9
 (Q_BETA, Q_PQ, Q_KS, Q_KP, Q_RHO, Q_L, Q_LAM0, Q_LAM1, Q_RREF, Q_H0REF,
- Q_COMP) = range(11)
+ Q_COMP, Q_RYAW) = range(12)
 
 
 @njit(cache=True)
@@ -89,7 +89,7 @@ def ntsmc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float, P: F64,
         st[R_FLAG, 0] = 1.0
     else:
         levant_step(lev, thd, st[R_U], dt, P[Q_L], P[Q_LAM0], P[Q_LAM1])
-    td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True)
+    td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True, P[Q_RYAW])
     beta, pq = P[Q_BETA], P[Q_PQ]
     u = st[R_U]
     for i in range(3):
@@ -116,7 +116,8 @@ class FtdoNtsmc:
         g, o, td = gains, gains.observer, gains.reference_td
         self.gains = gains
         self._P = np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
-                            o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0])
+                            o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0,
+                            td.r_yaw or -1.0])
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)
         self._J_inv: F64 = np.ascontiguousarray(np.linalg.inv(self._J), dtype=np.float64)
         self._st = np.zeros((N_ROWS, 3))

@@ -43,6 +43,10 @@ class TdGains:
 
     r: float = num(gt=0)
     h0_s: float = num(gt=0)
+    #: a different bound for the yaw axis (None: ``r``). A hovering quadplane yaws only by the
+    #: rotors' drag torque (~3 N m, 1.7 rad/s^2 here): a yaw reference as fast as roll's
+    #: would demand what no controller can deliver.
+    r_yaw: float | None = num(None, gt=0)
 
 
 @dataclass(frozen=True, kw_only=True)

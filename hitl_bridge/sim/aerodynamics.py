@@ -7,6 +7,9 @@ Choices, each argued where it is coded:
 * Air-relative motion: v_r = v_b − R1ᵀ w_ned − v_turb,frd; ω_r = ω − ω_turb,frd.
 * Lift beyond stall: Beard & McLain's sigmoid σ(α; M, α0) blends the linear C_L with the flat
   plate 2 sign(α) sin²α cos α.
+* Pitching moment beyond stall: the same σ blends C_m0 + C_mα α with C_mα sin α (equal slope
+  at α = 0, bounded, continuous through α = ±π where the linear form jumps by 2π C_mα; the
+  vehicle backs into that jump whenever it drifts backwards in hover).
 * Drag beyond stall: the same σ blends the parabolic polar C_D0 + C_Dα α + C_Dα2 α² with the
   flat plate C_D0 + 2 sin²α.  The polar is a small-α expansion that grows as α² without bound
   (≈7.4 at α = π, flying backwards, 3.7 times a flat plate's maximum); a hybrid UAV in hover,
@@ -160,7 +163,11 @@ def aero_forces(x_vel: F64, x_omega: F64, r_ned_frd: F64, surf_rad: F64, wind: F
            + p[P_CYDR] * d_r)
     c_ell = (p[P_CL_0] + p[P_CL_B] * beta + p[P_CL_P] * pn + p[P_CL_R] * rn
              + p[P_CL_DA] * d_a + p[P_CL_DR] * d_r)  # eq. 9 with M_δ
-    c_m = p[P_CM0] + p[P_CMA] * alpha + p[P_CMQ] * qn + p[P_CMDE] * d_e
+    # static pitching moment blended by the same sigma: linear below stall, C_ma sin(a) above
+    # (bounded, and continuous through a = +-pi, where a linear C_ma a jumps by 2 pi C_ma and
+    # flipped hovering vehicles that drifted backwards)
+    c_m = ((1.0 - sig) * (p[P_CM0] + p[P_CMA] * alpha) + sig * p[P_CMA] * sa
+           + p[P_CMQ] * qn + p[P_CMDE] * d_e)
     c_n = (p[P_CN0] + p[P_CNB] * beta + p[P_CNP] * pn + p[P_CNR] * rn
            + p[P_CNDA] * d_a + p[P_CNDR] * d_r)
 

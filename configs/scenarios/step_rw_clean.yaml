@@ -1,0 +1,16 @@
+# The paper's attitude step (Table 2, Figures 3-4): Θ_d = 0 before 2 s, [3, 3, 3] deg after
+# (relative to the trim attitude), 10 s, RW hover, no disturbance.
+# In FW the yaw reference comes from the coordinated turn (paper Section 4.1).
+kind: scenario
+name: step_rw_clean
+description: "3 deg attitude step, RW hover, no disturbance"
+controller: fxtdo-fxtismc
+estimator: ideal                    # the paper's numerical simulations use the true state
+duration_s: 10.0
+seed: 1
+initial: {mode: rw_hover, altitude_m: 150.0}
+reference:
+  type: attitude_step
+  step: {t_step_s: 2.0, before_deg: [0.0, 0.0, 0.0], after_deg: [3.0, 3.0, 3.0]}
+disturbances: {disturbance_moment: false, coefficient_uncertainty: false, dryden: false, gust: false}
+link: {mode: inprocess, realtime: false}
