@@ -56,3 +56,29 @@ def test_hover_drain_sag_and_coulomb_count() -> None:
     # a 1.4 kW hover from a 16 Ah 12S pack: 25-35 min endurance
     endurance_min = VEHICLE.battery.capacity_mah / 1000 / bat.current_a * 60
     assert 25 < endurance_min < 35
+
+
+def test_plant_drains_the_battery_with_its_rotors() -> None:
+    from hitl_bridge.sim.params import SimParams
+    from hitl_bridge.sim.plant import NoSensors, Plant, StillAir
+    from hitl_bridge.sim.trim import hover_trim
+
+    sim = config.load("configs/sim/default.yaml", SimParams)
+    plant = Plant(VEHICLE, sim, np.random.default_rng(0), wind_model=StillAir(),
+                  sensor_suite=NoSensors())
+    tp = hover_trim(plant.p, altitude_m=20.0)
+    plant.reset(pos_ned_m=(0.0, 0.0, -20.0), rotor_rad_s=tp.x[13:18])
+    from hitl_bridge.sim.measurements import ActuatorInputs
+
+    for _ in range(250 * 10):
+        plant.step(ActuatorInputs(tp.inputs.copy()))
+    w = plant.rotor_speeds_rad_s
+    kv = 145 * 2 * math.pi / 60
+    p_expected = sum(motor_electrical_power_w(float(wi), 5.68e-6 * wi**2, kv, 0.042, 1.5)
+                     for wi in w) / 0.95
+    # the hover draws what four motors at the trim speed need (~1.37 kW), for 10 s
+    assert_allclose(plant.battery.power_w, p_expected, rtol=1e-9)
+    assert_allclose(plant.battery.consumed_mah, plant.battery.current_a * 10 / 3.6, rtol=2e-3)
+    # a reset recharges it
+    plant.reset()
+    assert plant.battery.consumed_mah == 0.0

@@ -43,6 +43,18 @@ def motor_electrical_power_w(omega_rad_s: float, torque_nm: float, kv_rad_s_per_
 
 
 @njit(cache=True)
+def motors_power_w(omega_rad_s: F64, c_m: F64, kv_rad_s_per_v: float, r_ohm: float,
+                   i0_a: float) -> float:
+    """Summed electrical input power of motors at speeds ``omega`` (n,) rad/s whose shaft
+    torques are ``c_m * omega^2`` (c_m (n,) N m/(rad/s)^2)."""
+    total = 0.0
+    for i in range(omega_rad_s.shape[0]):
+        w = omega_rad_s[i]
+        total += motor_electrical_power_w(w, c_m[i] * w * w, kv_rad_s_per_v, r_ohm, i0_a)
+    return total
+
+
+@njit(cache=True)
 def open_circuit_voltage(soc: float, table: F64) -> float:
     s = min(max(soc, 0.0), 1.0) * (table.shape[0] - 1)
     i = min(int(math.floor(s)), table.shape[0] - 2)
@@ -90,7 +102,16 @@ class Battery:
             power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_nm[i]),
                                               self._kv, pt.motor_resistance_ohm,
                                               pt.motor_no_load_current_a)
-        power /= pt.esc_efficiency
+        self._draw(power / pt.esc_efficiency, dt_s)
+
+    def step_rotors(self, omega_rad_s: F64, c_m: F64, dt_s: float) -> None:
+        """:meth:`step` for rotors whose torque is c_M w^2 (one compiled call; the plant's)."""
+        pt = self.pt
+        power = motors_power_w(omega_rad_s, c_m, self._kv, pt.motor_resistance_ohm,
+                               pt.motor_no_load_current_a)
+        self._draw(power / pt.esc_efficiency, dt_s)
+
+    def _draw(self, power: float, dt_s: float) -> None:
         # Terminal voltage and current solve V = OCV - I R, I = P / V (+ base load); one
         # fixed-point pass from the previous voltage is exact enough at 250 Hz.
         v = max(self.voltage_v, 1.0)

@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hitl_bridge.sim.aerodynamics import aero_forces
 from hitl_bridge.sim.atmosphere import isa
+from hitl_bridge.sim.battery import Battery
 from hitl_bridge.sim.geodesy import ned_to_geodetic
 from hitl_bridge.sim.ground import ground_forces
 from hitl_bridge.sim.layout import (
@@ -60,8 +61,11 @@ from hitl_bridge.sim.layout import (
     P_ISA_DT,
     P_MASS,
     P_PROP_ON,
+    P_ROTOR,
     P_SURF_MAX,
     P_SURF_RATE,
+    R_CM,
+    R_STRIDE,
     W_MOMENT,
     W_SCALE,
     X_OMEGA,
@@ -284,6 +288,8 @@ class Plant:
         self._xdot = np.zeros(N_STATE)
         self.tick = 0
         self._truth: GroundTruth | None = None
+        self.battery = Battery(vehicle.battery, vehicle.powertrain)
+        self._c_m = np.array([self.p[P_ROTOR + i * R_STRIDE + R_CM] for i in range(N_ROTORS)])
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -323,6 +329,7 @@ class Plant:
             x[X_POS + 2] = static - lowest
         self.x[:] = x
         self.tick = 0
+        self.battery.reset()
         self._wind.reset()
         self._sensors.reset()
         self.wind_vector = zero_wind()
@@ -358,6 +365,7 @@ class Plant:
                             "expected float64 (13,)")
         self.wind_vector = wind  # held over the step; kept for logging
         step_kernel(x, vals, wind, self.p, self.dt_s, self.substeps, self._ws, out)
+        self.battery.step_rotors(x[X_ROTOR:X_ROTOR + N_ROTORS], self._c_m, self.dt_s)
         self.tick += 1
         self._truth = None
 
