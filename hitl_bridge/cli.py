@@ -44,6 +44,12 @@ def _cmd_plant_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from hitl_bridge.experiments.fly import run_fly_command
+
+    return run_fly_command(args)
+
+
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from hitl_bridge.link import px4_params
 
@@ -114,6 +120,24 @@ def build_parser() -> argparse.ArgumentParser:
     from hitl_bridge.link import commands as link_commands
 
     link_commands.add_parsers(sub, _link_command)
+
+    p = sub.add_parser(
+        "fly", help="fly a scenario in loopback (the main job) and write its run directory",
+        description="Fly a scenario (default: the paper's full mission) with the stand-in "
+                    "autopilot over the HIL link in loopback; write summary.json, log.csv, "
+                    "link.tlog, config/ and the figures into --out.")
+    p.add_argument("scenario", nargs="?", default="configs/scenarios/full_mission.yaml",
+                   metavar="SCENARIO", help="scenario YAML (default: %(default)s)")
+    p.add_argument("--controller", metavar="NAME",
+                   help="attitude controller: fxtdo-fxtismc, ndi, ftdo-ntsmc or a YAML path")
+    p.add_argument("--out", metavar="DIR", help="run directory (default: runs/SCENARIO)")
+    p.add_argument("--seed", type=int, metavar="N", help="random seed (default: scenario's)")
+    p.add_argument("--duration", type=float, metavar="S", help="sim seconds (default: "
+                   "scenario's)")
+    p.add_argument("--no-codec", action="store_true",
+                   help="call the autopilot directly instead of over MAVLink (no link.tlog)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_fly)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser

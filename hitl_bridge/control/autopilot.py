@@ -35,6 +35,7 @@ from hitl_bridge.control.allocation import (
     AllocatorParams,
     WlsAllocator,
     effectiveness_into,
+    throttle_to_thrust,
 )
 from hitl_bridge.control.attitude import (
     AttitudeController,
@@ -191,7 +192,10 @@ class StandInAutopilot:
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, vtol: VtolState = VtolState.MC, yaw_rad: float = 0.0,
-              landed: bool = True) -> None:
+              landed: bool = True, trim_inputs: F64 | None = None) -> None:
+        """Start afresh in flight mode ``vtol``; ``trim_inputs`` (8,) the plant inputs the
+        vehicle is trimmed at (a start in flight), so that the allocator's rate limits start
+        from them and not from zero."""
         if self.estimator is not None:
             self.estimator.reset()
         if self.ideal is not None:
@@ -212,6 +216,14 @@ class StandInAutopilot:
         self.q_bar_pa = 0.0
         self._shortfall[:] = 0.0
         self._controller_reset_pending = True
+        if trim_inputs is not None:
+            trim = np.asarray(trim_inputs, dtype=np.float64)
+            motor = self.vehicle.propulsion.lift_motor
+            u0 = np.zeros(7)
+            u0[0:3] = trim[5:8]
+            u0[3:7] = [throttle_to_thrust(float(t), motor) for t in trim[0:4]]
+            self.allocator.reset(u0)
+            self.last_inputs = ActuatorInputs(trim.copy())
 
     # ------------------------------------------------------------------ the loop
     def estimate(self, frame: SensorFrame | None, truth: GroundTruth | None) -> StateEstimate:

@@ -112,6 +112,9 @@ class Run:
     autopilot: StandInAutopilot
     commander: Any
     trim_euler_rad: F64
+    #: arguments of plant.reset / autopilot.reset that start the scenario (each link epoch)
+    plant_reset: dict[str, Any]
+    autopilot_reset: dict[str, Any]
 
 
 def environment_for(sc: Scenario, sim: SimParams) -> SimParams:
@@ -130,6 +133,32 @@ def environment_for(sc: Scenario, sim: SimParams) -> SimParams:
     return dataclasses.replace(sim, wind=wind)
 
 
+def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str, Any], F64]:
+    """Plant reset arguments, autopilot reset arguments and the trim attitude (rad) of the
+    scenario's initial state."""
+    init = sc.initial
+    psi = math.radians(init.heading_deg)
+    if init.mode == "ground":
+        return ({"euler_rad": (0.0, 0.0, psi), "on_ground": True},
+                {"vtol": VtolState.MC, "yaw_rad": psi, "landed": True},
+                np.array([0.0, 0.0, psi]))
+    if init.mode == "rw_hover":
+        tp = hover_trim(plant.p, altitude_m=init.altitude_m)
+        return ({"pos_ned_m": (0.0, 0.0, -init.altitude_m), "euler_rad": (0.0, 0.0, psi),
+                 "rotor_rad_s": tp.x[X_ROTOR:X_ROTOR + 5]},
+                {"vtol": VtolState.MC, "yaw_rad": psi, "landed": False,
+                 "trim_inputs": tp.inputs},
+                np.array([0.0, 0.0, psi]))
+    tp = cruise_trim(plant.p, init.airspeed_m_s, altitude_m=init.altitude_m)
+    eul = quat_to_euler(tp.x[X_Q:X_Q + 4])
+    eul[2] = psi
+    return ({"pos_ned_m": (0.0, 0.0, -init.altitude_m), "euler_rad": eul,
+             "vel_b_m_s": tp.x[X_VEL:X_VEL + 3], "rotor_rad_s": tp.x[X_ROTOR:X_ROTOR + 5],
+             "surfaces_rad": tp.x[X_SURF:X_SURF + 3]},
+            {"vtol": VtolState.FW, "yaw_rad": psi, "landed": False, "trim_inputs": tp.inputs},
+            np.array([float(eul[0]), float(eul[1]), psi]))
+
+
 def build(sc: Scenario, commander: Any = None) -> Run:
     """Plant, autopilot and commander for a scenario, at its initial state."""
     vehicle = config.load(resolve_config(sc.vehicle), VehicleParams)
@@ -137,56 +166,21 @@ def build(sc: Scenario, commander: Any = None) -> Run:
     ap_params = dataclasses.replace(config.load(resolve_config(sc.autopilot), AutopilotParams),
                                     estimator=sc.estimator, mission=sc.reference.mission)
     plant = Plant(vehicle, sim, np.random.default_rng(sc.seed))
-    init = sc.initial
-    psi = math.radians(init.heading_deg)
-    trim_euler = np.array([0.0, 0.0, psi])
-    vtol = VtolState.MC
-    landed = False
-    u0 = np.zeros(8)
-    if init.mode == "ground":
-        plant.reset(euler_rad=(0.0, 0.0, psi), on_ground=True)
-        landed = True
-    elif init.mode == "rw_hover":
-        tp = hover_trim(plant.p, altitude_m=init.altitude_m)
-        plant.reset(pos_ned_m=(0.0, 0.0, -init.altitude_m), euler_rad=(0.0, 0.0, psi),
-                    rotor_rad_s=tp.x[X_ROTOR:X_ROTOR + 5])
-        u0 = tp.inputs
-    else:
-        tp = cruise_trim(plant.p, init.airspeed_m_s, altitude_m=init.altitude_m)
-        eul = quat_to_euler(tp.x[X_Q:X_Q + 4])
-        eul[2] = psi
-        plant.reset(pos_ned_m=(0.0, 0.0, -init.altitude_m), euler_rad=eul,
-                    vel_b_m_s=tp.x[X_VEL:X_VEL + 3], rotor_rad_s=tp.x[X_ROTOR:X_ROTOR + 5],
-                    surfaces_rad=tp.x[X_SURF:X_SURF + 3])
-        trim_euler = np.array([float(eul[0]), float(eul[1]), psi])
-        vtol = VtolState.FW
-        u0 = tp.inputs
+    plant_kw, ap_kw, trim_euler = initial_state(sc, plant)
+    plant.reset(**plant_kw)
     if commander is None:
         if sc.reference.type == "paper_mission":
             commander = MissionCommander(PaperMission(sc.reference.mission))
         elif sc.reference.type == "attitude_step":
-            commander = StepCommander(sc, trim_euler, plant.x[X_POS:X_POS + 3], vtol)
+            commander = StepCommander(sc, trim_euler, plant.x[X_POS:X_POS + 3].copy(),
+                                      ap_kw["vtol"])
         else:
             raise ValueError("the ground_station reference needs a ground-station commander")
     autopilot = StandInAutopilot(vehicle, sim, ap_params, controller_config(sc.controller),
                                  commander=commander)
-    autopilot.reset(vtol=vtol, yaw_rad=psi, landed=landed)
-    if not landed:
-        # start from the trim the plant is in (surfaces, lift thrusts) so that the rate
-        # limits do not see a jump from zero at t = 0
-        autopilot.allocator.reset(_trim_u(autopilot, u0))
-        autopilot.last_inputs = ActuatorInputs(u0.copy())
-    return Run(sc, vehicle, sim, ap_params, plant, autopilot, commander, trim_euler)
-
-
-def _trim_u(ap: StandInAutopilot, inputs: F64) -> F64:
-    from hitl_bridge.control.allocation import throttle_to_thrust
-
-    motor = ap.vehicle.propulsion.lift_motor
-    u = np.zeros(7)
-    u[0:3] = inputs[5:8]
-    u[3:7] = [throttle_to_thrust(float(t), motor) for t in inputs[0:4]]
-    return u
+    autopilot.reset(**ap_kw)
+    return Run(sc, vehicle, sim, ap_params, plant, autopilot, commander, trim_euler,
+               plant_kw, ap_kw)
 
 
 def record(log: RunLog, run: Run, truth: GroundTruth, u: ActuatorInputs) -> None:

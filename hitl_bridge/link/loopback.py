@@ -91,16 +91,19 @@ class LoopbackResult:
 def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *,
                  codec: bool = True, tlog_path: str | Path | None = None,
                  on_tick: Callable[[Plant, StandInAutopilot], None] | None = None,
-                 reset: Callable[[Plant], None] = reset_on_ground) -> LoopbackResult:
+                 reset: Callable[[Plant], None] = reset_on_ground,
+                 autopilot_reset: dict[str, Any] | None = None) -> LoopbackResult:
     """Fly ``duration_s`` of sim time in one thread; ``on_tick(plant, autopilot)`` after each
     plant step. The plant is re-initialised by ``reset`` first (as every SITL epoch is).
     ``tlog_path`` (codec only): every frame of the autopilot link. Returns the counters (the
-    bridge's :meth:`~SimBridge.summary` with the codec, a minimal one without)."""
+    bridge's :meth:`~SimBridge.summary` with the codec, a minimal one without).
+    ``autopilot_reset``: keyword arguments of ``autopilot.reset`` (the initial flight mode,
+    trim), applied at the start as the peer applies them at each connection."""
     n_steps = round(duration_s * 1e6) // plant.dt_us
     if codec:
         a, b = memory_pair("loopback", max_bytes=1 << 22)
         bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, status_interval_s=1e9)
-        peer = AutopilotPeer(autopilot, b)
+        peer = AutopilotPeer(autopilot, b, reset_kwargs=autopilot_reset)
         t0 = time.perf_counter()
         try:
             bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello
@@ -116,7 +119,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
             peer.close()
     else:
         reset(plant)
-        autopilot.reset()
+        autopilot.reset(**(autopilot_reset or {}))
         channel_map = load_channel_map(plant)
         need_truth = autopilot.params.estimator == "ideal"
         t0 = time.perf_counter()

@@ -1,0 +1,275 @@
+"""``hitl-bridge fly``: fly one scenario and write a run directory that explains it.
+
+A run directory holds:
+
+* ``summary.json`` — scenario, controller, seed, sim_time_s, wall_time_s, realtime_factor, link
+  counters, per-axis attitude RMSE (deg), transitions, the version; keys are a contract;
+* ``log.csv`` — the true state, references, estimates and actuator commands at the control
+  rate (columns in :data:`hitl_bridge.experiments.runner.COLUMNS`; pandas and PlotJuggler read
+  it);
+* ``link.tlog`` — every MAVLink frame between the bridge and the autopilot (pymavlink's
+  mavlogdump reads it);
+* ``config/`` — the resolved configuration (scenario, vehicle, sim, autopilot, controller) as
+  loaded, so the run can be explained and repeated.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import enum
+import json
+import logging
+import math
+import platform
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hitl_bridge import __version__
+from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.runner import COLUMNS, Run, RunLog, build, record, run_direct
+from hitl_bridge.experiments.scenario import Scenario, check_scenario, load_scenario
+from hitl_bridge.paths import controller_config, resolve_config
+
+log = logging.getLogger(__name__)
+
+AXES = ("roll", "pitch", "yaw")
+
+
+def write_csv(runlog: RunLog, path: Path) -> None:
+    """The log as CSV with a header row; floats with 9 significant digits (float32-exact for
+    wire values, and byte-identical for identical runs)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for row in runlog.data[: runlog.n]:
+            w.writerow([f"{v:.9g}" for v in row])
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a run's ``log.csv`` as float arrays."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.asarray(data[name], dtype=np.float64) for name in data.dtype.names or ()}
+
+
+def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
+              link: dict[str, Any]) -> dict[str, Any]:
+    """The summary.json content (see module doc)."""
+    t = runlog.column("t_s")
+    sim_s = runlog.n * run.plant.dt_s
+    dt = run.plant.dt_s
+    rmse: dict[str, float] = {}
+    ise: dict[str, float] = {}
+    for ax in AXES:
+        e = runlog.column(f"{ax}_deg") - runlog.column(f"{ax}_ref_deg")
+        e = e[np.isfinite(e)]
+        rmse[ax] = metrics.rmse(e) if e.size else math.nan
+        ise[ax] = metrics.ise(e, dt) if e.size else math.nan
+    state = runlog.column("vtol_state")
+    alt = runlog.column("altitude_m")
+    transitions = {
+        "forward": metrics.transitions(t, state, int(VtolState.TRANSITION_FW), alt),
+        "backward": metrics.transitions(t, state, int(VtolState.TRANSITION_MC), alt),
+    }
+    mission = getattr(run.commander, "mission", None)
+    return {
+        "scenario": sc.name,
+        "controller": sc.controller,
+        "estimator": sc.estimator,
+        "seed": sc.seed,
+        "sim_time_s": sim_s,
+        "wall_time_s": wall_s,
+        "realtime_factor": sim_s / wall_s if wall_s > 0 else math.inf,
+        "attitude_rmse_deg": rmse,
+        "attitude_ise_deg2_s": ise,
+        "transitions": transitions,
+        "allocator_saturation_time_s": metrics.saturation_time_s(
+            runlog.column("allocator_saturated") > 0.5, dt),
+        "allocator_iteration_limit_hits": run.autopilot.allocator.iteration_limit_hits,
+        "autopilot_invalid_steps": run.autopilot.invalid_steps,
+        "mission_phase": mission.phase.value if mission is not None else None,
+        "landed": bool(run.autopilot.landed),
+        "link": link,
+        "version": __version__,
+        "python": platform.python_version(),
+    }
+
+
+def _jsonable(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, enum.Enum):
+        return obj.value
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    if isinstance(obj, np.floating | np.integer):
+        return _jsonable(obj.item())
+    return obj
+
+
+def write_config(sc: Scenario, run: Run, out: Path) -> None:
+    cdir = out / "config"
+    cdir.mkdir(parents=True, exist_ok=True)
+    for name, path in (("vehicle.yaml", sc.vehicle), ("sim.yaml", sc.sim),
+                       ("autopilot.yaml", sc.autopilot)):
+        shutil.copyfile(resolve_config(path), cdir / name)
+    shutil.copyfile(controller_config(sc.controller), cdir / "controller.yaml")
+    resolved = {
+        "scenario": _jsonable(sc),
+        "sim_as_flown": _jsonable(run.sim),
+        "autopilot_as_flown": _jsonable(run.autopilot_params),
+        "controller_as_flown": _jsonable(run.autopilot.controller_config),
+    }
+    (cdir / "resolved.json").write_text(json.dumps(resolved, indent=2, sort_keys=True) + "\n")
+
+
+def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str | None = None,
+        seed: int | None = None, duration_s: float | None = None,
+        codec: bool = True, progress: bool = False) -> dict[str, Any]:
+    """Fly a scenario (in process) and write its run directory; returns the summary.
+
+    ``codec``: the bridge and the stand-in autopilot exchange real MAVLink frames over an
+    in-process pipe (the loopback, logged to link.tlog); False calls the autopilot directly.
+    """
+    if isinstance(scenario, Scenario):
+        sc = scenario
+        if controller is not None:
+            sc = dataclasses.replace(sc, controller=controller)
+        if seed is not None:
+            sc = dataclasses.replace(sc, seed=seed)
+        if duration_s is not None:
+            sc = dataclasses.replace(sc, duration_s=duration_s)
+        check_scenario(sc, sc.name)
+    else:
+        sc = load_scenario(scenario, controller=controller, seed=seed, duration_s=duration_s)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run = build(sc)
+    write_config(sc, run, out)
+    t0 = time.perf_counter()
+    link: dict[str, Any]
+    ticker = _Progress(run) if progress else None
+    if codec:
+        runlog, link = _fly_loopback(run, out / "link.tlog", ticker)
+    else:
+        runlog = run_direct(run, on_tick=None if ticker is None else
+                            (lambda r, t, u: ticker(r.plant)))
+        link = {"mode": "direct"}
+    wall = time.perf_counter() - t0
+    write_csv(runlog, out / "log.csv")
+    summary = summarize(sc, run, runlog, wall, link)
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2,
+                                                 sort_keys=True) + "\n")
+    return summary
+
+
+class _Progress:
+    """One status line on stderr every few seconds of wall time."""
+
+    def __init__(self, run: Run, every_s: float = 3.0):
+        self.run = run
+        self.every_s = every_s
+        self.t0 = time.perf_counter()
+        self.next = self.t0 + every_s
+
+    def __call__(self, plant: Any) -> None:
+        if plant.tick % 250:
+            return
+        now = time.perf_counter()
+        if now < self.next:
+            return
+        import sys
+
+        self.next = now + self.every_s
+        sim = plant.tick * plant.dt_s
+        truth = plant.truth()
+        ap = self.run.autopilot
+        mission = getattr(self.run.commander, "mission", None)
+        phase = f" {mission.phase.value}" if mission is not None else ""
+        print(f"  t={sim:6.1f} s  {sim / (now - self.t0):5.1f}x  {ap.vtol_state.name:13s}{phase}"
+              f"  alt {-truth.pos_ned_m[2]:6.1f} m  airspeed {truth.airspeed_m_s:5.1f} m/s"
+              f"  battery {100 * plant.battery.remaining:5.1f} %", file=sys.stderr, flush=True)
+
+
+def _fly_loopback(run: Run, tlog: Path,
+                  ticker: _Progress | None = None) -> tuple[RunLog, dict[str, Any]]:
+    """The loopback through the HIL codec: :func:`hitl_bridge.link.loopback.run_loopback`."""
+    from hitl_bridge.link.loopback import run_loopback
+
+    sc = run.scenario
+    n = int(round(sc.duration_s * run.sim.physics_rate_hz))
+    runlog = RunLog.allocate(n)
+    plant, ap = run.plant, run.autopilot
+
+    def reset(p: Any) -> None:
+        p.reset(**run.plant_reset)
+
+    # on_tick comes after each plant step; the log row of a tick holds the truth the autopilot
+    # was sent (before the step) and the command it answered with
+    pending: dict[str, Any] = {}
+
+    def on_tick(p: Any, a: Any) -> None:
+        if runlog.n < n:
+            record(runlog, run, pending["truth"], a.last_inputs)
+        pending["truth"] = p.truth()
+        if ticker is not None:
+            ticker(p)
+
+    result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=tlog,
+                          on_tick=on_tick, reset=_first(reset, pending),
+                          autopilot_reset=run.autopilot_reset)
+    summary = dict(result.summary)
+    summary["mode"] = "loopback"
+    return runlog, summary
+
+
+def _first(reset: Any, pending: dict[str, Any]) -> Any:
+    """The epoch reset, which also notes the initial truth for the first log row."""
+
+    def wrapped(p: Any) -> None:
+        reset(p)
+        pending["truth"] = p.truth()
+
+    return wrapped
+
+
+def run_fly_command(args: Any) -> int:
+    """``hitl-bridge fly``: progress on stderr, a one-line result and the paths on stdout."""
+    import sys
+
+    sc = load_scenario(args.scenario, controller=args.controller, seed=args.seed,
+                       duration_s=args.duration)
+    out = Path(args.out) if args.out else Path("runs") / sc.name
+    print(f"flying {sc.name} ({sc.description}) with {sc.controller}, seed {sc.seed}, "
+          f"{sc.duration_s:g} s -> {out}/", file=sys.stderr, flush=True)
+    summary = fly(sc, out, codec=not args.no_codec, progress=True)
+    if not args.no_figures:
+        from hitl_bridge.experiments.figures import run_figures
+
+        for path in run_figures(out):
+            print(f"figure: {path}", file=sys.stderr)
+    rmse = summary["attitude_rmse_deg"]
+    line = (f"{sc.name}: {summary['sim_time_s']:.1f} s sim in {summary['wall_time_s']:.1f} s "
+            f"({summary['realtime_factor']:.1f}x real time); attitude RMSE roll "
+            f"{rmse['roll']:.3f} pitch {rmse['pitch']:.3f} yaw {rmse['yaw']:.3f} deg")
+    tr = summary["transitions"]
+    if tr["forward"]:
+        f = tr["forward"][0]
+        line += (f"; forward transition {f['duration_s']:.3f} s "
+                 f"(altitude change {f['altitude_change_m']:.2f} m)")
+    if tr["backward"]:
+        b = tr["backward"][0]
+        line += (f"; backward transition {b['duration_s']:.3f} s "
+                 f"(altitude change {b['altitude_change_m']:.2f} m)")
+    print(line)
+    print(f"report: {out / 'summary.json'}")
+    return 0
