@@ -51,7 +51,6 @@ class GuidanceParams:
     pos_p_1_s: float = num(0.8, gt=0)
     vel_p_1_s: float = num(1.8, gt=0)
     vel_i_1_s2: float = num(0.4, ge=0)
-    vel_d: float = num(0.05, ge=0)
     max_horizontal_speed_m_s: float = num(8.0, gt=0)
     max_climb_rate_m_s: float = num(4.0, gt=0)
     max_descent_rate_m_s: float = num(2.5, gt=0)
@@ -62,6 +61,9 @@ class GuidanceParams:
     vz_p_1_s: float = num(3.0, gt=0)
     vz_i_1_s2: float = num(1.5, ge=0)
     max_tilt_deg: float = num(25.0, gt=0, lt=60)
+    #: horizontal acceleration the position loop may ask (braking from the back transition's
+    #: 8 m/s with the full 25 deg tilt overshot to 33 deg)
+    max_horizontal_accel_m_s2: float = num(1.5, gt=0)
     max_accel_m_s2: float = num(4.0, gt=0)
     # --- transitions
     transition_fw_airspeed_m_s: float = num(18.0, gt=0)
@@ -89,6 +91,11 @@ class GuidanceParams:
     fw_roll_max_deg: float = num(30.0, gt=0, lt=60)
     #: minimum airspeed in the coordinated-turn yaw rate (avoid dividing by ~0)
     turn_min_airspeed_m_s: float = num(10.0, gt=0)
+    #: first-order low-pass on the roll/pitch references the outer loops compute (not on an
+    #: attitude program). The loops see velocity quantized to 1 cm/s over MAVLink and sensor
+    #: noise; unfiltered, each tick's jitter reached the reference TD, whose fhan acceleration
+    #: (fed forward as Θ̈_d) is bang-bang for tiny errors: ruddervators chattered +-4 deg.
+    attitude_ref_tau_s: float = num(0.1, ge=0)
 
 
 @dataclass(slots=True)
@@ -146,7 +153,7 @@ class Guidance:
         self.state_since_s = -math.inf
         self.time_s = 0.0
         self.vel_int = np.zeros(3)
-        self.prev_vel_err = np.zeros(3)
+        self.att_filt: F64 | None = None
         self.vz_int = 0.0
         self.hold_yaw_rad = yaw_rad
         self.psi_d_rad = yaw_rad
@@ -204,12 +211,29 @@ class Guidance:
         if cmd.yaw_rad is not None and s == VtolState.MC:
             self.hold_yaw_rad = cmd.yaw_rad
         if s == VtolState.MC:
-            return self._mc(pos_ned_m, vel_ned_m_s, euler_rad, cmd, on_ground)
-        if s == VtolState.TRANSITION_FW:
-            return self._transition_fw(pos_ned_m, vel_ned_m_s, euler_rad)
-        if s == VtolState.FW:
-            return self._fw(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s, cmd)
-        return self._transition_mc(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s)
+            sp = self._mc(pos_ned_m, vel_ned_m_s, euler_rad, cmd, on_ground)
+        elif s == VtolState.TRANSITION_FW:
+            sp = self._transition_fw(pos_ned_m, vel_ned_m_s, euler_rad)
+        elif s == VtolState.FW:
+            sp = self._fw(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s, cmd)
+        else:
+            sp = self._transition_mc(pos_ned_m, vel_ned_m_s, euler_rad, airspeed_m_s)
+        self._filter_reference(sp, cmd)
+        return sp
+
+    def _filter_reference(self, sp: Setpoint, cmd: NavCommand) -> None:
+        """Low-pass the loops' roll/pitch references (see ``attitude_ref_tau_s``)."""
+        tau = self.p.attitude_ref_tau_s
+        th = sp.theta_d_rad
+        if self.att_filt is None or tau <= 0.0:
+            self.att_filt = th[0:2].copy()
+        else:
+            a = self.dt_s / (tau + self.dt_s)
+            self.att_filt += a * (th[0:2] - self.att_filt)
+        if cmd.attitude_rad is None:
+            th[0:2] = self.att_filt
+        else:  # an attitude program is the experiment's input: passed as it is
+            self.att_filt[:] = th[0:2]
 
     def _vertical_thrust(self, alt_sp_m: float | None, vz_sp: float | None,
                          pos_ned_m: F64, vel_ned_m_s: F64, euler_rad: F64) -> tuple[float, float]:
@@ -237,13 +261,14 @@ class Guidance:
         if sp > p.max_horizontal_speed_m_s:
             vel_sp_xy *= p.max_horizontal_speed_m_s / sp
         err_xy = vel_sp_xy - vel[:2]
+        a_xy = p.vel_p_1_s * err_xy + p.vel_i_1_s2 * self.vel_int[:2]
+        a_max = min(G_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
+                    p.max_horizontal_accel_m_s2)
         if on_ground:
             self.vel_int[:2] = 0.0
-        else:
+        elif float(np.hypot(a_xy[0], a_xy[1])) < a_max:
+            # conditional integration: no wind-up while the acceleration is limited (braking)
             self.vel_int[:2] = np.clip(self.vel_int[:2] + err_xy * dt, -5.0, 5.0)
-        d_err = (err_xy - self.prev_vel_err[:2]) / dt
-        self.prev_vel_err[:2] = err_xy
-        a_xy = p.vel_p_1_s * err_xy + p.vel_i_1_s2 * self.vel_int[:2] + p.vel_d * d_err
         # vertical
         alt_sp = -float(cmd.pos_ned_m[2])
         if cmd.land:
@@ -257,7 +282,6 @@ class Guidance:
             self.vz_int = min(self.vz_int, 0.0)
         # acceleration -> attitude (thrust along -z_b), limited tilt
         a_norm = float(np.hypot(a_xy[0], a_xy[1]))
-        a_max = G_M_S2 * math.tan(math.radians(p.max_tilt_deg))
         if a_norm > a_max:
             a_xy *= a_max / a_norm
         psi = self.hold_yaw_rad

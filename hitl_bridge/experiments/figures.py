@@ -1,0 +1,123 @@
+"""Figures of a run directory (matplotlib, PNG, no display needed).
+
+``run_figures(run_dir)`` draws, from ``log.csv``:
+
+* ``attitude.png`` — reference and actual roll, pitch and yaw;
+* for a mission (the run left the ground) also ``mission.png`` in the layout of the paper's
+  Figure 5: 3-D trajectory, altitude, airspeed, attitude tracking, lift-rotor thrusts, surface
+  deflections and pusher thrust, with the flight modes shaded (RW green, transition purple, FW
+  grey).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from hitl_bridge.control.guidance import VtolState  # noqa: E402
+from hitl_bridge.experiments.metrics import segments  # noqa: E402
+
+F64 = NDArray[np.float64]
+MODE_COLORS = {
+    int(VtolState.MC): ("#2ca02c", "RW"),
+    int(VtolState.TRANSITION_FW): ("#9467bd", "transition"),
+    int(VtolState.TRANSITION_MC): ("#9467bd", "transition"),
+    int(VtolState.FW): ("#7f7f7f", "FW"),
+}
+
+
+def _read(run_dir: Path) -> dict[str, F64]:
+    from hitl_bridge.experiments.fly import read_csv
+
+    return read_csv(run_dir / "log.csv")
+
+
+def shade_modes(ax: Any, t: F64, vtol: F64) -> None:
+    """Shade the flight modes behind a time plot."""
+    for value, (color, _label) in MODE_COLORS.items():
+        for a, b in segments(vtol, float(value)):
+            ax.axvspan(t[a], t[min(b, t.size - 1)], color=color, alpha=0.12, lw=0)
+
+
+def attitude_figure(d: dict[str, F64], path: Path, title: str) -> Path:
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    t = d["t_s"]
+    for ax, name in zip(axes, ("roll", "pitch", "yaw"), strict=True):
+        shade_modes(ax, t, d["vtol_state"])
+        ax.plot(t, d[f"{name}_ref_deg"], "k--", lw=1.0, label="reference")
+        ax.plot(t, d[f"{name}_deg"], lw=1.2, label="actual")
+        ax.set_ylabel(f"{name} (deg)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def mission_figure(d: dict[str, F64], path: Path, title: str) -> Path:
+    t = d["t_s"]
+    vtol = d["vtol_state"]
+    fig = plt.figure(figsize=(14, 11))
+    ax3 = fig.add_subplot(3, 3, 1, projection="3d")
+    ax3.plot(d["east_m"], d["north_m"], d["altitude_m"], lw=1.0)
+    ax3.set_xlabel("east (m)")
+    ax3.set_ylabel("north (m)")
+    ax3.set_zlabel("altitude (m)")
+    ax3.set_title("(a) trajectory")
+    Series = list[tuple[str, str, str | None]]
+    panels: list[tuple[str, Series, str]] = [
+        ("(b) altitude", [("altitude_m", "altitude", None)], "m"),
+        ("(c) airspeed", [("airspeed_m_s", "airspeed", None)], "m/s"),
+        ("(d) roll", [("roll_ref_deg", "reference", "k--"), ("roll_deg", "actual", None)],
+         "deg"),
+        ("(e) pitch", [("pitch_ref_deg", "reference", "k--"), ("pitch_deg", "actual", None)],
+         "deg"),
+        ("(f) yaw", [("yaw_ref_deg", "reference", "k--"), ("yaw_deg", "actual", None)], "deg"),
+        ("(g) lift rotor thrusts", [(f"thrust_{i}_n", f"T{i}", None) for i in range(1, 5)],
+         "N"),
+        ("(h) control surfaces", [("aileron_deg", "aileron", None),
+                                  ("ruddervator_right_deg", "right ruddervator", None),
+                                  ("ruddervator_left_deg", "left ruddervator", None)], "deg"),
+        ("(i) pusher thrust", [("thrust_pusher_n", "T5", None)], "N"),
+    ]
+    for k, (name, series, unit) in enumerate(panels, start=2):
+        ax = fig.add_subplot(3, 3, k)
+        shade_modes(ax, t, vtol)
+        for col, label, style in series:
+            if style:
+                ax.plot(t, d[col], style, lw=0.9, label=label)
+            else:
+                ax.plot(t, d[col], lw=0.9, label=label)
+        ax.set_title(name)
+        ax.set_ylabel(unit)
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+        if len(series) > 1:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title + "  (green: RW, purple: transition, grey: FW)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def run_figures(run_dir: str | Path) -> list[Path]:
+    """Draw the figures of one run directory; returns their paths."""
+    run_dir = Path(run_dir)
+    d = _read(run_dir)
+    title = run_dir.name
+    paths = [attitude_figure(d, run_dir / "attitude.png", title)]
+    if float(np.nanmax(d["altitude_m"]) - np.nanmin(d["altitude_m"])) > 5.0:
+        paths.append(mission_figure(d, run_dir / "mission.png", title))
+    return paths
