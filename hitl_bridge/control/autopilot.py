@@ -192,12 +192,14 @@ class StandInAutopilot:
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, vtol: VtolState = VtolState.MC, yaw_rad: float = 0.0,
-              landed: bool = True, trim_inputs: F64 | None = None) -> None:
-        """Start afresh in flight mode ``vtol``; ``trim_inputs`` (8,) the plant inputs the
-        vehicle is trimmed at (a start in flight), so that the allocator's rate limits start
-        from them and not from zero."""
+              landed: bool = True, trim_inputs: F64 | None = None,
+              pos_ned_m: F64 | None = None, vel_ned_m_s: F64 | None = None) -> None:
+        """Start afresh in flight mode ``vtol``. A start in flight (the simulation's) gives
+        ``trim_inputs`` (8,), the plant inputs the vehicle is trimmed at, so that the
+        allocator's rate limits start from them and not from zero, and the position and
+        velocity the estimator starts from (NED, from home)."""
         if self.estimator is not None:
-            self.estimator.reset()
+            self.estimator.reset(pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s)
         if self.ideal is not None:
             self.ideal.reset()
         self.guidance.reset(yaw_rad=yaw_rad, vtol=vtol)
@@ -240,9 +242,9 @@ class StandInAutopilot:
              truth: GroundTruth | None = None) -> ActuatorInputs:
         """One control tick at sim time ``time_us``; returns the physical plant inputs."""
         self.time_s = time_us * 1e-6
-        est = self.estimate(frame, truth)
-        self.last_estimate = est
         try:
+            est = self.estimate(frame, truth)
+            self.last_estimate = est
             inputs = self._control(est)
         except (AttitudeInputError, ValueError) as exc:
             return self._hold(f"{type(exc).__name__}: {exc}")

@@ -166,7 +166,9 @@ S_ACC_WEIGHT = 36
 S_HAVE_GPS_PREV = 37
 S_T_GPS_RX = 38  # time the last fused fix arrived (for the timeout)
 S_YAW_RATE = 39  # rotation rate about NED down, rad/s
-N_S = 40
+S_INIT_POS = 40  # 3, the filter's initial position (NED from home; 0 on the ground at home)
+S_INIT_VEL = 43  # 3, its initial velocity
+N_S = 46
 
 # Output vector o (views of it are the StateEstimate arrays)
 O_Q, O_EULER, O_OMEGA, O_POS, O_VEL, O_ACC = 0, 4, 7, 10, 13, 16
@@ -309,6 +311,8 @@ def _kf_init(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, t_us: float)
     ring_x[0, :, :] = 0.0
     ring_p[0, :, :, :] = 0.0
     for ax in range(3):
+        ring_x[0, ax, 0] = s[S_INIT_POS + ax]
+        ring_x[0, ax, 1] = s[S_INIT_VEL + ax]
         ring_p[0, ax, 0, 0] = p[P_STD_POS] ** 2
         ring_p[0, ax, 1, 1] = p[P_STD_VEL] ** 2
         ring_p[0, ax, 2, 2] = p[P_STD_BIAS] ** 2
@@ -811,7 +815,8 @@ class Estimator:
         self._est = _estimate_view(self._o)
         self.reset()
 
-    def reset(self, q_wxyz: F64 | None = None, gyro_bias_frd_rad_s: F64 | None = None) -> None:
+    def reset(self, q_wxyz: F64 | None = None, gyro_bias_frd_rad_s: F64 | None = None,
+              pos_ned_m: F64 | None = None, vel_ned_m_s: F64 | None = None) -> None:
         """Forget everything. With ``q_wxyz`` (4,) the attitude starts there: no alignment from
         the first samples and no raised-gain phase (the heading is taken as aligned);
         ``gyro_bias_frd_rad_s`` (3,) seeds the bias estimate. Raises ValueError on a
@@ -835,6 +840,15 @@ class Estimator:
             if b.shape != (3,) or not np.all(np.isfinite(b)):
                 raise ValueError(f"gyro_bias_frd_rad_s must be a finite (3,) array, got {b!r}")
             s[S_BIAS:S_BIAS + 3] = b
+        # An in-air start (the simulation's, never a real boot): the position and velocity the
+        # filter starts from; the baro height reference is then taken there, not at home.
+        for slot, name, v in ((S_INIT_POS, "pos_ned_m", pos_ned_m),
+                              (S_INIT_VEL, "vel_ned_m_s", vel_ned_m_s)):
+            if v is not None:
+                a = np.asarray(v, dtype=np.float64)
+                if a.shape != (3,) or not np.all(np.isfinite(a)):
+                    raise ValueError(f"{name} must be a finite (3,) array, got {a!r}")
+                s[slot:slot + 3] = a
         self._ring_t[:] = 0.0
         self._ring_x[:] = 0.0
         self._ring_p[:] = 0.0

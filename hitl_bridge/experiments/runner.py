@@ -147,7 +147,8 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
         return ({"pos_ned_m": (0.0, 0.0, -init.altitude_m), "euler_rad": (0.0, 0.0, psi),
                  "rotor_rad_s": tp.x[X_ROTOR:X_ROTOR + 5]},
                 {"vtol": VtolState.MC, "yaw_rad": psi, "landed": False,
-                 "trim_inputs": tp.inputs},
+                 "trim_inputs": tp.inputs,
+                 "pos_ned_m": np.array([0.0, 0.0, -init.altitude_m])},
                 np.array([0.0, 0.0, psi]))
     tp = cruise_trim(plant.p, init.airspeed_m_s, altitude_m=init.altitude_m)
     eul = quat_to_euler(tp.x[X_Q:X_Q + 4])
@@ -155,7 +156,9 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
     return ({"pos_ned_m": (0.0, 0.0, -init.altitude_m), "euler_rad": eul,
              "vel_b_m_s": tp.x[X_VEL:X_VEL + 3], "rotor_rad_s": tp.x[X_ROTOR:X_ROTOR + 5],
              "surfaces_rad": tp.x[X_SURF:X_SURF + 3]},
-            {"vtol": VtolState.FW, "yaw_rad": psi, "landed": False, "trim_inputs": tp.inputs},
+            {"vtol": VtolState.FW, "yaw_rad": psi, "landed": False, "trim_inputs": tp.inputs,
+             "pos_ned_m": np.array([0.0, 0.0, -init.altitude_m]),
+             "vel_ned_m_s": init.airspeed_m_s * np.array([math.cos(psi), math.sin(psi), 0.0])},
             np.array([float(eul[0]), float(eul[1]), psi]))
 
 
