@@ -20,6 +20,7 @@ BENCHMARKS: list[tuple[str, str]] = [
     ("wind", "hitl_bridge.sim.bench_sim_io:bench_wind"),
     ("estimator", "hitl_bridge.control.bench_estimator:run"),
     ("attitude", "hitl_bridge.control.bench_attitude:run"),
+    ("autopilot", "hitl_bridge.control.bench_autopilot:run"),
     ("loopback", "hitl_bridge.link.bench_loopback:run_loopback_bench"),
     ("realtime", "hitl_bridge.link.bench_loopback:run_realtime_bench"),
 ]
