@@ -8,7 +8,11 @@ A run directory holds:
   rate (columns in :data:`hitl_bridge.experiments.runner.COLUMNS`; pandas and PlotJuggler read
   it);
 * ``link.tlog`` — every MAVLink frame between the bridge and the autopilot (pymavlink's
-  mavlogdump reads it);
+  mavlogdump reads it). In-process loopback runs stamp the frames with the **sim clock**
+  (microseconds since the run's tick 0), so two runs with the same seed write the same bytes;
+  TCP runs stamp them with the wall clock (Unix time, what MAVProxy writes);
+* for ``link: {mode: tcp}`` also ``autopilot_log.csv`` (the autopilot process's columns,
+  keyed by ``time_us``; merged into log.csv) and ``autopilot.out`` (its console);
 * ``config/`` — the resolved configuration (scenario, vehicle, sim, autopilot, controller) as
   loaded, so the run can be explained and repeated.
 """
@@ -30,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from hitl_bridge import __version__
+from hitl_bridge.config import ConfigError
 from hitl_bridge.control.guidance import VtolState
 from hitl_bridge.experiments import metrics
 from hitl_bridge.experiments.runner import COLUMNS, Run, RunLog, build, record, run_direct
@@ -130,15 +135,22 @@ def write_config(sc: Scenario, run: Run, out: Path) -> None:
         "controller_as_flown": _jsonable(run.autopilot.controller_config),
     }
     (cdir / "resolved.json").write_text(json.dumps(resolved, indent=2, sort_keys=True) + "\n")
+    # the scenario as flown (overrides applied), loadable as a scenario file (JSON is YAML)
+    (cdir / "scenario.json").write_text(json.dumps({"kind": "scenario", **_jsonable(sc)},
+                                                   indent=2) + "\n")
 
 
 def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str | None = None,
         seed: int | None = None, duration_s: float | None = None,
         codec: bool = True, progress: bool = False) -> dict[str, Any]:
-    """Fly a scenario (in process) and write its run directory; returns the summary.
+    """Fly a scenario and write its run directory; returns the summary.
 
-    ``codec``: the bridge and the stand-in autopilot exchange real MAVLink frames over an
-    in-process pipe (the loopback, logged to link.tlog); False calls the autopilot directly.
+    ``codec``: the bridge and the stand-in autopilot exchange real MAVLink frames (logged to
+    link.tlog): over an in-process pipe (the loopback, ``link.mode: inprocess``) or over real
+    TCP to a ``hitl-bridge autopilot`` subprocess (``link.mode: tcp``; paced at 1x wall clock
+    with ``link.realtime``; see :mod:`hitl_bridge.experiments.remote`). False calls the
+    autopilot directly, whatever the link. Raises :class:`ConfigError` for a bad scenario
+    (before anything runs) and ``RuntimeError`` if the TCP autopilot fails.
     """
     if isinstance(scenario, Scenario):
         sc = scenario
@@ -151,6 +163,9 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
         check_scenario(sc, sc.name)
     else:
         sc = load_scenario(scenario, controller=controller, seed=seed, duration_s=duration_s)
+    if codec and sc.link.realtime and sc.link.mode != "tcp":
+        raise ConfigError(sc.name, "link.realtime", "false for an in-process link (real time "
+                          "needs link.mode: tcp)", True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run = build(sc)
@@ -158,7 +173,11 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     t0 = time.perf_counter()
     link: dict[str, Any]
     ticker = _Progress(run) if progress else None
-    if codec:
+    if codec and sc.link.mode == "tcp":
+        from hitl_bridge.experiments.remote import fly_tcp
+
+        runlog, link = fly_tcp(run, out, out / "config" / "scenario.json", progress=progress)
+    elif codec:
         runlog, link = _fly_loopback(run, out / "link.tlog", ticker)
     else:
         runlog = run_direct(run, on_tick=None if ticker is None else
@@ -224,7 +243,11 @@ def _fly_loopback(run: Run, tlog: Path,
         if ticker is not None:
             ticker(p)
 
-    result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=tlog,
+    from hitl_bridge.link.mav import TlogWriter
+
+    # sim-clock stamps: a deterministic run writes a deterministic file
+    writer = TlogWriter(tlog, clock_us=lambda: plant.time_us)
+    result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=writer,
                           on_tick=on_tick, reset=_first(reset, pending),
                           autopilot_reset=run.autopilot_reset)
     summary = dict(result.summary)

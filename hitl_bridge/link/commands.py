@@ -142,14 +142,22 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
     """The stand-in autopilot as PX4's side of the SITL link."""
     from hitl_bridge.config import ConfigError
     from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
-    from hitl_bridge.link.loopback import build_autopilot
+    from hitl_bridge.link.loopback import DEFAULT_CONTROLLER, build_autopilot
     from hitl_bridge.link.transport import Transport, open_transport
 
+    if getattr(args, "scenario", None):
+        # the scenario's autopilot and commander (hitl_bridge.experiments.runner.build)
+        from hitl_bridge.experiments.remote import run_autopilot
+
+        return run_autopilot(args)
+    if getattr(args, "log", None):
+        raise UsageError("--log needs --scenario")
     # the URL first: a typo should not wait for the control stack to load
     transport = _open("autopilot", lambda: open_transport(args.connect))
     assert isinstance(transport, Transport)
     try:
-        ap = build_autopilot(args.vehicle, args.sim, args.autopilot, args.controller,
+        ap = build_autopilot(args.vehicle, args.sim, args.autopilot,
+                             args.controller or DEFAULT_CONTROLLER,
                              hover_alt_m=args.hover, estimator=args.estimator)
     except (OSError, ValueError) as exc:
         transport.close()
@@ -219,7 +227,17 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE)
     p.add_argument("--sim", default=DEFAULT_SIM)
     p.add_argument("--autopilot", default=DEFAULT_AUTOPILOT, metavar="FILE")
-    p.add_argument("--controller", default=DEFAULT_CONTROLLER, metavar="NAME")
+    p.add_argument("--controller", metavar="NAME",
+                   help=f"attitude controller (default: the scenario's, else "
+                        f"{DEFAULT_CONTROLLER})")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="build the autopilot and its commander from this scenario (as "
+                        "`hitl-bridge fly` does); --vehicle/--sim/--autopilot/--estimator/"
+                        "--hover are then the scenario's")
+    p.add_argument("--seed", type=int, metavar="N", help="with --scenario: its seed")
+    p.add_argument("--log", metavar="PATH",
+                   help="with --scenario: per control tick time_us, references, estimates, "
+                        "moments and commands (CSV)")
     p.add_argument("--estimator", choices=("sensors", "ideal"))
     p.add_argument("--hover", type=float, metavar="M",
                    help="hold a hover at M metres (default: the paper's mission)")

@@ -38,6 +38,7 @@ from hitl_bridge.control.autopilot import (
 from hitl_bridge.control.guidance import NavCommand
 from hitl_bridge.link.autopilot_peer import AutopilotPeer
 from hitl_bridge.link.lockstep import SimBridge, load_channel_map, reset_on_ground
+from hitl_bridge.link.mav import TlogWriter
 from hitl_bridge.link.transport import memory_pair
 from hitl_bridge.paths import controller_config, resolve_config
 from hitl_bridge.sim.params import SimParams, VehicleParams
@@ -89,7 +90,7 @@ class LoopbackResult:
 
 
 def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *,
-                 codec: bool = True, tlog_path: str | Path | None = None,
+                 codec: bool = True, tlog_path: str | Path | TlogWriter | None = None,
                  on_tick: Callable[[Plant, StandInAutopilot], None] | None = None,
                  reset: Callable[[Plant], None] = reset_on_ground,
                  autopilot_reset: dict[str, Any] | None = None) -> LoopbackResult:
