@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from hitl_bridge.config import num
@@ -138,6 +139,13 @@ def wrap_pi(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@njit(cache=True)
+def _hypot(x: float, y: float) -> float:
+    """libm's hypot, the one ``np.hypot`` calls, at a tenth of its cost on scalars
+    (``math.hypot`` has its own algorithm and rounds differently in ~0.5 % of cases)."""
+    return math.hypot(x, y)
+
+
 class Guidance:
     """Stateful outer loops. ``step`` once per control tick."""
 
@@ -225,15 +233,20 @@ class Guidance:
         """Low-pass the loops' roll/pitch references (see ``attitude_ref_tau_s``)."""
         tau = self.p.attitude_ref_tau_s
         th = sp.theta_d_rad
-        if self.att_filt is None or tau <= 0.0:
+        f = self.att_filt
+        if f is None or tau <= 0.0:
             self.att_filt = th[0:2].copy()
-        else:
-            a = self.dt_s / (tau + self.dt_s)
-            self.att_filt += a * (th[0:2] - self.att_filt)
+            return
         if cmd.attitude_rad is None:
-            th[0:2] = self.att_filt
+            a = self.dt_s / (tau + self.dt_s)
+            f0, f1 = float(f[0]), float(f[1])
+            f0 += a * (float(th[0]) - f0)
+            f1 += a * (float(th[1]) - f1)
+            f[0] = th[0] = f0
+            f[1] = th[1] = f1
         else:  # an attitude program is the experiment's input: passed as it is
-            self.att_filt[:] = th[0:2]
+            f[0] = th[0]
+            f[1] = th[1]
 
     def _vertical_thrust(self, alt_sp_m: float | None, vz_sp: float | None,
                          pos_ned_m: F64, vel_ned_m_s: F64, euler_rad: F64) -> tuple[float, float]:
@@ -244,7 +257,7 @@ class Guidance:
             vz_sp = -p.alt_p_1_s * (alt_sp_m - (-float(pos_ned_m[2])))
         vz_sp = min(max(vz_sp, -p.max_climb_rate_m_s), p.max_descent_rate_m_s)
         err = vz_sp - float(vel_ned_m_s[2])
-        self.vz_int = float(np.clip(self.vz_int + err * self.dt_s, -3.0, 3.0))
+        self.vz_int = min(max(self.vz_int + err * self.dt_s, -3.0), 3.0)
         az = p.vz_p_1_s * err + p.vz_i_1_s2 * self.vz_int
         az = min(max(az, -p.max_accel_m_s2), p.max_accel_m_s2)
         return az, self.mass_kg * (G_M_S2 - az)
@@ -253,22 +266,31 @@ class Guidance:
         p = self.p
         dt = self.dt_s
         # horizontal: position -> velocity (or a velocity command)
+        # (scalar math: numpy on 2-vectors costs ~1 us a call; the operations are the same)
         if cmd.vel_ned_m_s is not None:
-            vel_sp_xy = np.array(cmd.vel_ned_m_s[:2], dtype=float)
+            vx_sp, vy_sp = float(cmd.vel_ned_m_s[0]), float(cmd.vel_ned_m_s[1])
         else:
-            vel_sp_xy = p.pos_p_1_s * (cmd.pos_ned_m[:2] - pos[:2])
-        sp = float(np.hypot(vel_sp_xy[0], vel_sp_xy[1]))
+            vx_sp = p.pos_p_1_s * (float(cmd.pos_ned_m[0]) - float(pos[0]))
+            vy_sp = p.pos_p_1_s * (float(cmd.pos_ned_m[1]) - float(pos[1]))
+        sp = _hypot(vx_sp, vy_sp)
         if sp > p.max_horizontal_speed_m_s:
-            vel_sp_xy *= p.max_horizontal_speed_m_s / sp
-        err_xy = vel_sp_xy - vel[:2]
-        a_xy = p.vel_p_1_s * err_xy + p.vel_i_1_s2 * self.vel_int[:2]
+            scale = p.max_horizontal_speed_m_s / sp
+            vx_sp *= scale
+            vy_sp *= scale
+        ex, ey = vx_sp - float(vel[0]), vy_sp - float(vel[1])
+        vi = self.vel_int
+        vix, viy = float(vi[0]), float(vi[1])
+        ax = p.vel_p_1_s * ex + p.vel_i_1_s2 * vix
+        ay = p.vel_p_1_s * ey + p.vel_i_1_s2 * viy
         a_max = min(G_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
                     p.max_horizontal_accel_m_s2)
+        a_norm = _hypot(ax, ay)
         if on_ground:
-            self.vel_int[:2] = 0.0
-        elif float(np.hypot(a_xy[0], a_xy[1])) < a_max:
+            vi[0] = vi[1] = 0.0
+        elif a_norm < a_max:
             # conditional integration: no wind-up while the acceleration is limited (braking)
-            self.vel_int[:2] = np.clip(self.vel_int[:2] + err_xy * dt, -5.0, 5.0)
+            vi[0] = min(max(vix + ex * dt, -5.0), 5.0)
+            vi[1] = min(max(viy + ey * dt, -5.0), 5.0)
         # vertical
         alt_sp = -float(cmd.pos_ned_m[2])
         if cmd.land:
@@ -281,13 +303,14 @@ class Guidance:
         if on_ground and cmd.land:
             self.vz_int = min(self.vz_int, 0.0)
         # acceleration -> attitude (thrust along -z_b), limited tilt
-        a_norm = float(np.hypot(a_xy[0], a_xy[1]))
         if a_norm > a_max:
-            a_xy *= a_max / a_norm
+            scale = a_max / a_norm
+            ax *= scale
+            ay *= scale
         psi = self.hold_yaw_rad
         c, s = math.cos(psi), math.sin(psi)
-        ax_h = c * a_xy[0] + s * a_xy[1]
-        ay_h = -s * a_xy[0] + c * a_xy[1]
+        ax_h = c * ax + s * ay
+        ay_h = -s * ax + c * ay
         g_eff = G_M_S2 - az
         theta_d = math.atan2(-ax_h, g_eff)
         phi_d = math.atan2(ay_h * math.cos(theta_d), g_eff)
@@ -296,7 +319,8 @@ class Guidance:
         thrust = self.mass_kg * g_eff / max(tilt, 0.7)
         self.psi_d_rad = psi
         if cmd.attitude_rad is not None:
-            phi_d, theta_d, psi = (float(a) for a in cmd.attitude_rad)
+            att = cmd.attitude_rad
+            phi_d, theta_d, psi = float(att[0]), float(att[1]), float(att[2])
         return Setpoint(np.array([phi_d, theta_d, psi]), max(thrust, 0.0), 0.0,
                         VtolState.MC, AllocationMode.RW)
 
@@ -316,10 +340,10 @@ class Guidance:
         p = self.p
         # pitch up to bleed speed: PID on the airspeed above the target, limited to +-2 deg
         err = airspeed - p.transition_mc_airspeed_m_s
-        self.back_int = float(np.clip(self.back_int + err * self.dt_s, -50.0, 50.0))
+        self.back_int = min(max(self.back_int + err * self.dt_s, -50.0), 50.0)
         lim = math.radians(p.back_transition_pitch_max_deg)
-        theta_d = float(np.clip(p.back_transition_speed_p * err + p.back_transition_speed_i
-                                * self.back_int, -lim, lim))
+        theta_d = min(max(p.back_transition_speed_p * err + p.back_transition_speed_i
+                          * self.back_int, -lim), lim)
         thrust_rw = self._hold_altitude_thrust(pos, vel, euler)
         return Setpoint(np.array([0.0, theta_d, self.psi_d_rad]), thrust_rw, 0.0,
                         VtolState.TRANSITION_MC, AllocationMode.TRANSITION)
@@ -330,31 +354,31 @@ class Guidance:
         v_sp = cmd.airspeed_m_s if cmd.airspeed_m_s is not None else p.cruise_airspeed_m_s
         # airspeed -> pusher thrust (PI)
         err_v = v_sp - airspeed
-        self.airspeed_int = float(np.clip(self.airspeed_int + err_v * dt, -20.0, 20.0))
-        t_fw = float(np.clip(p.airspeed_p_n_per_m_s * err_v + p.airspeed_i_n_per_m
-                             * self.airspeed_int + p.drag_feedforward_n_s2_per_m2 * airspeed**2,
-                             0.0, p.max_pusher_thrust_n))
+        self.airspeed_int = min(max(self.airspeed_int + err_v * dt, -20.0), 20.0)
+        t_fw = min(max(p.airspeed_p_n_per_m_s * err_v + p.airspeed_i_n_per_m
+                       * self.airspeed_int + p.drag_feedforward_n_s2_per_m2 * airspeed**2,
+                       0.0), p.max_pusher_thrust_n)
         # altitude -> pitch (PI + climb-rate damping)
         alt = -float(pos[2])
         alt_sp = -float(cmd.pos_ned_m[2])
         err_h = alt_sp - alt
-        self.alt_int = float(np.clip(self.alt_int + err_h * dt, -30.0, 30.0))
+        self.alt_int = min(max(self.alt_int + err_h * dt, -30.0), 30.0)
         climb = -float(vel[2])
         lim = math.radians(p.fw_pitch_max_deg)
-        theta_d = float(np.clip(math.radians(p.fw_pitch_trim_deg) + p.alt_to_pitch_p_rad_per_m
-                                * err_h + p.alt_to_pitch_i_rad_per_m_s * self.alt_int
-                                - p.climb_to_pitch_d_rad_per_m_s * climb, -lim, lim))
+        theta_d = min(max(math.radians(p.fw_pitch_trim_deg) + p.alt_to_pitch_p_rad_per_m
+                          * err_h + p.alt_to_pitch_i_rad_per_m_s * self.alt_int
+                          - p.climb_to_pitch_d_rad_per_m_s * climb, -lim), lim)
         # course -> roll, or the roll program
         roll_lim = math.radians(p.fw_roll_max_deg)
         if cmd.attitude_rad is not None:
             phi_d, theta_d = float(cmd.attitude_rad[0]), float(cmd.attitude_rad[1])
         elif cmd.roll_program_rad is not None:
-            phi_d = float(np.clip(cmd.roll_program_rad, -roll_lim, roll_lim))
+            phi_d = min(max(float(cmd.roll_program_rad), -roll_lim), roll_lim)
         else:
-            d = cmd.pos_ned_m[:2] - pos[:2]
-            chi_d = math.atan2(float(d[1]), float(d[0]))
+            chi_d = math.atan2(float(cmd.pos_ned_m[1]) - float(pos[1]),
+                               float(cmd.pos_ned_m[0]) - float(pos[0]))
             chi = math.atan2(float(vel[1]), float(vel[0]))
-            phi_d = float(np.clip(p.course_to_roll_p * wrap_pi(chi_d - chi), -roll_lim, roll_lim))
+            phi_d = min(max(p.course_to_roll_p * wrap_pi(chi_d - chi), -roll_lim), roll_lim)
         # yaw reference from the coordinated turn
         v_turn = max(airspeed, p.turn_min_airspeed_m_s)
         self.psi_d_rad = wrap_pi(self.psi_d_rad + G_M_S2 * math.tan(phi_d) / v_turn * dt)
