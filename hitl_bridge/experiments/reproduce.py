@@ -1,0 +1,417 @@
+"""``hitl-bridge reproduce``: rerun the paper's experiments and put our numbers next to its.
+
+Every table of :data:`hitl_bridge.experiments.paper_tables.TABLES` is flown with the three
+controllers through :func:`hitl_bridge.experiments.fly.fly` (one run directory each under
+``DIR/runs/<table>_<scenario>_<controller>/``), then the metrics are computed from each run's
+``log.csv`` and written as
+
+* ``tables.md`` — per table and row: the paper's value and ours per controller, the paper's
+  ordering of the controllers, ours, and whether it holds; the transitions of the full mission
+  next to the paper's 3.456 s, 35.044 s and < 1 m; the wall time of every run;
+* ``tables.json`` — table -> state -> metric -> controller -> {"paper", "ours"};
+* ``reproduce.json`` — the verdicts, transitions, wall times and link pacing as data;
+* ``figures/`` — the paper's Figures 3-4 (reference and actual attitude of the three
+  controllers, one figure per mode and condition with a panel per axis) and Figure 5 (the
+  full mission of the three controllers), plus the HITL-like mission in the same layout.
+
+Metric definitions (:mod:`hitl_bridge.experiments.metrics`): Tables 2-3 overshoot (% of the
+step) and 2 %-band settling time from the step; Table 3's yaw row RMSE and ISE (the FW yaw
+reference is the coordinated turn's, not a step); Tables 4-7 RMSE (deg) and ISE (deg²·s) of
+Θ − Θ_d over every control tick that has a reference (the whole run), the yaw error wrapped
+to ±180 deg.
+
+Runs are independent and deterministic given their seed, so they go to ``jobs`` worker
+processes; the real-time runs (link.realtime, Table 7) go to a pool of their own, all at once:
+they wait on the wall clock, not on the CPU.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.paper_tables import (
+    CONTROLLER_LABELS,
+    CONTROLLERS,
+    METRIC_LABELS,
+    PAPER_TRANSITIONS,
+    STATE_LABELS,
+    TABLES,
+)
+from hitl_bridge.paths import CONFIG_DIR
+
+F64 = NDArray[np.float64]
+AXES = ("roll", "pitch", "yaw")
+#: Figures 3-4: (file stem, table) per mode and condition
+STEP_FIGURES = (("figure3_rw_clean", 2), ("figure3_rw_disturbed", 4),
+                ("figure4_fw_clean", 3), ("figure4_fw_disturbed", 5))
+SHORT = {"ndi": "NDI", "ftdo-ntsmc": "FTDO", "fxtdo-fxtismc": "FxT"}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    table: int
+    scenario: str
+    controller: str
+    out_dir: str
+    realtime: bool = False
+
+    @property
+    def name(self) -> str:
+        return Path(self.out_dir).name
+
+
+def scenario_path(name: str) -> Path:
+    return CONFIG_DIR / "scenarios" / f"{name}.yaml"
+
+
+def plan(out: Path, only: Iterable[int] | None = None) -> list[RunSpec]:
+    """The runs of the chosen tables (all of 2-7 by default), real-time runs first."""
+    from hitl_bridge.experiments.scenario import load_scenario
+
+    tables = sorted(set(only)) if only else sorted(TABLES)
+    specs: list[RunSpec] = []
+    for n in tables:
+        if n not in TABLES:
+            raise ValueError(f"no table {n} (the paper's tables are 2-7)")
+        tab = TABLES[n]
+        sc = load_scenario(scenario_path(tab.scenario))  # checked before anything runs
+        for ctrl in CONTROLLERS:
+            load_scenario(scenario_path(tab.scenario), controller=ctrl)
+            specs.append(RunSpec(n, tab.scenario, ctrl,
+                                 str(out / "runs" / f"{n}_{tab.scenario}_{ctrl}"),
+                                 realtime=sc.link.realtime))
+    return sorted(specs, key=lambda s: not s.realtime)
+
+
+def _wrap_deg(x: F64) -> F64:
+    return np.asarray((x + 180.0) % 360.0 - 180.0, dtype=np.float64)
+
+
+def table_metrics(d: dict[str, F64], table: int, t_step_s: float = 2.0
+                  ) -> dict[str, dict[str, float]]:
+    """Our values of a table's rows from a run's log columns: state -> metric -> value.
+
+    ``d``: columns of log.csv (:func:`hitl_bridge.experiments.fly.read_csv`), uniform time
+    ``t_s`` at the control rate; angles in degrees."""
+    t = d["t_s"]
+    dt = float(t[1] - t[0])
+    out: dict[str, dict[str, float]] = {}
+    for (state, metric) in TABLES[table].rows:
+        y, r = d[f"{state}_deg"], d[f"{state}_ref_deg"]
+        ok = np.isfinite(y) & np.isfinite(r)
+        if metric in ("overshoot_pct", "settling_time_s"):
+            before = r[ok & (t < t_step_s)]
+            after = r[ok & (t >= t_step_s)]
+            y0, r1 = float(before[-1]), float(after[-1])
+            fn = metrics.overshoot_pct if metric == "overshoot_pct" else metrics.settling_time_s
+            value = fn(t[ok], y[ok], y0, r1, t_step_s)
+        else:
+            e = _wrap_deg(y[ok] - r[ok])
+            value = metrics.rmse(e) if metric == "rmse_deg" else metrics.ise(e, dt)
+        out.setdefault(state, {})[metric] = value
+    return out
+
+
+def _run_one(spec: RunSpec) -> dict[str, Any]:
+    """Worker: fly one run, draw its own figures, compute its table's metrics."""
+    import logging
+
+    logging.basicConfig(level=logging.WARNING)
+    from hitl_bridge.experiments.figures import run_figures
+    from hitl_bridge.experiments.fly import fly, read_csv
+
+    t0 = time.perf_counter()
+    summary = fly(scenario_path(spec.scenario), spec.out_dir, controller=spec.controller)
+    fly_s = time.perf_counter() - t0
+    run_figures(spec.out_dir)
+    d = read_csv(Path(spec.out_dir) / "log.csv")
+    link = summary.get("link", {})
+    return {
+        "metrics": table_metrics(d, spec.table),
+        "transitions": summary["transitions"],
+        "fly_wall_s": fly_s,
+        "wall_s": time.perf_counter() - t0,
+        "sim_time_s": summary["sim_time_s"],
+        "mission_phase": summary.get("mission_phase"),
+        "landed": summary.get("landed"),
+        "link": {k: link[k] for k in ("mode", "realtime", "pacing", "bridge",
+                                      "rows_without_autopilot") if k in link},
+    }
+
+
+# ---------------------------------------------------------------------- verdicts
+def ranking(values: dict[str, float]) -> list[str] | None:
+    """Controllers from best (smallest) to worst; None if two are tied or one is NaN
+    (inf counts as worst: a response that never settled)."""
+    vals = [values.get(c, math.nan) for c in CONTROLLERS]
+    if any(math.isnan(v) for v in vals) or len(set(vals)) < len(vals):
+        return None
+    return sorted(CONTROLLERS, key=lambda c: values[c])
+
+
+def _order_str(order: list[str] | None) -> str:
+    return "tie/NaN" if order is None else " < ".join(SHORT[c] for c in order)
+
+
+def verdicts(results: dict[tuple[int, str], dict[str, Any]]) -> dict[str, Any]:
+    """Per table and row: paper and our values, orderings and whether the ordering holds and
+    whether the proposed controller is the best. ``results[(table, controller)]`` as
+    returned by the worker (missing or failed runs give NaN)."""
+    out: dict[str, Any] = {}
+    for n, tab in TABLES.items():
+        if not any((n, c) in results for c in CONTROLLERS):
+            continue
+        rows = []
+        for (state, metric), paper in tab.rows.items():
+            ours = {}
+            for c in CONTROLLERS:
+                r = results.get((n, c))
+                ours[c] = (float(r["metrics"][state][metric])
+                           if r is not None and "metrics" in r else math.nan)
+            po, oo = ranking(paper), ranking(ours)
+            best = oo[0] == "fxtdo-fxtismc" if oo is not None else False
+            rows.append({"state": state, "metric": metric, "paper": paper, "ours": ours,
+                         "paper_order": po, "our_order": oo,
+                         "ordering_holds": po is not None and po == oo,
+                         "proposed_best": best})
+        out[str(n)] = {"caption": tab.caption, "scenario": tab.scenario, "rows": rows}
+    return out
+
+
+def tables_json(ver: dict[str, Any]) -> dict[str, Any]:
+    """table -> state -> metric -> controller -> {paper, ours}."""
+    out: dict[str, Any] = {}
+    for n, tab in ver.items():
+        t: dict[str, Any] = {}
+        for row in tab["rows"]:
+            t.setdefault(row["state"], {})[row["metric"]] = {
+                c: {"paper": row["paper"][c], "ours": _num(row["ours"][c])}
+                for c in CONTROLLERS}
+        out[n] = t
+    return out
+
+
+def _num(v: float) -> float | str | None:
+    if math.isnan(v):
+        return None
+    if math.isinf(v):
+        return "inf"
+    return v
+
+
+def _fmt(v: float, metric: str) -> str:
+    if math.isnan(v):
+        return "—"
+    if math.isinf(v):
+        return "not settled"
+    if metric == "overshoot_pct":
+        return f"{v:.2f}%"
+    return f"{v:.4f}"
+
+
+def tables_markdown(ver: dict[str, Any],
+                    transitions: dict[tuple[str, str], Any] | None = None,
+                    runs: Sequence[dict[str, Any]] = (), total_wall_s: float | None = None
+                    ) -> str:
+    """The tables.md text (module doc)."""
+    lines = ["# The paper's Tables 2-7 reproduced", "",
+             "Each cell: paper / ours. Order: the three controllers from best (smallest) to "
+             "worst. **NO** marks a row where the paper's ordering does not hold in our run.",
+             "Nothing was tuned against the paper's numbers.", ""]
+    if total_wall_s is not None:
+        lines += [f"Total wall time: {total_wall_s:.1f} s.", ""]
+    held_all = total_all = 0
+    for n, tab in ver.items():
+        lines += [f"## Table {n}: {tab['caption']} (`{tab['scenario']}`)", "",
+                  "| state | metric | " + " | ".join(CONTROLLER_LABELS[c] + " paper / ours"
+                                                  for c in CONTROLLERS)
+                  + " | paper order | our order | holds | FxT best |",
+                  "|---|---|" + "---|" * len(CONTROLLERS) + "---|---|---|---|"]
+        held = best = 0
+        for row in tab["rows"]:
+            m = row["metric"]
+            cells = [f"{_fmt(row['paper'][c], m)} / {_fmt(row['ours'][c], m)}"
+                     for c in CONTROLLERS]
+            holds = row["ordering_holds"]
+            held += holds
+            best += row["proposed_best"]
+            lines.append(f"| {STATE_LABELS[row['state']]} | {METRIC_LABELS[m]} | "
+                         + " | ".join(cells) + f" | {_order_str(row['paper_order'])} | "
+                         f"{_order_str(row['our_order'])} | {'yes' if holds else '**NO**'} | "
+                         f"{'yes' if row['proposed_best'] else 'no'} |")
+        k = len(tab["rows"])
+        held_all += held
+        total_all += k
+        lines += ["", f"Ordering holds in {held} of {k} rows; FxTDO-FxTISMC is the best in "
+                      f"{best} of {k}.", ""]
+    if total_all:
+        lines += [f"**Overall: the paper's ordering holds in {held_all} of {total_all} rows.**",
+                  ""]
+    if transitions:
+        lines += ["## Transitions (full mission)", "",
+                  f"Paper: forward {PAPER_TRANSITIONS['forward_duration_s']} s, backward "
+                  f"{PAPER_TRANSITIONS['backward_duration_s']} s, altitude change "
+                  f"< {PAPER_TRANSITIONS['altitude_change_max_m']:g} m.", "",
+                  "| run | controller | forward (s) | altitude change (m) | backward (s) | "
+                  "altitude change (m) |", "|---|---|---|---|---|---|"]
+        for (scen, ctrl), tr in transitions.items():
+            cells = []
+            for key in ("forward", "backward"):
+                segs = tr.get(key) or []
+                if segs:
+                    s = segs[0]
+                    done = "" if s.get("completed", True) else " (not completed)"
+                    cells += [f"{s['duration_s']:.3f}{done}", f"{s['altitude_change_m']:.2f}"]
+                else:
+                    cells += ["none", "—"]
+            lines.append(f"| {scen} | {CONTROLLER_LABELS[ctrl]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if runs:
+        lines += ["## Runs", "", "| run | sim (s) | wall (s) | status | link |",
+                  "|---|---|---|---|---|"]
+        for r in runs:
+            link = r.get("link") or {}
+            pacing = link.get("pacing")
+            ltxt = link.get("mode", "")
+            if pacing and pacing.get("ticks"):
+                b = link.get("bridge", {})
+                ltxt += (f", real time: {pacing['late_steps']} of {pacing['ticks']} ticks sent "
+                         f"> 1 step late (p50 {pacing['late_p50_ms']:.2f} ms, p99 "
+                         f"{pacing['late_p99_ms']:.2f} ms, max {pacing['late_max_ms']:.1f} ms),"
+                         f" actuator timeouts {b.get('timeouts', 0)}")
+            status = r.get("error") or "ok"
+            lines.append(f"| {r['name']} | {r.get('sim_time_s', math.nan):.1f} | "
+                         f"{r.get('wall_s', math.nan):.1f} | {status} | {ltxt} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- driver
+def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
+              progress: bool = True) -> dict[str, Any]:
+    """Fly the chosen tables' runs (module doc) and write the reports into ``out``. Returns
+    the reproduce.json content. Raises ``ConfigError`` before anything runs if a scenario
+    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``."""
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    out = Path(out)
+    specs = plan(out, only)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    ctx = multiprocessing.get_context("spawn")
+    results: dict[tuple[int, str], dict[str, Any]] = {}
+    runs: list[dict[str, Any]] = []
+    rt = [s for s in specs if s.realtime]
+    fast = [s for s in specs if not s.realtime]
+
+    def say(text: str) -> None:
+        if progress:
+            print(text, file=sys.stderr, flush=True)
+
+    say(f"reproduce: {len(specs)} runs ({len(rt)} in real time) with {jobs} job(s) -> {out}/")
+    pools = [ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)]
+    if rt:
+        pools.append(ProcessPoolExecutor(max_workers=len(rt), mp_context=ctx))
+    futures: dict[Future[dict[str, Any]], RunSpec] = {}
+    try:
+        for s in rt:
+            futures[pools[1].submit(_run_one, s)] = s
+        for s in fast:
+            futures[pools[0].submit(_run_one, s)] = s
+        for k, fut in enumerate(as_completed(futures), start=1):
+            s = futures[fut]
+            try:
+                r = fut.result()
+            except Exception as exc:  # a failed run is reported, the others go on
+                r = {"error": f"{type(exc).__name__}: {exc}"}
+                say(f"[{k}/{len(specs)}] table {s.table} {s.scenario} {s.controller}: FAILED "
+                    f"{r['error']}")
+            else:
+                results[(s.table, s.controller)] = r
+                m = r["metrics"]
+                first = ", ".join(f"{st} {mt} {v:.4g}" for st, mm in m.items()
+                                  for mt, v in list(mm.items())[:1])
+                say(f"[{k}/{len(specs)}] table {s.table} {s.scenario} {s.controller}: "
+                    f"{r['wall_s']:.1f} s wall ({first})")
+            runs.append({"name": s.name, "table": s.table, "controller": s.controller, **r})
+    finally:
+        for p in pools:
+            p.shutdown(wait=True, cancel_futures=True)
+    fly_wall = time.perf_counter() - t0
+    ver = verdicts(results)
+    transitions = {(TABLES[n].scenario, c): results[(n, c)]["transitions"]
+                   for n in (6, 7) for c in CONTROLLERS if (n, c) in results}
+    figs = _figures(out, specs)
+    total = time.perf_counter() - t0
+    runs.sort(key=lambda r: (r["table"], CONTROLLERS.index(r["controller"])))
+    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total))
+    (out / "tables.json").write_text(json.dumps(tables_json(ver), indent=2) + "\n")
+    report = {
+        "wall_time_s": total,
+        "fly_wall_time_s": fly_wall,
+        "jobs": jobs,
+        "tables": ver,
+        "transitions": {f"{sc}/{c}": tr for (sc, c), tr in transitions.items()},
+        "paper_transitions": PAPER_TRANSITIONS,
+        "runs": runs,
+        "figures": [str(p) for p in figs],
+        "failed": [r["name"] for r in runs if "error" in r],
+    }
+    (out / "reproduce.json").write_text(json.dumps(_clean(report), indent=2) + "\n")
+    say(f"reproduce: {len(runs)} runs in {total:.1f} s wall; tables: {out / 'tables.md'}")
+    return report
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float):
+        return _num(obj)
+    return obj
+
+
+def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
+    from hitl_bridge.experiments import compare_figures as cf
+
+    fig_dir = out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    by_table: dict[int, dict[str, Path]] = {}
+    for s in specs:
+        if (Path(s.out_dir) / "log.csv").exists():
+            by_table.setdefault(s.table, {})[s.controller] = Path(s.out_dir)
+    paths = []
+    for stem, n in STEP_FIGURES:
+        if n in by_table:
+            paths.append(cf.step_figure(by_table[n], fig_dir / f"{stem}.png",
+                                        f"Table {n}: {TABLES[n].caption}"))
+    for stem, n in (("figure5_full_mission", 6), ("figure7_hitl_mission", 7)):
+        if n in by_table:
+            paths.append(cf.mission_figure(by_table[n], fig_dir / f"{stem}.png",
+                                           f"Table {n}: {TABLES[n].caption}"))
+    return paths
+
+
+def run_reproduce_command(args: Any) -> int:
+    """``hitl-bridge reproduce``: exit 0 if every run flew, 1 if one failed."""
+    try:
+        report = reproduce(args.out, args.only, jobs=args.jobs)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"tables: {Path(args.out) / 'tables.md'} ({report['wall_time_s']:.1f} s)")
+    return 1 if report["failed"] else 0
