@@ -50,6 +50,12 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return run_fly_command(args)
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from hitl_bridge.experiments.reproduce import run_reproduce_command
+
+    return run_reproduce_command(args)
+
+
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from hitl_bridge.link import px4_params
 
@@ -138,6 +144,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="call the autopilot directly instead of over MAVLink (no link.tlog)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_fly)
+
+    p = sub.add_parser(
+        "reproduce", help="rerun the paper's Tables 2-7 with the three controllers",
+        description="Fly every experiment of the paper's Tables 2-7 with the three "
+                    "controllers; write DIR/tables.md, tables.json, reproduce.json, the "
+                    "figures (DIR/figures) and each run's directory (DIR/runs).")
+    p.add_argument("--out", default="runs/reproduce", metavar="DIR",
+                   help="output directory (default: %(default)s)")
+    p.add_argument("--only", type=int, nargs="+", choices=range(2, 8), metavar="N",
+                   help="only these tables (2-7)")
+    p.add_argument("--jobs", type=int, default=2, metavar="J",
+                   help="parallel worker processes for the as-fast-as-possible runs "
+                        "(default 2; real-time runs run all at once besides)")
+    p.set_defaults(func=_cmd_reproduce)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser
