@@ -1,0 +1,161 @@
+"""``reproduce``: the metrics of a table from a log, the ordering verdicts and the writers on
+synthetic results, and ``hitl-bridge reproduce --only 2`` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from hitl_bridge.experiments import reproduce as rp
+from hitl_bridge.experiments.paper_tables import CONTROLLERS, TABLES
+from hitl_bridge.paths import CONFIG_DIR
+
+ROOT = CONFIG_DIR.parent
+DT = 0.004
+
+
+def _log(y: dict[str, np.ndarray], r: dict[str, np.ndarray], t: np.ndarray
+         ) -> dict[str, np.ndarray]:
+    d = {"t_s": t}
+    for ax in ("roll", "pitch", "yaw"):
+        d[f"{ax}_deg"] = y[ax]
+        d[f"{ax}_ref_deg"] = r[ax]
+    return d
+
+
+def test_step_metrics_of_a_first_order_response() -> None:
+    # y = 3 (1 - exp(-(t - 2)/tau)) after a 3 deg step at 2 s: no overshoot, 2 % settling
+    # time tau ln 50 (to one sample)
+    tau = 0.1
+    t = np.arange(0.0, 10.0, DT)
+    step = np.where(t >= 2.0, 3.0, 0.0)
+    y = np.where(t >= 2.0, 3.0 * (1 - np.exp(-(t - 2.0) / tau)), 0.0)
+    d = _log({"roll": y, "pitch": y + 5.0, "yaw": y}, {"roll": step, "pitch": step + 5.0,
+                                                        "yaw": step}, t)
+    m = rp.table_metrics(d, 2)
+    for ax in ("roll", "pitch", "yaw"):
+        assert m[ax]["overshoot_pct"] == 0.0
+        # the trim offset (pitch about 5 deg) must not matter: the step is 3 deg either way
+        assert_allclose(m[ax]["settling_time_s"], tau * math.log(50), atol=DT)
+
+
+def test_rmse_ise_with_yaw_wrapped() -> None:
+    # a constant 1 deg error, and a yaw that crosses +-180 with the same 2 deg error:
+    # RMSE 1 and 2 deg, ISE e^2 * 10 s (wrapping the yaw error, not 358 deg)
+    t = np.arange(0.0, 10.0, DT)
+    ref = np.zeros_like(t)
+    yaw_ref = np.where(t < 5.0, 179.0, -179.0)
+    yaw = yaw_ref + 2.0
+    yaw = (yaw + 180.0) % 360.0 - 180.0  # a logged yaw is within +-180
+    d = _log({"roll": ref + 1.0, "pitch": ref - 1.0, "yaw": yaw},
+             {"roll": ref, "pitch": ref, "yaw": yaw_ref}, t)
+    m = rp.table_metrics(d, 4)
+    assert_allclose(m["roll"]["rmse_deg"], 1.0, rtol=1e-12)
+    assert_allclose(m["pitch"]["ise_deg2_s"], 10.0, rtol=1e-9)  # 2500 samples * 4 ms
+    assert_allclose(m["yaw"]["rmse_deg"], 2.0, rtol=1e-9)
+    assert_allclose(m["yaw"]["ise_deg2_s"], 40.0, rtol=1e-9)
+
+
+def _results(table: int, values: dict[tuple[str, str], dict[str, float]]
+             ) -> dict[tuple[int, str], dict[str, Any]]:
+    out: dict[tuple[int, str], dict[str, Any]] = {}
+    for c in CONTROLLERS:
+        m: dict[str, dict[str, float]] = {}
+        for (state, metric), row in values.items():
+            m.setdefault(state, {})[metric] = row[c]
+        out[(table, c)] = {"metrics": m, "transitions": {}}
+    return out
+
+
+def test_verdicts_and_writers_on_synthetic_results() -> None:
+    rows = TABLES[4].rows
+    # ours = the paper's values (ordering holds) except roll RMSE, where NDI is made the best
+    values = {k: dict(v) for k, v in rows.items()}
+    values[("roll", "rmse_deg")] = {"ndi": 0.1, "ftdo-ntsmc": 0.5, "fxtdo-fxtismc": 0.3}
+    values[("yaw", "ise_deg2_s")] = {"ndi": 1.0, "ftdo-ntsmc": 1.0, "fxtdo-fxtismc": 0.5}
+    ver = rp.verdicts(_results(4, values))
+    assert list(ver) == ["4"]
+    by = {(r["state"], r["metric"]): r for r in ver["4"]["rows"]}
+    assert by[("roll", "rmse_deg")]["ordering_holds"] is False
+    assert by[("roll", "rmse_deg")]["our_order"] == ["ndi", "fxtdo-fxtismc", "ftdo-ntsmc"]
+    assert by[("roll", "rmse_deg")]["proposed_best"] is False
+    assert by[("pitch", "rmse_deg")]["ordering_holds"] is True
+    assert by[("pitch", "rmse_deg")]["paper_order"] == ["fxtdo-fxtismc", "ftdo-ntsmc", "ndi"]
+    # a tie is no ordering (but the proposed controller may still be the best)
+    assert by[("yaw", "ise_deg2_s")]["our_order"] is None
+    assert by[("yaw", "ise_deg2_s")]["ordering_holds"] is False
+
+    js = rp.tables_json(ver)
+    assert set(js) == {"4"}
+    assert set(js["4"]) == {"roll", "pitch", "yaw"}
+    assert set(js["4"]["roll"]) == {"rmse_deg", "ise_deg2_s"}
+    assert js["4"]["roll"]["rmse_deg"]["ndi"] == {"paper": 0.7232, "ours": 0.1}
+    json.dumps(js)  # plain data
+
+    md = rp.tables_markdown(ver, {("full_mission", "ndi"): {
+        "forward": [{"duration_s": 3.5, "altitude_change_m": 0.4, "completed": True}],
+        "backward": []}})
+    lines = md.splitlines()
+    roll = next(ln for ln in lines if ln.startswith("| φ | RMSE"))
+    assert "0.7232 / 0.1000" in roll and "**NO**" in roll
+    assert "NDI < FxT < FTDO" in roll  # ours; the paper's is FxT < FTDO < NDI
+    assert "FxT < FTDO < NDI" in roll
+    pitch = next(ln for ln in lines if ln.startswith("| θ | RMSE"))
+    assert "| yes |" in pitch
+    assert "Ordering holds in 4 of 6 rows" in md
+    assert "| full_mission | NDI | 3.500 | 0.40 | none | — |" in md
+    assert "3.456 s" in md and "35.044 s" in md
+
+
+def test_missing_run_gives_nan_not_a_verdict() -> None:
+    res = _results(2, {k: dict(v) for k, v in TABLES[2].rows.items()})
+    del res[(2, "ndi")]
+    ver = rp.verdicts(res)
+    row = ver["2"]["rows"][0]
+    assert math.isnan(row["ours"]["ndi"]) and row["our_order"] is None
+    assert rp.tables_json(ver)["2"]["roll"]["overshoot_pct"]["ndi"]["ours"] is None
+
+
+def test_plan_refuses_unknown_tables(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="table 8"):
+        rp.plan(tmp_path, [8])
+    specs = rp.plan(tmp_path, [7, 2])
+    assert [s.table for s in specs] == [7, 7, 7, 2, 2, 2]  # real-time runs first
+    assert all(s.realtime for s in specs[:3]) and not any(s.realtime for s in specs[3:])
+
+
+@pytest.mark.slow
+def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    p = subprocess.run([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "2",
+                        "--out", str(out), "--jobs", "2"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    progress = [ln for ln in p.stderr.splitlines() if ln.startswith("[")]
+    assert len(progress) == 3 and all("s wall" in ln for ln in progress)
+    js = json.loads((out / "tables.json").read_text())
+    assert set(js) == {"2"}
+    for state in ("roll", "pitch", "yaw"):
+        for metric in ("overshoot_pct", "settling_time_s"):
+            cell = js["2"][state][metric]
+            assert set(cell) == set(CONTROLLERS)
+            for c in CONTROLLERS:
+                assert cell[c]["paper"] == TABLES[2].rows[(state, metric)][c]
+                assert cell[c]["ours"] is not None
+    md = (out / "tables.md").read_text()
+    assert md.count("| φ |") == 2 and "Table 2" in md
+    assert (out / "figures" / "figure3_rw_clean.png").stat().st_size > 10_000
+    # a run in a worker process equals the same run flown here, byte for byte
+    from hitl_bridge.experiments.fly import fly
+
+    fly(rp.scenario_path("step_rw_clean"), tmp_path / "here", controller="ndi")
+    assert ((tmp_path / "here" / "log.csv").read_bytes()
+            == (out / "runs" / "2_step_rw_clean_ndi" / "log.csv").read_bytes())
