@@ -18,11 +18,14 @@ disarmed every plant input is 0 (PX4 sends zeros then; a stray value is not flow
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
+from numpy.typing import NDArray
 
 from hitl_bridge.config import Invalid, num, register_kind
 from hitl_bridge.sim.measurements import (
@@ -44,6 +47,61 @@ ActuatorName = Literal[
 
 _INPUT_RANGE = {"motor": (0.0, 1.0), "servo": (-1.0, 1.0)}
 _SURFACES = ("aileron", "ruddervator_right", "ruddervator_left")
+#: flags of :func:`decode_kernel`, per plant input
+_NONFINITE, _CLAMPED = 1, 2
+#: encode: a mapped value may exceed its channel's range by this much (float rounding)
+_ENCODE_TOL = 1e-9
+
+
+# The kernels run on every HIL_ACTUATOR_CONTROLS (numpy on 8 values cost ~7 us a call). They
+# clip as np.clip does (np.maximum, then np.minimum): the results are the same bit for bit.
+@njit(cache=True)
+def decode_kernel(controls: F64, src: NDArray[np.intp], lo: F64, hi: F64, gain: F64,
+                  last: F64, out: F64, flags: NDArray[np.int64]) -> int:
+    """Plant inputs ``out`` (8,) from PX4 ``controls`` (16,): a non-finite value takes
+    ``last`` (8,), the last valid clamped control, then each is clamped to [lo, hi] and scaled
+    by ``gain``; ``last`` is updated in place. ``flags`` (8,) gets _NONFINITE / _CLAMPED per
+    input. Returns the number of flagged inputs."""
+    n_flagged = 0
+    for k in range(src.shape[0]):
+        x = controls[src[k]]
+        f = 0
+        if not math.isfinite(x):
+            x = last[k]
+            f = _NONFINITE
+        y = x if x >= lo[k] else lo[k]
+        y = y if y <= hi[k] else hi[k]
+        if y != x:
+            f |= _CLAMPED
+        flags[k] = f
+        if f != 0:
+            n_flagged += 1
+        last[k] = y
+        out[k] = gain[k] * y
+    return n_flagged
+
+
+@njit(cache=True)
+def encode_kernel(values: F64, src: NDArray[np.intp], lo: F64, hi: F64, gain: F64,
+                  out: F64) -> int:
+    """PX4 ``out`` (16,) from plant inputs ``values`` (8,): values / gain clamped to
+    [lo, hi] at ``src``, 0 elsewhere. Returns -1 if done, -2 if a value is not finite (``out``
+    untouched), else the index of the first input that maps outside its range by more than
+    _ENCODE_TOL."""
+    n = src.shape[0]
+    for k in range(n):
+        if not math.isfinite(values[k]):
+            return -2
+    for k in range(n):
+        u = values[k] / gain[k]
+        if u < lo[k] - _ENCODE_TOL or u > hi[k] + _ENCODE_TOL:
+            return k
+    out[:] = 0.0
+    for k in range(n):
+        u = values[k] / gain[k]
+        y = u if u >= lo[k] else lo[k]
+        out[src[k]] = y if y <= hi[k] else hi[k]
+    return -1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,6 +185,7 @@ class ChannelMap:
                 self.gain[k] = np.radians(deg) * (-1.0 if ch.reversed else 1.0)
         self.counters = OutputCounters()
         self._last = np.zeros(N_ACTUATORS)  # last valid (clamped) control per plant input
+        self._flags = np.zeros(N_ACTUATORS, dtype=np.int64)
         self._warned: set[tuple[str, int]] = set()
 
     def reset(self) -> None:
@@ -143,46 +202,48 @@ class ChannelMap:
         """controls (16,) PX4 normalised outputs -> :class:`ActuatorInputs` (throttles 0..1,
         deflections rad). Applies the bad-value policy of the module doc; never raises for
         bad values, raises ``ValueError`` if ``controls`` does not have 16 entries."""
-        c = np.asarray(controls, dtype=np.float64)
+        if type(controls) is np.ndarray and controls.dtype == np.float64:
+            c = controls
+        else:
+            c = np.asarray(controls, dtype=np.float64)
         if c.shape != (N_CONTROLS,):
             raise ValueError(f"expected {N_CONTROLS} controls, got shape {c.shape}")
         if not armed:
             self._last[:] = 0.0
             return ActuatorInputs.zeros()
-        u = c[self.src]
-        finite = np.isfinite(u)
-        if not finite.all():
-            for k in np.flatnonzero(~finite):
+        out = np.empty(N_ACTUATORS)
+        if decode_kernel(c, self.src, self.lo, self.hi, self.gain, self._last, out,
+                         self._flags):
+            flags = self._flags
+            for k in np.flatnonzero(flags & _NONFINITE):
                 ctl = int(self.src[k])
                 self.counters.nonfinite += 1
                 self.counters.nonfinite_by_control[ctl] += 1
-                self._warn_once("is not finite: holding the last valid value", ctl, float(u[k]))
-            u = np.where(finite, u, self._last)
-        clipped = np.clip(u, self.lo, self.hi)
-        out_of_range = clipped != u
-        if out_of_range.any():
-            for k in np.flatnonzero(out_of_range):
+                self._warn_once("is not finite: holding the last valid value", ctl,
+                                float(c[ctl]))
+            for k in np.flatnonzero(flags & _CLAMPED):
                 ctl = int(self.src[k])
                 self.counters.clamped += 1
                 self.counters.clamped_by_control[ctl] += 1
-                self._warn_once("is out of range: clamped", ctl, float(u[k]))
-        self._last = clipped
-        return ActuatorInputs(self.gain * clipped)
+                # (a held value is the last clamped one: only a finite value is clamped)
+                self._warn_once("is out of range: clamped", ctl, float(c[ctl]))
+        return ActuatorInputs(out)
 
     def encode_actuators(self, inputs: ActuatorInputs) -> F64:
         """Inverse map for the stand-in autopilot: plant inputs -> controls (16,), unmapped
         channels 0. Raises ``ValueError`` if an input is not finite or maps outside its
         channel's range (beyond float rounding)."""
-        v = np.asarray(inputs.values, dtype=np.float64)
-        if v.shape != (N_ACTUATORS,) or not np.isfinite(v).all():
+        v = inputs.values
+        if not (type(v) is np.ndarray and v.dtype == np.float64):
+            v = np.asarray(v, dtype=np.float64)
+        controls = np.empty(N_CONTROLS)
+        status = -2 if v.shape != (N_ACTUATORS,) else encode_kernel(
+            v, self.src, self.lo, self.hi, self.gain, controls)
+        if status == -2:
             raise ValueError(f"actuator inputs must be {N_ACTUATORS} finite values, got {v!r}")
-        u = v / self.gain
-        tol = 1e-9
-        bad = (u < self.lo - tol) | (u > self.hi + tol)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
+        if status >= 0:
+            k = status
+            u = float(v[k]) / float(self.gain[k])
             raise ValueError(f"actuator input {ACTUATOR_NAMES[k]} = {v[k]!r} maps to control "
-                             f"{u[k]:.6g}, outside [{self.lo[k]:g}, {self.hi[k]:g}]")
-        controls = np.zeros(N_CONTROLS)
-        controls[self.src] = np.clip(u, self.lo, self.hi)
+                             f"{u:.6g}, outside [{self.lo[k]:g}, {self.hi[k]:g}]")
         return controls
