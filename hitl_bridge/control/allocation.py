@@ -539,6 +539,13 @@ class WlsAllocator:
         hi = self._w[_W_HI:_W_HI + N_U]
         return np.asarray((self._ws != 0) & (lo < hi))
 
+    def set_params(self, params: AllocatorParams) -> None:
+        """Use ``params`` from the next solve on (in flight: the packed parameter array is
+        rewritten in place, so views of it stay valid; the working set is kept)."""
+        self._p[:] = _pack_params(self.vehicle, params, self.dt_s)
+        self._max_iter = int(params.max_iterations)
+        self.params = params
+
     def reset(self, u0: NDArray[np.float64] | None = None) -> None:
         """Forget the working set; the previous solution becomes ``u0`` (7,) or zeros.
 

@@ -195,19 +195,29 @@ class FxtdoFxtismc:
     def __init__(self, gains: FxtdoFxtismcGains, inertia_J: F64, dt_s: float) -> None:
         check_td_params(gains.reference_td.r, gains.reference_td.h0_s, dt_s)
         check_td_params(gains.y_td.r, gains.y_td.h0_s, dt_s)
-        c = gains.controller
         self.gains = gains
-        self._P = np.concatenate([
-            fxtdo_params(gains.observer, gains.y_td),
-            [c.k1, c.k2, c.mu, c.sigma, c.upsilon, gains.reference_td.r,
-             gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0,
-             gains.reference_td.r_yaw or -1.0],
-        ])
+        self._P = self._params(gains)
         assert self._P.shape == (N_PAR,)
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)
         self._J_inv: F64 = np.ascontiguousarray(np.linalg.inv(self._J), dtype=np.float64)
         self._st = np.zeros((N_ROWS, 3))
         self._out = np.zeros(3)
+
+    @staticmethod
+    def _params(gains: FxtdoFxtismcGains) -> F64:
+        c = gains.controller
+        return np.concatenate([
+            fxtdo_params(gains.observer, gains.y_td),
+            [c.k1, c.k2, c.mu, c.sigma, c.upsilon, gains.reference_td.r,
+             gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0,
+             gains.reference_td.r_yaw or -1.0],
+        ])
+
+    def set_gains(self, gains: FxtdoFxtismcGains) -> None:
+        """Use ``gains`` from the next step on (in flight: the state is kept; the flat
+        parameter array is rewritten in place). The TDs' h0 must stay >= dt (not checked)."""
+        self._P[:] = self._params(gains)
+        self.gains = gains
 
     def reset(self, theta_rad: F64, omega_frd_rad_s: F64) -> None:
         """Forget everything; the next step starts the TDs, observer and s(0) = 0 afresh."""

@@ -99,6 +99,12 @@ class Ndi:
         self._out = np.zeros(3)
         self._zero3 = np.zeros(3)
 
+    def set_gains(self, gains: NdiGains) -> None:
+        """Use ``gains`` from the next step on (in flight; the TD state is kept)."""
+        self._kp = gains.omega_n_rad_s**2
+        self._kd = 2.0 * gains.zeta * gains.omega_n_rad_s
+        self.gains = gains
+
     def reset(self, theta_rad: F64, omega_frd_rad_s: F64) -> None:
         """Forget the reference TD; the next step starts it at rest on its Theta_d."""
         del theta_rad, omega_frd_rad_s

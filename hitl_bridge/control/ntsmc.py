@@ -113,15 +113,25 @@ class FtdoNtsmc:
 
     def __init__(self, gains: NtsmcGains, inertia_J: F64, dt_s: float) -> None:
         check_td_params(gains.reference_td.r, gains.reference_td.h0_s, dt_s)
-        g, o, td = gains, gains.observer, gains.reference_td
         self.gains = gains
-        self._P = np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
-                            o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0,
-                            td.r_yaw or -1.0])
+        self._P = self._params(gains)
         self._J = np.ascontiguousarray(inertia_J, dtype=np.float64)
         self._J_inv: F64 = np.ascontiguousarray(np.linalg.inv(self._J), dtype=np.float64)
         self._st = np.zeros((N_ROWS, 3))
         self._out = np.zeros(3)
+
+    @staticmethod
+    def _params(gains: NtsmcGains) -> F64:
+        g, o, td = gains, gains.observer, gains.reference_td
+        return np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
+                         o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0,
+                         td.r_yaw or -1.0])
+
+    def set_gains(self, gains: NtsmcGains) -> None:
+        """Use ``gains`` from the next step on (in flight: the state is kept; the flat
+        parameter array is rewritten in place)."""
+        self._P[:] = self._params(gains)
+        self.gains = gains
 
     def reset(self, theta_rad: F64, omega_frd_rad_s: F64) -> None:
         """Forget everything; the next step starts the TD and the observer afresh."""

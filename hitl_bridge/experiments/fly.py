@@ -168,6 +168,10 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
                           "needs link.mode: tcp)", True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if sc.reference.type == "ground_station":  # interactive: until SIGINT/SIGTERM
+        from hitl_bridge.link.standin_gcs import fly_ground_station
+
+        return fly_ground_station(sc, out, speed_factor=1.0 if sc.link.realtime else None)
     run = build(sc)
     write_config(sc, run, out)
     t0 = time.perf_counter()

@@ -14,6 +14,8 @@ estimator mode the :class:`GroundTruth` is rebuilt from the latest HIL_STATE_QUA
 (position from lat/lon/alt through :func:`hitl_bridge.sim.geodesy.geodetic_to_ned` about the
 sim's home); it asks for the truth every physics tick, sensor mode at PX4's 5000 us.
 
+BATTERY_STATUS from the simulator (the plant's pack) is kept in :attr:`battery`.
+
 Policies: a HIL_SENSOR with another id is counted and ignored; in ideal mode, before any truth
 arrived, the answer is disarmed zeros (counted in ``no_truth``); every other frame is counted
 and kept in :attr:`received` (the last 256) for whoever serves the ground station.
@@ -32,6 +34,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.control.autopilot import FixedCommander, StandInAutopilot
 from hitl_bridge.control.guidance import NavCommand
+from hitl_bridge.link.battery_link import (
+    ID_BATTERY_STATUS,
+    BatteryReading,
+    decode_battery_status,
+)
 from hitl_bridge.link.hil import (
     G0_M_S2,
     HIL_ACTUATOR_CONTROLS,
@@ -77,6 +84,7 @@ class PeerCounters:
     state_in: int = 0
     actuators_out: int = 0
     no_truth: int = 0
+    battery_in: int = 0  #: BATTERY_STATUS from the simulator (the plant's pack)
     other_in: int = 0  #: non-HIL frames (commands, heartbeats, acks)
 
     def as_dict(self) -> dict[str, int]:
@@ -140,6 +148,8 @@ class AutopilotPeer:
         self._gps: GpsSample | None = None
         self._state: RawFrame | None = None
         self._truth: GroundTruth | None = None
+        #: the plant's battery as the simulator last reported it (None before the first)
+        self.battery: BatteryReading | None = None
 
     # ------------------------------------------------------------------ connection
     def _on_connect(self) -> None:
@@ -148,6 +158,7 @@ class AutopilotPeer:
         self._gps = None
         self._state = None
         self._truth = None
+        self.battery = None
         mav = self.ep.mav
         hb = mavlink2.MAVLink_heartbeat_message(
             MAV_TYPE_VTOL_FIXEDROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
@@ -194,6 +205,9 @@ class AutopilotPeer:
                 self.counters.state_in += 1
                 self._state = f
                 self._truth = None
+            elif mid == ID_BATTERY_STATUS:
+                self.counters.battery_in += 1
+                self.battery = decode_battery_status(f)
             else:
                 self.counters.other_in += 1
                 self.received.append(f)

@@ -143,6 +143,7 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
     from hitl_bridge.config import ConfigError
     from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
     from hitl_bridge.link.loopback import DEFAULT_CONTROLLER, build_autopilot
+    from hitl_bridge.link.standin_gcs import PX4_GCS_URLS, StandInGcs, serve_peer
     from hitl_bridge.link.transport import Transport, open_transport
 
     if getattr(args, "scenario", None):
@@ -166,13 +167,26 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     warm_up(ap)
     peer = AutopilotPeer(ap, transport, tlog=args.tlog)
+    # commanded by ground stations (a Commander) unless --hover holds a fixed point
+    gcs: StandInGcs | None = None
+    if args.hover is None and not args.no_gcs:
+        urls = list(args.gcs or PX4_GCS_URLS)
+        made = _open("autopilot --gcs", lambda: StandInGcs(ap, urls, peer=peer,
+                                                           signing_key=args.signing_key))
+        assert isinstance(made, StandInGcs)
+        gcs = made
+    who = (f"a hover at {args.hover:g} m" if args.hover is not None else
+           "ground stations on " + ", ".join(gcs.links) if gcs is not None else
+           "nobody (--no-gcs: stays disarmed)")
     print(f"autopilot: connecting to {args.connect} ({ap.controller_name}, estimator "
-          f"{ap.params.estimator})", flush=True)
+          f"{ap.params.estimator}); commanded by {who}", flush=True)
     try:
         with _stop_on_signals() as stopped:
-            counters = peer.run(stop=stopped)
+            counters = serve_peer(peer, gcs, stop=stopped)
     finally:
         peer.close()
+        if gcs is not None:
+            gcs.close()
     print(f"autopilot: {counters['connections']} connection(s), {counters['sensors_in']} "
           f"sensor steps, {counters['actuators_out']} actuator msgs", flush=True)
     return 0
@@ -241,5 +255,11 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     p.add_argument("--estimator", choices=("sensors", "ideal"))
     p.add_argument("--hover", type=float, metavar="M",
                    help="hold a hover at M metres (default: the paper's mission)")
+    p.add_argument("--gcs", action="append", metavar="URL",
+                   help="ground-station link (repeatable; default udpout://127.0.0.1:14550 "
+                        "and udpout://127.0.0.1:14540, as PX4 SITL)")
+    p.add_argument("--no-gcs", action="store_true", help="no ground-station links")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing on the ground-station links (32 bytes or 64 hex)")
     p.add_argument("--tlog", metavar="PATH")
     p.set_defaults(func=wrap(cmd_autopilot))

@@ -1,7 +1,8 @@
 """The SITL bridge (plant side of PX4's simulator_mavlink protocol), in lockstep.
 
 Per tick ``k`` of an epoch the bridge sends HIL_GPS (when the GPS produced a sample),
-HIL_STATE_QUATERNION (at the interval the autopilot asked for) and then HIL_SENSOR with
+HIL_STATE_QUATERNION (at the interval the autopilot asked for), BATTERY_STATUS of the plant's
+pack every 0.2 s of sim time (the stand-in shows it; PX4 SITL ignores it) and then HIL_SENSOR with
 ``id = 0``, PX4's clock, ``time_usec = k * dt_us`` (integer time; sensor last, so a peer that
 steps on HIL_SENSOR has the tick's GPS and truth already). The three go out in one write.
 
@@ -56,6 +57,11 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge import config
+from hitl_bridge.link.battery_link import (
+    BATTERY_INTERVAL_US,
+    BATTERY_STATUS,
+    plant_battery_payload,
+)
 from hitl_bridge.link.forward import Forwarder
 from hitl_bridge.link.hil import (
     HIL_ACTUATOR_CONTROLS,
@@ -126,6 +132,7 @@ class BridgeCounters:
     sensor_out: int = 0
     gps_out: int = 0
     state_out: int = 0
+    battery_out: int = 0  #: BATTERY_STATUS of the plant's pack (5 Hz sim time)
     actuator_in: int = 0
     actuator_unexpected: int = 0
     actuator_time_mismatch: int = 0
@@ -186,6 +193,9 @@ class HilSender:
                 # average rate = the interval asked for, on the tick grid; never a burst
                 nxt = self._state_next_us + interval
                 self._state_next_us = nxt if nxt > t else t + interval
+        if t % BATTERY_INTERVAL_US == 0:  # the plant's pack, 5 Hz on the sim clock
+            parts.append(ep.frame_payload(BATTERY_STATUS, plant_battery_payload(plant)))
+            c.battery_out += 1
         parts.append(ep.frame_payload(HIL_SENSOR, self.encoder.payload(frame)))
         c.sensor_out += 1
         ep.transport.send(parts[0] if len(parts) == 1 else b"".join(parts))

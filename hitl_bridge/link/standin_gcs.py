@@ -1,0 +1,472 @@
+"""The stand-in autopilot as a vehicle QGroundControl and MAVSDK can watch and command.
+
+:class:`StandInGcs` wires a :class:`~hitl_bridge.link.gcs.GcsServer` (identity, telemetry,
+commands, PARAM, MISSION, signing) to a running
+:class:`~hitl_bridge.control.autopilot.StandInAutopilot`:
+
+* the autopilot's commander becomes a :class:`~hitl_bridge.control.commander.Commander` (modes,
+  arming, take-off, transitions, landing, missions), the object the ground station's commands
+  change;
+* :meth:`StandInGcs.update` fills the :class:`~hitl_bridge.link.gcs.VehicleView` from the
+  autopilot's estimate (position, attitude, rates, airspeed), its commanded channels
+  (SERVO_OUTPUT_RAW), and the battery the simulator reported over the link (the
+  :class:`~hitl_bridge.link.autopilot_peer.AutopilotPeer`'s ``battery``), then polls the server.
+  It does so at most every ``poll_interval_s`` of WALL time, however fast the simulation runs,
+  so heartbeats and telemetry follow the wall clock; call it after every control step and while
+  idle (:func:`serve_peer` does);
+* :func:`build_param_store` exposes the running controller's gains, the allocator's, the
+  guidance's and the mission settings with the bounds of their dataclasses' ``num()`` fields; a
+  PARAM_SET rebuilds the frozen dataclass and pushes it into the running object
+  (``attitude.set_gains``, ``allocator.set_params``, ``guidance.p``, ``commander.p``).
+
+:func:`fly_ground_station` is the ``reference.type: ground_station`` scenario: the plant and the
+stand-in in one process over the in-process HIL link (paced at ``speed_factor`` x real time),
+on the ground at home, serving ground stations until stopped (SIGINT/SIGTERM), then writing
+the run directory (summary.json, log.csv, link.tlog) like ``hitl-bridge fly``.
+
+Threading: everything here runs in one thread (the GcsServer's rule); a test that flies it in
+a background thread reads the plant through :attr:`GroundStationRun.snapshot`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hitl_bridge.control.autopilot import StandInAutopilot
+from hitl_bridge.control.commander import Commander, CommanderParams, GeoPoint
+from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.link.autopilot_peer import AutopilotPeer
+from hitl_bridge.link.forward import DEFAULT_GCS_URLS
+from hitl_bridge.link.gcs import GcsServer, VehicleView, commander_params, view_from_state
+from hitl_bridge.link.param_store import ParamStore, ParamType
+
+log = logging.getLogger(__name__)
+
+F64 = NDArray[np.float64]
+
+#: PX4 SITL's ground-station links: QGroundControl and the API port (MAVSDK, MAVROS)
+PX4_GCS_URLS: tuple[str, ...] = tuple(DEFAULT_GCS_URLS)
+POLL_INTERVAL_S = 0.002  #: fastest wall-clock polling of the ground-station links
+#: PWM the SERVO_OUTPUT_RAW reports: motors 1000..2000 µs for 0..1, servos 1500 +- 500 µs
+PWM_MOTOR_MIN_US, PWM_MOTOR_MAX_US, PWM_SERVO_CENTER_US, PWM_SERVO_HALF_US = 1000, 2000, 1500, 500
+
+
+# --------------------------------------------------------------------------- parameters
+def _bounds(fld: dataclasses.Field[Any]) -> dict[str, Any]:
+    kw: dict[str, Any] = {}
+    meta = fld.metadata
+    for key, is_min, excl in (("gt", True, True), ("ge", True, False),
+                              ("lt", False, True), ("le", False, False)):
+        if meta.get(key) is not None:
+            kw["min_value" if is_min else "max_value"] = float(meta[key])
+            kw["min_exclusive" if is_min else "max_exclusive"] = excl
+    return kw
+
+
+def _replace_path(obj: Any, path: tuple[str, ...], value: Any) -> Any:
+    """A copy of the frozen dataclass ``obj`` with the field at ``path`` set to ``value``,
+    every level's ``validate()`` run (its :class:`~hitl_bridge.config.Invalid` is a
+    ValueError: the store then refuses the value)."""
+    head = path[0]
+    new_val = value if len(path) == 1 else _replace_path(getattr(obj, head), path[1:], value)
+    out = dataclasses.replace(obj, **{head: new_val})
+    validate = getattr(out, "validate", None)
+    if callable(validate):
+        validate()
+    return out
+
+
+def add_gains(store: ParamStore, prefixes: dict[tuple[str, ...], str],
+              get: Callable[[], Any], put: Callable[[Any], None],
+              skip: frozenset[str] = frozenset(),
+              rename: dict[str, str] | None = None) -> list[str]:
+    """Register the numeric fields of the frozen (nested) dataclass ``get()`` under
+    ``prefixes[path_of_the_sub_dataclass] + FIELD`` (upper case, at most 16 characters); a set
+    builds the replaced dataclass and hands it to ``put``. ``rename``: field name -> full
+    parameter name, for names too long to read when cut to 16 characters. Sub-dataclasses
+    without a prefix, booleans, optional (None) fields and field names in ``skip`` are not
+    exposed. Returns the names registered."""
+    names: list[str] = []
+
+    def walk(obj: Any, path: tuple[str, ...]) -> None:
+        prefix = prefixes.get(path)
+        for fld in dataclasses.fields(obj):
+            val = getattr(obj, fld.name)
+            if dataclasses.is_dataclass(val):
+                walk(val, (*path, fld.name))
+                continue
+            if prefix is None or fld.name in skip or isinstance(val, bool) \
+                    or not isinstance(val, int | float):
+                continue
+            name = (rename or {}).get(fld.name) or (prefix + fld.name.upper())[:16]
+            fpath = (*path, fld.name)
+            is_int = isinstance(val, int)
+
+            def getter(fpath: tuple[str, ...] = fpath) -> float:
+                cur = get()
+                for part in fpath:
+                    cur = getattr(cur, part)
+                return float(cur)
+
+            def setter(value: float, fpath: tuple[str, ...] = fpath, is_int: bool = is_int
+                       ) -> None:
+                put(_replace_path(get(), fpath, int(value) if is_int else float(value)))
+
+            store.add(name, getter, setter,
+                      ptype=ParamType.INT32 if is_int else ParamType.REAL32,
+                      description=".".join(fpath), **_bounds(fld))
+            names.append(name)
+
+    walk(get(), ())
+    return names
+
+
+#: parameter prefixes of each controller's gains (by sub-dataclass path)
+CONTROLLER_PREFIXES: dict[str, dict[tuple[str, ...], str]] = {
+    "fxtdo-fxtismc": {("controller",): "SMC_", ("observer",): "DO_",
+                      ("reference_td",): "ATT_TD_", ("y_td",): "DO_TD_"},
+    "ndi": {(): "NDI_", ("reference_td",): "ATT_TD_"},
+    "ftdo-ntsmc": {(): "NTSMC_", ("observer",): "FTDO_", ("reference_td",): "ATT_TD_"},
+}
+
+#: guidance settings exposed, under PX4's name where PX4 has the same setting
+GUIDANCE_PARAMS: tuple[tuple[str, str], ...] = (
+    ("FW_AIRSPD_TRIM", "cruise_airspeed_m_s"),
+    ("VT_ARSP_TRANS", "transition_fw_airspeed_m_s"),
+    ("SI_VT_MC_ARSP", "transition_mc_airspeed_m_s"),
+    ("MPC_TILTMAX_AIR", "max_tilt_deg"),
+    ("MPC_XY_VEL_MAX", "max_horizontal_speed_m_s"),
+    ("MPC_Z_VEL_MAX_UP", "max_climb_rate_m_s"),
+    ("MPC_Z_VEL_MAX_DN", "max_descent_rate_m_s"),
+    ("MPC_LAND_SPEED", "landing_descent_rate_m_s"),
+    ("FW_R_LIM", "fw_roll_max_deg"),
+    ("FW_P_LIM_MAX", "fw_pitch_max_deg"),
+    ("SI_VT_B_PIT_MAX", "back_transition_pitch_max_deg"),
+)
+
+
+def build_param_store(autopilot: StandInAutopilot, commander: Commander,
+                      sysid: int = 1) -> ParamStore:
+    """The parameters a ground station sees (module doc). Read-only identity: MAV_SYS_ID,
+    MAV_TYPE (22, VTOL fixed-rotor)."""
+    store = ParamStore()
+    store.add("MAV_SYS_ID", lambda: float(sysid), None, ptype=ParamType.INT32)
+    store.add("MAV_TYPE", lambda: 22.0, None, ptype=ParamType.INT32)
+    commander_params(store, commander)
+    store.add_field("SI_MC_ACC_RAD", commander, "p", "acceptance_radius_mc_m")
+    store.add_field("SI_BT_DIST", commander, "p", "back_transition_dist_m")
+    # attitude law: whichever controller runs
+    name = autopilot.controller_name
+    att = autopilot.attitude
+    set_gains = getattr(att, "set_gains", None)
+    prefixes = CONTROLLER_PREFIXES.get(name)
+    if prefixes is not None and callable(set_gains):
+        add_gains(store, prefixes, lambda: att.gains,  # type: ignore[attr-defined]
+                  set_gains, skip=frozenset({"h0_s", "r_yaw", "p", "q"}))
+    else:
+        log.warning("controller %s: no set_gains, its gains are not exposed", name)
+    # allocator (eq. 57's gamma, the active-set iteration limit)
+    alloc = autopilot.allocator
+
+    def put_alloc(params: Any) -> None:
+        alloc.set_params(params)
+
+    add_gains(store, {(): "CA_WLS_"}, lambda: alloc.params, put_alloc,
+              skip=frozenset({"lift_thrust_rate_up_n_s", "lift_thrust_rate_down_n_s"}),
+              rename={"max_iterations": "CA_WLS_ITER"})
+    for pname, fld in GUIDANCE_PARAMS:
+        store.add_field(pname, autopilot.guidance, "p", fld)
+    return store
+
+
+# --------------------------------------------------------------------------- the vehicle view
+def servo_outputs_us(autopilot: StandInAutopilot) -> tuple[int, ...]:
+    """SERVO_OUTPUT_RAW of the commanded channels (16 values, PX4 output order, µs): motors
+    1000..2000 for 0..1 (1000 disarmed), servos 1500 +- 500 for -1..1 (1500 disarmed), 0 for
+    unassigned channels."""
+    controls = autopilot.controls() if autopilot.armed else np.zeros(16)
+    out = [0] * 16
+    for ch in autopilot.channel_map.config.channels:
+        c = float(controls[ch.control])
+        if not math.isfinite(c):
+            c = 0.0
+        if ch.input == "motor":
+            c = min(max(c, 0.0), 1.0)
+            out[ch.control] = round(PWM_MOTOR_MIN_US + (PWM_MOTOR_MAX_US - PWM_MOTOR_MIN_US) * c)
+        else:
+            c = min(max(c, -1.0), 1.0)
+            out[ch.control] = round(PWM_SERVO_CENTER_US + PWM_SERVO_HALF_US * c)
+    return tuple(out)
+
+
+def estimator_valid(autopilot: StandInAutopilot) -> bool:
+    """Whether the estimate may be armed on (the pre-arm check): the ideal estimator always,
+    the sensor estimator once attitude, heading and position are aligned."""
+    est = autopilot.last_estimate
+    if est is None:
+        return False
+    if autopilot.params.estimator == "ideal":
+        return True
+    return bool(est.attitude_aligned and est.heading_aligned and est.position_valid)
+
+
+class StandInGcs:
+    """The ground-station side of a running stand-in (module doc).
+
+    ``links``: ground-station URLs (default PX4 SITL's two). ``peer``: where the battery
+    readings come from (None: battery unknown). ``commander``: an existing Commander (e.g. one
+    the run was built with); default a new one about the sim's home. ``signing_key``: None,
+    32 bytes or a key file. Raises ValueError/OSError like :class:`GcsServer`.
+    """
+
+    def __init__(self, autopilot: StandInAutopilot, links: Sequence[str] = PX4_GCS_URLS, *,
+                 peer: AutopilotPeer | None = None, commander: Commander | None = None,
+                 commander_settings: CommanderParams | None = None,
+                 signing_key: bytes | str | Path | None = None, sysid: int = 1,
+                 poll_interval_s: float = POLL_INTERVAL_S) -> None:
+        self.autopilot = autopilot
+        self.peer = peer
+        home = autopilot.sim.home
+        origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
+        if commander is None:
+            commander = Commander(commander_settings or CommanderParams(), origin)
+        else:
+            commander.origin = origin
+        self.commander = commander
+        autopilot.commander = commander
+        self.params = build_param_store(autopilot, commander, sysid)
+        self.server = GcsServer(list(links), VehicleView(), commander, self.params,
+                                sysid=sysid, signing_key=signing_key)
+        self.poll_interval_s = poll_interval_s
+        self._next_poll_s = 0.0
+        self._connections = peer.counters.connections if peer is not None else 0
+        self.polls = 0
+
+    @property
+    def links(self) -> list[str]:
+        return self.server.link_urls
+
+    def vehicle_view(self) -> VehicleView:
+        """The view of the autopilot's current estimate, outputs and battery."""
+        ap = self.autopilot
+        est = ap.last_estimate
+        extra: dict[str, Any] = {"servo_output_us": servo_outputs_us(ap)}
+        u = ap.last_inputs.values
+        fw = ap.vtol_state != VtolState.MC
+        extra["throttle"] = float(u[4]) if fw else float(np.mean(u[0:4]))
+        bat = self.peer.battery if self.peer is not None else None
+        if bat is not None:
+            extra.update(battery_voltage_v=bat.voltage_v, battery_current_a=bat.current_a,
+                         battery_remaining_pct=bat.remaining * 100.0
+                         if math.isfinite(bat.remaining) else -1.0,
+                         battery_consumed_mah=bat.consumed_mah
+                         if math.isfinite(bat.consumed_mah) else -1.0)
+        if est is None:
+            return VehicleView(time_s=ap.time_s, **extra)
+        return view_from_state(self.commander, ap.time_s, est.pos_ned_m, est.vel_ned_m_s,
+                               est.q_wxyz, est.omega_frd_rad_s, float(est.airspeed_m_s),
+                               **extra)
+
+    def update(self, now_wall_s: float | None = None) -> bool:
+        """Refresh the view and poll the links if ``poll_interval_s`` of wall time passed
+        since the last poll; returns whether it polled."""
+        now = time.monotonic() if now_wall_s is None else now_wall_s
+        if now < self._next_poll_s:
+            return False
+        self._next_poll_s = now + self.poll_interval_s
+        if self.peer is not None and self.peer.counters.connections != self._connections:
+            self._connections = self.peer.counters.connections
+            self._new_epoch()
+        self.commander.estimator_valid = estimator_valid(self.autopilot)
+        self.server.vehicle = self.vehicle_view()
+        self.server.poll(now)
+        self.polls += 1
+        return True
+
+    def _new_epoch(self) -> None:
+        """A new simulator connection restarted the vehicle (on the ground, time 0): the
+        commander starts afresh (disarmed, Hold), keeping its settings and the mission, as
+        PX4 keeps both across a reboot."""
+        cm = self.commander
+        mission, settings = list(cm.mission), cm.p
+        cm.__init__(settings, cm.origin)  # type: ignore[misc]
+        cm.mission = mission
+        log.info("stand-in: new simulator epoch: commander reset (disarmed, Hold)")
+
+    def summary(self) -> dict[str, Any]:
+        return {"links": self.links, "polls": self.polls,
+                "counters": self.server.counters.as_dict(),
+                "link_counters": [self.server.link_counters(i).as_dict()
+                                  for i in range(len(self.links))]}
+
+    def close(self) -> None:
+        self.server.close()
+
+
+def serve_peer(peer: AutopilotPeer, gcs: StandInGcs | None, *,
+               stop: Callable[[], bool] | None = None, poll_s: float = 0.005) -> dict[str, int]:
+    """:meth:`AutopilotPeer.run` with the ground stations served between the simulator's
+    frames (at least every ``poll_s`` of wall time, even while the simulator is silent)."""
+    while not (stop is not None and stop()):
+        peer.service(poll_s if gcs is None else min(poll_s, gcs.poll_interval_s))
+        if gcs is not None:
+            gcs.update()
+    return peer.counters.as_dict()
+
+
+# --------------------------------------------------------------------------- the scenario
+@dataclass(slots=True)
+class Snapshot:
+    """The plant's true state for an observer in another thread (copied each published tick):
+    NED position m and velocity m/s from home, true airspeed m/s, ground contact, armed (the
+    autopilot's outputs), VTOL state, sim time s, battery remaining 0..1."""
+
+    time_s: float
+    pos_ned_m: F64
+    vel_ned_m_s: F64
+    airspeed_m_s: float
+    on_ground: bool
+    armed: bool
+    vtol_state: VtolState
+    battery_remaining: float
+    euler_rad: F64
+
+
+@dataclass
+class GroundStationRun:
+    """Handles of a running ground-station scenario (for tests and callers in other threads):
+    ``snapshot`` is replaced (never mutated) every ``snapshot_every`` plant steps; ``ready``
+    is set once the GCS links are open; ``stop`` ends the run."""
+
+    stop_event: threading.Event = dataclasses.field(default_factory=threading.Event)
+    ready: threading.Event = dataclasses.field(default_factory=threading.Event)
+    snapshot: Snapshot | None = None
+    gcs: StandInGcs | None = None
+    run: Any = None
+    snapshot_every: int = 5
+
+
+class _GrowingLog:
+    """A :class:`~hitl_bridge.experiments.runner.RunLog` that grows (doubling) as needed: an
+    interactive run has no known length."""
+
+    def __init__(self, n0: int = 1 << 14) -> None:
+        from hitl_bridge.experiments.runner import RunLog
+
+        self.log = RunLog.allocate(n0)
+
+    def reserve(self) -> None:
+        lg = self.log
+        if lg.n >= lg.data.shape[0]:
+            extra = np.full_like(lg.data, np.nan)
+            lg.data = np.concatenate([lg.data, extra])
+
+
+def fly_ground_station(sc: Any, out_dir: str | Path, *,
+                       links: Sequence[str] = PX4_GCS_URLS, speed_factor: float | None = 1.0,
+                       signing_key: bytes | str | Path | None = None,
+                       handle: GroundStationRun | None = None,
+                       install_signals: bool | None = None) -> dict[str, Any]:
+    """Fly a ``reference.type: ground_station`` scenario until stopped (``handle.stop_event``,
+    SIGINT/SIGTERM when ``install_signals`` (default: when no handle is given), or the
+    scenario's ``duration_s`` of sim time) and write its run directory; returns the summary.
+
+    ``speed_factor``: 1.0 = real time (the scenario); None = as fast as the loop runs.
+    """
+    from hitl_bridge.experiments.fly import _jsonable, summarize, write_config, write_csv
+    from hitl_bridge.experiments.runner import build, record
+    from hitl_bridge.link.lockstep import SimBridge
+    from hitl_bridge.link.transport import memory_pair
+
+    h = handle if handle is not None else GroundStationRun()
+    if install_signals is None:
+        install_signals = handle is None
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cm = Commander(CommanderParams())
+    run = build(sc, commander=cm)
+    # the run log's mission-phase column and summary key belong to the paper's mission
+    run.commander = None
+    h.run = run
+    write_config(sc, run, out)
+    plant, ap = run.plant, run.autopilot
+    a, b = memory_pair(f"gcs-{id(h)}", max_bytes=1 << 22)
+
+    def reset(p: Any) -> None:
+        p.reset(**run.plant_reset)
+
+    bridge = SimBridge(plant, a, tlog=out / "link.tlog", reset=reset, speed_factor=speed_factor,
+                       status_interval_s=30.0)
+    peer = AutopilotPeer(ap, b, reset_kwargs=run.autopilot_reset)
+    gcs: StandInGcs | None = None
+    grow = _GrowingLog()
+    end_us = round(sc.duration_s * 1e6)
+    t0 = time.perf_counter()
+    old_handlers: dict[int, Any] = {}
+    try:
+        gcs = StandInGcs(ap, links, peer=peer, commander=cm, signing_key=signing_key)
+        h.gcs = gcs
+        if install_signals:
+            import signal
+
+            def on_signal(signum: int, frame: Any) -> None:
+                log.info("signal %d: stopping", signum)
+                h.stop_event.set()
+
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old_handlers[int(sig)] = signal.signal(sig, on_signal)
+        log.info("ground station scenario %s: serving %s", sc.name, ", ".join(gcs.links))
+        h.ready.set()
+        truth = None
+        stop = h.stop_event.is_set
+        while not stop():
+            peer.service(0.0)
+            stepped = bridge.service(POLL_INTERVAL_S)
+            if stepped:
+                if truth is not None:
+                    grow.reserve()
+                    record(grow.log, run, truth, ap.last_inputs)
+                truth = plant.truth()
+                if plant.tick % h.snapshot_every == 0:
+                    h.snapshot = Snapshot(
+                        time_s=plant.time_us * 1e-6, pos_ned_m=truth.pos_ned_m.copy(),
+                        vel_ned_m_s=truth.vel_ned_m_s.copy(), airspeed_m_s=truth.airspeed_m_s,
+                        on_ground=bool(truth.on_ground), armed=bool(ap.armed),
+                        vtol_state=ap.vtol_state, battery_remaining=plant.battery.remaining,
+                        euler_rad=np.asarray(plant.euler_rad(), dtype=float).copy())
+                if plant.time_us >= end_us:
+                    break
+            gcs.update()
+        link = bridge.summary()
+        link["peer"] = peer.counters.as_dict()
+        link["mode"] = "loopback"
+        link["gcs"] = gcs.summary()
+    finally:
+        if old_handlers:
+            import signal
+
+            for signum, old in old_handlers.items():
+                signal.signal(signum, old)
+        bridge.close()
+        peer.close()
+        if gcs is not None:
+            gcs.close()
+    wall = time.perf_counter() - t0
+    write_csv(grow.log, out / "log.csv")
+    summary = summarize(sc, run, grow.log, wall, link)
+    summary["stopped_by"] = "duration" if plant.time_us >= end_us else "stop"
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2,
+                                                 sort_keys=True) + "\n")
+    return summary
