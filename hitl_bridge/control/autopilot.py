@@ -20,6 +20,7 @@ once.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Protocol
@@ -149,6 +150,48 @@ def aero_moment_estimate(vel_ned: F64, q: F64, omega: F64, rho: float, p: F64, c
     return 0.5 * rho * va * va
 
 
+@njit(cache=True)
+def _throttle(thrust_n: float, c_t: float, k_m: float, k_b: float) -> float:
+    """:func:`~hitl_bridge.control.allocation.thrust_to_throttle` for a finite thrust, the
+    same operations (Python's max/min spelled out, so that they pick the same operand)."""
+    t = 0.0 if 0.0 > thrust_n else thrust_n
+    delta = (math.sqrt(t / c_t) - k_b) / k_m
+    delta = 0.0 if 0.0 > delta else delta
+    return 1.0 if 1.0 < delta else delta
+
+
+@njit(cache=True)
+def allocation_outputs(p_alloc: F64, q_bar_pa: float, u: F64, moment: F64, thrust_fw_n: float,
+                       pusher_on: bool, motors: F64, b_out: F64, shortfall: F64,
+                       out: F64) -> bool:
+    """After the allocation: ``shortfall`` (3,) = B(q̄) u - M_c (N m FRD, B into ``b_out``
+    (4, 7)) and the plant inputs ``out`` (8,): lift throttles from u's thrusts (N), the pusher
+    throttle for ``thrust_fw_n`` (0 unless ``pusher_on``), u's deflections (rad).
+    ``motors`` = [c_T, k_m, k_b] of the lift motor, then of the pusher. Returns False (``out``
+    incomplete) if a thrust is not finite: the caller raises."""
+    effectiveness_into(p_alloc, q_bar_pa, b_out)
+    shortfall[:] = b_out[0:3] @ u - moment
+    if not math.isfinite(thrust_fw_n):
+        return False
+    for i in range(4):
+        if not math.isfinite(u[3 + i]):
+            return False
+        out[i] = _throttle(u[3 + i], motors[0], motors[1], motors[2])
+    out[4] = _throttle(thrust_fw_n, motors[3], motors[4], motors[5]) if pusher_on else 0.0
+    for i in range(3):
+        out[5 + i] = u[i]
+    return True
+
+
+@njit(cache=True)
+def all_finite(x: F64) -> bool:
+    """True if every element of ``x`` is finite."""
+    for v in x.flat:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
 class StandInAutopilot:
     """The software flight controller of loopback runs. ``step`` once per HIL_SENSOR tick."""
 
@@ -185,6 +228,9 @@ class StandInAutopilot:
         self._v_c = np.zeros(4)
         self._B = np.zeros((4, 7))
         self._shortfall = np.zeros(3)
+        lift, pusher = vehicle.propulsion.lift_motor, vehicle.propulsion.pusher_motor
+        self._motors = np.array([lift.c_t_n_per_rad_s2, lift.k_m_rad_s, lift.k_b_rad_s,
+                                 pusher.c_t_n_per_rad_s2, pusher.k_m_rad_s, pusher.k_b_rad_s])
         self.allocator_params_vector = self.allocator._p
         self.invalid_steps = 0
         self._warned = False
@@ -248,7 +294,7 @@ class StandInAutopilot:
             inputs = self._control(est)
         except (AttitudeInputError, ValueError) as exc:
             return self._hold(f"{type(exc).__name__}: {exc}")
-        if not np.all(np.isfinite(inputs.values)):
+        if not all_finite(inputs.values):
             return self._hold("non-finite command")
         self.last_inputs = inputs
         return inputs
@@ -297,12 +343,14 @@ class StandInAutopilot:
         self.saturated = bool(self.allocator.saturated)
         # what the allocator achieved (B u) against what was asked: the observers integrate
         # the applied input, so a saturated surface is not mistaken for a disturbance
-        effectiveness_into(self.allocator_params_vector, self.q_bar_pa, self._B)
-        self._shortfall[:] = self._B[0:3] @ u - moment
         out = np.empty(8)
-        out[0:4] = self.allocator.lift_throttles(u)
-        out[4] = self.allocator.pusher_throttle(sp.thrust_fw_n, sp.alloc_mode)
-        out[5:8] = u[0:3]
+        if not allocation_outputs(self.allocator_params_vector, self.q_bar_pa, u, moment,
+                                  float(sp.thrust_fw_n), sp.alloc_mode is not AllocationMode.RW,
+                                  self._motors, self._B, self._shortfall, out):
+            # a non-finite thrust: the allocator's own conversions raise the ValueError
+            out[0:4] = self.allocator.lift_throttles(u)
+            out[4] = self.allocator.pusher_throttle(sp.thrust_fw_n, sp.alloc_mode)
+            out[5:8] = u[0:3]
         return ActuatorInputs(out)
 
     def _update_landed(self, est: StateEstimate, sp: Setpoint) -> None:

@@ -11,8 +11,9 @@ with the ideal (ground-truth) estimator. ``_rw`` / ``_fw``: each segment alone (
 ``autopilot_stage_us_<stage>``: the median per tick of each stage, measured in a separate,
 instrumented pass (a timing wrapper costs ~0.1 us per call, so the stages' sum exceeds the
 uninstrumented step a little): ``estimator``, ``guidance``, ``attitude``, ``allocation``,
-``model`` (ISA density and the aerodynamic-moment estimate NDI uses), ``output`` (throttle
-conversion and the channel map), ``other`` (the rest: commander, land detector, shortfall).
+``model`` (ISA density and the aerodynamic-moment estimate NDI uses), ``output`` (the
+allocator's shortfall B u - M_c, throttle conversion and the channel map), ``other`` (the
+rest: commander, land detector, AttitudeInput, finiteness check).
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ from hitl_bridge.experiments.scenario import load_scenario
 SEGMENTS = {"rw": "configs/scenarios/step_rw_clean.yaml",
             "fw": "configs/scenarios/step_fw_clean.yaml"}
 SEGMENT_S = 10.0
-#: module-level functions of the autopilot timed as the ``model`` stage, where present
-MODEL_FUNCTIONS = ("isa", "aero_moment_estimate")
+#: module-level functions of the autopilot timed as a stage, where present
+MODULE_FUNCTIONS = {"isa": "model", "aero_moment_estimate": "model",
+                    "allocation_outputs": "output"}
 STAGES = ("estimator", "guidance", "attitude", "allocation", "model", "output", "other")
 
 
@@ -113,7 +115,7 @@ def _median_us(ns: list[int]) -> float:
 
 def run(repeats: int = 2) -> dict[str, float | int]:
     """The figures of the module doc (best of ``repeats`` medians: the box is shared)."""
-    saved = {name: getattr(autopilot_module, name) for name in MODEL_FUNCTIONS
+    saved = {name: getattr(autopilot_module, name) for name in MODULE_FUNCTIONS
              if hasattr(autopilot_module, name)}
     figures: dict[str, float | int] = {}
     for seg in SEGMENTS:  # compile / load the kernels
@@ -140,7 +142,7 @@ def run(repeats: int = 2) -> dict[str, float | int]:
                 figures[f"{key}_{seg}"] = best[seg]
     timer = _Timer()
     for name, fn in saved.items():
-        setattr(autopilot_module, name, timer.wrap("model", fn))
+        setattr(autopilot_module, name, timer.wrap(MODULE_FUNCTIONS[name], fn))
     try:
         stages: dict[str, list[int]] = {s: [] for s in STAGES}
         for seg in SEGMENTS:
