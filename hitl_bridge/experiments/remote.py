@@ -109,15 +109,19 @@ class LoggingPeer(AutopilotPeer):
         n = int(round(run.scenario.duration_s * run.sim.physics_rate_hz)) + 16
         self.rows = _Rows(n)
         self._log_truth = _dummy_truth(0)
+        self._fresh = False
 
     def _on_connect(self) -> None:
         super()._on_connect()
-        self.rows.clear()
+        self._fresh = True  # cleared at the epoch's first step: an idle reconnect keeps it
 
     def _sensor(self, f: RawFrame) -> int:
         no_truth = self.counters.no_truth
         steps = super()._sensor(f)
         if steps and self.counters.no_truth == no_truth:
+            if self._fresh:
+                self._fresh = False
+                self.rows.clear()
             t_us = int.from_bytes(f.payload[0:8], "little")  # time_usec: the first field
             self._log_truth.time_us = t_us
             record(self.rows.next_row(t_us), self.run_, self._log_truth,
@@ -279,7 +283,8 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
                 raise RuntimeError(f"the autopilot did not connect in {connect_timeout_s:g} s")
         summary = bridge.summary()
     finally:
-        bridge.close()
+        # the autopilot first: with the bridge closed first it would reconnect to the
+        # listener's backlog and start an empty epoch
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             try:
@@ -287,6 +292,7 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=10)
+        bridge.close()
         ap_out.close()
     summary["mode"] = "tcp"
     summary["realtime"] = sc.link.realtime
