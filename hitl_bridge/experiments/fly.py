@@ -163,15 +163,17 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
         check_scenario(sc, sc.name)
     else:
         sc = load_scenario(scenario, controller=controller, seed=seed, duration_s=duration_s)
+    if sc.reference.type == "ground_station":  # interactive, paced in process: until SIGINT
+        from hitl_bridge.link.standin_gcs import fly_ground_station
+
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        return fly_ground_station(sc, Path(out_dir),
+                                  speed_factor=1.0 if sc.link.realtime else None)
     if codec and sc.link.realtime and sc.link.mode != "tcp":
         raise ConfigError(sc.name, "link.realtime", "false for an in-process link (real time "
                           "needs link.mode: tcp)", True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if sc.reference.type == "ground_station":  # interactive: until SIGINT/SIGTERM
-        from hitl_bridge.link.standin_gcs import fly_ground_station
-
-        return fly_ground_station(sc, out, speed_factor=1.0 if sc.link.realtime else None)
     run = build(sc)
     write_config(sc, run, out)
     t0 = time.perf_counter()

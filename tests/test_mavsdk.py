@@ -1,0 +1,176 @@
+"""The real MAVSDK (PyPI ``mavsdk`` 4.x, the native binding) flies the stand-in in loopback.
+
+A MAVSDK script written for PX4 SITL: connect, read telemetry, arm, take off, transition,
+fly a four-waypoint mission uploaded with ``mission_raw``, transition back, land, disarm. At
+each stage the vehicle's TRUE state comes from the plant (``GroundStationRun.snapshot``), not
+from the telemetry MAVSDK reports. The simulation runs as fast as it can (several times real
+time); heartbeats and telemetry follow the wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk")
+
+from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.mission_raw import MissionItem, MissionRaw  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
+from mavsdk.plugins.telemetry import VtolState as MavsdkVtol  # noqa: E402
+
+from hitl_bridge.control.commander import GeoPoint  # noqa: E402
+from hitl_bridge.control.guidance import VtolState  # noqa: E402
+from hitl_bridge.experiments.scenario import load_scenario  # noqa: E402
+from hitl_bridge.link.standin_gcs import GroundStationRun, Snapshot, fly_ground_station  # noqa: E402
+
+pytestmark = pytest.mark.network
+
+ROOT = Path(__file__).resolve().parents[1]
+TAKEOFF_ALT_M = 30.0
+MISSION_ALT_M = 50.0
+ACCEPTANCE_M = 40.0  # NAV_ACC_RAD, the commander's FW acceptance radius
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
+    port = _free_udp_port()
+    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
+    h = GroundStationRun()
+    result: dict[str, Any] = {}
+
+    def fly() -> None:
+        result["summary"] = fly_ground_station(sc, tmp_path / "run",
+                                               links=[f"udpout://127.0.0.1:{port}"],
+                                               speed_factor=None, handle=h)
+
+    th = threading.Thread(target=fly, daemon=True)
+    th.start()
+    assert h.ready.wait(60)
+    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        _fly_with_mavsdk(ms, port, h)
+    finally:
+        h.stop_event.set()
+        th.join(30)
+        ms.destroy()
+    assert not th.is_alive()
+    assert (tmp_path / "run" / "summary.json").exists()
+
+
+def _snap(h: GroundStationRun) -> Snapshot:
+    s = h.snapshot
+    assert s is not None
+    return s
+
+
+def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> None:
+    ms.add_any_connection(f"udpin://0.0.0.0:{port}")
+    system = ms.first_autopilot(10.0)
+    assert system is not None
+    tel, act, mis = Telemetry(system), Action(system), MissionRaw(system)
+    home = h.run.sim.home
+    origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
+
+    # --- telemetry against the plant (on the ground, at rest: no timing skew)
+    _wait("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+    s = _snap(h)
+    pos = tel.position()
+    lat, lon, alt = origin.from_ned(s.pos_ned_m)
+    # 1e-6 deg ~ 0.1 m: degE7 quantization plus float32 on the HIL link
+    assert abs(pos.latitude_deg - lat) < 1e-6 and abs(pos.longitude_deg - lon) < 1e-6
+    assert abs(pos.absolute_altitude_m - alt) < 0.05
+    att = tel.attitude_euler()
+    assert abs(att.roll_deg - math.degrees(s.euler_rad[0])) < 0.5
+    assert abs(att.pitch_deg - math.degrees(s.euler_rad[1])) < 0.5
+    assert tel.flight_mode() == FlightMode.HOLD
+    assert tel.vtol_state() == MavsdkVtol.MC
+    bat = tel.battery()
+    # 12S LiPo, full: 12 x 4.2 V minus the sag of the base load (V within 2 %)
+    assert 48.0 < bat.voltage_v < 50.5
+    assert bat.remaining_percent == pytest.approx(100.0 * s.battery_remaining, abs=1.0)
+    assert not s.armed and s.on_ground
+
+    # --- arm and take off (MIS_TAKEOFF_ALT through MAVSDK's set_takeoff_altitude)
+    act.set_takeoff_altitude(TAKEOFF_ALT_M)
+    home_d = float(_snap(h).pos_ned_m[2])
+    act.arm()
+    _wait("armed", lambda: tel.armed(), 5)
+    act.takeoff()
+    _wait("take-off done (Hold)", lambda: tel.flight_mode() == FlightMode.HOLD
+          and home_d - float(_snap(h).pos_ned_m[2]) > TAKEOFF_ALT_M - 1.5, 60)
+    time.sleep(0.5)
+    rel = home_d - float(_snap(h).pos_ned_m[2])
+    assert abs(rel - TAKEOFF_ALT_M) < 1.5  # NAV_MC_ALT_RAD 1 m plus the hold's settling
+    assert _snap(h).armed and not _snap(h).on_ground
+
+    # --- forward transition
+    act.transition_to_fixedwing()
+    _wait("FW", lambda: _snap(h).vtol_state == VtolState.FW, 60)
+    _wait("FW reported", lambda: tel.vtol_state() == MavsdkVtol.FW, 5)
+    assert _snap(h).airspeed_m_s > 18.0  # the paper's transition end, true airspeed
+
+    # --- a four-waypoint mission, a 500 m square ahead, at 50 m above home
+    s = _snap(h)
+    n0, e0 = float(s.pos_ned_m[0]), float(s.pos_ned_m[1])
+    corners = [(n0 + 500.0, e0), (n0 + 500.0, e0 + 500.0), (n0, e0 + 500.0), (n0, e0)]
+    items = []
+    for i, (n, e) in enumerate(corners):
+        la, lo, _ = origin.from_ned(np.array([n, e, 0.0]))
+        items.append(MissionItem(seq=i, frame=6, command=16, current=int(i == 0),
+                                 autocontinue=1, param1=0.0, param2=0.0, param3=0.0,
+                                 param4=float("nan"), x=round(la * 1e7), y=round(lo * 1e7),
+                                 z=MISSION_ALT_M, mission_type=0))
+    mis.upload_mission(items)
+    cm = h.gcs.commander if h.gcs is not None else None
+    assert cm is not None and len(cm.mission) == 4
+    mis.start_mission()
+    _wait("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 5)
+    closest = [math.inf] * 4
+    airspeeds: list[float] = []
+    deadline = time.monotonic() + 120
+    while cm.mission_index < 4 and time.monotonic() < deadline:
+        s = _snap(h)
+        for i, (n, e) in enumerate(corners):
+            closest[i] = min(closest[i], math.hypot(s.pos_ned_m[0] - n, s.pos_ned_m[1] - e))
+        airspeeds.append(s.airspeed_m_s)
+        time.sleep(0.005)
+    assert cm.mission_index == 4, "mission not finished"
+    for i, d in enumerate(closest):
+        assert d < ACCEPTANCE_M, f"waypoint {i} missed by {d:.1f} m"
+    assert min(airspeeds) > 18.0  # stayed in fixed-wing flight all along
+    s = _snap(h)
+    assert abs((home_d - float(s.pos_ned_m[2])) - MISSION_ALT_M) < 10.0  # NAV_FW_ALT_RAD
+
+    # --- back transition, land, auto-disarm
+    act.transition_to_multicopter()
+    _wait("MC", lambda: _snap(h).vtol_state == VtolState.MC, 60)
+    assert _snap(h).airspeed_m_s < 8.0 + 2.0  # back transition ends below 8 m/s
+    act.land()
+    _wait("landed and disarmed", lambda: _snap(h).on_ground and not _snap(h).armed, 90)
+    _wait("disarm reported", lambda: not tel.armed(), 5)
+    s = _snap(h)
+    assert float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1])) < 0.5

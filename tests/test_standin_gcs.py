@@ -1,0 +1,260 @@
+"""The real stand-in (plant + StandInAutopilot over the in-process HIL link, StandInGcs) as a
+ground station sees it: QGroundControl's connect sequence, in-flight PARAM_SET of a controller
+gain, a refused value, MAVLink 2 signing, and SIGINT on ``hitl-bridge fly`` of the
+ground-station scenario. Truth comes from the plant (``GroundStationRun.snapshot``)."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as m2
+
+from hitl_bridge.control.fxtismc import Q_MU
+from hitl_bridge.experiments.scenario import load_scenario
+from hitl_bridge.link.battery_link import battery_status_payload, decode_battery_status
+from hitl_bridge.link.mav import RawFrame
+from hitl_bridge.link.standin_gcs import GroundStationRun, Snapshot, fly_ground_station
+
+pytestmark = pytest.mark.network
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = bytes(range(32))
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
+           ) -> tuple[GroundStationRun, threading.Thread, Any]:
+    port = _free_udp_port()
+    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
+    h = GroundStationRun()
+    th = threading.Thread(target=fly_ground_station, args=(sc, tmp),
+                          kwargs={"links": [f"udpout://127.0.0.1:{port}"], "speed_factor": speed,
+                                  "handle": h, "signing_key": key}, daemon=True)
+    th.start()
+    assert h.ready.wait(60)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                     source_component=190)
+    assert gcs.wait_heartbeat(timeout=10) is not None
+    return h, th, gcs
+
+
+@pytest.fixture
+def standin(tmp_path: Path) -> Iterator[tuple[GroundStationRun, Any]]:
+    h, th, gcs = _start(tmp_path / "run")
+    yield h, gcs
+    h.stop_event.set()
+    th.join(30)
+    gcs.close()
+    assert not th.is_alive()
+
+
+def _snap(h: GroundStationRun) -> Snapshot:
+    s = h.snapshot
+    assert s is not None
+    return s
+
+
+def _ack(gcs: Any, command: int, timeout_s: float = 3.0) -> int:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+        if msg is not None and msg.command == command:
+            return int(msg.result)
+    raise AssertionError(f"no COMMAND_ACK for {command}")
+
+
+def _param(gcs: Any, name: str, timeout_s: float = 3.0) -> float:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.1)
+        if msg is not None and msg.param_id == name:
+            return float(msg.param_value)
+    raise AssertionError(f"no PARAM_VALUE {name}")
+
+
+def test_battery_status_round_trip() -> None:
+    """The simulator-side encoding of a 12S pack decodes to the same pack (mV, cA, mAh, %)."""
+    p = battery_status_payload(48.6, 35.27, 1234.4, 0.834, 12)
+    r = decode_battery_status(RawFrame(m2.MAVLINK_MSG_ID_BATTERY_STATUS, 1, 1, 0, p, b""))
+    assert r.cells == 12
+    np.testing.assert_allclose(r.voltage_v, 48.6, atol=12 * 0.0005)  # 1 mV per cell
+    np.testing.assert_allclose(r.current_a, 35.27, atol=0.005)  # cA
+    assert r.consumed_mah == 1234.0 and r.remaining == pytest.approx(0.83)
+
+
+def test_qgc_connect_sequence(standin: tuple[GroundStationRun, Any]) -> None:
+    """AUTOPILOT_VERSION, PARAM_REQUEST_LIST, MISSION_REQUEST_LIST (mission, fence, rally)
+    answered completely within QGroundControl's 2 s; battery telemetry is the plant's pack."""
+    h, gcs = standin
+    t0 = time.monotonic()
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_REQUEST_MESSAGE, 0,
+                              m2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    gcs.mav.param_request_list_send(1, 1)
+    for mtype in (0, 1, 2):
+        gcs.mav.mission_request_list_send(1, 1, mtype)
+    params: dict[str, float] = {}
+    total = -1
+    counts: dict[int, int] = {}
+    version = None
+    while time.monotonic() - t0 < 2.0:
+        msg = gcs.recv_match(blocking=True, timeout=0.05)
+        if msg is None:
+            continue
+        kind = msg.get_type()
+        if kind == "PARAM_VALUE":
+            params[msg.param_id] = msg.param_value
+            total = msg.param_count
+        elif kind == "MISSION_COUNT":
+            counts[msg.mission_type] = msg.count
+        elif kind == "AUTOPILOT_VERSION":
+            version = msg
+        if version is not None and len(counts) == 3 and len(params) == total:
+            break
+    assert version is not None and version.capabilities & m2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert counts == {0: 0, 1: 0, 2: 0}
+    assert total == len(h.gcs.params) and len(params) == total  # type: ignore[union-attr]
+    for name in ("SMC_MU", "DO_L2", "CA_WLS_GAMMA", "FW_AIRSPD_TRIM", "MIS_TAKEOFF_ALT"):
+        assert name in params
+    assert params["SMC_MU"] == pytest.approx(20.0)  # the paper's Table 1
+    bat = gcs.recv_match(type="BATTERY_STATUS", blocking=True, timeout=5)
+    assert bat is not None
+    s = _snap(h)
+    assert bat.battery_remaining == round(100 * s.battery_remaining)
+    assert 48.0 < bat.voltages[0] * 1e-3 < 50.5  # 12S full, the base load's sag
+
+
+def test_param_set_in_flight_changes_the_controller(
+        standin: tuple[GroundStationRun, Any]) -> None:
+    h, gcs = standin
+    ap = h.run.autopilot
+    home_d = float(_snap(h).pos_ned_m[2])
+    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 15.0, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "MIS_TAKEOFF_ALT") == 15.0
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+                              math.nan, math.nan)
+    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
+    _wait("hover at 15 m", lambda: home_d - float(_snap(h).pos_ned_m[2]) > 14.0, 60)
+    # in flight: the sliding-mode reaching gain mu 20 -> 30
+    gcs.mav.param_set_send(1, 1, b"SMC_MU", 30.0, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "SMC_MU") == 30.0
+    assert ap.attitude.gains.controller.mu == 30.0
+    assert ap.attitude._P[Q_MU] == 30.0  # the running kernel's flat parameter array
+    t_set = _snap(h).time_s
+    _wait("5 s of flight on the new gain", lambda: _snap(h).time_s > t_set + 5.0, 60)
+    s = _snap(h)
+    # stable: level within 3 deg, at the take-off height within 1.5 m (hold tolerance)
+    assert np.all(np.abs(np.degrees(s.euler_rad[:2])) < 3.0)
+    assert abs((home_d - float(s.pos_ned_m[2])) - 15.0) < 1.5
+    # a bad value (sigma must be in (0, 1)) is refused; the old value comes back
+    gcs.mav.param_set_send(1, 1, b"SMC_SIGMA", 1.5, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "SMC_SIGMA") == pytest.approx(0.1)
+    assert ap.attitude.gains.controller.sigma == pytest.approx(0.1)
+    assert h.gcs is not None and h.gcs.server.counters.params_refused >= 1
+    # the allocator's gamma goes into its packed parameters too
+    gcs.mav.param_set_send(1, 1, b"CA_WLS_GAMMA", 1e5, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "CA_WLS_GAMMA") == pytest.approx(1e5)
+    assert ap.allocator.params.gamma == pytest.approx(1e5)
+
+
+def test_signing_on_the_standin(tmp_path: Path) -> None:
+    """Signed GCS: arm accepted. Unsigned GCS: arm refused (no answer, counted). A replayed
+    signed frame: refused (counted)."""
+    h, th, gcs = _start(tmp_path / "run", key=KEY)
+    try:
+        assert h.gcs is not None
+        c = h.gcs.server.counters
+        # unsigned first: dropped, not armed
+        gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
+                                  0)
+        _wait("unsigned counted", lambda: c.unsigned_refused >= 1, 5)
+        assert not _snap(h).armed and not h.gcs.commander.armed
+        gcs.setup_signing(KEY, sign_outgoing=True)
+        captured: list[bytes] = []
+        msg = m2.MAVLink_command_long_message(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0,
+                                              0, 0, 0, 0, 0)
+        frame = msg.pack(gcs.mav)
+        captured.append(bytes(frame))
+        gcs.write(frame)
+        assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+        _wait("armed (plant outputs)", lambda: _snap(h).armed, 5)
+        # disarm (signed), then replay the captured arm frame
+        gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0,
+                                  0)
+        assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+        _wait("disarmed", lambda: not h.gcs.commander.armed, 5)  # type: ignore[union-attr]
+        before = c.replayed
+        gcs.write(captured[0])
+        _wait("replay counted", lambda: c.replayed > before, 5)
+        time.sleep(0.2)
+        assert not h.gcs.commander.armed
+    finally:
+        h.stop_event.set()
+        th.join(30)
+        gcs.close()
+
+
+def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
+    out = tmp_path / "gs"
+    port_qgc, port_api = _free_udp_port(), _free_udp_port()
+    del port_qgc, port_api  # the scenario uses PX4's defaults: udpout only, nothing bound
+    env = dict(os.environ)
+    p = subprocess.Popen([sys.executable, "-m", "hitl_bridge", "fly",
+                          "configs/scenarios/ground_station.yaml", "--out", str(out),
+                          "--no-figures"], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        _wait("run started", lambda: (out / "config" / "resolved.json").exists(), 60)
+        time.sleep(4.0)  # the loop is running, the signal handlers are installed
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err
+    assert "Traceback" not in err
+    import json
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_by"] == "stop" and summary["sim_time_s"] > 1.0
+    # real time: sim time ~ wall time (loosely: start-up and load on a shared box)
+    assert summary["realtime_factor"] < 1.5
+    tlog = mavutil.mavlink_connection(str(out / "link.tlog"))
+    kinds = set()
+    while True:
+        msg = tlog.recv_match()
+        if msg is None:
+            break
+        kinds.add(msg.get_type())
+    assert {"HIL_SENSOR", "HIL_ACTUATOR_CONTROLS", "BATTERY_STATUS"} <= kinds
+    rows = (out / "log.csv").read_text().splitlines()
+    assert len(rows) > 250  # > 1 s at the 250 Hz control rate, header included
