@@ -75,8 +75,11 @@ F64 = NDArray[np.float64]
 
 @dataclass(frozen=True, kw_only=True)
 class LandDetectorParams:
-    #: height above home below which the vehicle may be landed, m (CG ~0.26 m above ground)
-    max_height_m: float = num(0.6, gt=0)
+    #: height above home below which the vehicle may be landed, m: the CG rests 0.26 m up, and
+    #: the baro/GPS height estimate drifts by tenths of a metre over a flight (0.45 m after
+    #: the HITL-like mission, which a 0.6 m limit never let land); PX4's land detector uses no
+    #: absolute height at all, the low thrust and zero climb rate decide
+    max_height_m: float = num(2.0, gt=0)
     max_vertical_speed_m_s: float = num(0.3, gt=0)
     #: lift-rotor thrust below this fraction of the weight counts as "not flying"
     max_thrust_fraction: float = num(0.7, gt=0, le=1.2)
