@@ -177,7 +177,7 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
         gcs = made
     who = (f"a hover at {args.hover:g} m" if args.hover is not None else
            "ground stations on " + ", ".join(gcs.links) if gcs is not None else
-           "nobody (--no-gcs: stays disarmed)")
+           "the paper's mission (--no-gcs: no ground station)")
     print(f"autopilot: connecting to {args.connect} ({ap.controller_name}, estimator "
           f"{ap.params.estimator}); commanded by {who}", flush=True)
     try:
@@ -254,7 +254,8 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
                         "moments and commands (CSV)")
     p.add_argument("--estimator", choices=("sensors", "ideal"))
     p.add_argument("--hover", type=float, metavar="M",
-                   help="hold a hover at M metres (default: the paper's mission)")
+                   help="hold a hover at M metres instead of taking ground-station commands "
+                        "(with --no-gcs and no --hover: the paper's full mission)")
     p.add_argument("--gcs", action="append", metavar="URL",
                    help="ground-station link (repeatable; default udpout://127.0.0.1:14550 "
                         "and udpout://127.0.0.1:14540, as PX4 SITL)")
