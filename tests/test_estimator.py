@@ -105,6 +105,27 @@ def coordinated_turn(duration_s: float, speed_m_s: float, bank_rad: float) -> Tr
     return Trajectory(euler, omega, pos, vel, acc)
 
 
+def varying_turn(duration_s: float, speed_m_s: float, bank_amplitude_rad: float,
+                 half_period_s: float) -> Trajectory:
+    """Level coordinated turn at constant speed with bank phi = A sin(pi t / T_half):
+    psi_dot = g tan(phi) / V, heading and position integrated (trapezoid) from it."""
+    t = _times(duration_s)
+    dt = DT_US * 1e-6
+    w = math.pi / half_period_s
+    phi = bank_amplitude_rad * np.sin(w * t)
+    phi_dot = bank_amplitude_rad * w * np.cos(w * t)
+    psi_dot = G * np.tan(phi) / speed_m_s
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (psi_dot[1:] + psi_dot[:-1]) * dt)])
+    euler = np.column_stack([phi, 0 * t, psi])
+    # p = phi_dot - psi_dot s(theta), q = psi_dot s(phi) c(theta), r = psi_dot c(phi) c(theta)
+    omega = np.column_stack([phi_dot, psi_dot * np.sin(phi), psi_dot * np.cos(phi)])
+    vel = speed_m_s * np.column_stack([np.cos(psi), np.sin(psi), 0 * t])
+    pos = np.concatenate([np.zeros((1, 3)),
+                          np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)])
+    acc = speed_m_s * psi_dot[:, None] * np.column_stack([-np.sin(psi), np.cos(psi), 0 * t])
+    return Trajectory(euler, omega, pos, vel, acc)
+
+
 def straight(duration_s: float, vel_ned: tuple[float, float, float],
              acc_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
              euler: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
@@ -278,16 +299,34 @@ def test_coordinated_turn_does_not_tilt_estimate(sim: SimParams, compensation: b
     r = run(est, make_frames(sim, tr, np.random.default_rng(7), Noise(gyro_bias=SMALL_BIAS)))
     tilt = tilt_error_deg(r.q, tr)[5 * 250:]
     if compensation:
-        # GPS-derived acceleration, turned by the yaw rate over its lag: < 1 deg tilt error
+        # omega x v (gyro, filter velocity) plus the GPS-derived remainder: < 1 deg tilt error
         assert tilt.max() < 1.0
-        # Started in the turn, the GPS acceleration needs two fixes and its 0.3 s low-pass to
-        # build up: the tilt transient then, seen through the 63.6 deg field inclination, costs
-        # a few degrees of heading that the 0.5 rad/s heading loop removes.
+        # Started in the turn with no velocity given, the compensation needs the first fixes
+        # (velocity, then the remainder's low-pass) to build up: the tilt transient then,
+        # seen through the 63.6 deg field inclination, costs a few degrees of heading that the
+        # 0.5 rad/s heading loop removes.
         assert heading_error_deg(r.euler, tr).max() < 5.0
         assert heading_error_deg(r.euler, tr)[15 * 250:].max() < 1.5
     else:
         # the failure the compensation exists for: the estimate leans towards apparent gravity
         assert tilt.mean() > 10.0
+
+
+def test_varying_turn_does_not_tilt_estimate(sim: SimParams) -> None:
+    # The paper's fixed-wing roll program: phi = 10 sin(pi t / 10) deg at 21 m/s, a turn whose
+    # rate keeps changing (centripetal acceleration up to 21 * 0.083 = 1.7 m/s^2).
+    tr = varying_turn(40.0, 21.0, math.radians(10.0), 10.0)
+    est = Estimator(sim)
+    est.reset(q_wxyz=tr.q_wxyz()[0], vel_ned_m_s=tr.vel_ned[0])
+    r = run(est, make_frames(sim, tr, np.random.default_rng(15), Noise(gyro_bias=SMALL_BIAS)))
+    tilt = tilt_error_deg(r.q, tr)[5 * 250:]
+    # omega x v from the gyro and the filter's velocity is lag-free: measured max 0.32 deg
+    # (seeds 15-17: 0.28-0.34). The GPS-derived acceleration alone (the previous compensation)
+    # lagged ~0.45 s behind the changing turn: max 1.80 deg (1.76-1.86), rms 1.10 deg.
+    assert tilt.max() < 0.6
+    # Through the 63.6 deg field inclination a tilt error becomes ~2x as much heading error:
+    # measured max 0.30 deg here (0.25-0.30), 3.2 deg with the previous compensation.
+    assert heading_error_deg(r.euler, tr)[5 * 250:].max() < 0.6
 
 
 def test_constant_acceleration_does_not_tilt_estimate(sim: SimParams) -> None:

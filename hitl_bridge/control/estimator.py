@@ -13,16 +13,29 @@ Choices (what a reader would ask first):
   gyro integration (exact exponential of the corrected rate over the tick), accelerometer tilt
   correction, magnetometer heading correction, integral gyro bias estimation.
 * **Accelerated flight.** In a turn the accelerometer measures ``R^T (a_ned - g)``, not
-  ``-R^T g``. The tilt reference is therefore the *specific force predicted from the GPS*:
-  ``a_ned`` is the low-passed finite difference of consecutive GPS velocities (the ArduPilot DCM
-  approach), which is independent of the attitude estimate (differentiating the filter's own
-  velocity would be circular: that velocity is integrated from the rotated accelerometer). The
-  GPS difference describes the interval's middle, ~0.15 s ago: it is turned forward by the
-  yaw rate over that lag and the filtered value keeps turning at the yaw rate every IMU tick,
-  so a steady turn is compensated without lag (a change of along-track acceleration still
-  lags ~0.45 s: see the tests). The
-  correction is further weighted down, to zero, as ``|f|`` departs from ``|a_ned - g|``
-  (``accel_norm_tolerance``). Without GPS the compensation is zero and only the weighting acts.
+  ``-R^T g``, so the tilt reference is the *predicted* specific force. The kinematic
+  acceleration is split as ``a_b = omega x v_b + dv_b/dt`` (in NED: ``a_ned = omega_ned x v_ned
+  + R dv_b/dt``) and the two parts come from different sources:
+
+  - ``omega_ned x v_ned`` (centripetal) is *instantaneous*: the bias-corrected gyro rotated to
+    NED, crossed with the Kalman filter's velocity. That velocity is GPS-anchored and is used,
+    not differentiated, so there is no circularity; a tilt error delta changes the term by
+    ``(delta x omega_ned) x v``, a product of two small quantities. This term alone
+    compensates a coordinated turn, steady or changing, with no lag.
+  - the remainder ``R dv_b/dt`` (along-track acceleration, slow changes of the body-axis
+    velocity) comes from the GPS: the finite difference of consecutive GPS velocities (the
+    ArduPilot DCM approach, independent of the attitude estimate) *minus the integral of the
+    centripetal term over the same interval* (a running integral, stored per ring entry and
+    read at each fix's validity time), low-passed (``accel_compensation_tau_s``). Subtracting
+    the integral over exactly the GPS interval is what keeps the turn from being counted twice:
+    in a coordinated turn the remainder is ~0 whatever the lag. The difference describes the
+    interval's middle, ~0.15 s ago; it is turned forward by the yaw rate over that lag and
+    keeps turning at the yaw rate every IMU tick. A change of along-track acceleration still
+    lags ~0.45 s (see the tests).
+
+  The reference is ``omega x v + remainder`` while a GPS fix is recent; without GPS both parts
+  are zero (the velocity is then unanchored) and only the weighting acts: the correction is
+  weighted down, to zero, as ``|f|`` departs from ``|a_ned - g|`` (``accel_norm_tolerance``).
 * **Heading.** The magnetometer is rotated to NED, only its horizontal direction is compared
   with the declination, and the correction is applied as a rotation about the NED down axis
   (``R^T [0, 0, e_psi]`` in body axes), so a disturbed or inclined field never tilts the estimate.
@@ -96,9 +109,10 @@ class EstimatorParams:
     heading_ki_per_s2: float = num(0.05, ge=0, le=10)
     #: tilt correction weight falls linearly to 0 as | |f| - |a - g| | reaches this fraction of g
     accel_norm_tolerance: float = num(0.25, gt=0, le=2)
-    #: compensate the tilt reference with the GPS-derived acceleration
+    #: compensate the tilt reference with omega x v plus the GPS-derived remainder
     accel_compensation: bool = True
-    #: low-pass time constant on the GPS-differentiated acceleration, s
+    #: low-pass time constant on the GPS-derived remainder (GPS acceleration minus the
+    #: centripetal term over the same interval), s
     accel_compensation_tau_s: float = num(0.3, ge=0, le=10)
     #: the bias integrators pause while the attitude error exceeds this, rad
     gyro_bias_freeze_error_rad: float = num(0.05, gt=0, le=3.2)
@@ -149,7 +163,7 @@ S_T_IMU = 11
 S_ALIGNED = 12
 S_HEADING_ALIGNED = 13
 S_T_ALIGN = 14
-S_ACOMP = 15  # 3, GPS-derived acceleration, NED
+S_ACOMP = 15  # 3, GPS-derived remainder (acceleration minus omega x v), NED
 S_GPS_VEL_PREV = 18  # 3
 S_T_GPS_PREV = 21
 S_T_GPS_FUSED = 22
@@ -168,7 +182,9 @@ S_T_GPS_RX = 38  # time the last fused fix arrived (for the timeout)
 S_YAW_RATE = 39  # rotation rate about NED down, rad/s
 S_INIT_POS = 40  # 3, the filter's initial position (NED from home; 0 on the ground at home)
 S_INIT_VEL = 43  # 3, its initial velocity
-N_S = 46
+S_CENT_INT = 46  # 3, running integral of the centripetal term omega_ned x v_ned, NED, m/s
+S_CENT_INT_PREV = 49  # 3, that integral at the previous GPS fix's validity time, m/s
+N_S = 52
 
 # Output vector o (views of it are the StateEstimate arrays)
 O_Q, O_EULER, O_OMEGA, O_POS, O_VEL, O_ACC = 0, 4, 7, 10, 13, 16
@@ -321,7 +337,7 @@ def _kf_init(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, t_us: float)
 
 @njit(cache=True)
 def _kf_propagate(p: F64, ring_x: F64, ring_p: F64, ring_u: F64, i: int, j: int) -> None:
-    """Entry j = entry i propagated by ring_u[j] = [a_ned (3), dt]: x' = F x + G a,
+    """Entry j = entry i propagated by ring_u[j] = [a_ned (3), dt, ...]: x' = F x + G a,
     P' = F P F^T + Q."""
     dt = ring_u[j, 3]
     qa = p[P_Q_ACC] ** 2
@@ -465,12 +481,31 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
     _rot(q, r)
     init_phase = (t_us - s[S_T_ALIGN]) * 1e-6 < p[P_INIT_S]
 
-    # Tilt: measured specific force vs the one predicted from the GPS acceleration.
+    # Centripetal term omega_ned x v_ned = R (omega_b x v_b): bias-corrected gyro rotated to
+    # NED, crossed with the Kalman filter's velocity (head entry). Instantaneous: no lag.
+    h = int(s[S_HEAD])
+    wb0 = gyro[0] - s[S_BIAS]
+    wb1 = gyro[1] - s[S_BIAS + 1]
+    wb2 = gyro[2] - s[S_BIAS + 2]
+    wn0 = r[0, 0] * wb0 + r[0, 1] * wb1 + r[0, 2] * wb2
+    wn1 = r[1, 0] * wb0 + r[1, 1] * wb1 + r[1, 2] * wb2
+    wn2 = r[2, 0] * wb0 + r[2, 1] * wb1 + r[2, 2] * wb2
+    vn0, vn1, vn2 = ring_x[h, 0, 1], ring_x[h, 1, 1], ring_x[h, 2, 1]
+    cn0 = wn1 * vn2 - wn2 * vn1
+    cn1 = wn2 * vn0 - wn0 * vn2
+    cn2 = wn0 * vn1 - wn1 * vn0
+    s[S_CENT_INT] += cn0 * dt
+    s[S_CENT_INT + 1] += cn1 * dt
+    s[S_CENT_INT + 2] += cn2 * dt
+
+    # Tilt: measured specific force vs the one predicted from omega x v plus the GPS remainder.
     gps_recent = (s[S_T_GPS_RX] >= 0.0
                   and (t_us - s[S_T_GPS_RX]) * 1e-6 <= p[P_GPS_TIMEOUT])
     ac0, ac1, ac2 = 0.0, 0.0, 0.0
     if p[P_COMP_ON] != 0.0 and gps_recent:
-        ac0, ac1, ac2 = s[S_ACOMP], s[S_ACOMP + 1], s[S_ACOMP + 2]
+        ac0 = cn0 + s[S_ACOMP]
+        ac1 = cn1 + s[S_ACOMP + 1]
+        ac2 = cn2 + s[S_ACOMP + 2]
     fn0, fn1, fn2 = ac0, ac1, ac2 - g  # predicted specific force, NED
     fb0 = r[0, 0] * fn0 + r[1, 0] * fn1 + r[2, 0] * fn2  # R^T f_ned
     fb1 = r[0, 1] * fn0 + r[1, 1] * fn1 + r[2, 1] * fn2
@@ -544,6 +579,8 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         _kf_predict(s, p, ring_t, ring_x, ring_p, ring_u, t_us, a_ned, dt)
     h = int(s[S_HEAD])
     for i in range(3):
+        ring_u[h, 6 + i] = s[S_CENT_INT + i]
+    for i in range(3):
         s[S_ACC_NED + i] = a_ned[i] - ring_x[h, i, 2]
 
 
@@ -580,18 +617,21 @@ def _gps_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         _kf_scalar(ring_x, ring_p, k, ax, 0.0, 1.0, -tau, vel[ax], r_vel)
     _kf_replay(p, ring_x, ring_p, ring_u, k, head)
 
-    # GPS-derived acceleration for the tilt reference (low-passed finite difference).
+    # GPS-derived remainder for the tilt reference (low-passed finite difference): the
+    # GPS velocity difference minus the part the instantaneous centripetal term omega x v
+    # already supplies over the same interval (its running integral at the ring entry of the
+    # fix's validity time, less its value at the previous fix), so nothing is counted twice.
+    cent_k0, cent_k1, cent_k2 = ring_u[k, 6], ring_u[k, 7], ring_u[k, 8]
     if s[S_HAVE_GPS_PREV] != 0.0:
         dtg = (t_fix_us - s[S_T_GPS_PREV]) * 1e-6
         if 0.0 < dtg <= 0.5:
             alpha = dtg / (p[P_COMP_TAU] + dtg)
-            a_n = (vel[0] - s[S_GPS_VEL_PREV]) / dtg
-            a_e = (vel[1] - s[S_GPS_VEL_PREV + 1]) / dtg
-            a_d = (vel[2] - s[S_GPS_VEL_PREV + 2]) / dtg
-            # The difference is the acceleration at the interval's middle, lag seconds ago. In
-            # a turn the horizontal acceleration turns with the velocity: rotate it forward by
-            # the yaw rate over the lag (and the filter state turns at the yaw rate every IMU
-            # tick), so a steady turn is compensated without lag.
+            a_n = (vel[0] - s[S_GPS_VEL_PREV] - (cent_k0 - s[S_CENT_INT_PREV])) / dtg
+            a_e = (vel[1] - s[S_GPS_VEL_PREV + 1] - (cent_k1 - s[S_CENT_INT_PREV + 1])) / dtg
+            a_d = (vel[2] - s[S_GPS_VEL_PREV + 2] - (cent_k2 - s[S_CENT_INT_PREV + 2])) / dtg
+            # The difference is the remainder at the interval's middle, lag seconds ago; an
+            # along-track part turns with the velocity: rotate it forward by the yaw rate over
+            # the lag (and the filter state turns at the yaw rate every IMU tick).
             lag = (t_now_us - t_fix_us) * 1e-6 + 0.5 * dtg
             ang = s[S_YAW_RATE] * lag
             ca, sa = math.cos(ang), math.sin(ang)
@@ -603,6 +643,9 @@ def _gps_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
             s[S_ACOMP:S_ACOMP + 3] = 0.0
     for i in range(3):
         s[S_GPS_VEL_PREV + i] = vel[i]
+    s[S_CENT_INT_PREV] = cent_k0
+    s[S_CENT_INT_PREV + 1] = cent_k1
+    s[S_CENT_INT_PREV + 2] = cent_k2
     s[S_T_GPS_PREV] = t_fix_us
     s[S_HAVE_GPS_PREV] = 1.0
     s[S_T_GPS_FUSED] = t_fix_us
@@ -804,7 +847,8 @@ class Estimator:
         self._ring_t = np.zeros(n_ring)
         self._ring_x = np.zeros((n_ring, 3, 3))
         self._ring_p = np.zeros((n_ring, 3, 3, 3))
-        self._ring_u = np.zeros((n_ring, 6))  # a_ned (3), dt, baro flag, baro down position
+        # a_ned (3), dt, baro flag, baro down position, centripetal integral (3)
+        self._ring_u = np.zeros((n_ring, 9))
         self._work = np.zeros(40)
         self._o = np.zeros(N_O)
         self._baro = np.zeros(4)
