@@ -65,6 +65,27 @@ def test_memory_pair_both_directions_and_named_registry() -> None:
     assert y.counters.dropped == 1
 
 
+@pytest.mark.parametrize("threaded", [True, False])
+def test_memory_pair_threaded_and_single_thread_agree(threaded: bool) -> None:
+    # The loopback's lock-free pair must move the same bytes with the same counters and the
+    # same bounded-queue drop policy as the threaded one.
+    a, b = memory_pair("st", max_bytes=8, threaded=threaded)
+    a.send(b"abc")
+    a.send(bytearray(b"def"))
+    a.send(b"xyz")  # 9 > 8 bytes queued: dropped
+    assert b.recv(0.0) == b"abcdef" and b.recv(0.0) == b""
+    b.send(b"12")
+    assert a.recv(0.01) == b"12"
+    assert a.recv(0.01) == b"" and a.counters.timeouts == 1
+    a.send(b"12345678")  # the queue drained: fits again
+    assert b.recv(0.0) == b"12345678"
+    assert (a.counters.bytes_out, a.counters.dropped, b.counters.bytes_in) == (14, 1, 14)
+    a.close()
+    assert not a.connected and not b.connected
+    b.send(b"lost")
+    assert b.counters.dropped == 1
+
+
 def test_memory_recv_wakes_on_send_from_another_thread() -> None:
     a, b = memory_pair()
     threading.Timer(0.05, lambda: a.send(b"late")).start()

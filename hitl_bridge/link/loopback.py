@@ -102,7 +102,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
     trim), applied at the start as the peer applies them at each connection."""
     n_steps = round(duration_s * 1e6) // plant.dt_us
     if codec:
-        a, b = memory_pair("loopback", max_bytes=1 << 22)
+        a, b = memory_pair("loopback", max_bytes=1 << 22, threaded=False)
         bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, status_interval_s=1e9)
         peer = AutopilotPeer(autopilot, b, reset_kwargs=autopilot_reset)
         t0 = time.perf_counter()

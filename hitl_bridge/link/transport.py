@@ -539,12 +539,48 @@ class MemoryTransport(Transport):
                 pipe.cond.notify_all()
 
 
-def memory_pair(name: str = "pair", max_bytes: int = 1 << 20) -> tuple[MemoryTransport,
-                                                                        MemoryTransport]:
-    """Two connected in-process transports: what one sends the other receives."""
+class SingleThreadMemoryTransport(MemoryTransport):
+    """A :class:`MemoryTransport` for a pair whose two ends are served by one thread (the
+    in-process loopback steps bridge and peer by hand): no lock, no condition variable, and
+    ``recv`` never waits (nothing can arrive while this thread waits). Same bytes, same
+    counters, same drop policy as the threaded pair."""
+
+    def send(self, data: bytes) -> None:
+        tx = self._tx
+        n = len(data)
+        if tx.closed or tx.size + n > tx.max_bytes:
+            self.counters.dropped += 1
+            return
+        tx.chunks.append(data if type(data) is bytes else bytes(data))
+        tx.size += n
+        self.counters.bytes_out += n
+
+    def recv(self, timeout_s: float) -> bytes:
+        chunks = self._rx.chunks
+        if not chunks:
+            if timeout_s > 0:
+                self.counters.timeouts += 1
+            return b""
+        data = chunks.popleft() if len(chunks) == 1 else b"".join(chunks)
+        chunks.clear()
+        self._rx.size -= len(data)
+        self.counters.bytes_in += len(data)
+        return data
+
+    def close(self) -> None:
+        self._tx.closed = self._rx.closed = True
+
+
+def memory_pair(name: str = "pair", max_bytes: int = 1 << 20, *,
+                threaded: bool = True) -> tuple[MemoryTransport, MemoryTransport]:
+    """Two connected in-process transports: what one sends the other receives.
+    ``threaded=False``: both ends are used from one thread only
+    (:class:`SingleThreadMemoryTransport`, no locking; a ``recv`` with a timeout returns at
+    once)."""
     a_to_b, b_to_a = _Pipe(max_bytes), _Pipe(max_bytes)
-    return (MemoryTransport(f"memory://{name}#a", a_to_b, b_to_a),
-            MemoryTransport(f"memory://{name}#b", b_to_a, a_to_b))
+    cls = MemoryTransport if threaded else SingleThreadMemoryTransport
+    return (cls(f"memory://{name}#a", a_to_b, b_to_a),
+            cls(f"memory://{name}#b", b_to_a, a_to_b))
 
 
 _MEMORY_LOCK = threading.Lock()
