@@ -326,3 +326,36 @@ def test_truth_from_state_undoes_the_wire_units() -> None:
     np.testing.assert_allclose(got.pos_ned_m, truth.pos_ned_m, atol=0.012)
     np.testing.assert_allclose(got.vel_ned_m_s, truth.vel_ned_m_s, atol=0.0051)
     assert got.time_us == truth.time_us
+
+
+def test_truth_decoder_reuses_one_object_with_the_same_bits() -> None:
+    """The per-tick fast path (one GroundTruth filled in place) gives exactly the fields of
+    :func:`truth_from_state` (bit for bit: the closed loop must not change), frame after frame."""
+    import dataclasses
+
+    from hitl_bridge.link.autopilot_peer import TruthDecoder, truth_from_state
+    from hitl_bridge.link.hil import hil_state_quaternion_payload
+    from hitl_bridge.link.mav import Framer
+
+    plant = plant_fixtures.plant()
+    home = plant.sim.home
+    home3 = (home.lat_deg, home.lon_deg, home.alt_msl_m)
+    ep = MavEndpoint(memory_pair("td")[0], 1, 1)
+    dec = TruthDecoder(home3)
+    first = None
+    for pos, euler in (((120.0, -45.0, -150.0), (0.1, -0.2, 2.0)),
+                       ((-3.0, 7.0, -2.0), (-0.3, 0.05, -1.0))):
+        plant.reset(pos_ned_m=pos, euler_rad=euler, vel_b_m_s=(20.0, 1.0, -0.5),
+                    omega_frd_rad_s=(0.1, 0.2, -0.3))
+        (f,) = Framer().feed(ep.frame_payload(HIL_STATE_QUATERNION,
+                                              hil_state_quaternion_payload(plant.truth())))
+        want, got = truth_from_state(f, home3), dec.decode(f)
+        first = got if first is None else first
+        assert got is first  # reused, not rebuilt
+        for field in dataclasses.fields(want):
+            w, g = getattr(want, field.name), getattr(got, field.name)
+            if isinstance(w, np.ndarray):
+                np.testing.assert_array_equal(g, w)  # exact: same arithmetic, same bits
+                assert g.dtype == w.dtype and g.shape == w.shape
+            else:
+                assert g == w and type(g) is type(w), field.name

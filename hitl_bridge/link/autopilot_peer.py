@@ -118,6 +118,49 @@ def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) ->
     )
 
 
+#: slices of :class:`TruthDecoder`'s flat buffer, one per GroundTruth array
+_T_POS, _T_VEL, _T_Q, _T_OMEGA, _T_ACCEL, _T_AIR = (slice(0, 3), slice(3, 6), slice(6, 10),
+                                                    slice(10, 13), slice(13, 16), slice(16, 19))
+
+
+class TruthDecoder:
+    """:func:`truth_from_state` into one reused :class:`GroundTruth` (the per-tick fast path of
+    the ideal estimator): its arrays are views of one flat float64 buffer (19,), filled by one
+    assignment per frame. Same values bit for bit as :func:`truth_from_state`. Each
+    :meth:`decode` overwrites the previous result, so a consumer must copy what it keeps (the
+    ideal estimator copies every field it reads)."""
+
+    def __init__(self, home: tuple[float, float, float]) -> None:
+        self.home = home
+        self._buf = np.zeros(19)
+        b = self._buf
+        self.truth = GroundTruth(
+            time_us=0, pos_ned_m=b[_T_POS], vel_ned_m_s=b[_T_VEL], q_wxyz=b[_T_Q],
+            omega_frd_rad_s=b[_T_OMEGA], accel_frd_m_s2=b[_T_ACCEL], lat_deg=0.0, lon_deg=0.0,
+            alt_msl_m=0.0, air_vel_frd_m_s=b[_T_AIR], airspeed_m_s=0.0,
+            indicated_airspeed_m_s=0.0, alpha_rad=0.0, beta_rad=0.0, on_ground=False)
+
+    def decode(self, state_frame: RawFrame) -> GroundTruth:
+        """The frame's truth in :attr:`truth` (returned), the previous one overwritten."""
+        (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
+         az) = _STATE_UNPACK(state_frame.payload)
+        lat_deg, lon_deg, alt_m = lat * 1e-7, lon * 1e-7, alt * 1e-3
+        home = self.home
+        n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, home[0], home[1], home[2])
+        g = _MG_TO_M_S2
+        tas_m_s = tas * 0.01
+        self._buf[:] = (n, e, d, vx * 0.01, vy * 0.01, vz * 0.01, qw, qx, qy, qz, p, q, r,
+                        ax * g, ay * g, az * g, tas_m_s, 0.0, 0.0)
+        tr = self.truth
+        tr.time_us = t
+        tr.lat_deg = lat_deg
+        tr.lon_deg = lon_deg
+        tr.alt_msl_m = alt_m
+        tr.airspeed_m_s = tas_m_s
+        tr.indicated_airspeed_m_s = ias * 0.01
+        return tr
+
+
 class AutopilotPeer:
     """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
 
@@ -141,6 +184,7 @@ class AutopilotPeer:
         self.state_interval_us = state_interval_us
         home = autopilot.sim.home
         self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
+        self._truth_decoder = TruthDecoder(self.home)
         self.reset_kwargs = reset_kwargs or {}
         self.counters = PeerCounters()
         self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
@@ -228,7 +272,7 @@ class AutopilotPeer:
         truth = None
         if self.ideal:
             if self._state is not None and self._truth is None:
-                self._truth = truth_from_state(self._state, self.home)
+                self._truth = self._truth_decoder.decode(self._state)
             truth = self._truth
         if self.ideal and truth is None:
             c.no_truth += 1
