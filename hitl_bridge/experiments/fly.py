@@ -70,9 +70,13 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
     dt = run.plant.dt_s
     rmse: dict[str, float] = {}
     ise: dict[str, float] = {}
+    # tracking is measured while airborne (on the ground the attitude is the ground's), the
+    # rule of hitl_bridge.experiments.reproduce's tables
+    airborne = runlog.column("on_ground") < 0.5
     for ax in AXES:
         e = runlog.column(f"{ax}_deg") - runlog.column(f"{ax}_ref_deg")
-        e = e[np.isfinite(e)]
+        e = (e + 180.0) % 360.0 - 180.0
+        e = e[np.isfinite(e) & airborne]
         rmse[ax] = metrics.rmse(e) if e.size else math.nan
         ise[ax] = metrics.ise(e, dt) if e.size else math.nan
     state = runlog.column("vtol_state")
@@ -92,6 +96,7 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
         "realtime_factor": sim_s / wall_s if wall_s > 0 else math.inf,
         "attitude_rmse_deg": rmse,
         "attitude_ise_deg2_s": ise,
+        "attitude_metrics_window": "airborne",
         "transitions": transitions,
         "allocator_saturation_time_s": metrics.saturation_time_s(
             runlog.column("allocator_saturated") > 0.5, dt),

@@ -112,6 +112,11 @@ def table_metrics(d: dict[str, F64], table: int, t_step_s: float = 2.0
     for (state, metric) in TABLES[table].rows:
         y, r = d[f"{state}_deg"], d[f"{state}_ref_deg"]
         ok = np.isfinite(y) & np.isfinite(r)
+        if "on_ground" in d and metric in ("rmse_deg", "ise_deg2_s"):
+            # tracking is measured in flight: on the ground (before take-off, after landing,
+            # disarmed) the attitude is the ground's, whatever the controller (the same rule
+            # for all three; the step tests are airborne throughout)
+            ok &= d["on_ground"] < 0.5
         if metric in ("overshoot_pct", "settling_time_s"):
             before = r[ok & (t < t_step_s)]
             after = r[ok & (t >= t_step_s)]
@@ -230,7 +235,9 @@ def tables_markdown(ver: dict[str, Any],
     lines = ["# The paper's Tables 2-7 reproduced", "",
              "Each cell: paper / ours. Order: the three controllers from best (smallest) to "
              "worst. **NO** marks a row where the paper's ordering does not hold in our run.",
-             "Nothing was tuned against the paper's numbers.", ""]
+             "Nothing was tuned against the paper's numbers. RMSE and ISE are taken while the "
+             "vehicle is airborne (the missions' time on the ground, disarmed, is left out).",
+             ""]
     if total_wall_s is not None:
         lines += [f"Total wall time: {total_wall_s:.1f} s.", ""]
     held_all = total_all = 0
