@@ -223,6 +223,15 @@ def handle_set_message_interval(ep: MavEndpoint, sender: HilSender, frame: RawFr
     return True
 
 
+#: per message id: (CRC extra as one byte, full payload length), from pymavlink's dialect
+_FAST_INFO: dict[int, tuple[bytes, int]] = {
+    mid: (_CRC_EXTRA[mid], int(cls.unpacker.size)) for mid, cls in _MSG_MAP.items()}
+#: zero padding for MAVLink 2's trimmed trailing zeros (a payload is at most 255 bytes)
+_ZERO_PAD = bytes(255)
+_MIN_FRAME_V2 = HEADER_LEN_V2 + 2
+_tuple_new = tuple.__new__
+
+
 class FastFramer(Framer):
     """:class:`Framer` with a fast path for the common case of a lockstep link: the buffer is
     empty and the bytes read are whole, CRC-valid, unsigned MAVLink 2 frames (one write of the
@@ -235,27 +244,30 @@ class FastFramer(Framer):
         out: list[RawFrame] = []
         n = len(data)
         i = 0
-        crc_extra = _CRC_EXTRA
-        msg_map = _MSG_MAP
+        info = _FAST_INFO
+        crc16 = _mcrf4xx
+        new = _tuple_new
         mv = memoryview(data)
         while i < n:
-            if data[i] != STX_V2 or i + HEADER_LEN_V2 > n or data[i + 2]:
+            if data[i] != STX_V2 or n - i < _MIN_FRAME_V2 or data[i + 2]:
                 return self._general(out, data, i)
             plen = data[i + 1]
             end = i + HEADER_LEN_V2 + plen
             msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            extra = crc_extra.get(msg_id)
-            if extra is None or end + 2 > n or _mcrf4xx(extra, _mcrf4xx(mv[i + 1:end], 0xFFFF)) \
+            entry = info.get(msg_id)
+            if entry is None or end + 2 > n or crc16(entry[0], crc16(mv[i + 1:end], 0xFFFF)) \
                     != data[end] | (data[end + 1] << 8):
                 return self._general(out, data, i)
-            size = msg_map[msg_id].unpacker.size
-            payload = data[i + HEADER_LEN_V2:end]
-            if plen < size:
-                payload += bytes(size - plen)
-            elif plen > size:
-                payload = payload[:size]
-            out.append(RawFrame(msg_id, data[i + 5], data[i + 6], data[i + 4], payload,
-                                data[i:end + 2]))
+            size = entry[1]
+            if plen == size:
+                payload = data[i + HEADER_LEN_V2:end]
+            elif plen < size:
+                payload = data[i + HEADER_LEN_V2:end] + _ZERO_PAD[:size - plen]
+            else:
+                payload = data[i + HEADER_LEN_V2:i + HEADER_LEN_V2 + size]
+            # tuple.__new__ directly: RawFrame's generated __new__ is a Python-level call
+            out.append(new(RawFrame, (msg_id, data[i + 5], data[i + 6], data[i + 4], payload,
+                                      data[i:end + 2])))
             i = end + 2
         self.counters.frames_in += len(out)
         return out
