@@ -152,6 +152,56 @@ def test_decoder_needs_all_three_baro_bits() -> None:
     assert hil.decode_hil_sensor(msg).baro is None
 
 
+def _same_sensor_frame(got: SensorFrame, want: SensorFrame) -> None:
+    """Field by field, arrays bit for bit (the loopback must not change by a bit)."""
+    assert got.time_us == want.time_us and got.gps is None and want.gps is None
+    for name in ("imu", "mag", "baro", "airspeed"):
+        g, w = getattr(got, name), getattr(want, name)
+        assert (g is None) == (w is None), name
+        if w is None:
+            continue
+        for field in type(w).__slots__:
+            gv, wv = getattr(g, field), getattr(w, field)
+            if isinstance(wv, np.ndarray):
+                np.testing.assert_array_equal(gv, wv)
+                assert gv.dtype == wv.dtype and gv.shape == wv.shape
+            else:
+                assert gv == wv and type(gv) is type(wv), (name, field)
+
+
+def test_reusing_sensor_decoder_equals_decode_hil_sensor() -> None:
+    """The peer's fast path (one reused SensorFrame) gives exactly decode_hil_sensor's result
+    for every combination of sensors present, tick after tick (a sensor absent this tick must
+    be None even though it was present last tick), and refuses another message."""
+    enc = HilSensorEncoder(0)
+    dec = hil.HilSensorDecoder()
+    framer = Framer()
+    tx = MavEndpoint(memory_pair()[0], 1, 1)
+    t = 4000
+    frames = [full_frame(t)]
+    for imu in (True, False):
+        for mag in (True, False):
+            for baro in (True, False):
+                for air in (False, True):
+                    t += 4000
+                    f = full_frame(t)
+                    frames.append(SensorFrame(
+                        time_us=t, imu=f.imu if imu else None, mag=f.mag if mag else None,
+                        baro=f.baro if baro else None, airspeed=f.airspeed if air else None))
+    out = None
+    for i, sf in enumerate(frames):
+        if sf.imu is not None:  # different values each tick
+            sf.imu.accel_frd_m_s2 = sf.imu.accel_frd_m_s2 + 0.1 * i
+        (raw,) = framer.feed(tx.frame_payload(hil.HIL_SENSOR, enc.payload(sf)))
+        got = dec.decode(raw)
+        out = got if out is None else out
+        assert got is out
+        _same_sensor_frame(got, hil.decode_hil_sensor(raw))
+    (raw,) = framer.feed(tx.frame_payload(hil.HIL_GPS, hil.hil_gps_payload(gps_sample())))
+    with pytest.raises(ValueError, match="HIL_SENSOR"):
+        dec.decode(raw)
+
+
 def test_non_finite_sensor_value_is_refused() -> None:
     f = full_frame()
     assert f.mag is not None

@@ -26,6 +26,7 @@ from __future__ import annotations
 import collections
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -46,8 +47,8 @@ from hitl_bridge.link.hil import (
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
     MODE_FLAG_SAFETY_ARMED,
+    HilSensorDecoder,
     decode_hil_gps,
-    decode_hil_sensor,
 )
 from hitl_bridge.link.lockstep import endpoint
 from hitl_bridge.link.mav import RawFrame, TlogWriter
@@ -185,6 +186,7 @@ class AutopilotPeer:
         home = autopilot.sim.home
         self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
         self._truth_decoder = TruthDecoder(self.home)
+        self._sensor_decoder = HilSensorDecoder()
         self.reset_kwargs = reset_kwargs or {}
         self.counters = PeerCounters()
         self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
@@ -263,7 +265,7 @@ class AutopilotPeer:
             c.other_sensor_ids += 1
             return 0
         c.sensors_in += 1
-        frame = decode_hil_sensor(f)
+        frame = self._sensor_decoder.decode(f)
         if self._gps is not None:
             frame.gps = self._gps
             self._gps = None
@@ -276,12 +278,12 @@ class AutopilotPeer:
             truth = self._truth
         if self.ideal and truth is None:
             c.no_truth += 1
-            controls: tuple[float, ...] = _ZEROS16
+            controls: Sequence[float] = _ZEROS16
             armed = False
         else:
             ap.step(t, frame, truth)
             armed = ap.armed
-            controls = tuple(ap.controls().tolist()) if armed else _ZEROS16
+            controls = ap.controls().tolist() if armed else _ZEROS16
         payload = _ACT_PACK(t, 1, *controls, MODE_FLAG_SAFETY_ARMED if armed else 0)
         self.ep.send_payload(HIL_ACTUATOR_CONTROLS, payload)
         c.actuators_out += 1

@@ -198,6 +198,64 @@ def decode_hil_sensor(msg: RawFrame | MAVLinkMessage) -> SensorFrame:
     return out
 
 
+_SENSOR_UNPACK = HIL_SENSOR.unpacker.unpack
+
+
+class HilSensorDecoder:
+    """:func:`decode_hil_sensor` of a :class:`RawFrame` into one reused :class:`SensorFrame`
+    (the autopilot's per-tick fast path): the samples are reused objects whose arrays are
+    views of one flat float64 buffer (9,) filled by one assignment; a sensor whose bits are
+    not all set is None, as in :func:`decode_hil_sensor`, whose values this gives bit for bit.
+    Each :meth:`decode` overwrites the previous frame (``gps`` is reset to None), so a
+    consumer must copy what it keeps (the sensor estimator copies every value it reads)."""
+
+    def __init__(self) -> None:
+        self._buf = np.zeros(9)
+        b = self._buf
+        self.frame = SensorFrame(time_us=0)
+        self._imu = ImuSample(0, b[0:3], b[3:6])
+        self._mag = MagSample(0, b[6:9])
+        self._baro = BaroSample(0, 0.0, 0.0, 0.0)
+        self._air = AirspeedSample(0, 0.0)
+
+    def decode(self, msg: RawFrame) -> SensorFrame:
+        """The frame's samples in :attr:`frame` (returned). Raises ``ValueError`` for a frame
+        that is not a HIL_SENSOR."""
+        if msg.msg_id != HIL_SENSOR.id:
+            raise ValueError(f"expected a HIL_SENSOR frame, got message id {msg.msg_id}")
+        (t, ax, ay, az, gx, gy, gz, mx, my, mz, p_hpa, dp_hpa, p_alt, temp, flags,
+         _id) = _SENSOR_UNPACK(msg.payload)
+        self._buf[:] = (ax, ay, az, gx, gy, gz, mx, my, mz)
+        out = self.frame
+        out.time_us = t
+        out.gps = None
+        if flags & _IMU == _IMU:
+            out.imu = imu = self._imu
+            imu.time_us = t
+        else:
+            out.imu = None
+        if flags & _MAG == _MAG:
+            out.mag = mag = self._mag
+            mag.time_us = t
+        else:
+            out.mag = None
+        if flags & _BARO == _BARO:
+            out.baro = baro = self._baro
+            baro.time_us = t
+            baro.pressure_hpa = p_hpa
+            baro.temperature_c = temp
+            baro.pressure_alt_m = p_alt
+        else:
+            out.baro = None
+        if flags & _DIFF:
+            out.airspeed = air = self._air
+            air.time_us = t
+            air.diff_pressure_hpa = dp_hpa
+        else:
+            out.airspeed = None
+        return out
+
+
 def hil_sensor_id(msg: RawFrame | MAVLinkMessage) -> int:
     """The ``id`` field (0 = the lockstep clock instance)."""
     return int(_wire(msg, HIL_SENSOR)[-1])
