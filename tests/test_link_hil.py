@@ -276,40 +276,6 @@ def test_hil_state_quaternion_round_trip_and_units() -> None:
     assert (m2.lat, m2.vz, m2.zacc) == (msg.lat, msg.vz, msg.zacc)
 
 
-def test_state_int_fields_kernel_equals_python_round_and_saturation() -> None:
-    """The one-call rounding of HIL_STATE_QUATERNION's integer fields is Python's round()
-    (half to even) with saturation to the wire range, exactly: halves, the range edges,
-    huge values; and the whole wire tuple equals the per-field formula, saturated or not."""
-    lo = np.array([-32767.0] * 6)
-    hi = np.array([32767.0] * 6)
-    for xs in ((0.5, 1.5, 2.5, -0.5, -1.5, -2.5), (32766.5, 32767.5, -32767.5, -32766.5, 1e300,
-                                                    -1e300), (-0.4, 0.49999999999999994,
-                                                              7.5e4, -7.5e4, 3.4999, -0.0)):
-        out = np.empty(6, dtype=np.int64)
-        hil._round_clamp_kernel(np.array(xs), lo, hi, out)
-        assert out.tolist() == [hil._int(x, -32767, 32767) for x in xs]
-    mg = 1000.0 / hil.G0_M_S2
-    rng = np.random.default_rng(3)
-    for k in range(50):
-        tr = truth()
-        scale = 1.0 if k % 2 else 400.0  # odd: in range; even: saturates cm/s, mG and 0.01 m/s
-        tr.vel_ned_m_s = rng.normal(0.0, 30.0 * scale, 3)
-        tr.accel_frd_m_s2 = rng.normal(0.0, 9.0 * scale, 3)
-        tr.airspeed_m_s = abs(float(rng.normal(20.0 * scale, 5.0)))
-        tr.indicated_airspeed_m_s = -1.0 if k == 2 else tr.airspeed_m_s * 0.97
-        tr.lat_deg, tr.lon_deg = float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180))
-        v, a = tr.vel_ned_m_s.tolist(), tr.accel_frd_m_s2.tolist()
-        i32, i16 = (-(2**31), 2**31 - 1), (-32767, 32767)
-        want = [hil._int(tr.lat_deg * 1e7, *i32), hil._int(tr.lon_deg * 1e7, *i32),
-                hil._int(tr.alt_msl_m * 1000.0, *i32), *(hil._int(x * 100.0, *i16) for x in v),
-                hil._int(tr.indicated_airspeed_m_s * 100.0, 0, 65535),
-                hil._int(tr.airspeed_m_s * 100.0, 0, 65535),
-                *(hil._int(x * mg, *i16) for x in a)]
-        got = hil._hil_state_wire(tr)
-        assert list(got[8:]) == want and all(type(x) is int for x in got[8:])
-        assert got[:8] == (tr.time_us, *tr.q_wxyz.tolist(), *tr.omega_frd_rad_s.tolist())
-
-
 def test_hil_actuator_controls_round_trip_flags_and_mode() -> None:
     controls = np.array([0.1, 0.2, 0.3, 0.4, 0.5, -1.0, 0.25, -0.75] + [0.0] * 8)
     raw, msg, frame = roundtrip(hil.HIL_ACTUATOR_CONTROLS,

@@ -25,8 +25,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
-from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.link.mav import MAVLinkMessage, RawFrame
@@ -108,23 +106,6 @@ def _finite(values: tuple[float, ...] | list[float], what: str) -> None:
 def _int(x: float, lo: int, hi: int) -> int:
     v = round(x)
     return lo if v < lo else hi if v > hi else v
-
-
-@njit(cache=True)
-def _round_clamp_kernel(x: F64, lo: F64, hi: F64, out: npt.NDArray[np.int64]) -> None:
-    # np.rint rounds half to even, as Python's round(); lo/hi are exact in float64, so this is
-    # _int element by element (x finite, checked before), in one call instead of one per field
-    for k in range(x.shape[0]):
-        v = np.rint(x[k])
-        out[k] = int(lo[k] if v < lo[k] else hi[k] if v > hi[k] else v)
-
-
-_I32, _U16, _I16 = (-(2**31), 2**31 - 1), (0, 65535), (-32767, 32767)
-#: wire ranges of HIL_STATE_QUATERNION's integer fields, in wire order (lat, lon, alt, vx, vy,
-#: vz, ind_airspeed, true_airspeed, xacc, yacc, zacc)
-_STATE_INT_LIMITS = (_I32, _I32, _I32, _I16, _I16, _I16, _U16, _U16, _I16, _I16, _I16)
-_STATE_LO = np.array([lim[0] for lim in _STATE_INT_LIMITS], dtype=np.float64)
-_STATE_HI = np.array([lim[1] for lim in _STATE_INT_LIMITS], dtype=np.float64)
 
 
 def _wire(obj: RawFrame | MAVLinkMessage, cls: type[Any]) -> tuple[Any, ...]:
@@ -365,15 +346,20 @@ def _hil_state_wire(truth: GroundTruth) -> tuple[Any, ...]:
               truth.indicated_airspeed_m_s, truth.airspeed_m_s)
     _finite(values, "HIL_STATE_QUATERNION")
     mg = 1000.0 / G0_M_S2
-    # the 11 integer fields rounded and saturated in one kernel call (as _int each; the scaled
-    # values are the same float64 products)
-    scaled = np.array((truth.lat_deg * 1e7, truth.lon_deg * 1e7, truth.alt_msl_m * 1000.0,
-                       v[0] * 100.0, v[1] * 100.0, v[2] * 100.0,
-                       truth.indicated_airspeed_m_s * 100.0, truth.airspeed_m_s * 100.0,
-                       a[0] * mg, a[1] * mg, a[2] * mg))
-    ints = np.empty(11, dtype=np.int64)
-    _round_clamp_kernel(scaled, _STATE_LO, _STATE_HI, ints)
-    return (truth.time_us, *q, *w, *ints.tolist())
+    return (
+        truth.time_us, *q, *w,
+        _int(truth.lat_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(truth.lon_deg * 1e7, -(2**31), 2**31 - 1),
+        _int(truth.alt_msl_m * 1000.0, -(2**31), 2**31 - 1),
+        _int(v[0] * 100.0, -32767, 32767),
+        _int(v[1] * 100.0, -32767, 32767),
+        _int(v[2] * 100.0, -32767, 32767),
+        _int(truth.indicated_airspeed_m_s * 100.0, 0, 65535),
+        _int(truth.airspeed_m_s * 100.0, 0, 65535),
+        _int(a[0] * mg, -32767, 32767),
+        _int(a[1] * mg, -32767, 32767),
+        _int(a[2] * mg, -32767, 32767),
+    )
 
 
 def encode_hil_state_quaternion(truth: GroundTruth) -> MAVLinkMessage:
