@@ -6,7 +6,7 @@ import random
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
@@ -54,6 +54,7 @@ EXAMPLES = 60  # 60 x (1000 valid + ~1000 damaged) frames > 100,000 frames acros
 
 @settings(max_examples=EXAMPLES, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), chunk=st.integers(1, 700))
+@example(seed=6603, chunk=1)  # a v1 phantom (plen 100 for a 27-byte message) passed the CRC
 def test_interleaved_garbage_never_raises_and_valid_frames_survive(seed: int, chunk: int) -> None:
     rng = random.Random(seed)
     good = valid_frames(FRAMES_PER_EXAMPLE, seed)

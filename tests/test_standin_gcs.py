@@ -59,6 +59,7 @@ def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
                                   "handle": h, "signing_key": key}, daemon=True)
     th.start()
     assert h.ready.wait(60)
+    _wait("the first plant snapshot", lambda: h.snapshot is not None, 30)
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                      source_component=190)
     assert gcs.wait_heartbeat(timeout=10) is not None

@@ -65,6 +65,8 @@ _MSG_MAP: dict[int, type[Any]] = mavlink2.mavlink_map
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
 #: CRC extra of each message id as one byte (fed to the CRC after the payload)
 _CRC_EXTRA: dict[int, bytes] = {mid: bytes((cls.crc_extra,)) for mid, cls in _MSG_MAP.items()}
+#: full payload size of each message (MAVLink 2 extensions included)
+_PAYLOAD_SIZE: dict[int, int] = {mid: int(cls.unpacker.size) for mid, cls in _MSG_MAP.items()}
 
 
 class RawFrame(NamedTuple):
@@ -133,6 +135,11 @@ class Framer:
         extra = _CRC_EXTRA.get(msg_id)
         if extra is None:
             return _UNKNOWN, 0
+        if hlen == HEADER_LEN_V1 and plen > _PAYLOAD_SIZE[msg_id]:
+            # A MAVLink 1 frame carries no extensions: longer than the message cannot be. Its
+            # 8-bit ids are nearly all known, so noise makes v1 candidates often, and 1 in 65536
+            # passes the CRC by chance; hypothesis found one swallowing the real frame behind it.
+            return _BAD, 0
         if n - i < total:
             return _INCOMPLETE, 0
         end = i + hlen + plen
