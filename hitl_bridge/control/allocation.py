@@ -487,6 +487,11 @@ class WlsAllocator:
 
     # -- configuration views
     @property
+    def packed_params(self) -> NDArray[np.float64]:
+        """The flat parameter array the kernels read (rewritten in place by set_params)."""
+        return self._p
+
+    @property
     def u_min(self) -> NDArray[np.float64]:
         """Position limits (7,) [rad x3, N x4], before mode and rate limits."""
         return self._p[_P_UMIN:_P_UMIN + N_U].copy()

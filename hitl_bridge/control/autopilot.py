@@ -234,7 +234,7 @@ class StandInAutopilot:
         lift, pusher = vehicle.propulsion.lift_motor, vehicle.propulsion.pusher_motor
         self._motors = np.array([lift.c_t_n_per_rad_s2, lift.k_m_rad_s, lift.k_b_rad_s,
                                  pusher.c_t_n_per_rad_s2, pusher.k_m_rad_s, pusher.k_b_rad_s])
-        self.allocator_params_vector = self.allocator._p
+        self.allocator_params_vector = self.allocator.packed_params
         self.invalid_steps = 0
         self._warned = False
         self.reset()

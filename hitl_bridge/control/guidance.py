@@ -131,8 +131,6 @@ class Setpoint:
     thrust_fw_n: float  # pusher
     vtol_state: VtolState
     alloc_mode: AllocationMode
-    #: weight in [0, 1] on the lift rotors' upper bound (FW blending)
-    rotor_authority: float = 1.0
 
 
 def wrap_pi(angle: float) -> float:
@@ -390,4 +388,4 @@ class Guidance:
             thrust_rw = authority * self._hold_altitude_thrust(pos, vel, euler)
             mode = AllocationMode.TRANSITION
         return Setpoint(np.array([phi_d, theta_d, self.psi_d_rad]), thrust_rw, t_fw,
-                        VtolState.FW, mode, authority)
+                        VtolState.FW, mode)
