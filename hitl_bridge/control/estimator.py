@@ -74,16 +74,15 @@ from numpy.typing import NDArray
 
 from hitl_bridge.config import num
 from hitl_bridge.sim.atmosphere import G0_M_S2, R_AIR_J_KG_K, isa
+from hitl_bridge.sim.geodesy import geodetic_to_ecef
 from hitl_bridge.sim.measurements import GroundTruth, SensorFrame
 from hitl_bridge.sim.params import SimParams
+from hitl_bridge.sim.rotations import quat_to_rotmat_into
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 # WGS-84
-_WGS84_A_M = 6378137.0
-_WGS84_F = 1.0 / 298.257223563
-_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
 
 
 # --------------------------------------------------------------------------- parameters
@@ -202,21 +201,6 @@ _NONFINITE_COUNTERS = (C_IMU_NAN, C_MAG_NAN, C_BARO_NAN, C_AS_NAN, C_GPS_NAN)
 
 
 # --------------------------------------------------------------------------- kernels
-@njit(cache=True)
-def _rot(q: F64, r: F64) -> None:
-    """Fill r (3, 3) with R_ned_frd of unit quaternion q_wxyz."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    r[0, 1] = 2.0 * (x * y - w * z)
-    r[0, 2] = 2.0 * (x * z + w * y)
-    r[1, 0] = 2.0 * (x * y + w * z)
-    r[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    r[1, 2] = 2.0 * (y * z - w * x)
-    r[2, 0] = 2.0 * (x * z - w * y)
-    r[2, 1] = 2.0 * (y * z + w * x)
-    r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-
-
 @njit(cache=True)
 def _qmul_left(a0: float, a1: float, a2: float, a3: float, q: F64) -> None:
     """q <- a (x) q in place (Hamilton product), then normalize."""
@@ -442,13 +426,10 @@ def _all_finite3(v: F64) -> bool:
 @njit(cache=True)
 def _geodetic_to_ned(p: F64, lat_deg: float, lon_deg: float, alt_m: float, out: F64) -> None:
     """WGS-84 geodetic -> NED (3,) of the home tangent plane (exact, via ECEF), m."""
-    lat = math.radians(lat_deg)
-    lon = math.radians(lon_deg)
-    sl, cl = math.sin(lat), math.cos(lat)
-    n_r = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * sl * sl)
-    dx = (n_r + alt_m) * cl * math.cos(lon) - p[P_HOME_ECEF]
-    dy = (n_r + alt_m) * cl * math.sin(lon) - p[P_HOME_ECEF + 1]
-    dz = (n_r * (1.0 - _WGS84_E2) + alt_m) * sl - p[P_HOME_ECEF + 2]
+    x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
+    dx = x - p[P_HOME_ECEF]
+    dy = y - p[P_HOME_ECEF + 1]
+    dz = z - p[P_HOME_ECEF + 2]
     for i in range(3):
         out[i] = (p[P_R_NED_ECEF + 3 * i] * dx + p[P_R_NED_ECEF + 3 * i + 1] * dy
                   + p[P_R_NED_ECEF + 3 * i + 2] * dz)
@@ -478,7 +459,7 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
             dt = p[P_MAX_DT]
     s[S_T_IMU] = t_us
     q = s[S_Q:S_Q + 4]
-    _rot(q, r)
+    quat_to_rotmat_into(q, r)
     init_phase = (t_us - s[S_T_ALIGN]) * 1e-6 < p[P_INIT_S]
 
     # Centripetal term omega_ned x v_ned = R (omega_b x v_b): bias-corrected gyro rotated to
@@ -560,7 +541,7 @@ def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         else:
             sk = 0.5 * dt
         _qmul_right(q, math.cos(half), wc0 * sk, wc1 * sk, wc2 * sk)
-        _rot(q, r)
+        quat_to_rotmat_into(q, r)
 
     # Yaw rate about NED down; turns the GPS-derived acceleration with the flight path.
     yr = r[2, 0] * s[S_OMEGA] + r[2, 1] * s[S_OMEGA + 1] + r[2, 2] * s[S_OMEGA + 2]
@@ -665,7 +646,7 @@ def _step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64, co
             s[S_T_MAG] = t_us
             if s[S_ALIGNED] != 0.0 and s[S_HEADING_ALIGNED] == 0.0:
                 r = work[20:29].reshape(3, 3)
-                _rot(s[S_Q:S_Q + 4], r)
+                quat_to_rotmat_into(s[S_Q:S_Q + 4], r)
                 e = _heading_error(s, p, r)
                 _qmul_left(math.cos(0.5 * e), 0.0, 0.0, math.sin(0.5 * e), s[S_Q:S_Q + 4])
                 s[S_HEADING_ALIGNED] = 1.0
@@ -821,9 +802,7 @@ def _param_vector(sim: SimParams, prm: EstimatorParams, imu_rate_hz: float) -> F
     lon = math.radians(sim.home.lon_deg)
     h = sim.home.alt_msl_m
     sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    n_r = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * sl * sl)
-    p[P_HOME_ECEF:P_HOME_ECEF + 3] = [(n_r + h) * cl * co, (n_r + h) * cl * so,
-                                      (n_r * (1.0 - _WGS84_E2) + h) * sl]
+    p[P_HOME_ECEF:P_HOME_ECEF + 3] = geodetic_to_ecef(sim.home.lat_deg, sim.home.lon_deg, h)
     p[P_R_NED_ECEF:P_R_NED_ECEF + 9] = [-sl * co, -sl * so, cl, -so, co, 0.0,
                                         -cl * co, -cl * so, -sl]
     return p

@@ -20,8 +20,15 @@ F64 = NDArray[np.float64]
 @njit(cache=True)
 def quat_to_rotmat(q_wxyz: F64) -> F64:
     """R_ned_frd (3, 3) of a unit quaternion (4,) (w, x, y, z): v_ned = R v_frd."""
-    w, x, y, z = q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]
     r = np.empty((3, 3))
+    quat_to_rotmat_into(q_wxyz, r)
+    return r
+
+
+@njit(cache=True)
+def quat_to_rotmat_into(q_wxyz: F64, r: F64) -> None:
+    """:func:`quat_to_rotmat` into a preallocated (3, 3) ``r`` (no allocation per tick)."""
+    w, x, y, z = q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]
     r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
     r[0, 1] = 2.0 * (x * y - w * z)
     r[0, 2] = 2.0 * (x * z + w * y)
@@ -31,7 +38,6 @@ def quat_to_rotmat(q_wxyz: F64) -> F64:
     r[2, 0] = 2.0 * (x * z - w * y)
     r[2, 1] = 2.0 * (y * z + w * x)
     r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return r
 
 
 @njit(cache=True)
