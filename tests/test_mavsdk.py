@@ -30,6 +30,7 @@ from mavsdk.plugins.telemetry import VtolState as MavsdkVtol  # noqa: E402
 
 from hitl_bridge.control.commander import GeoPoint  # noqa: E402
 from hitl_bridge.control.guidance import VtolState  # noqa: E402
+from hitl_bridge.experiments.fly import read_csv  # noqa: E402
 from hitl_bridge.experiments.scenario import load_scenario  # noqa: E402
 from hitl_bridge.link.standin_gcs import GroundStationRun, Snapshot, fly_ground_station  # noqa: E402
 
@@ -72,13 +73,29 @@ def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
     assert h.ready.wait(60)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        _fly_with_mavsdk(ms, port, h)
+        leg = _fly_with_mavsdk(ms, port, h)
     finally:
         h.stop_event.set()
         th.join(30)
         ms.destroy()
     assert not th.is_alive()
     assert (tmp_path / "run" / "summary.json").exists()
+    _check_mission_leg(tmp_path / "run" / "log.csv", leg)
+
+
+def _check_mission_leg(log_csv: Path, leg: dict[str, Any]) -> None:
+    """The square mission from the true state logged at the control rate (the snapshots a
+    test thread can sample are tens of milliseconds of wall time apart, metres of flight at
+    the speed-up this runs at, so the closest approach is judged from the run's own log)."""
+    log = read_csv(log_csv)
+    t = log["t_s"]
+    w = (t >= leg["t0_s"]) & (t <= leg["t1_s"])
+    assert int(w.sum()) > 100 * (leg["t1_s"] - leg["t0_s"])  # the control rate, not snapshots
+    for i, (n, e) in enumerate(leg["corners"]):
+        d = float(np.min(np.hypot(log["north_m"][w] - n, log["east_m"][w] - e)))
+        assert d < ACCEPTANCE_M, f"waypoint {i} missed by {d:.1f} m"
+    # stayed in fixed-wing flight all along (the paper's transition end is 18 m/s)
+    assert float(np.min(log["airspeed_m_s"][w])) > 18.0
 
 
 def _snap(h: GroundStationRun) -> Snapshot:
@@ -87,7 +104,8 @@ def _snap(h: GroundStationRun) -> Snapshot:
     return s
 
 
-def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> None:
+def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
+    """Fly the whole script; returns the square mission's corners and sim-time window."""
     ms.add_any_connection(f"udpin://0.0.0.0:{port}")
     system = ms.first_autopilot(10.0)
     assert system is not None
@@ -148,21 +166,11 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> None:
     cm = h.gcs.commander if h.gcs is not None else None
     assert cm is not None and len(cm.mission) == 4
     mis.start_mission()
+    t0_s = _snap(h).time_s
     _wait("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 5)
-    closest = [math.inf] * 4
-    airspeeds: list[float] = []
-    deadline = time.monotonic() + 120
-    while cm.mission_index < 4 and time.monotonic() < deadline:
-        s = _snap(h)
-        for i, (n, e) in enumerate(corners):
-            closest[i] = min(closest[i], math.hypot(s.pos_ned_m[0] - n, s.pos_ned_m[1] - e))
-        airspeeds.append(s.airspeed_m_s)
-        time.sleep(0.005)
-    assert cm.mission_index == 4, "mission not finished"
-    for i, d in enumerate(closest):
-        assert d < ACCEPTANCE_M, f"waypoint {i} missed by {d:.1f} m"
-    assert min(airspeeds) > 18.0  # stayed in fixed-wing flight all along
+    _wait("mission finished", lambda: cm.mission_index >= 4, 120)
     s = _snap(h)
+    t1_s = s.time_s
     assert abs((home_d - float(s.pos_ned_m[2])) - MISSION_ALT_M) < 10.0  # NAV_FW_ALT_RAD
 
     # --- back transition, land, auto-disarm
@@ -174,3 +182,4 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> None:
     _wait("disarm reported", lambda: not tel.armed(), 5)
     s = _snap(h)
     assert float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1])) < 0.5
+    return {"corners": corners, "t0_s": t0_s, "t1_s": t1_s}
