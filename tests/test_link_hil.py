@@ -313,3 +313,31 @@ def test_pymavlink_parser_reads_our_frames() -> None:
     assert [m.get_type() for m in msgs] == ["HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION"]
     assert [m.get_seq() for m in msgs] == [0, 1, 2]
     assert Framer().feed(stream)[2].msg_id == 115
+
+
+def test_state_packer_from_the_plant_snapshot_is_byte_identical() -> None:
+    """The simulator's per-tick HIL_STATE_QUATERNION (one compiled call on the plant's truth
+    snapshot) gives exactly the bytes of the field-by-field encoder, over random states that
+    include saturated velocities (int16 cm/s) and accelerations (int16 mG), and refuses NaN."""
+    from hitl_bridge.link.loopback import build_plant
+    from hitl_bridge.sim.measurements import ActuatorInputs
+
+    plant = build_plant(seed=0)
+    packer = hil.HilStatePacker()
+    rng = np.random.default_rng(5)
+    saturated = 0
+    for k in range(200):
+        speed = 400.0 if k % 4 == 0 else 25.0  # > 327.67 m/s saturates vx, vy, vz
+        plant.reset(pos_ned_m=rng.uniform(-2000, 2000, 3), euler_rad=rng.uniform(-3, 3, 3),
+                    vel_b_m_s=rng.uniform(-speed, speed, 3),
+                    omega_frd_rad_s=rng.uniform(-5, 5, 3))
+        tr = plant.truth()
+        payload = packer.payload(plant.truth_snapshot(), tr)
+        assert payload == hil.hil_state_quaternion_payload(tr)
+        fields = hil.HIL_STATE_QUATERNION.unpacker.unpack(payload)
+        saturated += any(abs(v) == 32767 for v in fields[11:14] + fields[16:19])
+    assert saturated >= 10  # the saturation branch was exercised
+    plant.x[0] = math.nan  # a diverged state: a one-line error, nothing sent
+    plant.step(ActuatorInputs.zeros())
+    with pytest.raises(ValueError, match="non-finite"):
+        packer.payload(plant.truth_snapshot(), plant.truth())

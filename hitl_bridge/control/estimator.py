@@ -710,10 +710,16 @@ def _step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64, co
 
 
 @njit(cache=True)
-def _ideal(q: F64, f_frd: F64, g: float, o: F64) -> None:
-    """Euler angles and a_ned = R f + g of the truth into o."""
+def _ideal(q: F64, f_frd: F64, omega_frd: F64, pos_ned: F64, vel_ned: F64, g: float,
+           o: F64) -> bool:
+    """The truth into o: q, omega, position, velocity copied, Euler angles and
+    a_ned = R f + g derived. Returns whether every value of ``o`` is finite."""
     for i in range(4):
         o[O_Q + i] = q[i]
+    for i in range(3):
+        o[O_OMEGA + i] = omega_frd[i]
+        o[O_POS + i] = pos_ned[i]
+        o[O_VEL + i] = vel_ned[i]
     _q_to_euler(q, o[O_EULER:O_EULER + 3])
     w, x, y, z = q[0], q[1], q[2], q[3]
     o[O_ACC] = ((1 - 2 * (y * y + z * z)) * f_frd[0] + 2 * (x * y - w * z) * f_frd[1]
@@ -722,6 +728,10 @@ def _ideal(q: F64, f_frd: F64, g: float, o: F64) -> None:
                     + 2 * (y * z - w * x) * f_frd[2])
     o[O_ACC + 2] = (2 * (x * z - w * y) * f_frd[0] + 2 * (y * z + w * x) * f_frd[1]
                     + (1 - 2 * (x * x + y * y)) * f_frd[2]) + g
+    total = 0.0
+    for i in range(o.shape[0]):
+        total += o[i] * 0.0  # 0 for a finite value, NaN for NaN or inf
+    return total == 0.0
 
 
 # --------------------------------------------------------------------------- shells
@@ -969,12 +979,8 @@ class IdealEstimator:
 
     def update_truth(self, truth: GroundTruth) -> StateEstimate:
         """Copy ``truth`` into the estimate. Raises ValueError if the truth is not finite."""
-        o = self._o
-        _ideal(truth.q_wxyz, truth.accel_frd_m_s2, G0_M_S2, o)
-        o[O_OMEGA:O_OMEGA + 3] = truth.omega_frd_rad_s
-        o[O_POS:O_POS + 3] = truth.pos_ned_m
-        o[O_VEL:O_VEL + 3] = truth.vel_ned_m_s
-        if not np.all(np.isfinite(o)):
+        if not _ideal(truth.q_wxyz, truth.accel_frd_m_s2, truth.omega_frd_rad_s,
+                      truth.pos_ned_m, truth.vel_ned_m_s, G0_M_S2, self._o):
             raise ValueError(f"ground truth at {truth.time_us} us is not finite")
         est = self._est
         est.time_us = truth.time_us

@@ -144,14 +144,122 @@ def _hypot(x: float, y: float) -> float:
     return math.hypot(x, y)
 
 
+#: layout of :func:`_mc_kernel`'s parameter vector (packed from GuidanceParams)
+(_PV_POS_P, _PV_VEL_P, _PV_VEL_I, _PV_MAX_VH, _PV_MAX_CLIMB, _PV_MAX_DESCENT, _PV_LAND_RATE,
+ _PV_LAND_SLOW_H, _PV_ALT_P, _PV_VZ_P, _PV_VZ_I, _PV_MAX_ACC, _PV_A_MAX, _PV_N) = range(14)
+
+
+def _pack_mc(p: GuidanceParams) -> F64:
+    pv = np.empty(_PV_N)
+    pv[_PV_POS_P] = p.pos_p_1_s
+    pv[_PV_VEL_P] = p.vel_p_1_s
+    pv[_PV_VEL_I] = p.vel_i_1_s2
+    pv[_PV_MAX_VH] = p.max_horizontal_speed_m_s
+    pv[_PV_MAX_CLIMB] = p.max_climb_rate_m_s
+    pv[_PV_MAX_DESCENT] = p.max_descent_rate_m_s
+    pv[_PV_LAND_RATE] = p.landing_descent_rate_m_s
+    pv[_PV_LAND_SLOW_H] = p.landing_slow_height_m
+    pv[_PV_ALT_P] = p.alt_p_1_s
+    pv[_PV_VZ_P] = p.vz_p_1_s
+    pv[_PV_VZ_I] = p.vz_i_1_s2
+    pv[_PV_MAX_ACC] = p.max_accel_m_s2
+    pv[_PV_A_MAX] = min(G_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
+                        p.max_horizontal_accel_m_s2)
+    return pv
+
+
+@njit(cache=True)
+def _vertical_kernel(alt_sp_m: float, vz_sp: float, use_alt: bool, pos_d_m: float,
+                     vel_d_m_s: float, vz_int: float, pv: F64, dt: float) -> tuple[float, float]:
+    """Altitude (``use_alt``) or climb-rate loop -> (desired down acceleration, new
+    integrator)."""
+    if use_alt:
+        vz_sp = -pv[_PV_ALT_P] * (alt_sp_m - (-pos_d_m))
+    vz_sp = min(max(vz_sp, -pv[_PV_MAX_CLIMB]), pv[_PV_MAX_DESCENT])
+    err = vz_sp - vel_d_m_s
+    vz_int = min(max(vz_int + err * dt, -3.0), 3.0)
+    az = pv[_PV_VZ_P] * err + pv[_PV_VZ_I] * vz_int
+    az = min(max(az, -pv[_PV_MAX_ACC]), pv[_PV_MAX_ACC])
+    return az, vz_int
+
+
+@njit(cache=True)
+def _mc_kernel(pos: F64, vel: F64, euler: F64, cmd_pos: F64, cmd_vel: F64, use_vel: bool,
+               land: bool, on_ground: bool, psi: float, vel_int: F64, vz_int: float, pv: F64,
+               dt: float, mass_kg: float) -> tuple[float, float, float, float]:
+    """The MC loops: position (or the velocity command ``cmd_vel``) -> velocity ->
+    acceleration -> (φ_d, θ_d, T_RW) at the held yaw ``psi``, plus the new altitude-loop
+    integrator. Walks ``vel_int`` (3,) in place. NED m, m/s, rad, N."""
+    # horizontal: position -> velocity (or a velocity command)
+    if use_vel:
+        vx_sp, vy_sp = cmd_vel[0], cmd_vel[1]
+    else:
+        vx_sp = pv[_PV_POS_P] * (cmd_pos[0] - pos[0])
+        vy_sp = pv[_PV_POS_P] * (cmd_pos[1] - pos[1])
+    sp = math.hypot(vx_sp, vy_sp)
+    if sp > pv[_PV_MAX_VH]:
+        scale = pv[_PV_MAX_VH] / sp
+        vx_sp *= scale
+        vy_sp *= scale
+    ex, ey = vx_sp - vel[0], vy_sp - vel[1]
+    vix, viy = vel_int[0], vel_int[1]
+    ax = pv[_PV_VEL_P] * ex + pv[_PV_VEL_I] * vix
+    ay = pv[_PV_VEL_P] * ey + pv[_PV_VEL_I] * viy
+    a_max = pv[_PV_A_MAX]
+    a_norm = math.hypot(ax, ay)
+    if on_ground:
+        vel_int[0] = 0.0
+        vel_int[1] = 0.0
+    elif a_norm < a_max:
+        # conditional integration: no wind-up while the acceleration is limited (braking)
+        vel_int[0] = min(max(vix + ex * dt, -5.0), 5.0)
+        vel_int[1] = min(max(viy + ey * dt, -5.0), 5.0)
+    # vertical
+    if land:
+        height = -pos[2]
+        rate = (pv[_PV_LAND_RATE] if height < pv[_PV_LAND_SLOW_H] else pv[_PV_MAX_DESCENT])
+        az, vz_int = _vertical_kernel(0.0, rate, False, pos[2], vel[2], vz_int, pv, dt)
+    else:
+        az, vz_int = _vertical_kernel(-cmd_pos[2], 0.0, True, pos[2], vel[2], vz_int, pv, dt)
+    if on_ground and land:
+        vz_int = min(vz_int, 0.0)
+    # acceleration -> attitude (thrust along -z_b), limited tilt
+    if a_norm > a_max:
+        scale = a_max / a_norm
+        ax *= scale
+        ay *= scale
+    c, s = math.cos(psi), math.sin(psi)
+    ax_h = c * ax + s * ay
+    ay_h = -s * ax + c * ay
+    g_eff = G_M_S2 - az
+    theta_d = math.atan2(-ax_h, g_eff)
+    phi_d = math.atan2(ay_h * math.cos(theta_d), g_eff)
+    # the vertical share of the lift depends on the actual tilt, not the commanded one
+    tilt = math.cos(euler[0]) * math.cos(euler[1])
+    thrust = mass_kg * g_eff / max(tilt, 0.7)
+    return phi_d, theta_d, thrust, vz_int
+
+
 class Guidance:
     """Stateful outer loops. ``step`` once per control tick."""
 
     def __init__(self, params: GuidanceParams, mass_kg: float, dt_s: float):
         self.p = params
+        self._zero3 = np.zeros(3)
         self.mass_kg = mass_kg
         self.dt_s = dt_s
         self.reset()
+
+    @property
+    def p(self) -> GuidanceParams:
+        """The parameters; assigning new ones (a PARAM_SET in flight) takes effect at the
+        next step."""
+        return self._p
+
+    @p.setter
+    def p(self, params: GuidanceParams) -> None:
+        self._p = params
+        self._pv = _pack_mc(params)
 
     def reset(self, yaw_rad: float = 0.0, vtol: VtolState = VtolState.MC) -> None:
         self.state = vtol
@@ -249,72 +357,19 @@ class Guidance:
     def _vertical_thrust(self, alt_sp_m: float | None, vz_sp: float | None,
                          pos_ned_m: F64, vel_ned_m_s: F64, euler_rad: F64) -> tuple[float, float]:
         """Altitude/climb-rate loop -> (desired down acceleration, T_RW for level attitude)."""
-        p = self.p
-        if vz_sp is None:
-            assert alt_sp_m is not None
-            vz_sp = -p.alt_p_1_s * (alt_sp_m - (-float(pos_ned_m[2])))
-        vz_sp = min(max(vz_sp, -p.max_climb_rate_m_s), p.max_descent_rate_m_s)
-        err = vz_sp - float(vel_ned_m_s[2])
-        self.vz_int = min(max(self.vz_int + err * self.dt_s, -3.0), 3.0)
-        az = p.vz_p_1_s * err + p.vz_i_1_s2 * self.vz_int
-        az = min(max(az, -p.max_accel_m_s2), p.max_accel_m_s2)
+        az, self.vz_int = _vertical_kernel(
+            0.0 if alt_sp_m is None else alt_sp_m, 0.0 if vz_sp is None else vz_sp,
+            vz_sp is None, float(pos_ned_m[2]), float(vel_ned_m_s[2]), self.vz_int, self._pv,
+            self.dt_s)
         return az, self.mass_kg * (G_M_S2 - az)
 
     def _mc(self, pos: F64, vel: F64, euler: F64, cmd: NavCommand, on_ground: bool) -> Setpoint:
-        p = self.p
-        dt = self.dt_s
-        # horizontal: position -> velocity (or a velocity command)
-        # (scalar math: numpy on 2-vectors costs ~1 us a call; the operations are the same)
-        if cmd.vel_ned_m_s is not None:
-            vx_sp, vy_sp = float(cmd.vel_ned_m_s[0]), float(cmd.vel_ned_m_s[1])
-        else:
-            vx_sp = p.pos_p_1_s * (float(cmd.pos_ned_m[0]) - float(pos[0]))
-            vy_sp = p.pos_p_1_s * (float(cmd.pos_ned_m[1]) - float(pos[1]))
-        sp = _hypot(vx_sp, vy_sp)
-        if sp > p.max_horizontal_speed_m_s:
-            scale = p.max_horizontal_speed_m_s / sp
-            vx_sp *= scale
-            vy_sp *= scale
-        ex, ey = vx_sp - float(vel[0]), vy_sp - float(vel[1])
-        vi = self.vel_int
-        vix, viy = float(vi[0]), float(vi[1])
-        ax = p.vel_p_1_s * ex + p.vel_i_1_s2 * vix
-        ay = p.vel_p_1_s * ey + p.vel_i_1_s2 * viy
-        a_max = min(G_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
-                    p.max_horizontal_accel_m_s2)
-        a_norm = _hypot(ax, ay)
-        if on_ground:
-            vi[0] = vi[1] = 0.0
-        elif a_norm < a_max:
-            # conditional integration: no wind-up while the acceleration is limited (braking)
-            vi[0] = min(max(vix + ex * dt, -5.0), 5.0)
-            vi[1] = min(max(viy + ey * dt, -5.0), 5.0)
-        # vertical
-        alt_sp = -float(cmd.pos_ned_m[2])
-        if cmd.land:
-            height = -float(pos[2])
-            rate = (p.landing_descent_rate_m_s if height < p.landing_slow_height_m
-                    else p.max_descent_rate_m_s)
-            az, _ = self._vertical_thrust(None, rate, pos, vel, euler)
-        else:
-            az, _ = self._vertical_thrust(alt_sp, None, pos, vel, euler)
-        if on_ground and cmd.land:
-            self.vz_int = min(self.vz_int, 0.0)
-        # acceleration -> attitude (thrust along -z_b), limited tilt
-        if a_norm > a_max:
-            scale = a_max / a_norm
-            ax *= scale
-            ay *= scale
         psi = self.hold_yaw_rad
-        c, s = math.cos(psi), math.sin(psi)
-        ax_h = c * ax + s * ay
-        ay_h = -s * ax + c * ay
-        g_eff = G_M_S2 - az
-        theta_d = math.atan2(-ax_h, g_eff)
-        phi_d = math.atan2(ay_h * math.cos(theta_d), g_eff)
-        # the vertical share of the lift depends on the actual tilt, not the commanded one
-        tilt = math.cos(float(euler[0])) * math.cos(float(euler[1]))
-        thrust = self.mass_kg * g_eff / max(tilt, 0.7)
+        cmd_vel = cmd.vel_ned_m_s
+        phi_d, theta_d, thrust, self.vz_int = _mc_kernel(
+            pos, vel, euler, cmd.pos_ned_m, self._zero3 if cmd_vel is None else cmd_vel,
+            cmd_vel is not None, cmd.land, on_ground, psi, self.vel_int, self.vz_int, self._pv,
+            self.dt_s, self.mass_kg)
         self.psi_d_rad = psi
         if cmd.attitude_rad is not None:
             att = cmd.attitude_rad

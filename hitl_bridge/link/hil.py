@@ -25,9 +25,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.link.mav import MAVLinkMessage, RawFrame
+from hitl_bridge.sim.layout import N_OUT, N_RIGID, O_SPECIFIC, O_VA, O_VEL_NED, X_OMEGA, X_Q
 from hitl_bridge.sim.measurements import (
     F64,
     AirspeedSample,
@@ -360,6 +363,74 @@ def _hil_state_wire(truth: GroundTruth) -> tuple[Any, ...]:
         _int(a[1] * mg, -32767, 32767),
         _int(a[2] * mg, -32767, 32767),
     )
+
+
+_STATE_SIZE = int(HIL_STATE_QUATERNION.unpacker.size)
+_I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
+
+
+@njit(cache=True)
+def _wire_int(x: float, lo: float, hi: float) -> float:
+    # round half to even, as Python's round(); then saturate (as _int)
+    v = np.rint(x)
+    return lo if v < lo else hi if v > hi else v
+
+
+@njit(cache=True)
+def _state_payload_kernel(snap: F64, ias_m_s: float, time_us: int, buf: NDArray[np.uint8]) -> bool:
+    """HIL_STATE_QUATERNION's wire payload (64 bytes, pymavlink's struct layout
+    ``<Q4f3f3i3h2H3h``) from a plant truth snapshot (``Plant.truth_snapshot``) into ``buf``;
+    the same bytes as ``HIL_STATE_QUATERNION.unpacker.pack(*_hil_state_wire(truth))``.
+    Returns False (``buf`` undefined) if a value is not finite."""
+    b = N_RIGID
+    g = N_RIGID + N_OUT
+    va = snap[b + O_VA]
+    total = ias_m_s + va + snap[g] + snap[g + 1] + snap[g + 2]
+    for i in range(4):
+        total += snap[X_Q + i]
+    for i in range(3):
+        total += snap[X_OMEGA + i] + snap[b + O_VEL_NED + i] + snap[b + O_SPECIFIC + i]
+    if not math.isfinite(total):
+        return False
+    buf[0:8].view(np.uint64)[0] = np.uint64(time_us)
+    f32 = buf[8:36].view(np.float32)
+    for i in range(4):
+        f32[i] = snap[X_Q + i]
+    for i in range(3):
+        f32[4 + i] = snap[X_OMEGA + i]
+    i32 = buf[36:48].view(np.int32)
+    i32[0] = np.int32(_wire_int(snap[g] * 1e7, _I32_MIN, _I32_MAX))
+    i32[1] = np.int32(_wire_int(snap[g + 1] * 1e7, _I32_MIN, _I32_MAX))
+    i32[2] = np.int32(_wire_int(snap[g + 2] * 1000.0, _I32_MIN, _I32_MAX))
+    i16 = buf[48:54].view(np.int16)
+    for i in range(3):
+        i16[i] = np.int16(_wire_int(snap[b + O_VEL_NED + i] * 100.0, -32767.0, 32767.0))
+    u16 = buf[54:58].view(np.uint16)
+    u16[0] = np.uint16(_wire_int(ias_m_s * 100.0, 0.0, 65535.0))
+    u16[1] = np.uint16(_wire_int(va * 100.0, 0.0, 65535.0))
+    mg = 1000.0 / G0_M_S2
+    acc = buf[58:64].view(np.int16)
+    for i in range(3):
+        acc[i] = np.int16(_wire_int(snap[b + O_SPECIFIC + i] * mg, -32767.0, 32767.0))
+    return True
+
+
+class HilStatePacker:
+    """HIL_STATE_QUATERNION payloads straight from the plant's truth snapshot, one compiled
+    call (the simulator's per-tick path when the autopilot asks for the message every tick):
+    byte-identical to :func:`hil_state_quaternion_payload` of ``plant.truth()``, which
+    raises the same ``ValueError`` for a non-finite value."""
+
+    def __init__(self) -> None:
+        self._buf = np.zeros(_STATE_SIZE, dtype=np.uint8)
+
+    def payload(self, snapshot: F64, truth: GroundTruth) -> bytes:
+        """``snapshot``: ``plant.truth_snapshot()`` of the same tick as ``truth``."""
+        if not _state_payload_kernel(snapshot, truth.indicated_airspeed_m_s, truth.time_us,
+                                     self._buf):
+            _hil_state_wire(truth)  # raises, naming the value
+            raise ValueError("HIL_STATE_QUATERNION: non-finite value cannot be sent")
+        return self._buf.tobytes()
 
 
 def encode_hil_state_quaternion(truth: GroundTruth) -> MAVLinkMessage:

@@ -71,8 +71,8 @@ from hitl_bridge.link.hil import (
     MODE_FLAG_SAFETY_ARMED,
     HilActuatorControlsFlags,
     HilSensorEncoder,
+    HilStatePacker,
     hil_gps_payload,
-    hil_state_quaternion_payload,
 )
 from hitl_bridge.link.mav import (
     _CRC_EXTRA,
@@ -156,6 +156,7 @@ class HilSender:
 
     def reset(self) -> None:
         self.encoder = HilSensorEncoder(0)
+        self.state_packer = HilStatePacker()
         self.state_interval_us: int | None = None
         self._state_next_us = 0
         self._interval_pending = True
@@ -187,8 +188,8 @@ class HilSender:
                 self._state_next_us = t
                 self._interval_pending = False
             if t >= self._state_next_us:
-                parts.append(ep.frame_payload(HIL_STATE_QUATERNION,
-                                              hil_state_quaternion_payload(plant.truth())))
+                parts.append(ep.frame_payload(HIL_STATE_QUATERNION, self.state_packer.payload(
+                    plant.truth_snapshot(), plant.truth())))
                 c.state_out += 1
                 # average rate = the interval asked for, on the tick grid; never a burst
                 nxt = self._state_next_us + interval

@@ -433,11 +433,18 @@ class Plant:
             self._truth = self._build_truth()
         return self._truth
 
+    def truth_snapshot(self) -> F64:
+        """The flat array behind :meth:`truth`'s arrays (13 + 40 + 3,): the state x, the
+        outputs, then (lat deg, lon deg, alt m); see :func:`truth_snapshot`. Do not modify."""
+        self.truth()
+        return self._truth_snap
+
     def _build_truth(self) -> GroundTruth:
         o = self.outputs
         home = self.sim.home
         # one numba call, one allocation; the array fields are views of that fresh snapshot
         snap = truth_snapshot(self.x, o, home.lat_deg, home.lon_deg, home.alt_msl_m)
+        self._truth_snap = snap
         b = N_RIGID
         g = N_RIGID + N_OUT
         va = float(o[O_VA])
