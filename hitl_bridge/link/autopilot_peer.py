@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.control.autopilot import FixedCommander, StandInAutopilot
@@ -55,6 +57,7 @@ from hitl_bridge.link.mav import RawFrame, TlogWriter
 from hitl_bridge.link.transport import Transport, open_transport
 from hitl_bridge.sim.geodesy import geodetic_to_ned
 from hitl_bridge.sim.measurements import (
+    F64,
     GpsSample,
     GroundTruth,
     ImuSample,
@@ -143,23 +146,46 @@ class TruthDecoder:
 
     def decode(self, state_frame: RawFrame) -> GroundTruth:
         """The frame's truth in :attr:`truth` (returned), the previous one overwritten."""
-        (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
-         az) = _STATE_UNPACK(state_frame.payload)
-        lat_deg, lon_deg, alt_m = lat * 1e-7, lon * 1e-7, alt * 1e-3
         home = self.home
-        n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, home[0], home[1], home[2])
-        g = _MG_TO_M_S2
-        tas_m_s = tas * 0.01
-        self._buf[:] = (n, e, d, vx * 0.01, vy * 0.01, vz * 0.01, qw, qx, qy, qz, p, q, r,
-                        ax * g, ay * g, az * g, tas_m_s, 0.0, 0.0)
+        t, lat_deg, lon_deg, alt_m, tas_m_s, ias_m_s = _truth_kernel(
+            np.frombuffer(state_frame.payload, dtype=np.uint8), home[0], home[1], home[2],
+            self._buf)
         tr = self.truth
         tr.time_us = t
         tr.lat_deg = lat_deg
         tr.lon_deg = lon_deg
         tr.alt_msl_m = alt_m
         tr.airspeed_m_s = tas_m_s
-        tr.indicated_airspeed_m_s = ias * 0.01
+        tr.indicated_airspeed_m_s = ias_m_s
         return tr
+
+
+@njit(cache=True)
+def _truth_kernel(payload: NDArray[np.uint8], lat0_deg: float, lon0_deg: float,
+                  alt0_m: float, buf: F64) -> tuple[int, float, float, float, float, float]:
+    """HIL_STATE_QUATERNION's payload (64 bytes, ``<Q4f3f3i3h2H3h``) into ``buf`` (the
+    :data:`_T_POS` ... slices) in SI; returns (time us, lat deg, lon deg, alt m, true and
+    indicated airspeed m/s). The arithmetic of the wire units is :func:`truth_from_state`'s."""
+    t = payload[0:8].view(np.uint64)[0]
+    f32 = payload[8:36].view(np.float32)
+    i32 = payload[36:48].view(np.int32)
+    v16 = payload[48:54].view(np.int16)
+    u16 = payload[54:58].view(np.uint16)
+    a16 = payload[58:64].view(np.int16)
+    lat_deg, lon_deg, alt_m = i32[0] * 1e-7, i32[1] * 1e-7, i32[2] * 1e-3
+    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, lat0_deg, lon0_deg, alt0_m)
+    buf[0], buf[1], buf[2] = n, e, d
+    for i in range(3):
+        buf[3 + i] = v16[i] * 0.01
+        buf[10 + i] = f32[4 + i]
+        buf[13 + i] = a16[i] * _MG_TO_M_S2
+    for i in range(4):
+        buf[6 + i] = f32[i]
+    tas_m_s = u16[1] * 0.01
+    buf[16] = tas_m_s
+    buf[17] = 0.0
+    buf[18] = 0.0
+    return int(t), lat_deg, lon_deg, alt_m, tas_m_s, u16[0] * 0.01
 
 
 class AutopilotPeer:

@@ -4,7 +4,8 @@
 process (plant, sensors, HIL_SENSOR/HIL_GPS/HIL_STATE_QUATERNION encoded, framed, through a
 memory:// pair, parsed and decoded, the stand-in autopilot with its estimator, attitude law
 and allocator, HIL_ACTUATOR_CONTROLS back the same way, the channel map), 20 s of the RW hover
-(ideal estimator: the truth message every tick, the heaviest link load).
+(ideal estimator: the truth message every tick, the heaviest link load); the best of five
+runs (each run is identical, bit for bit).
 ``loopback_realtime_factor_nocodec``: the same loop with the objects handed over directly.
 ``loopback_codec_us_per_step``: the difference per 250 Hz step. The ``*_sensor_estimator``
 variants run the default (sensor) estimator: HIL_STATE_QUATERNION at PX4's 5000 us.
@@ -25,14 +26,18 @@ from hitl_bridge.link.loopback import build_autopilot, build_plant, run_loopback
 from hitl_bridge.link.realtime import RealtimeBridge
 
 LOOPBACK_SIM_S = 20.0
+LOOPBACK_REPEATS = 5
 REALTIME_S = 30.0
 
 
 def _loopback(estimator: str, codec: bool) -> float:
+    """Best of :data:`LOOPBACK_REPEATS` runs (as ``timeit`` reports the minimum: on a shared
+    2-core machine a slower run measures the neighbours, not the code)."""
     plant = build_plant(seed=1)
     ap = build_autopilot(hover_alt_m=5.0, estimator=estimator)
     run_loopback(plant, ap, 0.5, codec=codec)  # load the compiled kernels first
-    return run_loopback(plant, ap, LOOPBACK_SIM_S, codec=codec).realtime_factor
+    return max(run_loopback(plant, ap, LOOPBACK_SIM_S, codec=codec).realtime_factor
+               for _ in range(LOOPBACK_REPEATS))
 
 
 def run_loopback_bench() -> dict[str, float | int]:
