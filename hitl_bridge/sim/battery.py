@@ -62,20 +62,81 @@ def open_circuit_voltage(soc: float, table: F64) -> float:
     return float(table[i] * (1.0 - f) + table[i + 1] * f)
 
 
+#: layout of :class:`Battery`'s parameter vector and state vector (one compiled call a tick)
+_B_KV, _B_R, _B_I0, _B_EFF, _B_BASE, _B_CELLS, _B_CAPACITY, _B_RINT, _B_N = range(9)
+_S_V, _S_I, _S_P, _S_MAH, _S_N = range(5)
+
+
+@njit(cache=True)
+def _terminal_voltage(consumed_mah: float, current_a: float, pb: F64, table: F64) -> float:
+    soc = max(0.0, 1.0 - consumed_mah / pb[_B_CAPACITY])
+    ocv = pb[_B_CELLS] * open_circuit_voltage(soc, table)
+    return max(ocv - current_a * pb[_B_RINT], 0.0)
+
+
+@njit(cache=True)
+def _draw(power_w: float, dt_s: float, pb: F64, st: F64, table: F64) -> None:
+    # Terminal voltage and current solve V = OCV - I R, I = P / V (+ base load); one
+    # fixed-point pass from the previous voltage is exact enough at 250 Hz.
+    v = max(st[_S_V], 1.0)
+    current = power_w / v + pb[_B_BASE]
+    st[_S_V] = _terminal_voltage(st[_S_MAH], current, pb, table)
+    st[_S_I] = current
+    st[_S_P] = power_w
+    st[_S_MAH] += current * dt_s / 3.6
+
+
+@njit(cache=True)
+def _step_rotors(omega_rad_s: F64, c_m: F64, dt_s: float, pb: F64, st: F64,
+                 table: F64) -> None:
+    power = motors_power_w(omega_rad_s, c_m, pb[_B_KV], pb[_B_R], pb[_B_I0])
+    _draw(power / pb[_B_EFF], dt_s, pb, st, table)
+
+
 class Battery:
-    """Stateful pack. ``step`` once per physics tick with the rotor speeds and torques."""
+    """Stateful pack. ``step`` once per physics tick with the rotor speeds and torques.
+    ``voltage_v`` (terminal), ``current_a``, ``power_w`` (drawn from the pack) and
+    ``consumed_mah`` are the state after the last step."""
 
     def __init__(self, params: BatteryParams, powertrain: Powertrain):
         self.p = params
         self.pt = powertrain
         self._kv = powertrain.motor_kv_rpm_per_v * 2.0 * math.pi / 60.0  # rad/s per V
+        pb = np.empty(_B_N)
+        pb[_B_KV] = self._kv
+        pb[_B_R] = powertrain.motor_resistance_ohm
+        pb[_B_I0] = powertrain.motor_no_load_current_a
+        pb[_B_EFF] = powertrain.esc_efficiency
+        pb[_B_BASE] = params.base_load_a
+        pb[_B_CELLS] = params.cells
+        pb[_B_CAPACITY] = params.capacity_mah
+        pb[_B_RINT] = params.internal_resistance_ohm
+        self._pb = pb
+        self._st = np.zeros(_S_N)
         self.reset()
 
     def reset(self) -> None:
-        self.consumed_mah = (1.0 - self.p.initial_state_of_charge) * self.p.capacity_mah
-        self.current_a = self.p.base_load_a
-        self.power_w = 0.0
-        self.voltage_v = self._terminal_voltage(self.current_a)
+        st = self._st
+        st[_S_MAH] = (1.0 - self.p.initial_state_of_charge) * self.p.capacity_mah
+        st[_S_I] = self.p.base_load_a
+        st[_S_P] = 0.0
+        st[_S_V] = _terminal_voltage(st[_S_MAH], st[_S_I], self._pb, _LIPO_OCV_V)
+
+    @property
+    def voltage_v(self) -> float:
+        return float(self._st[_S_V])
+
+    @property
+    def current_a(self) -> float:
+        return float(self._st[_S_I])
+
+    @property
+    def power_w(self) -> float:
+        return float(self._st[_S_P])
+
+    @property
+    def consumed_mah(self) -> float:
+        return float(self._st[_S_MAH])
 
     @property
     def state_of_charge(self) -> float:
@@ -90,10 +151,6 @@ class Battery:
     def cell_voltage_v(self) -> float:
         return self.voltage_v / self.p.cells
 
-    def _terminal_voltage(self, current_a: float) -> float:
-        ocv = self.p.cells * open_circuit_voltage(self.state_of_charge, _LIPO_OCV_V)
-        return max(ocv - current_a * self.p.internal_resistance_ohm, 0.0)
-
     def step(self, omega_rad_s: F64, torque_nm: F64, dt_s: float) -> None:
         """Draw the power of the motors (shape (n,) speeds rad/s and shaft torques N m)."""
         pt = self.pt
@@ -102,21 +159,8 @@ class Battery:
             power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_nm[i]),
                                               self._kv, pt.motor_resistance_ohm,
                                               pt.motor_no_load_current_a)
-        self._draw(power / pt.esc_efficiency, dt_s)
+        _draw(power / pt.esc_efficiency, dt_s, self._pb, self._st, _LIPO_OCV_V)
 
     def step_rotors(self, omega_rad_s: F64, c_m: F64, dt_s: float) -> None:
         """:meth:`step` for rotors whose torque is c_M w^2 (one compiled call; the plant's)."""
-        pt = self.pt
-        power = motors_power_w(omega_rad_s, c_m, self._kv, pt.motor_resistance_ohm,
-                               pt.motor_no_load_current_a)
-        self._draw(power / pt.esc_efficiency, dt_s)
-
-    def _draw(self, power: float, dt_s: float) -> None:
-        # Terminal voltage and current solve V = OCV - I R, I = P / V (+ base load); one
-        # fixed-point pass from the previous voltage is exact enough at 250 Hz.
-        v = max(self.voltage_v, 1.0)
-        current = power / v + self.p.base_load_a
-        self.voltage_v = self._terminal_voltage(current)
-        self.current_a = current
-        self.power_w = power
-        self.consumed_mah += current * dt_s / 3.6
+        _step_rotors(omega_rad_s, c_m, dt_s, self._pb, self._st, _LIPO_OCV_V)
