@@ -71,7 +71,7 @@ _S_V, _S_I, _S_P, _S_MAH, _S_N = range(5)
 def _terminal_voltage(consumed_mah: float, current_a: float, pb: F64, table: F64) -> float:
     soc = max(0.0, 1.0 - consumed_mah / pb[_B_CAPACITY])
     ocv = pb[_B_CELLS] * open_circuit_voltage(soc, table)
-    return max(ocv - current_a * pb[_B_RINT], 0.0)
+    return float(max(ocv - current_a * pb[_B_RINT], 0.0))
 
 
 @njit(cache=True)
