@@ -48,12 +48,14 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge import config
@@ -69,6 +71,7 @@ from hitl_bridge.link.hil import (
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
     MODE_FLAG_SAFETY_ARMED,
+    N_CONTROLS,
     HilActuatorControlsFlags,
     HilSensorEncoder,
     HilStatePacker,
@@ -88,7 +91,7 @@ from hitl_bridge.link.mav import (
 from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.link.transport import Transport, open_transport
 from hitl_bridge.paths import resolve_config
-from hitl_bridge.sim.measurements import ActuatorInputs
+from hitl_bridge.sim.measurements import F64, ActuatorInputs
 from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
@@ -224,6 +227,13 @@ def handle_set_message_interval(ep: MavEndpoint, sender: HilSender, frame: RawFr
     return True
 
 
+#: HIL_ACTUATOR_CONTROLS' leading time_usec and flags; its controls are float32 at byte 16
+_ACT_HEAD = struct.Struct("<QQ").unpack_from
+_F32 = np.dtype("<f4")
+if HIL_ACTUATOR_CONTROLS.unpacker.format != "<QQ16fB":  # pragma: no cover - a new dialect
+    raise ImportError("HIL_ACTUATOR_CONTROLS layout changed in pymavlink: "
+                      f"{HIL_ACTUATOR_CONTROLS.unpacker.format}")
+
 #: per message id: (CRC extra as one byte, full payload length), from pymavlink's dialect
 _FAST_INFO: dict[int, tuple[bytes, int]] = {
     mid: (_CRC_EXTRA[mid], int(cls.unpacker.size)) for mid, cls in _MSG_MAP.items()}
@@ -342,7 +352,7 @@ class SimBridge:
         self.dt_s = plant.dt_s
         #: SHA-256 over every HIL_ACTUATOR_CONTROLS payload applied (the actuator stream)
         self.actuator_hash = hashlib.sha256()
-        self.last_controls: tuple[float, ...] = (0.0,) * 16
+        self.last_controls: F64 = np.zeros(N_CONTROLS)
         self._seen_epoch = 0
         self._phase = _IDLE
         self._awaiting = False
@@ -485,15 +495,16 @@ class SimBridge:
         if self._phase != _RUN or not self._awaiting:
             c.actuator_unexpected += 1
             return 0
-        w = f.unpack()
-        if w[0] != self.plant.time_us:
+        payload = f.payload  # <QQ16fB: time_usec, flags, controls, mode
+        time_us, flags = _ACT_HEAD(payload)
+        if time_us != self.plant.time_us:
             c.actuator_time_mismatch += 1
-        if not w[1] & _LOCKSTEP:
+        if not flags & _LOCKSTEP:
             c.lockstep_flag_missing += 1
-        controls = w[2:18]
+        controls = np.frombuffer(payload, _F32, N_CONTROLS, 16).astype(np.float64)
         self.last_controls = controls
-        self.actuator_hash.update(f.payload)
-        u = self.channel_map.decode_actuators(controls, bool(w[18] & _ARMED))
+        self.actuator_hash.update(payload)
+        u = self.channel_map.decode_actuators(controls, bool(payload[80] & _ARMED))
         self._step(u)
         if not self.locked:
             self.locked = True
