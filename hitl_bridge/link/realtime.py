@@ -21,6 +21,7 @@ disarmed. The plant itself keeps running in real time (HITL has no epochs of sim
 
 from __future__ import annotations
 
+import gc
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -139,6 +140,18 @@ class RealtimeBridge:
         n = round(duration_s / self.dt_s)
         dt = self.dt_s
         jitter = np.zeros(n)
+        # Everything allocated so far (modules, compiled kernels, configs: ~125k objects) goes
+        # to the collector's permanent generation. A full collection over them takes ~26 ms
+        # here (six missed deadlines at 250 Hz); the loop allocates little, so one comes about
+        # once an hour of HITL, and with the freeze it scans only what the run allocated.
+        gc.freeze()
+        try:
+            return self._run(n, dt, jitter, stop)
+        finally:
+            gc.unfreeze()
+
+    def _run(self, n: int, dt: float, jitter: NDArray[np.float64],
+             stop: Callable[[], bool] | None) -> JitterStats:
         start = time.monotonic()
         status_next = start + self.status_interval_s
         k = 0
