@@ -57,14 +57,15 @@ KELVIN_C = 273.15
 
 @njit(cache=True)
 def imu_kernel(accel_frd_m_s2: F64, omega_frd_rad_s: F64, bias: F64, noise: F64, k: int,
-               p: F64) -> tuple[F64, F64]:
-    """(accel (3,) m/s^2, gyro (3,) rad/s) measured; walks ``bias`` (6,) in place.
+               p: F64) -> F64:
+    """Measured (6,): accel [0:3] m/s^2, gyro [3:6] rad/s; walks ``bias`` (6,) in place.
 
     ``noise`` (BLOCK, 12): row k = 6 white, 6 random-walk draws. ``p`` (8,) = [accel std,
     accel rw sqrt(dt), accel sat, gyro std, gyro rw sqrt(dt), gyro sat]. Non-finite truth gives
-    NaN, which the caller rejects."""
-    acc = np.empty(3)
-    gyr = np.empty(3)
+    NaN in [0], which the caller rejects."""
+    meas = np.empty(6)
+    acc = meas[0:3]
+    gyr = meas[3:6]
     for i in range(3):
         a = accel_frd_m_s2[i] + bias[i] + p[0] * noise[k, i]
         acc[i] = min(max(a, -p[2]), p[2])
@@ -75,7 +76,7 @@ def imu_kernel(accel_frd_m_s2: F64, omega_frd_rad_s: F64, bias: F64, noise: F64,
     if not (math.isfinite(accel_frd_m_s2[0] + accel_frd_m_s2[1] + accel_frd_m_s2[2])
             and math.isfinite(omega_frd_rad_s[0] + omega_frd_rad_s[1] + omega_frd_rad_s[2])):
         acc[0] = math.nan
-    return acc, gyr
+    return meas
 
 
 @njit(cache=True)
@@ -212,8 +213,9 @@ class SensorSuite:
         frame = SensorFrame(time_us)
         if tick % self._div_imu == 0:
             k = self._row("imu")
-            acc, gyr = imu_kernel(truth.accel_frd_m_s2, truth.omega_frd_rad_s, self._imu_bias,
-                                  self._noise["imu"], k, self._p_imu)
+            meas = imu_kernel(truth.accel_frd_m_s2, truth.omega_frd_rad_s, self._imu_bias,
+                              self._noise["imu"], k, self._p_imu)
+            acc, gyr = meas[0:3], meas[3:6]
             if math.isnan(acc[0]):
                 raise SensorError(f"non-finite IMU truth at tick {tick}: accel "
                                   f"{truth.accel_frd_m_s2}, omega {truth.omega_frd_rad_s}")
