@@ -259,3 +259,34 @@ def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
     assert {"HIL_SENSOR", "HIL_ACTUATOR_CONTROLS", "BATTERY_STATUS"} <= kinds
     rows = (out / "log.csv").read_text().splitlines()
     assert len(rows) > 250  # > 1 s at the 250 Hz control rate, header included
+
+
+def test_streaming_log_is_the_whole_log_in_constant_memory(tmp_path: Path) -> None:
+    """A ground-station session's log: chunks of a fixed size go to disk as they fill (what a
+    killed session leaves is every whole chunk), and the result equals write_csv of the whole
+    log, byte for byte, with the whole log mapped back for the summary."""
+    from hitl_bridge.experiments.fly import write_csv
+    from hitl_bridge.experiments.runner import COLUMNS, RunLog
+    from hitl_bridge.link.standin_gcs import _StreamingLog
+
+    rng = np.random.default_rng(2)
+    rows = rng.normal(scale=100.0, size=(30, len(COLUMNS)))
+    rows[3, 5] = np.nan  # a column without a value that tick
+    sl = _StreamingLog(tmp_path, chunk_rows=7)
+    for k, row in enumerate(rows):
+        sl.reserve()
+        assert sl.log.data.shape[0] == 7  # never grows
+        sl.log.data[sl.log.n] = row
+        sl.log.n += 1
+        if k == 21:  # row 21 needed room: three whole chunks are on disk, flushed
+            on_disk = (tmp_path / "log.csv").read_text().splitlines()
+            assert len(on_disk) == 1 + 21
+    whole = sl.close()
+    assert whole.n == 30
+    np.testing.assert_array_equal(whole.data, rows)  # bit for bit, NaN included
+    ref = RunLog(rows.copy(), 30)
+    write_csv(ref, tmp_path / "ref.csv")
+    assert (tmp_path / "log.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    del whole
+    sl.remove_scratch()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv", "ref.csv"]

@@ -52,8 +52,13 @@ def write_csv(runlog: RunLog, path: Path) -> None:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(COLUMNS)
-        for row in runlog.data[: runlog.n]:
-            w.writerow([f"{v:.9g}" for v in row])
+        write_csv_rows(w, runlog.data[: runlog.n])
+
+
+def write_csv_rows(writer: Any, rows: np.ndarray) -> None:
+    """Rows (n, len(COLUMNS)) in :func:`write_csv`'s format, to a ``csv.writer``."""
+    for row in rows:
+        writer.writerow([f"{v:.9g}" for v in row])
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
