@@ -207,3 +207,84 @@ def test_invalid_items_refused_and_mission_kept(item: MissionItem, err: MissionI
     assert r.cmdr.validate_item(item) == err
     assert r.cmdr.set_mission([*good, item]) == err
     assert r.cmdr.mission == good
+
+
+class StickRig(Rig):
+    """A Rig whose pilot holds the sticks every tick (x, y, z, r as MANUAL_CONTROL scales
+    them: -1..1, throttle 0..1 with 0.5 centre)."""
+
+    sticks = (0.0, 0.0, 0.5, 0.0)
+
+    def tick(self) -> None:
+        if hasattr(self, "cmdr"):
+            self.cmdr.heading_rad = self.veh.heading_rad
+            self.cmdr.manual_control(*self.sticks)
+        super().tick()
+
+
+def test_position_mode_sticks_fly_body_velocity_yaw_and_climb() -> None:
+    r = StickRig()
+    assert r.cmdr.arm()[0] and r.cmdr.set_mode(FlightMode.POSCTL)[0]
+    assert r.cmdr.mode == FlightMode.POSCTL
+    # on the ground the throttle stick up takes off (PX4's Position mode)
+    r.sticks = (0.0, 0.0, 1.0, 0.0)
+    r.run(4.0)
+    assert r.cmdr.landed_state == LandedState.IN_AIR and -r.veh.pos_ned_m[2] > 5.0
+    r.sticks = (0.0, 0.0, 0.5, 0.0)
+    r.run(3.0)
+    alt = -float(r.veh.pos_ned_m[2])
+    r.run(5.0)
+    assert_allclose(-r.veh.pos_ned_m[2], alt, atol=0.3)  # centred throttle holds altitude
+    # full pitch stick forward at heading 0: north at MPC_VEL_MANUAL (5 m/s)
+    r.sticks = (1.0, 0.0, 0.5, 0.0)
+    r.run(5.0)
+    assert_allclose(r.veh.vel_ned_m_s[:2], [5.0, 0.0], atol=0.05)
+    # full yaw right for 1.5 s = 90 deg at 60 deg/s; then forward is east
+    r.sticks = (0.0, 0.0, 0.5, 1.0)
+    r.run(1.5)
+    r.sticks = (1.0, 0.0, 0.5, 0.0)
+    r.run(5.0)
+    assert_allclose(r.veh.vel_ned_m_s[:2], [0.0, 5.0], atol=0.1)
+    # half roll stick right (past the 10 % deadzone: (0.5 - 0.1) / 0.9 of 5 m/s) = south
+    r.sticks = (0.0, 0.5, 0.5, 0.0)
+    r.run(5.0)
+    assert_allclose(r.veh.vel_ned_m_s[:2], [-5.0 * 0.4 / 0.9, 0.0], atol=0.1)
+    # released: brakes and holds where it stopped (no spring back to an old point)
+    r.sticks = (0.0, 0.0, 0.5, 0.0)
+    r.run(4.0)
+    stop = r.veh.pos_ned_m.copy()
+    r.run(5.0)
+    assert r.veh.speed < 0.05
+    assert np.hypot(*(r.veh.pos_ned_m[:2] - stop[:2])) < 0.2
+    # the sticks stop coming: Hold, with a warning for the ground station
+    r.cmdr.manual_control_lost()
+    assert r.cmdr.mode == FlightMode.HOLD and not r.cmdr.has_manual_control
+    assert any("Manual control lost" in t for _, t in r.cmdr.pop_events())
+
+
+def test_position_mode_fixed_wing_holds_course_and_turns_with_roll_stick() -> None:
+    r = StickRig()
+    r.cmdr.arm()
+    r.cmdr.takeoff(40.0)
+    r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)
+    r.cmdr.transition(VtolState.FW)
+    r.run_until(lambda: r.veh.vtol == VtolState.FW, 30.0)
+    r.run(2.0)
+    assert r.cmdr.set_mode(FlightMode.POSCTL)[0]
+    r.run(1.0)
+    course0 = r.veh.heading_rad
+    alt0 = -float(r.veh.pos_ned_m[2])
+    r.run(20.0)  # centred sticks: straight and level
+    assert abs((r.veh.heading_rad - course0 + math.pi) % (2 * math.pi) - math.pi) < 0.02
+    assert abs(-r.veh.pos_ned_m[2] - alt0) < 1.0
+    # full roll stick right: the course turns at 12 deg/s (the double turns up to 13.5)
+    r.sticks = (0.0, 1.0, 0.5, 0.0)
+    h0 = r.veh.heading_rad
+    r.run(5.0)
+    turned = math.degrees((r.veh.heading_rad - h0) % (2 * math.pi))
+    assert 45.0 < turned < 65.0
+    # pitch stick back: climbs
+    r.sticks = (-1.0, 0.0, 0.5, 0.0)
+    alt1 = -float(r.veh.pos_ned_m[2])
+    r.run(5.0)
+    assert -r.veh.pos_ned_m[2] - alt1 > 8.0

@@ -183,3 +183,71 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     s = _snap(h)
     assert float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1])) < 0.5
     return {"corners": corners, "t0_s": t0_s, "t1_s": t1_s}
+
+
+def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
+    """MAVSDK's ManualControl plugin (what a joystick script uses): sticks at 20 Hz of wall
+    time, Position mode, full pitch forward flies along the heading at MPC_VEL_MANUAL; centred
+    sticks stop and hold; sticks that stop coming put the vehicle in Hold."""
+    from mavsdk.plugins.manual_control import ManualControl
+
+    port = _free_udp_port()
+    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
+    h = GroundStationRun()
+    th = threading.Thread(target=lambda: fly_ground_station(
+        sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
+        handle=h), daemon=True)
+    th.start()
+    assert h.ready.wait(60)
+    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sticks = [0.0, 0.0, 0.5, 0.0]
+    sending = threading.Event()
+    done = threading.Event()
+    try:
+        ms.add_any_connection(f"udpin://0.0.0.0:{port}")
+        system = ms.first_autopilot(10.0)
+        assert system is not None
+        tel, act, man = Telemetry(system), Action(system), ManualControl(system)
+
+        def pilot() -> None:
+            while not done.is_set():
+                if sending.is_set():
+                    man.set_manual_control_input(*sticks)
+                time.sleep(0.05)
+
+        stick_thread = threading.Thread(target=pilot, daemon=True)
+        stick_thread.start()
+        _wait("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+        act.set_takeoff_altitude(15.0)
+        act.arm()
+        act.takeoff()
+        _wait("take-off done", lambda: tel.flight_mode() == FlightMode.HOLD
+              and -float(_snap(h).pos_ned_m[2]) > 13.5, 60)
+        sending.set()
+        time.sleep(0.3)  # MAVSDK: input must be flowing before the mode switch
+        man.start_position_control()
+        _wait("Position mode", lambda: tel.flight_mode() == FlightMode.POSCTL, 5)
+        sticks[0] = 1.0  # full pitch forward
+        _wait("5 m/s along the heading",
+              lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) > 4.8, 30)
+        s = _snap(h)
+        course = math.atan2(s.vel_ned_m_s[1], s.vel_ned_m_s[0])
+        err = (course - float(s.euler_rad[2]) + math.pi) % (2 * math.pi) - math.pi
+        assert abs(err) < math.radians(5.0)  # body-frame stick: forward is the nose
+        assert float(np.hypot(*s.vel_ned_m_s[:2])) < 5.0 + 0.5  # MPC_VEL_MANUAL
+        sticks[0] = 0.0
+        _wait("stopped", lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) < 0.2, 30)
+        p0, t0 = _snap(h).pos_ned_m.copy(), _snap(h).time_s
+        _wait("5 s of sim time", lambda: _snap(h).time_s > t0 + 5.0, 10)
+        assert float(np.hypot(*(_snap(h).pos_ned_m[:2] - p0[:2]))) < 0.5  # holds
+        sending.clear()  # the joystick goes quiet: Hold after MANUAL_CONTROL_LOSS_S
+        _wait("Hold after manual control loss", lambda: tel.flight_mode() == FlightMode.HOLD,
+              5)
+        assert h.gcs is not None and h.gcs.server.counters.manual_control_lost == 1
+        assert h.gcs.server.counters.manual_control_in > 10
+    finally:
+        done.set()
+        h.stop_event.set()
+        th.join(30)
+        ms.destroy()
+    assert not th.is_alive()

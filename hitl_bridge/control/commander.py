@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.config import num
-from hitl_bridge.control.guidance import NavCommand, VtolState
+from hitl_bridge.control.guidance import NavCommand, VtolState, wrap_pi
 from hitl_bridge.sim.geodesy import geodetic_to_ned as _geodetic_to_ned
 from hitl_bridge.sim.geodesy import ned_to_geodetic as _ned_to_geodetic
 
@@ -233,6 +233,15 @@ class CommanderParams:
     #: disarm when armed on the ground this long without taking off (0: never)
     disarm_preflight_s: float = num(10.0, ge=0)  # COM_DISARM_PRFLT
     max_mission_items: int = num(500, gt=0)
+    # --- Position mode from MANUAL_CONTROL sticks (see Commander.manual_control)
+    manual_max_speed_m_s: float = num(5.0, gt=0)  # MPC_VEL_MANUAL: MC, full stick
+    #: climb / descent rate at full stick, MC and FW (the guidance's own limits, PX4's
+    #: MPC_Z_VEL_MAX_UP/DN, also apply)
+    manual_max_climb_m_s: float = num(3.0, gt=0)
+    manual_max_descent_m_s: float = num(1.5, gt=0)
+    manual_max_yaw_rate_deg_s: float = num(60.0, gt=0)  # MPC_MAN_Y_MAX: MC
+    manual_max_turn_rate_deg_s: float = num(12.0, gt=0)  # FW course rate, full roll stick
+    manual_deadzone: float = num(0.1, ge=0, lt=1)  # MAN_DEADZONE: fraction of full stick
 
 
 class _Phase(enum.Enum):
@@ -297,6 +306,13 @@ class Commander:
         self._prev_vtol = VtolState.MC
         self._approach_d_m = 0.0
         self._takeoff_xy = np.zeros(2)
+        #: the latest sticks (x pitch fwd+, y roll right+, z throttle -1..1 with 0 centre,
+        #: r yaw right+), deadzone applied; None = no manual input
+        self._sticks: tuple[float, float, float, float] | None = None
+        self._braking = False
+        self._course_rad = 0.0
+        #: the vehicle's heading as the estimator has it (set by the autopilot's owner), rad
+        self.heading_rad = 0.0
 
     # ------------------------------------------------------------------ events
     def _event(self, severity: Severity, text: str) -> None:
@@ -471,10 +487,99 @@ class Commander:
             return self.rtl()
         if mode == FlightMode.MISSION:
             return self.start_mission()
-        ok, why = self.hold()
-        if ok and mode == FlightMode.POSCTL:
-            self.mode = FlightMode.POSCTL
-        return ok, why
+        if mode == FlightMode.POSCTL:
+            self._set_mode(FlightMode.POSCTL)
+            self._hold_here()
+            self._braking = False
+            self._course_rad = math.atan2(float(self.vel_ned_m_s[1]), float(self.vel_ned_m_s[0]))
+            if self.vtol_state == VtolState.FW and self._sticks is not None:
+                self._hold_orbit = False  # course hold (below), not a loiter
+            return True, ""
+        return self.hold()
+
+    # ------------------------------------------------------------------ manual control
+    def manual_control(self, x: float, y: float, z: float, r: float) -> None:
+        """The latest MANUAL_CONTROL sticks, normalised as PX4 does: ``x`` pitch (forward +),
+        ``y`` roll (right +), ``r`` yaw (right +) in -1..1, ``z`` throttle 0..1 (0.5 centre).
+        Used in Position mode: MC, the sticks command body-frame velocity (``x``, ``y`` up
+        to ``manual_max_speed_m_s``), climb rate (``z``) and yaw rate (``r``); centred, the
+        vehicle brakes and holds where it stopped. FW, ``y`` turns the course, ``x`` climbs
+        (back) or descends (forward); centred, course and altitude are held."""
+        dz = self.p.manual_deadzone
+
+        def shape(v: float) -> float:
+            v = min(max(float(v), -1.0), 1.0)
+            return 0.0 if abs(v) <= dz else math.copysign((abs(v) - dz) / (1.0 - dz), v)
+
+        first = self._sticks is None
+        self._sticks = (shape(x), shape(y), shape(2.0 * z - 1.0), shape(r))
+        if first and self.mode == FlightMode.POSCTL and self.vtol_state == VtolState.FW:
+            self._hold_orbit = False
+            self._course_rad = math.atan2(float(self.vel_ned_m_s[1]), float(self.vel_ned_m_s[0]))
+            self._hold_ned_m = self.pos_ned_m.copy()
+
+    def manual_control_lost(self) -> None:
+        """The sticks stopped coming (the ground station's timeout): Position mode falls back
+        to Hold (PX4's NAV_RCL_ACT 1 = Hold; its default, Return, would fly the vehicle
+        home from a ground station that merely closed its joystick window)."""
+        if self._sticks is None:
+            return
+        self._sticks = None
+        if self.mode == FlightMode.POSCTL:
+            self._event(Severity.WARNING, "Manual control lost: Hold")
+            self.hold()
+
+    @property
+    def has_manual_control(self) -> bool:
+        return self._sticks is not None
+
+    def _posctl_command(self, dt_s: float) -> NavCommand:
+        sticks = self._sticks
+        if sticks is None:
+            return self._hold_command(self._hold_ned_m, self._hold_orbit)
+        x, y, z, r = sticks
+        p = self.p
+        hold = self._hold_ned_m
+        pos = self.pos_ned_m
+        fw = self.vtol_state == VtolState.FW
+        # MC: the throttle stick is the climb rate; FW: the pitch stick (back = climb, as a
+        # pilot expects; the FW airspeed stays the cruise airspeed)
+        climb_stick = -x if fw else z
+        climb = climb_stick * (p.manual_max_climb_m_s if climb_stick > 0
+                               else p.manual_max_descent_m_s)
+        if climb != 0.0 and self.vtol_state in (VtolState.MC, VtolState.FW):
+            # the altitude setpoint moves with the stick, never more than 2 s ahead
+            lead = 2.0 * abs(climb)
+            hold[2] = min(max(hold[2] - climb * dt_s, pos[2] - lead), pos[2] + lead)
+        if self.vtol_state != VtolState.MC:
+            if fw:
+                self._course_rad = wrap_pi(self._course_rad + y * math.radians(
+                    p.manual_max_turn_rate_deg_s) * dt_s)
+                c = self._course_rad
+                target = np.array([pos[0] + 1000.0 * math.cos(c),
+                                   pos[1] + 1000.0 * math.sin(c), hold[2]])
+                return self._cmd(target)
+            return self._cmd(np.array([pos[0], pos[1], hold[2]]))  # transitions: no sticks
+        yaw = self._hold_yaw_rad if self._hold_yaw_rad is not None else self.heading_rad
+        if r != 0.0:
+            yaw = wrap_pi(yaw + r * math.radians(p.manual_max_yaw_rate_deg_s) * dt_s)
+        self._hold_yaw_rad = yaw
+        cmd = self._cmd(hold)
+        if x != 0.0 or y != 0.0:
+            fwd, right = x * p.manual_max_speed_m_s, y * p.manual_max_speed_m_s
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            cmd.vel_ned_m_s = np.array([c * fwd - s_ * right, s_ * fwd + c * right, 0.0])
+            self._braking = True
+        elif self._braking:
+            # sticks released: brake to a stop, then hold that point (no spring back)
+            v = self.vel_ned_m_s
+            if float(np.hypot(v[0], v[1])) > 0.3:
+                cmd.vel_ned_m_s = np.zeros(3)
+            else:
+                self._braking = False
+                hold[0], hold[1] = pos[0], pos[1]
+                cmd = self._cmd(hold)
+        return cmd
 
     # ------------------------------------------------------------------ mission
     def validate_item(self, item: MissionItem) -> MissionItemError | None:
@@ -556,6 +661,7 @@ class Commander:
         """One tick. ``pos_ned_m``/``vel_ned_m_s``: (3,) NED m, m/s from the origin;
         ``vtol_state``: the guidance's current state; ``landed``: ground contact as the
         autopilot sees it. Returns the navigation command, or None while disarmed."""
+        dt_s = min(max(float(t_s) - self.t_s, 0.0), 0.1)
         self.t_s = float(t_s)
         self.pos_ned_m = np.asarray(pos_ned_m, dtype=float).copy()
         self.vel_ned_m_s = np.asarray(vel_ned_m_s, dtype=float).copy()
@@ -571,11 +677,16 @@ class Commander:
                                                                FlightMode.POSCTL):
             if self.vtol_state == VtolState.FW:
                 self._hold_here()
+                if self.mode == FlightMode.POSCTL and self._sticks is not None:
+                    self._hold_orbit = False  # Position mode in FW: course hold
+                    self._course_rad = math.atan2(float(self.vel_ned_m_s[1]),
+                                                  float(self.vel_ned_m_s[0]))
+                    self._hold_ned_m = self.pos_ned_m.copy()
             elif self.vtol_state == VtolState.MC:
                 self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1],
                                              self._hold_ned_m[2]])
                 self._hold_orbit = False
-        cmd = self._mode_command()
+        cmd = self._mode_command(dt_s)
         self._descending = cmd.land
         if self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
             self.landed_state = (LandedState.LANDING if cmd.land else
@@ -712,13 +823,18 @@ class Commander:
         return self._cmd(np.array([target_ned_m[0], target_ned_m[1], 0.0]), land=True)
 
     # ------------------------------------------------------------------ modes
-    def _mode_command(self) -> NavCommand:
+    def _mode_command(self, dt_s: float) -> NavCommand:
         mode = self.mode
-        if not self.in_air and mode not in (FlightMode.TAKEOFF, FlightMode.MISSION):
+        sticks = self._sticks
+        manual_climb = mode == FlightMode.POSCTL and sticks is not None and sticks[2] > 0.0
+        if not self.in_air and mode not in (FlightMode.TAKEOFF, FlightMode.MISSION) \
+                and not manual_climb:  # Position mode takes off with the throttle stick
             # armed on the ground: keep the rotors idle on the ground
             return self._cmd(np.array([self.pos_ned_m[0], self.pos_ned_m[1], 0.0]), land=True)
-        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+        if mode == FlightMode.HOLD:
             return self._hold_command(self._hold_ned_m, self._hold_orbit)
+        if mode == FlightMode.POSCTL:
+            return self._posctl_command(dt_s)
         if mode == FlightMode.TAKEOFF:
             self._want_vtol = VtolState.MC
             if self.in_air and (abs(float(self._target_ned_m[2] - self.pos_ned_m[2]))

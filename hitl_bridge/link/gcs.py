@@ -26,7 +26,9 @@ Threading: one thread owns the server (``poll`` and the vehicle/commander it rea
 keeps per-link sequence numbers and signing timestamps without locks (PROTOCOL.md).
 
 Known limits (see the module's tests for what is verified): no MAVLink FTP, no component
-metadata, no MANUAL_CONTROL / RC input, no parameter-file caching (_HASH_CHECK).
+metadata, no RC_CHANNELS_OVERRIDE, no parameter-file caching (_HASH_CHECK).
+MANUAL_CONTROL drives Position mode (:meth:`Commander.manual_control`); sticks silent for
+:data:`MANUAL_CONTROL_LOSS_S` of wall time switch Position mode to Hold.
 """
 
 from __future__ import annotations
@@ -182,6 +184,8 @@ class GcsCounters:
     params_refused: int = 0
     mission_uploads: int = 0
     mission_errors: int = 0
+    manual_control_in: int = 0  #: MANUAL_CONTROL accepted (joystick, MAVSDK ManualControl)
+    manual_control_lost: int = 0  #: sticks that stopped for MANUAL_CONTROL_LOSS_S
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -297,6 +301,12 @@ def _encode_param(ptype: ParamType, value: float) -> float:
     return float(value)
 
 
+#: MANUAL_CONTROL timeout on the wall clock (PX4's COM_RC_LOSS_T default): the sticks come
+#: from a person at wall-clock rate whatever the simulation's speed
+MANUAL_CONTROL_LOSS_S = 0.5
+_AXIS_UNUSED = 32767  # INT16_MAX: the axis is not used (common.xml)
+
+
 _INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
 
@@ -346,6 +356,7 @@ class GcsServer:
             self.close()
             raise
         self._upload: _Upload | None = None
+        self._manual_last_s: float | None = None
         self._fence: list[MissionItem] = []
         self._last_mission_current: tuple[int, int] | None = None
         self._last_state = (commander.armed, commander.mode)
@@ -353,6 +364,7 @@ class GcsServer:
             mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink2.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             mavlink2.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+            mavlink2.MAVLINK_MSG_ID_MANUAL_CONTROL: self._on_manual_control,
             mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
             mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
             mavlink2.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
@@ -412,6 +424,7 @@ class GcsServer:
                     break
                 for frame in frames:
                     self._on_frame(link, frame, now_wall_s)
+        self._check_manual_control(now_wall_s)
         self._send_events()
         self._check_upload(now_wall_s)
         for link in self._links:
@@ -535,6 +548,30 @@ class GcsServer:
                     float((msg.custom_mode >> 24) & 0xFF), 0.0, 0.0, 0.0, 0.0), False,
                    mavlink2.MAV_FRAME_GLOBAL, 0, 0)
         self._command(link, msg, cmd)
+
+    def _on_manual_control(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
+        """Sticks, scaled as PX4's mavlink receiver does (x, y, r / 1000; z / 1000 in 0..1,
+        0.5 centre). An axis at INT16_MAX is "not used": centred. Non-finite cannot occur
+        (int16 fields)."""
+        if int(msg.target) not in (0, self.sysid):
+            self.counters.not_for_us += 1
+            return
+
+        def axis(v: int, centre: float = 0.0) -> float:
+            return centre if v == _AXIS_UNUSED else v / 1000.0
+
+        self.counters.manual_control_in += 1
+        self._manual_last_s = now
+        self.commander.manual_control(axis(msg.x), axis(msg.y), axis(msg.z, 0.5), axis(msg.r))
+
+    def _check_manual_control(self, now: float) -> None:
+        last = self._manual_last_s
+        if last is not None and now - last > MANUAL_CONTROL_LOSS_S:
+            self._manual_last_s = None
+            self.counters.manual_control_lost += 1
+            log.warning("manual control lost (no MANUAL_CONTROL for %.1f s)",
+                        MANUAL_CONTROL_LOSS_S)
+            self.commander.manual_control_lost()
 
     def _command(self, link: _Link, msg: MAVLinkMessage, cmd: _Cmd) -> None:
         c = self.counters
@@ -1069,7 +1106,13 @@ def commander_params(store: ParamStore, commander: Commander) -> None:
                       ("NAV_FW_ALT_RAD", "alt_acceptance_fw_m"),
                       ("NAV_LOITER_RAD", "loiter_radius_fw_m"),
                       ("COM_DISARM_LAND", "disarm_after_land_s"),
-                      ("COM_DISARM_PRFLT", "disarm_preflight_s")):
+                      ("COM_DISARM_PRFLT", "disarm_preflight_s"),
+                      ("MPC_VEL_MANUAL", "manual_max_speed_m_s"),
+                      # the guidance's MPC_Z_VEL_MAX_UP/DN bound these too
+                      ("SI_MAN_Z_VEL_UP", "manual_max_climb_m_s"),
+                      ("SI_MAN_Z_VEL_DN", "manual_max_descent_m_s"),
+                      ("MPC_MAN_Y_MAX", "manual_max_yaw_rate_deg_s"),
+                      ("MAN_DEADZONE", "manual_deadzone")):
         store.add_field(name, commander, "p", fld)
 
 

@@ -295,6 +295,9 @@ class StandInGcs:
             self._connections = self.peer.counters.connections
             self._new_epoch()
         self.commander.estimator_valid = estimator_valid(self.autopilot)
+        est = self.autopilot.last_estimate
+        if est is not None:
+            self.commander.heading_rad = float(est.euler_rad[2])
         self.server.vehicle = self.vehicle_view()
         self.server.poll(now)
         self.polls += 1
