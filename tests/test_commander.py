@@ -288,3 +288,15 @@ def test_position_mode_fixed_wing_holds_course_and_turns_with_roll_stick() -> No
     alt1 = -float(r.veh.pos_ned_m[2])
     r.run(5.0)
     assert -r.veh.pos_ned_m[2] - alt1 > 8.0
+
+
+def test_altitude_mode_needs_sticks_and_falls_back_to_hold() -> None:
+    cm = Commander(CommanderParams(), ORIGIN)
+    ok, why = cm.set_mode(FlightMode.ALTCTL)
+    assert not ok and "manual control" in why
+    cm.manual_control(0.0, 0.0, 0.5, 0.0)
+    assert cm.set_mode(FlightMode.ALTCTL)[0] and cm.mode == FlightMode.ALTCTL
+    # PX4's custom mode of ALTCTL: main 2, sub 0
+    assert cm.mode.custom_mode == 2 << 16
+    cm.manual_control_lost()
+    assert cm.mode == FlightMode.HOLD

@@ -290,3 +290,80 @@ def test_streaming_log_is_the_whole_log_in_constant_memory(tmp_path: Path) -> No
     del whole
     sl.remove_scratch()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv", "ref.csv"]
+
+
+def test_altitude_mode_sticks_set_the_attitude(tmp_path: Path) -> None:
+    """Altitude mode over MANUAL_CONTROL (pymavlink as the joystick, 20 Hz of wall time): the
+    pitch stick sets the plant's true pitch angle (MPC_MAN_TILT_MAX 20 deg at full stick, past
+    the 10 % deadzone); centred sticks level the vehicle, which then drifts on (no position
+    hold, unlike Position mode); the altitude is held throughout. At 4x real time, and each
+    phase timed from when the commander has the new stick (a joystick's 50 ms of wall time
+    would otherwise be seconds of sim time)."""
+    h, th, gcs = _start(tmp_path / "run", speed=4.0)
+    try:
+        _fly_altitude_mode(h, gcs)
+    finally:
+        h.stop_event.set()
+        th.join(30)
+        gcs.close()
+    assert not th.is_alive()
+
+
+def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
+    refused_without_sticks = _set_mode_result(gcs, 2)  # ALTCTL, no stick input yet
+    assert refused_without_sticks == m2.MAV_RESULT_DENIED
+    home_d = float(_snap(h).pos_ned_m[2])
+    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 20.0, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "MIS_TAKEOFF_ALT") == 20.0
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+                              math.nan, math.nan)
+    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
+    _wait("hover at 20 m", lambda: home_d - float(_snap(h).pos_ned_m[2]) > 19.0, 60)
+    sticks = [0, 0, 500, 0]
+    done = threading.Event()
+
+    def joystick() -> None:
+        while not done.is_set():
+            gcs.mav.manual_control_send(1, *sticks, 0)
+            time.sleep(0.05)
+
+    js = threading.Thread(target=joystick, daemon=True)
+    js.start()
+    try:
+        time.sleep(0.3)
+        assert _set_mode_result(gcs, 2) == m2.MAV_RESULT_ACCEPTED
+        assert h.gcs is not None and h.gcs.commander.mode.name == "ALTCTL"
+        cm = h.gcs.commander
+        sticks[0] = 550  # pitch forward, (0.55 - 0.1) / 0.9 of 20 deg = 10 deg nose down
+        _wait("the stick", lambda: cm.sticks is not None and cm.sticks[0] > 0.0, 5)
+        t0 = _snap(h).time_s
+        _wait("3 s of sim time", lambda: _snap(h).time_s > t0 + 3.0, 30)
+        pitch = [math.degrees(_snap(h).euler_rad[1])]
+        t1 = _snap(h).time_s
+        while _snap(h).time_s < t1 + 1.0:
+            pitch.append(math.degrees(_snap(h).euler_rad[1]))
+            time.sleep(0.005)
+        # the attitude loop tracks the stick's angle (2 deg: disturbance-free hover, the
+        # reference TD settled)
+        assert abs(float(np.mean(pitch)) + 10.0) < 2.0
+        speed = float(np.hypot(*_snap(h).vel_ned_m_s[:2]))
+        assert speed > 3.0  # nose down accelerates the vehicle forward
+        sticks[0] = 0
+        _wait("the stick centred", lambda: cm.sticks is not None and cm.sticks[0] == 0.0, 5)
+        t2 = _snap(h).time_s
+        _wait("2 s of sim time", lambda: _snap(h).time_s > t2 + 2.0, 30)
+        s = _snap(h)
+        assert abs(math.degrees(s.euler_rad[1])) < 2.0  # level again
+        assert float(np.hypot(*s.vel_ned_m_s[:2])) > 1.0  # and drifting on: no brake
+        assert abs((home_d - float(s.pos_ned_m[2])) - 20.0) < 1.5  # altitude held
+    finally:
+        done.set()
+        js.join(2)
+
+
+def _set_mode_result(gcs: Any, main_mode: int) -> int:
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_DO_SET_MODE, 0,
+                              m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode, 0, 0, 0, 0, 0)
+    return _ack(gcs, m2.MAV_CMD_DO_SET_MODE)

@@ -56,7 +56,8 @@ F64 = NDArray[np.float64]
 class FlightMode(enum.Enum):
     """Stand-in modes with their PX4 custom mode (main, sub) from PX4's px4_custom_mode.h."""
 
-    MANUAL = (1, 0)  # PX4_CUSTOM_MAIN_MODE_MANUAL: not supported (no RC input)
+    MANUAL = (1, 0)  # PX4_CUSTOM_MAIN_MODE_MANUAL: not supported (unassisted sticks)
+    ALTCTL = (2, 0)  # PX4_CUSTOM_MAIN_MODE_ALTCTL
     POSCTL = (3, 0)  # PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_POSCTL_POSCTL
     HOLD = (4, 3)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER
     TAKEOFF = (4, 2)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
@@ -172,8 +173,10 @@ _SUPPORTED_COMMANDS = frozenset(int(c) for c in MavCmd)
 _GLOBAL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT, MavFrame.GLOBAL_RELATIVE_ALT,
                             MavFrame.GLOBAL_RELATIVE_ALT_INT})
 _RELATIVE_FRAMES = frozenset({MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT})
-_ARMABLE_MODES = frozenset({FlightMode.POSCTL, FlightMode.HOLD, FlightMode.TAKEOFF,
-                            FlightMode.MISSION})
+_ARMABLE_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.HOLD,
+                            FlightMode.TAKEOFF, FlightMode.MISSION})
+#: the modes the sticks fly
+_STICK_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL})
 
 
 # --------------------------------------------------------------------------- data
@@ -242,6 +245,8 @@ class CommanderParams:
     manual_max_yaw_rate_deg_s: float = num(60.0, gt=0)  # MPC_MAN_Y_MAX: MC
     manual_max_turn_rate_deg_s: float = num(12.0, gt=0)  # FW course rate, full roll stick
     manual_deadzone: float = num(0.1, ge=0, lt=1)  # MAN_DEADZONE: fraction of full stick
+    manual_max_tilt_deg: float = num(20.0, gt=0, lt=60)  # MPC_MAN_TILT_MAX: MC Altitude mode
+    fw_manual_roll_max_deg: float = num(30.0, gt=0, lt=60)  # FW_MAN_R_MAX: FW Altitude mode
 
 
 class _Phase(enum.Enum):
@@ -478,7 +483,13 @@ class Commander:
     def set_mode(self, mode: FlightMode) -> tuple[bool, str]:
         """Switch to ``mode`` (the same as the specific requests above)."""
         if mode == FlightMode.MANUAL:
-            return False, "Manual mode not supported (no RC input)"
+            return False, "Manual mode not supported: use Position or Altitude"
+        if mode == FlightMode.ALTCTL:
+            if self._sticks is None:
+                return False, "Altitude mode needs manual control input"
+            self._set_mode(FlightMode.ALTCTL)
+            self._hold_here()
+            return True, ""
         if mode == FlightMode.TAKEOFF:
             return self.takeoff(None)
         if mode == FlightMode.LAND:
@@ -525,7 +536,7 @@ class Commander:
         if self._sticks is None:
             return
         self._sticks = None
-        if self.mode == FlightMode.POSCTL:
+        if self.mode in _STICK_MODES:
             self._event(Severity.WARNING, "Manual control lost: Hold")
             self.hold()
 
@@ -533,24 +544,72 @@ class Commander:
     def has_manual_control(self) -> bool:
         return self._sticks is not None
 
+    @property
+    def sticks(self) -> tuple[float, float, float, float] | None:
+        """The latest sticks as the modes use them (deadzone applied; throttle as -1..1 with
+        0 centre), or None without manual control input."""
+        return self._sticks
+
+    def _stick_climb(self, dt_s: float) -> None:
+        """Move the held altitude with the climb stick: MC the throttle stick, FW the pitch
+        stick (back = climb, as a pilot expects; the FW airspeed stays the cruise airspeed).
+        The setpoint never runs more than 2 s of climb ahead of the vehicle."""
+        assert self._sticks is not None
+        x, _, z, _ = self._sticks
+        p = self.p
+        if self.vtol_state not in (VtolState.MC, VtolState.FW):
+            return
+        stick = -x if self.vtol_state == VtolState.FW else z
+        climb = stick * (p.manual_max_climb_m_s if stick > 0 else p.manual_max_descent_m_s)
+        if climb != 0.0:
+            hold, pos = self._hold_ned_m, self.pos_ned_m
+            lead = 2.0 * abs(climb)
+            hold[2] = min(max(hold[2] - climb * dt_s, pos[2] - lead), pos[2] + lead)
+
+    def _stick_yaw(self, dt_s: float) -> float:
+        """The MC yaw setpoint, turned by the yaw stick (``manual_max_yaw_rate_deg_s``)."""
+        assert self._sticks is not None
+        r = self._sticks[3]
+        yaw = self._hold_yaw_rad if self._hold_yaw_rad is not None else self.heading_rad
+        if r != 0.0:
+            yaw = wrap_pi(yaw + r * math.radians(self.p.manual_max_yaw_rate_deg_s) * dt_s)
+        self._hold_yaw_rad = yaw
+        return yaw
+
+    def _altctl_command(self, dt_s: float) -> NavCommand:
+        """Altitude mode: the sticks set the attitude (MC: roll and pitch up to
+        ``manual_max_tilt_deg``, centred = level, so the vehicle drifts with the wind; FW:
+        the roll stick is the bank angle), the climb stick the climb rate, altitude held."""
+        sticks = self._sticks
+        if sticks is None:  # lost between the GCS's timeout checks: hold what we have
+            return self._hold_command(self._hold_ned_m, self._hold_orbit)
+        x, y, _, _ = sticks
+        pos, hold = self.pos_ned_m, self._hold_ned_m
+        self._stick_climb(dt_s)
+        if self.vtol_state == VtolState.FW:
+            v = self.vel_ned_m_s
+            ahead = np.array([pos[0] + 1000.0 * float(v[0]), pos[1] + 1000.0 * float(v[1]),
+                              hold[2]])
+            cmd = self._cmd(ahead)
+            cmd.roll_program_rad = y * math.radians(self.p.fw_manual_roll_max_deg)
+            return cmd
+        cmd = self._cmd(np.array([pos[0], pos[1], hold[2]]))
+        if self.vtol_state == VtolState.MC:
+            tilt = math.radians(self.p.manual_max_tilt_deg)
+            # pitch stick forward (x > 0) = nose down = negative pitch angle
+            cmd.attitude_rad = np.array([y * tilt, -x * tilt, self._stick_yaw(dt_s)])
+        return cmd
+
     def _posctl_command(self, dt_s: float) -> NavCommand:
         sticks = self._sticks
         if sticks is None:
             return self._hold_command(self._hold_ned_m, self._hold_orbit)
-        x, y, z, r = sticks
+        x, y, _, _ = sticks
         p = self.p
         hold = self._hold_ned_m
         pos = self.pos_ned_m
         fw = self.vtol_state == VtolState.FW
-        # MC: the throttle stick is the climb rate; FW: the pitch stick (back = climb, as a
-        # pilot expects; the FW airspeed stays the cruise airspeed)
-        climb_stick = -x if fw else z
-        climb = climb_stick * (p.manual_max_climb_m_s if climb_stick > 0
-                               else p.manual_max_descent_m_s)
-        if climb != 0.0 and self.vtol_state in (VtolState.MC, VtolState.FW):
-            # the altitude setpoint moves with the stick, never more than 2 s ahead
-            lead = 2.0 * abs(climb)
-            hold[2] = min(max(hold[2] - climb * dt_s, pos[2] - lead), pos[2] + lead)
+        self._stick_climb(dt_s)
         if self.vtol_state != VtolState.MC:
             if fw:
                 self._course_rad = wrap_pi(self._course_rad + y * math.radians(
@@ -560,10 +619,7 @@ class Commander:
                                    pos[1] + 1000.0 * math.sin(c), hold[2]])
                 return self._cmd(target)
             return self._cmd(np.array([pos[0], pos[1], hold[2]]))  # transitions: no sticks
-        yaw = self._hold_yaw_rad if self._hold_yaw_rad is not None else self.heading_rad
-        if r != 0.0:
-            yaw = wrap_pi(yaw + r * math.radians(p.manual_max_yaw_rate_deg_s) * dt_s)
-        self._hold_yaw_rad = yaw
+        yaw = self._stick_yaw(dt_s)
         cmd = self._cmd(hold)
         if x != 0.0 or y != 0.0:
             fwd, right = x * p.manual_max_speed_m_s, y * p.manual_max_speed_m_s
@@ -673,8 +729,8 @@ class Commander:
             return None
         if self._auto_disarm():
             return None
-        if self.vtol_state != self._prev_vtol and self.mode in (FlightMode.HOLD,
-                                                               FlightMode.POSCTL):
+        if self.vtol_state != self._prev_vtol and (self.mode == FlightMode.HOLD
+                                                   or self.mode in _STICK_MODES):
             if self.vtol_state == VtolState.FW:
                 self._hold_here()
                 if self.mode == FlightMode.POSCTL and self._sticks is not None:
@@ -826,7 +882,7 @@ class Commander:
     def _mode_command(self, dt_s: float) -> NavCommand:
         mode = self.mode
         sticks = self._sticks
-        manual_climb = mode == FlightMode.POSCTL and sticks is not None and sticks[2] > 0.0
+        manual_climb = mode in _STICK_MODES and sticks is not None and sticks[2] > 0.0
         if not self.in_air and mode not in (FlightMode.TAKEOFF, FlightMode.MISSION) \
                 and not manual_climb:  # Position mode takes off with the throttle stick
             # armed on the ground: keep the rotors idle on the ground
@@ -835,6 +891,8 @@ class Commander:
             return self._hold_command(self._hold_ned_m, self._hold_orbit)
         if mode == FlightMode.POSCTL:
             return self._posctl_command(dt_s)
+        if mode == FlightMode.ALTCTL:
+            return self._altctl_command(dt_s)
         if mode == FlightMode.TAKEOFF:
             self._want_vtol = VtolState.MC
             if self.in_air and (abs(float(self._target_ned_m[2] - self.pos_ned_m[2]))

@@ -968,6 +968,9 @@ class GcsServer:
                     | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED)
         if cm.mode == FlightMode.POSCTL:
             base |= mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | assisted
+        elif cm.mode == FlightMode.ALTCTL:
+            base |= (mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                     | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED)
         elif cm.mode != FlightMode.MANUAL:
             base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | assisted
         status = mavlink2.MAV_STATE_ACTIVE if cm.armed else mavlink2.MAV_STATE_STANDBY
@@ -1112,7 +1115,9 @@ def commander_params(store: ParamStore, commander: Commander) -> None:
                       ("SI_MAN_Z_VEL_UP", "manual_max_climb_m_s"),
                       ("SI_MAN_Z_VEL_DN", "manual_max_descent_m_s"),
                       ("MPC_MAN_Y_MAX", "manual_max_yaw_rate_deg_s"),
-                      ("MAN_DEADZONE", "manual_deadzone")):
+                      ("MAN_DEADZONE", "manual_deadzone"),
+                      ("MPC_MAN_TILT_MAX", "manual_max_tilt_deg"),
+                      ("FW_MAN_R_MAX", "fw_manual_roll_max_deg")):
         store.add_field(name, commander, "p", fld)
 
 
