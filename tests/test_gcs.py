@@ -444,9 +444,9 @@ def test_mission_upload_download_clear_invalid(bench: Bench) -> None:
                                               950_000_000, 0, 10.0, 0)]
     assert upload(gcs, bad).type == M.MAV_MISSION_INVALID_PARAM5_X
     assert len(bench.cmdr.mission) == 5
-    # fence and rally: empty is fine, items are refused (no geofence is enforced)
-    assert upload(gcs, [], mtype=M.MAV_MISSION_TYPE_FENCE).type == M.MAV_MISSION_ACCEPTED
-    gcs.send(M.MAVLink_mission_count_message(1, 1, 1, M.MAV_MISSION_TYPE_FENCE))
+    # rally: empty is fine, items are refused (Return goes home)
+    assert upload(gcs, [], mtype=M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_ACCEPTED
+    gcs.send(M.MAVLink_mission_count_message(1, 1, 1, M.MAV_MISSION_TYPE_RALLY))
     assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_UNSUPPORTED
     gcs.send(M.MAVLink_mission_request_int_message(1, 1, 7, 0))
     assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_INVALID_SEQUENCE
@@ -572,3 +572,73 @@ def test_malformed_frames_counted_never_crash(bench: Bench) -> None:
     assert bench.server.counters.handler_errors == 0
     # and the link still works
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+
+
+def fence_square(half_m: float, kind: int = 5001, mtype: int = M.MAV_MISSION_TYPE_FENCE,
+                 count: float = 4.0) -> list[Any]:
+    corners = [(half_m, half_m), (half_m, -half_m), (-half_m, -half_m), (-half_m, half_m)]
+    return [item_msg(i, kind, n, e, 0.0, frame=MavFrame.GLOBAL_INT, p1=count, mtype=mtype)
+            for i, (n, e) in enumerate(corners)]
+
+
+def test_geofence_upload_download_refusals_and_breach(bench: Bench) -> None:
+    """A 200 m square inclusion fence with a 30 m exclusion circle in it: uploaded, downloaded
+    unchanged, bad fences refused with the old one kept; flying out of it in Position mode
+    triggers GF_ACTION (Hold) once, with a STATUSTEXT, and the vehicle stops past the fence by
+    no more than its braking distance."""
+    gcs = GroundStation(bench)
+    gcs.wait("HEARTBEAT")
+    fence = fence_square(100.0) + [item_msg(4, 5004, 0.0, 60.0, 0.0, frame=MavFrame.GLOBAL_INT,
+                                            p1=30.0, mtype=M.MAV_MISSION_TYPE_FENCE)]
+    assert upload(gcs, fence, mtype=M.MAV_MISSION_TYPE_FENCE).type == M.MAV_MISSION_ACCEPTED
+    f = bench.cmdr.fence
+    assert len(f.areas) == 2
+    assert f.inside(0.0, 0.0) and f.inside(99.0, -99.0)
+    assert not f.inside(101.0, 0.0)  # outside the square
+    assert not f.inside(0.0, 60.0) and f.inside(0.0, 95.0)  # the hole, and beside it
+    back = download(gcs, mtype=M.MAV_MISSION_TYPE_FENCE)
+    assert [(m.command, m.x, m.y, m.param1) for m in back] == [
+        (m.command, m.x, m.y, m.param1) for m in fence]
+    assert download(gcs) == []  # the mission list is separate
+    # refused: a polygon of 2, a circle of radius 0, a mission command; the fence stays
+    for bad, result in ((fence_square(100.0, count=2.0)[:2], M.MAV_MISSION_INVALID_PARAM1),
+                        ([item_msg(0, 5003, 0, 0, 0, frame=MavFrame.GLOBAL_INT, p1=0.0,
+                                   mtype=M.MAV_MISSION_TYPE_FENCE)],
+                         M.MAV_MISSION_INVALID_PARAM1),
+                        ([item_msg(0, MavCmd.NAV_WAYPOINT, 0, 0, 10,
+                                   mtype=M.MAV_MISSION_TYPE_FENCE)],
+                         M.MAV_MISSION_UNSUPPORTED)):
+        assert upload(gcs, bad, mtype=M.MAV_MISSION_TYPE_FENCE).type == result
+        assert len(bench.cmdr.fence.areas) == 2
+    # fly north out of it: take off, Position mode, full pitch stick
+    cm = bench.cmdr
+    assert cm.arm()[0] and cm.takeoff(20.0)[0]
+    for _ in range(3000):
+        if cm.mode == FlightMode.HOLD:
+            break
+        bench.pump()
+    assert cm.mode == FlightMode.HOLD
+    cm.manual_control(0.0, 0.0, 0.5, 0.0)
+    assert cm.set_mode(FlightMode.POSCTL)[0]
+    north = []
+    for _ in range(3000):  # 60 s of sim
+        cm.manual_control(1.0, 0.0, 0.5, 0.0)
+        bench.pump()
+        north.append(float(bench.veh.pos_ned_m[0]))
+        if cm.mode == FlightMode.HOLD:
+            break
+    assert cm.mode == FlightMode.HOLD and cm.fence_breaches == 1
+    assert 100.0 < north[-1] < 101.0  # caught within one 20 ms tick at 5 m/s
+    for _ in range(500):  # 10 s
+        bench.pump()
+    # stopped: the double brakes at 4 m/s^2 from 5 m/s, ~3 m; Hold holds where it began
+    assert 100.0 < bench.veh.pos_ned_m[0] < 106.0 and bench.veh.speed < 0.1
+    assert gcs.wait("STATUSTEXT", lambda m: "Geofence breached: Hold" in m.text) is not None
+    # GF_ACTION 4 (flight termination) is refused, the old value echoed
+    gcs.send(M.MAVLink_param_set_message(1, 1, b"GF_ACTION", 4.0, M.MAV_PARAM_TYPE_INT32))
+    pv = gcs.wait("PARAM_VALUE", lambda m: m.param_id == "GF_ACTION")
+    assert cm.p.fence_action == 2 and pv is not None
+    # clearing the fence: nothing left to breach
+    gcs.send(M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_FENCE))
+    assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    assert cm.fence.empty and download(gcs, mtype=M.MAV_MISSION_TYPE_FENCE) == []

@@ -251,3 +251,53 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
         th.join(30)
         ms.destroy()
     assert not th.is_alive()
+
+
+def test_mavsdk_geofence_upload_download_clear(tmp_path: Path) -> None:
+    """MAVSDK's Geofence plugin: a polygon inclusion fence and an exclusion circle go up, come
+    back down unchanged (to degE7), are enforced by the commander, and clear."""
+    from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
+
+    port = _free_udp_port()
+    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
+    h = GroundStationRun()
+    th = threading.Thread(target=lambda: fly_ground_station(
+        sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
+        handle=h), daemon=True)
+    th.start()
+    assert h.ready.wait(60)
+    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        ms.add_any_connection(f"udpin://0.0.0.0:{port}")
+        system = ms.first_autopilot(10.0)
+        assert system is not None
+        gf = Geofence(system)
+        home = h.run.sim.home
+        origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
+
+        def point(n: float, e: float) -> Any:
+            la, lo, _ = origin.from_ned(np.array([n, e, 0.0]))
+            return Point(la, lo)
+
+        square = [point(150, 150), point(150, -150), point(-150, -150), point(-150, 150)]
+        hole = Circle(point(0, 100), 25.0, FenceType.EXCLUSION)
+        gf.upload_geofence(GeofenceData([Polygon(square, FenceType.INCLUSION)], [hole]))
+        assert h.gcs is not None
+        fence = h.gcs.commander.fence
+        assert len(fence.areas) == 2
+        assert fence.inside(0.0, 0.0) and not fence.inside(0.0, 100.0)
+        assert not fence.inside(151.0, 0.0) and fence.inside(149.0, 0.0)
+        back = gf.download_geofence()
+        assert len(back.polygons) == 1 and len(back.circles) == 1
+        got = back.polygons[0].points
+        assert [(round(p.latitude_deg * 1e7), round(p.longitude_deg * 1e7)) for p in got] == [
+            (round(p.latitude_deg * 1e7), round(p.longitude_deg * 1e7)) for p in square]
+        assert back.circles[0].radius == pytest.approx(25.0)
+        assert back.circles[0].fence_type == FenceType.EXCLUSION
+        gf.clear_geofence()
+        _wait("fence cleared", lambda: h.gcs is not None and h.gcs.commander.fence.empty, 5)
+    finally:
+        h.stop_event.set()
+        th.join(30)
+        ms.destroy()
+    assert not th.is_alive()

@@ -43,7 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.config import num
+from hitl_bridge.config import Invalid, num
+from hitl_bridge.control.geofence import Geofence
 from hitl_bridge.control.guidance import NavCommand, VtolState, wrap_pi
 from hitl_bridge.sim.geodesy import geodetic_to_ned as _geodetic_to_ned
 from hitl_bridge.sim.geodesy import ned_to_geodetic as _ned_to_geodetic
@@ -247,6 +248,17 @@ class CommanderParams:
     manual_deadzone: float = num(0.1, ge=0, lt=1)  # MAN_DEADZONE: fraction of full stick
     manual_max_tilt_deg: float = num(20.0, gt=0, lt=60)  # MPC_MAN_TILT_MAX: MC Altitude mode
     fw_manual_roll_max_deg: float = num(30.0, gt=0, lt=60)  # FW_MAN_R_MAX: FW Altitude mode
+    # --- geofence (hitl_bridge.control.geofence)
+    #: GF_ACTION on a breach: 0 none, 1 warning, 2 Hold, 3 Return, 5 Land (4, flight
+    #: termination, is refused: the stand-in has no parachute to cut to)
+    fence_action: int = num(2, ge=0, le=5)
+    fence_max_hor_dist_m: float = num(0.0, ge=0)  # GF_MAX_HOR_DIST from home, 0 = off
+    fence_max_ver_dist_m: float = num(0.0, ge=0)  # GF_MAX_VER_DIST above home, 0 = off
+
+    def validate(self) -> None:
+        if self.fence_action == 4:
+            raise Invalid("fence_action", "0, 1, 2, 3 or 5 (4, flight termination, is not "
+                          "simulated)", 4)
 
 
 class _Phase(enum.Enum):
@@ -318,6 +330,10 @@ class Commander:
         self._course_rad = 0.0
         #: the vehicle's heading as the estimator has it (set by the autopilot's owner), rad
         self.heading_rad = 0.0
+        self.fence = Geofence()
+        #: a breach is acted on once, when it begins
+        self.fence_breached = False
+        self.fence_breaches = 0
 
     # ------------------------------------------------------------------ events
     def _event(self, severity: Severity, text: str) -> None:
@@ -507,6 +523,45 @@ class Commander:
                 self._hold_orbit = False  # course hold (below), not a loiter
             return True, ""
         return self.hold()
+
+    # ------------------------------------------------------------------ geofence
+    def set_fence(self, fence: Geofence) -> None:
+        """Replace the geofence (an empty one: no polygon/circle fence)."""
+        self.fence = fence
+        self.fence_breached = False
+
+    def fence_inside(self) -> bool:
+        """Whether the current position keeps the fence and GF_MAX_HOR/VER_DIST."""
+        p = self.p
+        pos, home = self.pos_ned_m, self.home_ned_m
+        if p.fence_max_hor_dist_m > 0 and float(
+                np.hypot(pos[0] - home[0], pos[1] - home[1])) > p.fence_max_hor_dist_m:
+            return False
+        if p.fence_max_ver_dist_m > 0 and float(home[2] - pos[2]) > p.fence_max_ver_dist_m:
+            return False
+        return self.fence.inside(float(pos[0]), float(pos[1]))
+
+    def _check_fence(self) -> None:
+        if not (self.armed and self.in_air):
+            self.fence_breached = False
+            return
+        inside = self.fence_inside()
+        if inside or self.fence_breached:
+            self.fence_breached = not inside
+            return
+        self.fence_breached = True
+        self.fence_breaches += 1
+        action = self.p.fence_action
+        if action == 0:
+            return
+        what = {2: "Hold", 3: "Return", 5: "Land"}.get(action, "warning only")
+        self._event(Severity.CRITICAL, f"Geofence breached: {what}")
+        if action == 2:
+            self.hold()
+        elif action == 3:
+            self.rtl()
+        elif action == 5:
+            self.land()
 
     # ------------------------------------------------------------------ manual control
     def manual_control(self, x: float, y: float, z: float, r: float) -> None:
@@ -742,6 +797,7 @@ class Commander:
                 self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1],
                                              self._hold_ned_m[2]])
                 self._hold_orbit = False
+        self._check_fence()
         cmd = self._mode_command(dt_s)
         self._descending = cmd.land
         if self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):

@@ -15,9 +15,11 @@ for APIs) as a PX4 vehicle would (PROTOCOL.md, "What a ground station needs from
 * the PARAM protocol over a :class:`~hitl_bridge.link.param_store.ParamStore` (int32 values
   encoded bytewise, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, as PX4).
 * the MISSION protocol (int items; float MISSION_ITEM/REQUEST answered too) for the mission;
-  fence and rally answer as empty lists and accept an empty upload, but refuse items
-  (MAV_MISSION_UNSUPPORTED): the stand-in enforces no geofence, and storing one silently
-  would pretend it does.
+  the geofence (polygon and circle inclusion/exclusion areas, :mod:`hitl_bridge.control.geofence`)
+  is stored, downloadable and enforced by the commander (GF_ACTION on a breach); rally
+  answers as an empty list and accepts an empty upload but refuses items
+  (MAV_MISSION_UNSUPPORTED): the stand-in's Return goes home, and storing rally points
+  silently would pretend otherwise.
 * MAVLink 2 signing when a key is configured: every incoming frame must carry a valid signature
   (unsigned, wrongly signed, MAVLink 1 and replayed frames are dropped and counted; no reply,
   as PX4 and ArduPilot do); outgoing frames are signed. The key is never logged.
@@ -57,6 +59,7 @@ from hitl_bridge.control.commander import (
     MissionItemError,
     Severity,
 )
+from hitl_bridge.control.geofence import FENCE_COMMANDS, FenceError, FenceItem, fence_from_items
 from hitl_bridge.control.guidance import VtolState
 from hitl_bridge.link.mav import IFLAG_SIGNED, STX_V1, MavEndpoint, MAVLinkMessage, RawFrame
 from hitl_bridge.link.param_store import ParamStore, ParamType
@@ -305,6 +308,9 @@ def _encode_param(ptype: ParamType, value: float) -> float:
 #: from a person at wall-clock rate whatever the simulation's speed
 MANUAL_CONTROL_LOSS_S = 0.5
 _AXIS_UNUSED = 32767  # INT16_MAX: the axis is not used (common.xml)
+_FENCE_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT,
+                           mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                           mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
 
 _INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
@@ -779,7 +785,9 @@ class GcsServer:
     def _stored(self, mission_type: int) -> list[MissionItem] | None:
         if mission_type == mavlink2.MAV_MISSION_TYPE_MISSION:
             return self.commander.mission
-        if mission_type in (mavlink2.MAV_MISSION_TYPE_FENCE, mavlink2.MAV_MISSION_TYPE_RALLY):
+        if mission_type == mavlink2.MAV_MISSION_TYPE_FENCE:
+            return self._fence
+        if mission_type == mavlink2.MAV_MISSION_TYPE_RALLY:
             return []
         return None
 
@@ -801,9 +809,9 @@ class GcsServer:
         if self._stored(mtype) is None:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
             return
-        if mtype != mavlink2.MAV_MISSION_TYPE_MISSION and count > 0:
+        if mtype == mavlink2.MAV_MISSION_TYPE_RALLY and count > 0:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
-            self.statustext(Severity.WARNING, "Geofence/rally points not supported")
+            self.statustext(Severity.WARNING, "Rally points not supported")
             return
         if count > self.commander.p.max_mission_items:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_NO_SPACE, mtype)
@@ -811,6 +819,8 @@ class GcsServer:
         if count == 0:
             if mtype == mavlink2.MAV_MISSION_TYPE_MISSION:
                 self.commander.set_mission([])
+            elif mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
+                self._set_fence([])
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
             return
         self._upload = _Upload(link, partner, mtype, count, [], now)
@@ -833,6 +843,10 @@ class GcsServer:
         err: MissionItemError | None
         if item is None:
             err = MissionItemError.UNSUPPORTED_FRAME
+        elif mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
+            err = (None if item.command in FENCE_COMMANDS else MissionItemError.UNSUPPORTED)
+            if err is None and item.frame not in _FENCE_FRAMES:
+                err = MissionItemError.UNSUPPORTED_FRAME
         else:
             err = self.commander.validate_item(item)
         if err is not None or item is None:
@@ -848,12 +862,40 @@ class GcsServer:
             self._request_item(up, len(up.items))
             return
         self._upload = None
+        if mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
+            try:
+                self._set_fence(up.items)
+            except FenceError as exc:
+                self._mission_ack(link, msg, mavlink2.MAV_MISSION_INVALID_PARAM1
+                                  if exc.bad_param1 else mavlink2.MAV_MISSION_UNSUPPORTED,
+                                  mtype)
+                self.statustext(Severity.WARNING, f"Geofence refused: item {exc.seq}")
+                log.warning("geofence upload refused: %s", exc)
+                return
+            self.counters.mission_uploads += 1
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+            return
         err2 = self.commander.set_mission(up.items)
         if err2 is not None:
             self._mission_ack(link, msg, int(err2), mtype)
             return
         self.counters.mission_uploads += 1
         self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+
+    def _set_fence(self, items: list[MissionItem]) -> None:
+        """Store and apply a fence (raises FenceError, keeping the old one, if it is bad)."""
+        origin = self.commander.origin
+
+        def to_ne(lat_deg: float, lon_deg: float) -> tuple[float, float]:
+            n, e, _ = origin.to_ned(lat_deg, lon_deg, origin.alt_m)
+            return float(n), float(e)
+
+        fence = fence_from_items([FenceItem(it.command, it.param1, it.x, it.y)
+                                  for it in items], to_ne)
+        self._fence = list(items)
+        self.commander.set_fence(fence)
+        if items:
+            self.statustext(Severity.INFO, f"Geofence: {len(fence.areas)} area(s)")
 
     @staticmethod
     def _item_from_msg(msg: MAVLinkMessage) -> MissionItem | None:
@@ -939,7 +981,9 @@ class GcsServer:
         mtype = int(getattr(msg, "mission_type", 0))
         if mtype in (mavlink2.MAV_MISSION_TYPE_MISSION, mavlink2.MAV_MISSION_TYPE_ALL):
             self.commander.set_mission([])
-        elif self._stored(mtype) is None:
+        if mtype in (mavlink2.MAV_MISSION_TYPE_FENCE, mavlink2.MAV_MISSION_TYPE_ALL):
+            self._set_fence([])
+        elif mtype != mavlink2.MAV_MISSION_TYPE_MISSION and self._stored(mtype) is None:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
             return
         self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
@@ -1117,7 +1161,10 @@ def commander_params(store: ParamStore, commander: Commander) -> None:
                       ("MPC_MAN_Y_MAX", "manual_max_yaw_rate_deg_s"),
                       ("MAN_DEADZONE", "manual_deadzone"),
                       ("MPC_MAN_TILT_MAX", "manual_max_tilt_deg"),
-                      ("FW_MAN_R_MAX", "fw_manual_roll_max_deg")):
+                      ("FW_MAN_R_MAX", "fw_manual_roll_max_deg"),
+                      ("GF_ACTION", "fence_action"),
+                      ("GF_MAX_HOR_DIST", "fence_max_hor_dist_m"),
+                      ("GF_MAX_VER_DIST", "fence_max_ver_dist_m")):
         store.add_field(name, commander, "p", fld)
 
 

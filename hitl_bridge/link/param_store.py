@@ -119,8 +119,11 @@ class ParamStore:
 
         def put(value: float) -> None:
             cur = getattr(holder, attr)
-            setattr(holder, attr, dataclasses.replace(cur, **{field: int(value) if is_int
-                                                              else float(value)}))
+            new = dataclasses.replace(cur, **{field: int(value) if is_int else float(value)})
+            check = getattr(new, "validate", None)
+            if callable(check):
+                check()  # a cross-field rule (hitl_bridge.config.Invalid, a ValueError)
+            setattr(holder, attr, new)
 
         return self.add(name, get, put, ptype=ParamType.INT32 if is_int else ParamType.REAL32,
                         description=description, **kw)
