@@ -300,3 +300,64 @@ def test_altitude_mode_needs_sticks_and_falls_back_to_hold() -> None:
     assert cm.mode.custom_mode == 2 << 16
     cm.manual_control_lost()
     assert cm.mode == FlightMode.HOLD
+
+
+def test_battery_failsafe_levels_and_actions() -> None:
+    """PX4's levels (BAT_LOW_THR 15 %, BAT_CRIT_THR 7 %, BAT_EMERGEN_THR 5 %): each announced
+    once; COM_LOW_BAT_ACT 3 returns at critical and lands at emergency; 0 only warns."""
+    from hitl_bridge.config import Invalid
+
+    r = Rig(low_bat_action=3)
+    r.cmdr.arm()
+    r.cmdr.takeoff(30.0)
+    r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)
+    assert r.cmdr.reposition(np.array([200.0, 0.0, -30.0]))[0]
+    r.run(40.0)
+    r.cmdr.pop_events()
+    r.cmdr.battery_remaining = 0.5
+    r.run(1.0)
+    assert r.cmdr.pop_events() == []
+    r.cmdr.battery_remaining = 0.14
+    r.run(1.0)
+    ev = [t for _, t in r.cmdr.pop_events()]
+    assert ev == ["Low battery level: 14% remaining"] and r.cmdr.mode == FlightMode.HOLD
+    r.run(1.0)
+    assert r.cmdr.pop_events() == []  # once
+    r.cmdr.battery_remaining = 0.07
+    r.run(1.0)
+    assert r.cmdr.mode == FlightMode.RTL
+    assert any("Critical battery: 7%, returning" in t for _, t in r.cmdr.pop_events())
+    r.run(5.0)
+    r.cmdr.battery_remaining = 0.049
+    r.run(0.5)
+    assert r.cmdr.mode == FlightMode.LAND
+    assert any("Emergency battery: 5%, landing" in t for _, t in r.cmdr.pop_events())
+    r.run_until(lambda: not r.cmdr.armed, 120.0)
+    assert r.veh.pos_ned_m[0] > 100.0  # landed where the emergency struck, not at home
+    # warning only (PX4's default action)
+    w = Rig()
+    w.cmdr.arm()
+    w.cmdr.takeoff(20.0)
+    w.run_until(lambda: w.cmdr.mode == FlightMode.HOLD, 30.0)
+    w.cmdr.battery_remaining = 0.04
+    w.run(1.0)
+    assert w.cmdr.mode == FlightMode.HOLD
+    assert any("Emergency battery level: 4% remaining" in t for _, t in w.cmdr.pop_events())
+    with pytest.raises(Invalid):
+        CommanderParams(bat_crit_thr=0.2).validate()  # above BAT_LOW_THR
+
+
+def test_return_goes_to_the_nearest_of_home_and_the_rally_points() -> None:
+    r = Rig()
+    r.cmdr.rally_ned_m = [np.array([300.0, 0.0, 0.0]), np.array([0.0, -400.0, 0.0])]
+    r.cmdr.arm()
+    r.cmdr.takeoff(30.0)
+    r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)
+    assert r.cmdr.reposition(np.array([250.0, 50.0, -30.0]))[0]
+    r.run_until(lambda: np.hypot(*(r.veh.pos_ned_m[:2] - [250.0, 50.0])) < 1.0, 120.0)
+    r.cmdr.pop_events()
+    assert r.cmdr.rtl()[0]
+    r.run_until(lambda: not r.cmdr.armed, 300.0)
+    # rally point 1 is 71 m away, home 255 m: landed at the rally point (MC acceptance 2 m)
+    assert np.hypot(*(r.veh.pos_ned_m[:2] - [300.0, 0.0])) < 2.0
+    assert any("Return to rally point 1" in t for _, t in r.cmdr.pop_events())

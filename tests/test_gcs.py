@@ -444,10 +444,17 @@ def test_mission_upload_download_clear_invalid(bench: Bench) -> None:
                                               950_000_000, 0, 10.0, 0)]
     assert upload(gcs, bad).type == M.MAV_MISSION_INVALID_PARAM5_X
     assert len(bench.cmdr.mission) == 5
-    # rally: empty is fine, items are refused (Return goes home)
+    # rally: empty is fine; rally points go up and come back; other commands are refused
     assert upload(gcs, [], mtype=M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_ACCEPTED
-    gcs.send(M.MAVLink_mission_count_message(1, 1, 1, M.MAV_MISSION_TYPE_RALLY))
-    assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_UNSUPPORTED
+    rally = [item_msg(0, 5100, 300, 0, 30, mtype=M.MAV_MISSION_TYPE_RALLY),
+             item_msg(1, 5100, 0, -400, 30, mtype=M.MAV_MISSION_TYPE_RALLY)]
+    assert upload(gcs, rally, mtype=M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_ACCEPTED
+    assert_allclose(bench.cmdr.rally_ned_m[1][:2], [0.0, -400.0], atol=0.02)  # degE7
+    assert [(m.command, m.x, m.y) for m in download(gcs, mtype=M.MAV_MISSION_TYPE_RALLY)] == [
+        (m.command, m.x, m.y) for m in rally]
+    bad = [item_msg(0, MavCmd.NAV_WAYPOINT, 0, 0, 10, mtype=M.MAV_MISSION_TYPE_RALLY)]
+    assert upload(gcs, bad, mtype=M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_UNSUPPORTED
+    assert len(bench.cmdr.rally_ned_m) == 2
     gcs.send(M.MAVLink_mission_request_int_message(1, 1, 7, 0))
     assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_INVALID_SEQUENCE
     gcs.send(M.MAVLink_mission_clear_all_message(1, 1, 0))

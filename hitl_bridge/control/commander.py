@@ -95,6 +95,15 @@ class FlightMode(enum.Enum):
         return cls.from_px4((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
+class BatteryLevel(enum.IntEnum):
+    """The battery failsafe's levels (PX4's battery_status warning)."""
+
+    OK = 0
+    LOW = 1
+    CRITICAL = 2
+    EMERGENCY = 3
+
+
 class LandedState(enum.IntEnum):
     """MAV_LANDED_STATE."""
 
@@ -255,7 +264,20 @@ class CommanderParams:
     fence_max_hor_dist_m: float = num(0.0, ge=0)  # GF_MAX_HOR_DIST from home, 0 = off
     fence_max_ver_dist_m: float = num(0.0, ge=0)  # GF_MAX_VER_DIST above home, 0 = off
 
+    # --- battery failsafe (the plant's pack, as the simulator reports it)
+    bat_low_thr: float = num(0.15, ge=0, le=0.5)  # BAT_LOW_THR: remaining fraction
+    bat_crit_thr: float = num(0.07, ge=0, le=0.5)  # BAT_CRIT_THR
+    bat_emergency_thr: float = num(0.05, ge=0, le=0.5)  # BAT_EMERGEN_THR
+    #: COM_LOW_BAT_ACT: 0 warning only (PX4's default), 2 Land at critical, 3 Return at
+    #: critical and Land at emergency
+    low_bat_action: int = num(0, ge=0, le=3)
+
     def validate(self) -> None:
+        if not self.bat_emergency_thr <= self.bat_crit_thr <= self.bat_low_thr:
+            raise Invalid("bat_emergency_thr <= bat_crit_thr <= bat_low_thr",
+                          "thresholds in increasing order")
+        if self.low_bat_action == 1:
+            raise Invalid("low_bat_action", "0, 2 or 3 (PX4 has no action 1)", 1)
         if self.fence_action == 4:
             raise Invalid("fence_action", "0, 1, 2, 3 or 5 (4, flight termination, is not "
                           "simulated)", 4)
@@ -331,6 +353,13 @@ class Commander:
         #: the vehicle's heading as the estimator has it (set by the autopilot's owner), rad
         self.heading_rad = 0.0
         self.fence = Geofence()
+        #: rally points (NED m from the origin): Return goes to the nearest of them and home
+        self.rally_ned_m: list[F64] = []
+        self._rtl_dest = np.zeros(3)
+        #: the battery's remaining fraction 0..1 (set by whoever reads BATTERY_STATUS;
+        #: None = unknown: no battery failsafe)
+        self.battery_remaining: float | None = None
+        self.battery_level = BatteryLevel.OK
         #: a breach is acted on once, when it begins
         self.fence_breached = False
         self.fence_breaches = 0
@@ -523,6 +552,44 @@ class Commander:
                 self._hold_orbit = False  # course hold (below), not a loiter
             return True, ""
         return self.hold()
+
+    # ------------------------------------------------------------------ battery
+    def _check_battery(self) -> None:
+        """PX4's battery failsafe: each level is announced once, when it is reached; the
+        action (``low_bat_action``) applies in the air. A level never goes back down (the
+        pack does not recharge in flight)."""
+        rem = self.battery_remaining
+        if rem is None or not math.isfinite(rem):
+            return
+        p = self.p
+        level = (BatteryLevel.EMERGENCY if rem <= p.bat_emergency_thr else
+                 BatteryLevel.CRITICAL if rem <= p.bat_crit_thr else
+                 BatteryLevel.LOW if rem <= p.bat_low_thr else BatteryLevel.OK)
+        if level <= self.battery_level:
+            return
+        self.battery_level = level
+        pct = round(100.0 * rem)
+        action = p.low_bat_action
+        airborne = self.armed and self.in_air
+        if level == BatteryLevel.LOW:
+            self._event(Severity.WARNING, f"Low battery level: {pct}% remaining")
+            return
+        if level == BatteryLevel.CRITICAL:
+            if airborne and action == 2 and self.mode != FlightMode.LAND:
+                self._event(Severity.CRITICAL, f"Critical battery: {pct}%, landing")
+                self.land()
+            elif airborne and action == 3 and self.mode not in (FlightMode.RTL,
+                                                                 FlightMode.LAND):
+                self._event(Severity.CRITICAL, f"Critical battery: {pct}%, returning")
+                self.rtl()
+            else:
+                self._event(Severity.CRITICAL, f"Critical battery level: {pct}% remaining")
+            return
+        if airborne and action in (2, 3) and self.mode != FlightMode.LAND:
+            self._event(Severity.EMERGENCY, f"Emergency battery: {pct}%, landing")
+            self.land()
+        else:
+            self._event(Severity.EMERGENCY, f"Emergency battery level: {pct}% remaining")
 
     # ------------------------------------------------------------------ geofence
     def set_fence(self, fence: Geofence) -> None:
@@ -798,6 +865,7 @@ class Commander:
                                              self._hold_ned_m[2]])
                 self._hold_orbit = False
         self._check_fence()
+        self._check_battery()
         cmd = self._mode_command(dt_s)
         self._descending = cmd.land
         if self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
@@ -974,19 +1042,33 @@ class Commander:
             return self._rtl_command()
         return self._mission_command()
 
+    def _rtl_destination(self) -> F64:
+        """Home or the closest rally point, whichever is nearer (horizontally)."""
+        best, best_d = self.home_ned_m, self._horizontal_dist(self.home_ned_m)
+        which = -1
+        for i, r in enumerate(self.rally_ned_m):
+            d = self._horizontal_dist(r)
+            if d < best_d:
+                best, best_d, which = r, d, i
+        if which >= 0:
+            self._event(Severity.INFO, f"Return to rally point {which + 1}")
+        return np.asarray(best, dtype=float)
+
     def _rtl_command(self) -> NavCommand:
         p = self.p
         home = self.home_ned_m
         alt_d = min(float(self.pos_ned_m[2]) if self._phase == _Phase.START
                     else float(self._hold_ned_m[2]), float(home[2]) - p.rtl_return_alt_m)
         if self._phase == _Phase.START:
+            self._rtl_dest = self._rtl_destination()
             self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1], alt_d])
             self._phase = _Phase.CLIMB if self.vtol_state == VtolState.MC else _Phase.GO
         if self._phase == _Phase.CLIMB:
             if abs(float(self.pos_ned_m[2]) - alt_d) > p.alt_acceptance_mc_m:
                 return self._cmd(self._hold_ned_m)
             self._phase = _Phase.GO
-        target = np.array([home[0], home[1], alt_d])
+        dest = self._rtl_dest
+        target = np.array([dest[0], dest[1], alt_d])
         if self._phase == _Phase.GO and self.vtol_state != VtolState.MC:
             if self._horizontal_dist(target) > p.back_transition_dist_m:
                 return self._cmd(target)

@@ -17,9 +17,8 @@ for APIs) as a PX4 vehicle would (PROTOCOL.md, "What a ground station needs from
 * the MISSION protocol (int items; float MISSION_ITEM/REQUEST answered too) for the mission;
   the geofence (polygon and circle inclusion/exclusion areas, :mod:`hitl_bridge.control.geofence`)
   is stored, downloadable and enforced by the commander (GF_ACTION on a breach); rally
-  answers as an empty list and accepts an empty upload but refuses items
-  (MAV_MISSION_UNSUPPORTED): the stand-in's Return goes home, and storing rally points
-  silently would pretend otherwise.
+  points (MAV_CMD_NAV_RALLY_POINT) are stored and Return goes to the nearest of them and
+  home.
 * MAVLink 2 signing when a key is configured: every incoming frame must carry a valid signature
   (unsigned, wrongly signed, MAVLink 1 and replayed frames are dropped and counted; no reply,
   as PX4 and ArduPilot do); outgoing frames are signed. The key is never logged.
@@ -308,6 +307,7 @@ def _encode_param(ptype: ParamType, value: float) -> float:
 #: from a person at wall-clock rate whatever the simulation's speed
 MANUAL_CONTROL_LOSS_S = 0.5
 _AXIS_UNUSED = 32767  # INT16_MAX: the axis is not used (common.xml)
+_RALLY_POINT = 5100  # MAV_CMD_NAV_RALLY_POINT
 _FENCE_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT,
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
@@ -364,6 +364,7 @@ class GcsServer:
         self._upload: _Upload | None = None
         self._manual_last_s: float | None = None
         self._fence: list[MissionItem] = []
+        self._rally: list[MissionItem] = []
         self._last_mission_current: tuple[int, int] | None = None
         self._last_state = (commander.armed, commander.mode)
         self._handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
@@ -788,7 +789,7 @@ class GcsServer:
         if mission_type == mavlink2.MAV_MISSION_TYPE_FENCE:
             return self._fence
         if mission_type == mavlink2.MAV_MISSION_TYPE_RALLY:
-            return []
+            return self._rally
         return None
 
     def _request_item(self, up: _Upload, seq: int) -> None:
@@ -809,10 +810,6 @@ class GcsServer:
         if self._stored(mtype) is None:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
             return
-        if mtype == mavlink2.MAV_MISSION_TYPE_RALLY and count > 0:
-            self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
-            self.statustext(Severity.WARNING, "Rally points not supported")
-            return
         if count > self.commander.p.max_mission_items:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_NO_SPACE, mtype)
             return
@@ -821,6 +818,8 @@ class GcsServer:
                 self.commander.set_mission([])
             elif mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
                 self._set_fence([])
+            elif mtype == mavlink2.MAV_MISSION_TYPE_RALLY:
+                self._set_rally([])
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
             return
         self._upload = _Upload(link, partner, mtype, count, [], now)
@@ -847,6 +846,13 @@ class GcsServer:
             err = (None if item.command in FENCE_COMMANDS else MissionItemError.UNSUPPORTED)
             if err is None and item.frame not in _FENCE_FRAMES:
                 err = MissionItemError.UNSUPPORTED_FRAME
+        elif mtype == mavlink2.MAV_MISSION_TYPE_RALLY:
+            err = (None if item.command == _RALLY_POINT else MissionItemError.UNSUPPORTED)
+            if err is None and item.frame not in _FENCE_FRAMES:
+                err = MissionItemError.UNSUPPORTED_FRAME
+            if err is None and not (-900_000_000 <= item.x <= 900_000_000
+                                    and -1_800_000_000 <= item.y <= 1_800_000_000):
+                err = MissionItemError.INVALID_PARAM5_X
         else:
             err = self.commander.validate_item(item)
         if err is not None or item is None:
@@ -862,6 +868,11 @@ class GcsServer:
             self._request_item(up, len(up.items))
             return
         self._upload = None
+        if mtype == mavlink2.MAV_MISSION_TYPE_RALLY:
+            self._set_rally(up.items)
+            self.counters.mission_uploads += 1
+            self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+            return
         if mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
             try:
                 self._set_fence(up.items)
@@ -881,6 +892,14 @@ class GcsServer:
             return
         self.counters.mission_uploads += 1
         self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
+
+    def _set_rally(self, items: list[MissionItem]) -> None:
+        """Store the rally points; the commander returns to the nearest of them and home."""
+        origin = self.commander.origin
+        self._rally = list(items)
+        self.commander.rally_ned_m = [
+            np.asarray(origin.to_ned(it.x * 1e-7, it.y * 1e-7, origin.alt_m), dtype=float)
+            for it in items]
 
     def _set_fence(self, items: list[MissionItem]) -> None:
         """Store and apply a fence (raises FenceError, keeping the old one, if it is bad)."""
@@ -983,7 +1002,9 @@ class GcsServer:
             self.commander.set_mission([])
         if mtype in (mavlink2.MAV_MISSION_TYPE_FENCE, mavlink2.MAV_MISSION_TYPE_ALL):
             self._set_fence([])
-        elif mtype != mavlink2.MAV_MISSION_TYPE_MISSION and self._stored(mtype) is None:
+        if mtype in (mavlink2.MAV_MISSION_TYPE_RALLY, mavlink2.MAV_MISSION_TYPE_ALL):
+            self._set_rally([])
+        if mtype != mavlink2.MAV_MISSION_TYPE_ALL and self._stored(mtype) is None:
             self._mission_ack(link, msg, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)
             return
         self._mission_ack(link, msg, mavlink2.MAV_MISSION_ACCEPTED, mtype)
@@ -1164,7 +1185,11 @@ def commander_params(store: ParamStore, commander: Commander) -> None:
                       ("FW_MAN_R_MAX", "fw_manual_roll_max_deg"),
                       ("GF_ACTION", "fence_action"),
                       ("GF_MAX_HOR_DIST", "fence_max_hor_dist_m"),
-                      ("GF_MAX_VER_DIST", "fence_max_ver_dist_m")):
+                      ("GF_MAX_VER_DIST", "fence_max_ver_dist_m"),
+                      ("BAT_LOW_THR", "bat_low_thr"),
+                      ("BAT_CRIT_THR", "bat_crit_thr"),
+                      ("BAT_EMERGEN_THR", "bat_emergency_thr"),
+                      ("COM_LOW_BAT_ACT", "low_bat_action")):
         store.add_field(name, commander, "p", fld)
 
 

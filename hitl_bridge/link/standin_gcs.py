@@ -298,6 +298,8 @@ class StandInGcs:
         est = self.autopilot.last_estimate
         if est is not None:
             self.commander.heading_rad = float(est.euler_rad[2])
+        bat = self.peer.battery if self.peer is not None else None
+        self.commander.battery_remaining = None if bat is None else float(bat.remaining)
         self.server.vehicle = self.vehicle_view()
         self.server.poll(now)
         self.polls += 1
@@ -305,12 +307,14 @@ class StandInGcs:
 
     def _new_epoch(self) -> None:
         """A new simulator connection restarted the vehicle (on the ground, time 0): the
-        commander starts afresh (disarmed, Hold), keeping its settings and the mission, as
-        PX4 keeps both across a reboot."""
+        commander starts afresh (disarmed, Hold), keeping its settings, the mission, the
+        geofence and the rally points, as PX4 keeps them across a reboot."""
         cm = self.commander
         mission, settings = list(cm.mission), cm.p
+        fence, rally = cm.fence, list(cm.rally_ned_m)
         cm.__init__(settings, cm.origin)  # type: ignore[misc]
         cm.mission = mission
+        cm.fence, cm.rally_ned_m = fence, rally  # kept like the mission (PX4's dataman)
         log.info("stand-in: new simulator epoch: commander reset (disarmed, Hold)")
 
     def summary(self) -> dict[str, Any]:
