@@ -56,6 +56,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return run_reproduce_command(args)
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from hitl_bridge.experiments.campaign import run_campaign_command
+
+    return run_campaign_command(args)
+
+
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from hitl_bridge.link import px4_params
 
@@ -158,6 +164,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel worker processes for the as-fast-as-possible runs "
                         "(default 2; real-time runs run all at once besides)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser(
+        "campaign", help="fly a scenario over many seeds with several controllers; statistics",
+        description="Monte-Carlo campaign: fly SCENARIO for every controller and seed; write "
+                    "DIR/campaign.md (mean, 95 %% CI, paired comparisons with the first "
+                    "controller), campaign.json, runs.csv and each run's summary (DIR/runs).")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML (as fast as possible)")
+    p.add_argument("--controllers", nargs="+", metavar="NAME",
+                   default=["fxtdo-fxtismc", "ndi", "ftdo-ntsmc"],
+                   help="controllers, the first is the paired baseline (default: %(default)s)")
+    p.add_argument("--seeds", type=int, default=10, metavar="N",
+                   help="number of seeds (default: %(default)s)")
+    p.add_argument("--first-seed", type=int, default=1, metavar="S",
+                   help="first seed (default: %(default)s)")
+    p.add_argument("--seed-list", type=int, nargs="+", metavar="S",
+                   help="explicit seeds instead of --seeds/--first-seed")
+    p.add_argument("--jobs", type=int, default=2, metavar="J",
+                   help="parallel worker processes (default: %(default)s)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: "
+                   "runs/campaign-SCENARIO)")
+    p.add_argument("--no-codec", action="store_true",
+                   help="call the autopilot directly instead of over MAVLink")
+    p.add_argument("--keep-logs", action="store_true",
+                   help="keep each run's log.csv and link.tlog")
+    p.set_defaults(func=_cmd_campaign)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser
