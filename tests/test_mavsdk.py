@@ -48,6 +48,19 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, int]:
+    """The ground-station scenario as fast as it runs, in a thread, serving one UDP port."""
+    port = _free_udp_port()
+    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
+    h = GroundStationRun()
+    th = threading.Thread(target=lambda: fly_ground_station(
+        sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
+        handle=h), daemon=True)
+    th.start()
+    assert h.ready.wait(60)
+    return h, th, port
+
+
 def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -191,14 +204,7 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
     sticks stop and hold; sticks that stop coming put the vehicle in Hold."""
     from mavsdk.plugins.manual_control import ManualControl
 
-    port = _free_udp_port()
-    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
-    h = GroundStationRun()
-    th = threading.Thread(target=lambda: fly_ground_station(
-        sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
-        handle=h), daemon=True)
-    th.start()
-    assert h.ready.wait(60)
+    h, th, port = _start_standin(tmp_path)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     sticks = [0.0, 0.0, 0.5, 0.0]
     sending = threading.Event()
@@ -258,14 +264,7 @@ def test_mavsdk_geofence_upload_download_clear(tmp_path: Path) -> None:
     back down unchanged (to degE7), are enforced by the commander, and clear."""
     from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
 
-    port = _free_udp_port()
-    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
-    h = GroundStationRun()
-    th = threading.Thread(target=lambda: fly_ground_station(
-        sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
-        handle=h), daemon=True)
-    th.start()
-    assert h.ready.wait(60)
+    h, th, port = _start_standin(tmp_path)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         ms.add_any_connection(f"udpin://0.0.0.0:{port}")

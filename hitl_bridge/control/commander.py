@@ -547,9 +547,8 @@ class Commander:
             self._set_mode(FlightMode.POSCTL)
             self._hold_here()
             self._braking = False
-            self._course_rad = math.atan2(float(self.vel_ned_m_s[1]), float(self.vel_ned_m_s[0]))
             if self.vtol_state == VtolState.FW and self._sticks is not None:
-                self._hold_orbit = False  # course hold (below), not a loiter
+                self._start_course_hold()
             return True, ""
         return self.hold()
 
@@ -647,9 +646,13 @@ class Commander:
         first = self._sticks is None
         self._sticks = (shape(x), shape(y), shape(2.0 * z - 1.0), shape(r))
         if first and self.mode == FlightMode.POSCTL and self.vtol_state == VtolState.FW:
-            self._hold_orbit = False
-            self._course_rad = math.atan2(float(self.vel_ned_m_s[1]), float(self.vel_ned_m_s[0]))
-            self._hold_ned_m = self.pos_ned_m.copy()
+            self._start_course_hold()
+
+    def _start_course_hold(self) -> None:
+        """FW Position mode with sticks: hold the current course and altitude (not a loiter)."""
+        self._hold_orbit = False
+        self._course_rad = math.atan2(float(self.vel_ned_m_s[1]), float(self.vel_ned_m_s[0]))
+        self._hold_ned_m = self.pos_ned_m.copy()
 
     def manual_control_lost(self) -> None:
         """The sticks stopped coming (the ground station's timeout): Position mode falls back
@@ -856,10 +859,7 @@ class Commander:
             if self.vtol_state == VtolState.FW:
                 self._hold_here()
                 if self.mode == FlightMode.POSCTL and self._sticks is not None:
-                    self._hold_orbit = False  # Position mode in FW: course hold
-                    self._course_rad = math.atan2(float(self.vel_ned_m_s[1]),
-                                                  float(self.vel_ned_m_s[0]))
-                    self._hold_ned_m = self.pos_ned_m.copy()
+                    self._start_course_hold()
             elif self.vtol_state == VtolState.MC:
                 self._hold_ned_m = np.array([self.pos_ned_m[0], self.pos_ned_m[1],
                                              self._hold_ned_m[2]])

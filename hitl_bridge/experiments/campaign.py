@@ -46,6 +46,7 @@ import numpy as np
 from scipy import stats
 
 from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.fly import jsonable
 from hitl_bridge.experiments.scenario import load_scenario
 
 AXES = ("roll", "pitch", "yaw")
@@ -220,7 +221,7 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
         "statistics": table, "paired_vs": base, "comparisons": comparisons,
         "runs": results, "failed": failed,
     }
-    (out / "campaign.json").write_text(json.dumps(_clean(report), indent=2) + "\n")
+    (out / "campaign.json").write_text(json.dumps(jsonable(report), indent=2) + "\n")
     with (out / "runs.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["controller", "seed", *names])
@@ -241,20 +242,6 @@ def _metric_order(name: str) -> tuple[int, int, str]:
         if name.startswith(prefix):
             return i, axis, name
     return 99, axis, name
-
-
-def _clean(obj: Any) -> Any:
-    """JSON without NaN/inf (null, and "inf" for an infinite value)."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float):
-        if math.isnan(obj):
-            return None
-        if math.isinf(obj):
-            return "inf" if obj > 0 else "-inf"
-    return obj
 
 
 def _fmt(st: dict[str, Any]) -> str:

@@ -115,19 +115,21 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
     }
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
+    """A JSON-ready copy: dataclasses and dicts as objects, enums as values, numpy scalars as
+    numbers, NaN as null and an infinity as "inf" or "-inf"."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, enum.Enum):
         return obj.value
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, float) and not math.isfinite(obj):
         return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
     if isinstance(obj, np.floating | np.integer):
-        return _jsonable(obj.item())
+        return jsonable(obj.item())
     return obj
 
 
@@ -139,14 +141,14 @@ def write_config(sc: Scenario, run: Run, out: Path) -> None:
         shutil.copyfile(resolve_config(path), cdir / name)
     shutil.copyfile(controller_config(sc.controller), cdir / "controller.yaml")
     resolved = {
-        "scenario": _jsonable(sc),
-        "sim_as_flown": _jsonable(run.sim),
-        "autopilot_as_flown": _jsonable(run.autopilot_params),
-        "controller_as_flown": _jsonable(run.autopilot.controller_config),
+        "scenario": jsonable(sc),
+        "sim_as_flown": jsonable(run.sim),
+        "autopilot_as_flown": jsonable(run.autopilot_params),
+        "controller_as_flown": jsonable(run.autopilot.controller_config),
     }
     (cdir / "resolved.json").write_text(json.dumps(resolved, indent=2, sort_keys=True) + "\n")
     # the scenario as flown (overrides applied), loadable as a scenario file (JSON is YAML)
-    (cdir / "scenario.json").write_text(json.dumps({"kind": "scenario", **_jsonable(sc)},
+    (cdir / "scenario.json").write_text(json.dumps({"kind": "scenario", **jsonable(sc)},
                                                    indent=2) + "\n")
 
 
@@ -202,7 +204,7 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     wall = time.perf_counter() - t0
     write_csv(runlog, out / "log.csv")
     summary = summarize(sc, run, runlog, wall, link)
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2,
+    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
                                                  sort_keys=True) + "\n")
     return summary
 

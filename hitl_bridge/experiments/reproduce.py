@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.fly import jsonable
 from hitl_bridge.experiments.paper_tables import (
     CONTROLLER_LABELS,
     CONTROLLERS,
@@ -213,7 +214,7 @@ def _num(v: float) -> float | str | None:
     if math.isnan(v):
         return None
     if math.isinf(v):
-        return "inf"
+        return "inf" if v > 0 else "-inf"
     return v
 
 
@@ -377,19 +378,9 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
         "figures": [str(p) for p in figs],
         "failed": [r["name"] for r in runs if "error" in r],
     }
-    (out / "reproduce.json").write_text(json.dumps(_clean(report), indent=2) + "\n")
+    (out / "reproduce.json").write_text(json.dumps(jsonable(report), indent=2) + "\n")
     say(f"reproduce: {len(runs)} runs in {total:.1f} s wall; tables: {out / 'tables.md'}")
     return report
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float):
-        return _num(obj)
-    return obj
 
 
 def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:

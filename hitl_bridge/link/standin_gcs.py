@@ -442,7 +442,7 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
 
     ``speed_factor``: 1.0 = real time (the scenario); None = as fast as the loop runs.
     """
-    from hitl_bridge.experiments.fly import _jsonable, summarize, write_config
+    from hitl_bridge.experiments.fly import jsonable, summarize, write_config
     from hitl_bridge.experiments.runner import build, record
     from hitl_bridge.link.lockstep import SimBridge
     from hitl_bridge.link.transport import memory_pair
@@ -532,6 +532,6 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
         del whole  # the mapping, before its file goes
         log_stream.remove_scratch()
     summary["stopped_by"] = "duration" if plant.time_us >= end_us else "stop"
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2,
+    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
                                                  sort_keys=True) + "\n")
     return summary
