@@ -1061,11 +1061,14 @@ class GcsServer:
             _SENSORS, _SENSORS, health, 0, min(mv, 0xFFFF), max(min(ca, 32767), -1),
             int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, 0, 0, 0, 0)
 
-    def _battery_status(self) -> MAVLinkMessage:
+    def _battery_status(self) -> MAVLinkMessage | None:
         v = self.vehicle
+        if not math.isfinite(v.battery_voltage_v):
+            # no reading from the simulator yet: nothing rather than an "unknown" pack, which
+            # MAVSDK would report as NaN volts
+            return None
         volts = [0xFFFF] * 10
-        if math.isfinite(v.battery_voltage_v):
-            volts[0] = min(int(v.battery_voltage_v * 1000), 0xFFFE)
+        volts[0] = min(int(v.battery_voltage_v * 1000), 0xFFFE)
         ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
         return mavlink2.MAVLink_battery_status_message(
             0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 32767, volts,
