@@ -188,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="call the autopilot directly instead of over MAVLink")
     p.add_argument("--keep-logs", action="store_true",
                    help="keep each run's log.csv and link.tlog")
+    p.add_argument("--no-figures", action="store_true", help="skip campaign.png")
     p.set_defaults(func=_cmd_campaign)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.

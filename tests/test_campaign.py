@@ -59,6 +59,7 @@ def test_small_campaign_seeds_and_outputs(tmp_path: Path) -> None:
     rows = list(csv.DictReader((tmp_path / "clean/runs.csv").open()))
     assert len(rows) == 6 and {"overshoot_roll_pct", "settling_yaw_s"} <= set(rows[0])
     assert "| rmse_roll_deg |" in (tmp_path / "clean/campaign.md").read_text()
+    assert (tmp_path / "clean/campaign.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the disturbed step (Dryden turbulence): seeds differ
     dist = campaign(ROOT / "configs/scenarios/step_rw_disturbed.yaml", tmp_path / "dist",
                     controllers=["fxtdo-fxtismc"], seeds=[1, 2], jobs=2, progress=False,

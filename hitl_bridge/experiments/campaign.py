@@ -24,7 +24,8 @@ p-value (scipy) when there are at least 6 seeds with a non-zero difference. Lowe
 for every metric here.
 
 Outputs in ``out``: ``campaign.json`` (everything), ``runs.csv`` (one row per run),
-``campaign.md`` (the tables) and ``runs/<controller>/seed-<n>/`` (each run's summary.json
+``campaign.md`` (the tables), ``campaign.png`` (box plots of the RMSE over the seeds) and
+``runs/<controller>/seed-<n>/`` (each run's summary.json
 and config; log.csv and link.tlog only with ``keep_logs``).
 """
 
@@ -154,7 +155,7 @@ def paired(base: Sequence[float], other: Sequence[float]) -> dict[str, Any]:
 
 def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str],
              seeds: Sequence[int], jobs: int = 2, codec: bool = True, keep_logs: bool = False,
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool = True, figures: bool = True) -> dict[str, Any]:
     """Fly ``scenario`` for every controller and seed (module doc); returns campaign.json's
     content. Raises ``ConfigError`` before anything runs for a bad scenario or controller,
     ``ValueError`` for no seeds, duplicate seeds or ``jobs < 1``."""
@@ -229,6 +230,10 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
             w.writerow([r["controller"], r["seed"],
                         *(f"{r['metrics'].get(n, math.nan):.9g}" for n in names)])
     (out / "campaign.md").write_text(markdown(report))
+    if figures:
+        from hitl_bridge.experiments.figures import campaign_figure
+
+        campaign_figure(report, out / "campaign.png")
     say(f"campaign: {len(results)} runs ({len(failed)} failed) in "
         f"{report['wall_time_s']:.1f} s wall; {out / 'campaign.md'}")
     return report
@@ -303,7 +308,8 @@ def run_campaign_command(args: Any) -> int:
     out = Path(args.out or f"runs/campaign-{Path(args.scenario).stem}")
     try:
         report = campaign(args.scenario, out, controllers=args.controllers, seeds=seeds,
-                          jobs=args.jobs, codec=not args.no_codec, keep_logs=args.keep_logs)
+                          jobs=args.jobs, codec=not args.no_codec, keep_logs=args.keep_logs,
+                          figures=not args.no_figures)
     except ValueError as exc:  # ConfigError (a ValueError too) is the CLI's, one line
         from hitl_bridge.config import ConfigError
 

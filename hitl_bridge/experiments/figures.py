@@ -121,3 +121,34 @@ def run_figures(run_dir: str | Path) -> list[Path]:
     if float(np.nanmax(d["altitude_m"]) - np.nanmin(d["altitude_m"])) > 5.0:
         paths.append(mission_figure(d, run_dir / "mission.png", title))
     return paths
+
+
+def campaign_figure(report: dict[str, Any], path: Path,
+                    metrics: tuple[str, ...] = ("rmse_roll_deg", "rmse_pitch_deg",
+                                                "rmse_yaw_deg")) -> Path | None:
+    """``campaign.png``: per metric, each controller's values over the seeds as a box plot
+    with every seed's value drawn on it (a campaign's :mod:`hitl_bridge.experiments.campaign`
+    report). None if the runs have none of ``metrics``."""
+    runs = report["runs"]
+    names = [m for m in metrics if any(m in r["metrics"] for r in runs)]
+    if not names:
+        return None
+    cs = report["controllers"]
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4.0), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        data = [[float(r["metrics"][name]) for r in runs
+                 if r["controller"] == c and np.isfinite(r["metrics"].get(name, np.nan))]
+                for c in cs]
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(cs) + 1), cs, rotation=20)
+        for i, vals in enumerate(data, start=1):
+            ax.plot(np.full(len(vals), float(i)), vals, "o", ms=3, alpha=0.6)
+        ax.set_title(name)
+        ax.set_yscale("log" if all(v > 0 for vals in data for v in vals) and any(
+            vals for vals in data) else "linear")
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(f"{report['scenario']}: {len(report['seeds'])} seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
