@@ -71,7 +71,10 @@ def test_fxtismc_reaching_time_meets_eq51_for_any_s0() -> None:
           f"bound {bound:.4f} s")
     # bounded whatever s0: the reaching time from s0 -> infinity is finite (the fixed-time
     # property), and every measured time is below it
-    t_inf = quad(lambda x: 1.0 / (LAW.mu * (x**0.9 + x**1.1)), threshold, np.inf)[0]
+    # (split at 1: the x^-0.9 end near the threshold and the x^-1.1 tail each converge on
+    # their own; over the whole range QUADPACK ran out of subdivisions and warned)
+    f = lambda x: 1.0 / (LAW.mu * (x**0.9 + x**1.1))  # noqa: E731
+    t_inf = quad(f, threshold, 1.0, limit=200)[0] + quad(f, 1.0, np.inf)[0]
     assert t_inf < bound
     assert max(times) <= t_inf
     print(f"  sup over s0 of the reaching time (continuous): {t_inf:.3f} s")
