@@ -75,6 +75,10 @@ def test_fxtismc_reaching_time_meets_eq51_for_any_s0() -> None:
     # their own; over the whole range QUADPACK ran out of subdivisions and warned)
     f = lambda x: 1.0 / (LAW.mu * (x**0.9 + x**1.1))  # noqa: E731
     t_inf = quad(f, threshold, 1.0, limit=200)[0] + quad(f, 1.0, np.inf)[0]
+    # closed form (x = e^u: the integrand is sech(0.1 u) / (2 mu)):
+    # 5 / mu (pi/2 - atan(sinh(0.1 ln threshold))); pi / (0.2 mu) from s = 0
+    closed = 5.0 / LAW.mu * (math.pi / 2 - math.atan(math.sinh(0.1 * math.log(threshold))))
+    assert_allclose(t_inf, closed, rtol=1e-8)
     assert t_inf < bound
     assert max(times) <= t_inf
     print(f"  sup over s0 of the reaching time (continuous): {t_inf:.3f} s")
