@@ -86,3 +86,24 @@ def test_cli_check_config_prints_one_line_and_exits_2(tmp_path: Path) -> None:
     assert len(lines) == 1, proc.stderr
     assert "Traceback" not in proc.stderr
     assert "mass_kg" in lines[0] and str(bad) in lines[0]
+
+
+def test_numba_cache_is_keyed_by_the_source_tree(tmp_path: Path) -> None:
+    """Compiled kernels live in a directory named after a hash of the package's sources, so
+    a changed constant module (hitl_bridge.sim.layout) can never meet stale machine code."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    code = ("import hitl_bridge, numba, os; print(os.environ['NUMBA_CACHE_DIR']); "
+            "print(numba.config.CACHE_DIR); print(hitl_bridge._numba_cache_dir())")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out[0] == out[1] == out[2]
+    assert Path(out[0]).parent == tmp_path / "hitl-bridge"
+    assert Path(out[0]).name.startswith("numba-") and Path(out[0]).is_dir()
+    # an explicit NUMBA_CACHE_DIR wins
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out[0] == out[1] == str(tmp_path / "mine")

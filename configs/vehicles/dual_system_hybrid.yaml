@@ -81,6 +81,13 @@ propulsion:
     tau_up_s: 0.0125
     tau_down_s: 0.025
   pusher: {position_frd_m: [-0.3, 0.0, 0.0], spin: cw}  # vtolsim; spin seen from behind
+  # Optional (not the paper's model, so off): thrust from the propeller's C_T(J) curve, which
+  # falls with the inflow (forward flight for the pusher, climb for the lift rotors). To fly
+  # it, add to lift_motor and/or pusher_motor:
+  #   propeller_diameter_m: 0.508                          # 20 in (vtolsim)
+  #   thrust_coefficients_j: [0.09357, -0.06044, -0.1079]  # C_T0, C_T1, C_T2 (vtolsim)
+  # The paper's full mission then cruises at 21 m/s on throttle 0.68 instead of 0.32,
+  # and its forward transition takes 3.12 s instead of 2.54 s (the paper: 3.456 s).
 
 surfaces:
   # Deflection (choice): +-30 deg, as PX4's Gazebo standard VTOL. ArduPilot's SIM_Plane uses

@@ -113,7 +113,9 @@ R_LAG_DOWN: Final = 5
 R_POS: Final = 6  # 3 entries, FRD m
 R_AXIS: Final = 9  # 3 entries, unit thrust direction, FRD
 R_REACT: Final = 12  # 3 entries, unit direction of the body's reaction torque, FRD
-R_STRIDE: Final = 15
+R_KV1: Final = 15  # N per (rad/s x m/s): the inflow model's J term, 0 = static model
+R_KV2: Final = 16  # N per (m/s)^2: its J^2 term
+R_STRIDE: Final = 17
 # surfaces
 P_SURF_MAX: Final = P_ROTOR + N_ROTORS * R_STRIDE  # 3 entries, rad
 P_SURF_RATE: Final = P_SURF_MAX + 3  # 3 entries, rad/s
@@ -204,6 +206,11 @@ def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
         p[base + R_POS:base + R_POS + 3] = rotor.position_frd_m
         p[base + R_AXIS:base + R_AXIS + 3] = axis
         p[base + R_REACT:base + R_REACT + 3] = _reaction_direction(rotor.spin, viewed)
+        if motor.propeller_diameter_m > 0:
+            ct0, ct1, ct2 = motor.thrust_coefficients_j
+            k = 2.0 * math.pi / motor.propeller_diameter_m  # J = k V / w
+            p[base + R_KV1] = motor.c_t_n_per_rad_s2 * ct1 / ct0 * k
+            p[base + R_KV2] = motor.c_t_n_per_rad_s2 * ct2 / ct0 * k * k
     s = vehicle.surfaces
     for k, surf in enumerate((s.aileron, s.ruddervator_right, s.ruddervator_left)):
         p[P_SURF_MAX + k] = math.radians(surf.max_deflection_deg)

@@ -101,6 +101,19 @@ class Motor:
     k_b_rad_s: float = num(ge=0)
     tau_up_s: float = num(gt=0)
     tau_down_s: float = num(gt=0)
+    #: optional thrust that depends on the inflow (not in the paper, whose model is the static
+    #: c_T w^2): with D > 0 the thrust follows the propeller's C_T(J) = C_T0 + C_T1 J + C_T2 J^2,
+    #: J = V_in / (n D) = 2 pi V_in / (w D), scaled to the static c_T:
+    #: T = c_T w^2 C_T(J) / C_T0 (V_in the air speed along the thrust axis, >= 0; T >= 0).
+    #: The torque and the electrical power stay static. 0 = off (the default).
+    propeller_diameter_m: float = num(0.0, ge=0)
+    thrust_coefficients_j: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def validate(self) -> None:
+        if self.propeller_diameter_m > 0 and not self.thrust_coefficients_j[0] > 0:
+            raise Invalid("thrust_coefficients_j", "[C_T0, C_T1, C_T2] with C_T0 > 0 when "
+                          "propeller_diameter_m is set (the inflow model)",
+                          self.thrust_coefficients_j)
 
 
 @dataclass(frozen=True, kw_only=True)

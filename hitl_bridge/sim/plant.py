@@ -132,7 +132,7 @@ def derivatives(x: F64, wind: F64, rho: float, p: F64, xdot: F64, out: F64) -> N
         f_a[:] = 0.0
         m_a[:] = 0.0
     propulsion_forces(x[X_ROTOR:X_ROTOR + N_ROTORS], p, f_p, m_p,
-                      out[O_THRUST:O_THRUST + N_ROTORS])
+                      out[O_THRUST:O_THRUST + N_ROTORS], out[O_AIR_VEL:O_AIR_VEL + 3])
     if p[P_PROP_ON] == 0.0:
         f_p[:] = 0.0
         m_p[:] = 0.0

@@ -21,6 +21,8 @@ from hitl_bridge.sim.layout import (
     R_CT,
     R_KB,
     R_KM,
+    R_KV1,
+    R_KV2,
     R_LAG_DOWN,
     R_LAG_UP,
     R_POS,
@@ -49,10 +51,11 @@ def motor_update(x: F64, throttle: F64, p: F64) -> None:
 
 @njit(cache=True)
 def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_nm: F64,
-                      thrust_n: F64) -> None:
+                      thrust_n: F64, air_vel_frd_m_s: F64) -> None:
     """F_p and M_p of the five rotors, body FRD, written into the output arrays.
 
-    rotor_rad_s (5,): rotor speeds; thrust_n (5,) receives T_i (N).
+    rotor_rad_s (5,): rotor speeds; thrust_n (5,) receives T_i (N); air_vel_frd_m_s (3,) the
+    vehicle's velocity relative to the air (for the optional inflow loss, ``R_KV``).
     """
     for k in range(3):
         force_frd_n[k] = 0.0
@@ -61,6 +64,14 @@ def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_nm:
         base = P_ROTOR + i * R_STRIDE
         w2 = rotor_rad_s[i] * rotor_rad_s[i]
         t = p[base + R_CT] * w2  # eq. 2
+        kv1, kv2 = p[base + R_KV1], p[base + R_KV2]
+        if kv1 != 0.0 or kv2 != 0.0:
+            # axial inflow: the air speed along the thrust axis (climb for a lift rotor,
+            # forward flight for the pusher); reverse flow is taken as none.
+            # c_T w^2 C_T(J) / C_T0 with J = 2 pi V / (w D): c_T w^2 + kv1 w V + kv2 V^2
+            v_in = max(air_vel_frd_m_s[0] * p[base + R_AXIS] + air_vel_frd_m_s[1]
+                       * p[base + R_AXIS + 1] + air_vel_frd_m_s[2] * p[base + R_AXIS + 2], 0.0)
+            t = max(t + kv1 * rotor_rad_s[i] * v_in + kv2 * v_in * v_in, 0.0)
         q = p[base + R_CM] * w2
         thrust_n[i] = t
         fx = t * p[base + R_AXIS]
