@@ -27,10 +27,30 @@ def _numba_cache_dir() -> Path:
     return base / "hitl-bridge" / f"numba-{h.hexdigest()[:16]}"
 
 
+#: a cache directory of another source tree unused this long is removed (each is ~5 MB)
+_STALE_CACHE_S = 14 * 86400
+
+
+def _prune(current: Path) -> None:
+    import shutil
+    import time
+
+    for old in current.parent.glob("numba-*"):
+        try:
+            if old != current and time.time() - old.stat().st_mtime > _STALE_CACHE_S:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass
+
+
 if "NUMBA_CACHE_DIR" not in os.environ:  # an explicit setting wins
     try:
         _dir = _numba_cache_dir()
-        _dir.mkdir(parents=True, exist_ok=True)
+        if not _dir.is_dir():
+            _dir.mkdir(parents=True, exist_ok=True)
+            _prune(_dir)
+        else:
+            os.utime(_dir)  # in use: not stale
         os.environ["NUMBA_CACHE_DIR"] = str(_dir)
     except OSError:  # a read-only home: numba's default (next to the sources) then
         pass
