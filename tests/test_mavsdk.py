@@ -250,7 +250,8 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
         _wait("Hold after manual control loss", lambda: tel.flight_mode() == FlightMode.HOLD,
               5)
         assert h.gcs is not None and h.gcs.server.counters.manual_control_lost == 1
-        assert h.gcs.server.counters.manual_control_in > 10
+        # (how many arrived depends on how fast the simulation ran: not a count to assert)
+        assert h.gcs.server.counters.manual_control_in > 0
     finally:
         done.set()
         h.stop_event.set()
