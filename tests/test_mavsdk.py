@@ -58,6 +58,7 @@ def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, 
         handle=h), daemon=True)
     th.start()
     assert h.ready.wait(60)
+    _wait("the first plant snapshot", lambda: h.snapshot is not None, 60)
     return h, th, port
 
 
@@ -84,6 +85,8 @@ def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
     th = threading.Thread(target=fly, daemon=True)
     th.start()
     assert h.ready.wait(60)
+    # the plant publishes once it steps (after the kernels load: ~20 s on a cold cache)
+    _wait("the first plant snapshot", lambda: h.snapshot is not None, 60)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         leg = _fly_with_mavsdk(ms, port, h)

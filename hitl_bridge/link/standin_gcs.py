@@ -50,10 +50,12 @@ from numpy.typing import NDArray
 from hitl_bridge.control.autopilot import StandInAutopilot
 from hitl_bridge.control.commander import Commander, CommanderParams, GeoPoint
 from hitl_bridge.control.guidance import VtolState
-from hitl_bridge.link.autopilot_peer import AutopilotPeer
+from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
 from hitl_bridge.link.forward import DEFAULT_GCS_URLS
 from hitl_bridge.link.gcs import GcsServer, VehicleView, commander_params, view_from_state
 from hitl_bridge.link.param_store import ParamStore, ParamType
+from hitl_bridge.sim.measurements import ActuatorInputs
+from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
 
@@ -467,6 +469,14 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
     bridge = SimBridge(plant, a, tlog=out / "link.tlog", reset=reset, speed_factor=speed_factor,
                        status_interval_s=30.0)
     peer = AutopilotPeer(ap, b, reset_kwargs=run.autopilot_reset)
+    # Load every compiled kernel now: the ground stations are served from this thread, so a
+    # first take-off that compiled the MC loop (seconds, on a cold cache) would let the
+    # ground station's command time out.
+    warm_up(ap)
+    spare = Plant(plant.vehicle, plant.sim, np.random.default_rng(0))
+    spare.reset(on_ground=True)
+    spare.sample_sensors()
+    spare.step(ActuatorInputs.zeros())
     gcs: StandInGcs | None = None
     log_stream = _StreamingLog(out)
     end_us = round(sc.duration_s * 1e6)
