@@ -82,3 +82,38 @@ def test_plant_drains_the_battery_with_its_rotors() -> None:
     # a reset recharges it
     plant.reset()
     assert plant.battery.consumed_mah == 0.0
+
+
+def test_optional_voltage_limit_scales_the_rotor_top_speed() -> None:
+    """powertrain.speed_reference_voltage_v: the commanded rotor speed scales with the pack's
+    terminal voltage, capped at 1 (a full pack above the reference gains nothing). Off (the
+    default, the paper's model): full throttle is k_m whatever the voltage."""
+    import dataclasses
+
+    from plant_fixtures import sim, vehicle
+
+    from hitl_bridge.sim.layout import X_ROTOR
+    from hitl_bridge.sim.measurements import ActuatorInputs
+    from hitl_bridge.sim.plant import Plant
+
+    v = vehicle()
+    k_m = v.propulsion.lift_motor.k_m_rad_s
+    full = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+
+    def top_speed(v_ref: float) -> tuple[float, float]:
+        veh = dataclasses.replace(v, powertrain=dataclasses.replace(
+            v.powertrain, speed_reference_voltage_v=v_ref))
+        p = Plant(veh, sim(), np.random.default_rng(0))
+        p.reset(pos_ned_m=(0.0, 0.0, -100.0))
+        for _ in range(250):  # 1 s: 80 motor time constants
+            p.step(ActuatorInputs(full))  # (the body climbs away: only the rotors matter)
+        return float(p.x[X_ROTOR]), p.battery.voltage_v
+
+    w_off, volts = top_speed(0.0)
+    np.testing.assert_allclose(w_off, k_m, rtol=1e-9)  # settled to the command
+    w_half, volts2 = top_speed(2.0 * volts)
+    # the voltage sags a little differently with the slower rotors: compare with the ratio
+    np.testing.assert_allclose(w_half, k_m * volts2 / (2.0 * volts), rtol=0.01)
+    assert w_half < 0.6 * k_m  # about half: the pack sags less at the lower speed
+    w_cap, _ = top_speed(0.5 * volts)  # the pack is above the reference: capped at k_m
+    np.testing.assert_allclose(w_cap, k_m, rtol=1e-9)

@@ -120,6 +120,9 @@ powertrain:                         # vtolsim Anaconda motor: KV 145, R 0.042 oh
   motor_resistance_ohm: 0.042
   motor_no_load_current_a: 1.5
   esc_efficiency: 0.95              # choice: a typical FOC ESC at mid load
+  # Optional (not the paper's model, so off): the pack voltage at which k_m was measured;
+  # with it the rotors' top speed falls with the terminal voltage (a sagging or empty pack).
+  # speed_reference_voltage_v: 50.4   # 12S full (k_m = 650 rad/s was derived there)
 
 battery:
   # choice: 12S (vtolsim's 12S) 16 Ah LiPo, two 6S 16 Ah packs in series, as 10-15 kg VTOLs

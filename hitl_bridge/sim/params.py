@@ -168,6 +168,10 @@ class Powertrain:
     motor_resistance_ohm: float = num(ge=0)
     motor_no_load_current_a: float = num(ge=0)
     esc_efficiency: float = num(0.95, gt=0, le=1)
+    #: optional (not in the paper's model, so 0 = off): the pack voltage at which the rotors'
+    #: k_m was measured; with it the commanded rotor speed scales with the terminal voltage,
+    #: w_cmd = (k_m delta + k_b) min(V / V_ref, 1), so a sagging or empty pack loses top speed
+    speed_reference_voltage_v: float = num(0.0, ge=0)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -174,7 +174,7 @@ def air_density(x: F64, p: F64, out: F64) -> float:
 
 @njit(cache=True)
 def step_kernel(x: F64, u: F64, wind: F64, p: F64, dt_s: float, n_sub: int, ws: F64,
-                out: F64) -> int:
+                out: F64, voltage_scale: float = 1.0) -> int:
     """One physics step in place on ``x`` (21,); returns -1, or the index of an invalid input
     in ``u`` (8,) and then leaves ``x`` and ``out`` untouched.
 
@@ -184,7 +184,7 @@ def step_kernel(x: F64, u: F64, wind: F64, p: F64, dt_s: float, n_sub: int, ws: 
     bad = check_inputs(u, p)
     if bad >= 0:
         return bad
-    motor_update(x, u, p)
+    motor_update(x, u, p, voltage_scale)
     surface_update(x, u, p, dt_s)
     rho = air_density(x, p, out)
     h = dt_s / n_sub
@@ -290,6 +290,7 @@ class Plant:
         self._truth: GroundTruth | None = None
         self.battery = Battery(vehicle.battery, vehicle.powertrain)
         self._c_m = np.array([self.p[P_ROTOR + i * R_STRIDE + R_CM] for i in range(N_ROTORS)])
+        self._speed_reference_v = float(vehicle.powertrain.speed_reference_voltage_v)
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -364,7 +365,9 @@ class Plant:
             raise TypeError(f"wind model returned {wind.dtype} {wind.shape}, "
                             "expected float64 (13,)")
         self.wind_vector = wind  # held over the step; kept for logging
-        step_kernel(x, vals, wind, self.p, self.dt_s, self.substeps, self._ws, out)
+        v_ref = self._speed_reference_v
+        scale = 1.0 if v_ref <= 0.0 else min(self.battery.voltage_v / v_ref, 1.0)
+        step_kernel(x, vals, wind, self.p, self.dt_s, self.substeps, self._ws, out, scale)
         self.battery.step_rotors(x[X_ROTOR:X_ROTOR + N_ROTORS], self._c_m, self.dt_s)
         self.tick += 1
         self._truth = None

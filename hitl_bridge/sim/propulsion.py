@@ -35,15 +35,16 @@ F64 = NDArray[np.float64]
 
 
 @njit(cache=True)
-def motor_update(x: F64, throttle: F64, p: F64) -> None:
+def motor_update(x: F64, throttle: F64, p: F64, voltage_scale: float = 1.0) -> None:
     """Advance the rotor speeds x[13:18] (rad/s) over one physics step, in place.
 
     throttle (>= 5,): δ_1..δ_5 in [0, 1]. Exact discretization of the first-order lag with
     the step's held command: ϖ += (ϖ_cmd − ϖ)(1 − exp(−dt/τ)), τ_up when speeding up.
+    ``voltage_scale``: min(V / V_ref, 1) of the optional voltage limit (1: off, eq. 3 as is).
     """
     for i in range(N_ROTORS):
         base = P_ROTOR + i * R_STRIDE
-        w_cmd = p[base + R_KM] * throttle[i] + p[base + R_KB]  # eq. 3
+        w_cmd = (p[base + R_KM] * throttle[i] + p[base + R_KB]) * voltage_scale  # eq. 3
         w = x[X_ROTOR + i]
         lag = p[base + R_LAG_UP] if w_cmd > w else p[base + R_LAG_DOWN]
         x[X_ROTOR + i] = w + (w_cmd - w) * lag
