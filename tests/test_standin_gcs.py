@@ -100,6 +100,22 @@ def _param(gcs: Any, name: str, timeout_s: float = 3.0) -> float:
     raise AssertionError(f"no PARAM_VALUE {name}")
 
 
+def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
+    """MIS_TAKEOFF_ALT, arm, NAV_TAKEOFF (each acknowledged), wait for the hover 1 m below
+    ``alt_m``; returns home's down coordinate."""
+    home_d = float(_snap(h).pos_ned_m[2])
+    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt_m, m2.MAV_PARAM_TYPE_REAL32)
+    assert _param(gcs, "MIS_TAKEOFF_ALT") == alt_m
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
+    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+                              math.nan, math.nan)
+    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
+    _wait(f"hover at {alt_m:g} m",
+          lambda: home_d - float(_snap(h).pos_ned_m[2]) > alt_m - 1.0, 60)
+    return home_d
+
+
 def test_battery_status_round_trip() -> None:
     """The simulator-side encoding of a 12S pack decodes to the same pack (mV, cA, mAh, %)."""
     p = battery_status_payload(48.6, 35.27, 1234.4, 0.834, 12)
@@ -155,15 +171,7 @@ def test_param_set_in_flight_changes_the_controller(
         standin: tuple[GroundStationRun, Any]) -> None:
     h, gcs = standin
     ap = h.run.autopilot
-    home_d = float(_snap(h).pos_ned_m[2])
-    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 15.0, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "MIS_TAKEOFF_ALT") == 15.0
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
-                              math.nan, math.nan)
-    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
-    _wait("hover at 15 m", lambda: home_d - float(_snap(h).pos_ned_m[2]) > 14.0, 60)
+    home_d = _take_off(h, gcs, 15.0)
     # in flight: the sliding-mode reaching gain mu 20 -> 30
     gcs.mav.param_set_send(1, 1, b"SMC_MU", 30.0, m2.MAV_PARAM_TYPE_REAL32)
     assert _param(gcs, "SMC_MU") == 30.0
@@ -312,15 +320,7 @@ def test_altitude_mode_sticks_set_the_attitude(tmp_path: Path) -> None:
 def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
     refused_without_sticks = _set_mode_result(gcs, 2)  # ALTCTL, no stick input yet
     assert refused_without_sticks == m2.MAV_RESULT_DENIED
-    home_d = float(_snap(h).pos_ned_m[2])
-    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 20.0, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "MIS_TAKEOFF_ALT") == 20.0
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
-                              math.nan, math.nan)
-    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
-    _wait("hover at 20 m", lambda: home_d - float(_snap(h).pos_ned_m[2]) > 19.0, 60)
+    home_d = _take_off(h, gcs, 20.0)
     sticks = [0, 0, 500, 0]
     done = threading.Event()
 
