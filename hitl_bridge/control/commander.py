@@ -13,10 +13,15 @@ is where RTL returns and relative altitudes count from.
 
 Behaviour modelled on PX4 (v1.14/1.15 commander and navigator), simplified:
 
-* Modes: Position (no stick input in the stand-in: holds like Hold), Hold (MC: hold a point;
-  FW: clockwise loiter circle), Takeoff (MC climb, then Hold), Mission, Land (a FW vehicle
-  first transitions back), RTL (climb to the return altitude, fly home, transition back near
-  home, land). Manual is not supported (no RC input).
+* Modes: Position (MANUAL_CONTROL sticks, :meth:`Commander.manual_control`: MC body-frame
+  velocity / climb / yaw rate with stop-and-hold, FW course and altitude; without sticks it
+  holds like Hold), Altitude (the sticks set the attitude, altitude held; needs sticks), Hold
+  (MC: hold a point; FW: clockwise loiter circle), Takeoff (MC climb, then Hold), Mission,
+  Land (a FW vehicle first transitions back), RTL (climb to the return altitude, fly to the
+  nearest of home and the rally points, transition back near it, land). Manual (unassisted
+  sticks) is not supported.
+* Failsafes: sticks lost -> Hold; geofence breach -> GF_ACTION; battery levels ->
+  COM_LOW_BAT_ACT (see the geofence and battery sections).
 * Arming: pre-arm checks (estimator valid, on ground, a mode that can be armed in, a mission
   for Mission mode); ``force`` skips them like PX4's 21196. Disarming in the air needs force.
 * Landing detection: ``landed`` from the caller (ground contact / the autopilot's detector) or,

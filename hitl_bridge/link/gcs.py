@@ -28,8 +28,8 @@ keeps per-link sequence numbers and signing timestamps without locks (PROTOCOL.m
 
 Known limits (see the module's tests for what is verified): no MAVLink FTP, no component
 metadata, no RC_CHANNELS_OVERRIDE, no parameter-file caching (_HASH_CHECK).
-MANUAL_CONTROL drives Position mode (:meth:`Commander.manual_control`); sticks silent for
-:data:`MANUAL_CONTROL_LOSS_S` of wall time switch Position mode to Hold.
+MANUAL_CONTROL drives Position and Altitude modes (:meth:`Commander.manual_control`); sticks
+silent for :data:`MANUAL_CONTROL_LOSS_S` of wall time switch either to Hold.
 """
 
 from __future__ import annotations
