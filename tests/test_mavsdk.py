@@ -10,15 +10,14 @@ time); heartbeats and telemetry follow the wall clock.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from net_helpers import free_udp_port, wait_for
 
 mavsdk = pytest.importorskip("mavsdk")
 
@@ -42,15 +41,11 @@ MISSION_ALT_M = 50.0
 ACCEPTANCE_M = 40.0  # NAV_ACC_RAD, the commander's FW acceptance radius
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, int]:
     """The ground-station scenario as fast as it runs, in a thread, serving one UDP port."""
-    port = _free_udp_port()
+    port = free_udp_port()
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     th = threading.Thread(target=lambda: fly_ground_station(
@@ -58,21 +53,14 @@ def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, 
         handle=h), daemon=True)
     th.start()
     assert h.ready.wait(60)
-    _wait("the first plant snapshot", lambda: h.snapshot is not None, 60)
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 60)
     return h, th, port
 
 
-def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     result: dict[str, Any] = {}
@@ -86,7 +74,7 @@ def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
     th.start()
     assert h.ready.wait(60)
     # the plant publishes once it steps (after the kernels load: ~20 s on a cold cache)
-    _wait("the first plant snapshot", lambda: h.snapshot is not None, 60)
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 60)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         leg = _fly_with_mavsdk(ms, port, h)
@@ -130,7 +118,7 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
 
     # --- telemetry against the plant (on the ground, at rest: no timing skew)
-    _wait("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+    wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
     s = _snap(h)
     pos = tel.position()
     lat, lon, alt = origin.from_ned(s.pos_ned_m)
@@ -152,9 +140,9 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     act.set_takeoff_altitude(TAKEOFF_ALT_M)
     home_d = float(_snap(h).pos_ned_m[2])
     act.arm()
-    _wait("armed", lambda: tel.armed(), 5)
+    wait_for("armed", lambda: tel.armed(), 5)
     act.takeoff()
-    _wait("take-off done (Hold)", lambda: tel.flight_mode() == FlightMode.HOLD
+    wait_for("take-off done (Hold)", lambda: tel.flight_mode() == FlightMode.HOLD
           and home_d - float(_snap(h).pos_ned_m[2]) > TAKEOFF_ALT_M - 1.5, 60)
     time.sleep(0.5)
     rel = home_d - float(_snap(h).pos_ned_m[2])
@@ -163,8 +151,8 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
 
     # --- forward transition
     act.transition_to_fixedwing()
-    _wait("FW", lambda: _snap(h).vtol_state == VtolState.FW, 60)
-    _wait("FW reported", lambda: tel.vtol_state() == MavsdkVtol.FW, 5)
+    wait_for("FW", lambda: _snap(h).vtol_state == VtolState.FW, 60)
+    wait_for("FW reported", lambda: tel.vtol_state() == MavsdkVtol.FW, 5)
     assert _snap(h).airspeed_m_s > 18.0  # the paper's transition end, true airspeed
 
     # --- a four-waypoint mission, a 500 m square ahead, at 50 m above home
@@ -183,19 +171,19 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     assert cm is not None and len(cm.mission) == 4
     mis.start_mission()
     t0_s = _snap(h).time_s
-    _wait("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 5)
-    _wait("mission finished", lambda: cm.mission_index >= 4, 120)
+    wait_for("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 5)
+    wait_for("mission finished", lambda: cm.mission_index >= 4, 120)
     s = _snap(h)
     t1_s = s.time_s
     assert abs((home_d - float(s.pos_ned_m[2])) - MISSION_ALT_M) < 10.0  # NAV_FW_ALT_RAD
 
     # --- back transition, land, auto-disarm
     act.transition_to_multicopter()
-    _wait("MC", lambda: _snap(h).vtol_state == VtolState.MC, 60)
+    wait_for("MC", lambda: _snap(h).vtol_state == VtolState.MC, 60)
     assert _snap(h).airspeed_m_s < 8.0 + 2.0  # back transition ends below 8 m/s
     act.land()
-    _wait("landed and disarmed", lambda: _snap(h).on_ground and not _snap(h).armed, 90)
-    _wait("disarm reported", lambda: not tel.armed(), 5)
+    wait_for("landed and disarmed", lambda: _snap(h).on_ground and not _snap(h).armed, 90)
+    wait_for("disarm reported", lambda: not tel.armed(), 5)
     s = _snap(h)
     assert float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1])) < 0.5
     return {"corners": corners, "t0_s": t0_s, "t1_s": t1_s}
@@ -226,18 +214,18 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
 
         stick_thread = threading.Thread(target=pilot, daemon=True)
         stick_thread.start()
-        _wait("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+        wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
         act.set_takeoff_altitude(15.0)
         act.arm()
         act.takeoff()
-        _wait("take-off done", lambda: tel.flight_mode() == FlightMode.HOLD
+        wait_for("take-off done", lambda: tel.flight_mode() == FlightMode.HOLD
               and -float(_snap(h).pos_ned_m[2]) > 13.5, 60)
         sending.set()
         time.sleep(0.3)  # MAVSDK: input must be flowing before the mode switch
         man.start_position_control()
-        _wait("Position mode", lambda: tel.flight_mode() == FlightMode.POSCTL, 5)
+        wait_for("Position mode", lambda: tel.flight_mode() == FlightMode.POSCTL, 5)
         sticks[0] = 1.0  # full pitch forward
-        _wait("5 m/s along the heading",
+        wait_for("5 m/s along the heading",
               lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) > 4.8, 30)
         s = _snap(h)
         course = math.atan2(s.vel_ned_m_s[1], s.vel_ned_m_s[0])
@@ -245,12 +233,12 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
         assert abs(err) < math.radians(5.0)  # body-frame stick: forward is the nose
         assert float(np.hypot(*s.vel_ned_m_s[:2])) < 5.0 + 0.5  # MPC_VEL_MANUAL
         sticks[0] = 0.0
-        _wait("stopped", lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) < 0.2, 30)
+        wait_for("stopped", lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) < 0.2, 30)
         p0, t0 = _snap(h).pos_ned_m.copy(), _snap(h).time_s
-        _wait("5 s of sim time", lambda: _snap(h).time_s > t0 + 5.0, 10)
+        wait_for("5 s of sim time", lambda: _snap(h).time_s > t0 + 5.0, 10)
         assert float(np.hypot(*(_snap(h).pos_ned_m[:2] - p0[:2]))) < 0.5  # holds
         sending.clear()  # the joystick goes quiet: Hold after MANUAL_CONTROL_LOSS_S
-        _wait("Hold after manual control loss", lambda: tel.flight_mode() == FlightMode.HOLD,
+        wait_for("Hold after manual control loss", lambda: tel.flight_mode() == FlightMode.HOLD,
               5)
         assert h.gcs is not None and h.gcs.server.counters.manual_control_lost == 1
         # (how many arrived depends on how fast the simulation ran: not a count to assert)
@@ -298,7 +286,7 @@ def test_mavsdk_geofence_upload_download_clear(tmp_path: Path) -> None:
         assert back.circles[0].radius == pytest.approx(25.0)
         assert back.circles[0].fence_type == FenceType.EXCLUSION
         gf.clear_geofence()
-        _wait("fence cleared", lambda: h.gcs is not None and h.gcs.commander.fence.empty, 5)
+        wait_for("fence cleared", lambda: h.gcs is not None and h.gcs.commander.fence.empty, 5)
     finally:
         h.stop_event.set()
         th.join(30)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from net_helpers import free_udp_port, wait_for
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m2
 
@@ -34,24 +34,13 @@ ROOT = Path(__file__).resolve().parents[1]
 KEY = bytes(range(32))
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
-def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
            ) -> tuple[GroundStationRun, threading.Thread, Any]:
-    port = _free_udp_port()
+    port = free_udp_port()
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     th = threading.Thread(target=fly_ground_station, args=(sc, tmp),
@@ -59,7 +48,7 @@ def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
                                   "handle": h, "signing_key": key}, daemon=True)
     th.start()
     assert h.ready.wait(60)
-    _wait("the first plant snapshot", lambda: h.snapshot is not None, 30)
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 30)
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                      source_component=190)
     assert gcs.wait_heartbeat(timeout=10) is not None
@@ -82,22 +71,25 @@ def _snap(h: GroundStationRun) -> Snapshot:
     return s
 
 
-def _ack(gcs: Any, command: int, timeout_s: float = 3.0) -> int:
+def _recv(gcs: Any, mtype: str, cond: Callable[[Any], bool], what: str,
+          timeout_s: float = 3.0) -> Any:
+    """The next ``mtype`` message for which ``cond`` holds; AssertionError naming ``what``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        msg = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
-        if msg is not None and msg.command == command:
-            return int(msg.result)
-    raise AssertionError(f"no COMMAND_ACK for {command}")
+        msg = gcs.recv_match(type=mtype, blocking=True, timeout=0.1)
+        if msg is not None and cond(msg):
+            return msg
+    raise AssertionError(f"no {mtype} {what}")
+
+
+def _ack(gcs: Any, command: int, timeout_s: float = 3.0) -> int:
+    return int(_recv(gcs, "COMMAND_ACK", lambda m: m.command == command, f"for {command}",
+                     timeout_s).result)
 
 
 def _param(gcs: Any, name: str, timeout_s: float = 3.0) -> float:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        msg = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.1)
-        if msg is not None and msg.param_id == name:
-            return float(msg.param_value)
-    raise AssertionError(f"no PARAM_VALUE {name}")
+    return float(_recv(gcs, "PARAM_VALUE", lambda m: m.param_id == name, name,
+                       timeout_s).param_value)
 
 
 def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
@@ -111,7 +103,7 @@ def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
     gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
                               math.nan, math.nan)
     assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
-    _wait(f"hover at {alt_m:g} m",
+    wait_for(f"hover at {alt_m:g} m",
           lambda: home_d - float(_snap(h).pos_ned_m[2]) > alt_m - 1.0, 60)
     return home_d
 
@@ -178,7 +170,7 @@ def test_param_set_in_flight_changes_the_controller(
     assert ap.attitude.gains.controller.mu == 30.0
     assert ap.attitude._P[Q_MU] == 30.0  # the running kernel's flat parameter array
     t_set = _snap(h).time_s
-    _wait("5 s of flight on the new gain", lambda: _snap(h).time_s > t_set + 5.0, 60)
+    wait_for("5 s of flight on the new gain", lambda: _snap(h).time_s > t_set + 5.0, 60)
     s = _snap(h)
     # stable: level within 3 deg, at the take-off height within 1.5 m (hold tolerance)
     assert np.all(np.abs(np.degrees(s.euler_rad[:2])) < 3.0)
@@ -204,7 +196,7 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
         # unsigned first: dropped, not armed
         gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
                                   0)
-        _wait("unsigned counted", lambda: c.unsigned_refused >= 1, 5)
+        wait_for("unsigned counted", lambda: c.unsigned_refused >= 1, 5)
         assert not _snap(h).armed and not h.gcs.commander.armed
         gcs.setup_signing(KEY, sign_outgoing=True)
         captured: list[bytes] = []
@@ -214,15 +206,15 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
         captured.append(bytes(frame))
         gcs.write(frame)
         assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-        _wait("armed (plant outputs)", lambda: _snap(h).armed, 5)
+        wait_for("armed (plant outputs)", lambda: _snap(h).armed, 5)
         # disarm (signed), then replay the captured arm frame
         gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0,
                                   0)
         assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-        _wait("disarmed", lambda: not h.gcs.commander.armed, 5)  # type: ignore[union-attr]
+        wait_for("disarmed", lambda: not h.gcs.commander.armed, 5)  # type: ignore[union-attr]
         before = c.replayed
         gcs.write(captured[0])
-        _wait("replay counted", lambda: c.replayed > before, 5)
+        wait_for("replay counted", lambda: c.replayed > before, 5)
         time.sleep(0.2)
         assert not h.gcs.commander.armed
     finally:
@@ -233,7 +225,7 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
 
 def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
     out = tmp_path / "gs"
-    port_qgc, port_api = _free_udp_port(), _free_udp_port()
+    port_qgc, port_api = free_udp_port(), free_udp_port()
     del port_qgc, port_api  # the scenario uses PX4's defaults: udpout only, nothing bound
     env = dict(os.environ)
     p = subprocess.Popen([sys.executable, "-m", "hitl_bridge", "fly",
@@ -241,7 +233,7 @@ def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
                           "--no-figures"], cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=env)
     try:
-        _wait("run started", lambda: (out / "config" / "resolved.json").exists(), 60)
+        wait_for("run started", lambda: (out / "config" / "resolved.json").exists(), 60)
         time.sleep(4.0)  # the loop is running, the signal handlers are installed
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
@@ -337,9 +329,9 @@ def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
         assert h.gcs is not None and h.gcs.commander.mode.name == "ALTCTL"
         cm = h.gcs.commander
         sticks[0] = 550  # pitch forward, (0.55 - 0.1) / 0.9 of 20 deg = 10 deg nose down
-        _wait("the stick", lambda: cm.sticks is not None and cm.sticks[0] > 0.0, 5)
+        wait_for("the stick", lambda: cm.sticks is not None and cm.sticks[0] > 0.0, 5)
         t0 = _snap(h).time_s
-        _wait("3 s of sim time", lambda: _snap(h).time_s > t0 + 3.0, 30)
+        wait_for("3 s of sim time", lambda: _snap(h).time_s > t0 + 3.0, 30)
         pitch = [math.degrees(_snap(h).euler_rad[1])]
         t1 = _snap(h).time_s
         while _snap(h).time_s < t1 + 1.0:
@@ -351,9 +343,9 @@ def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
         speed = float(np.hypot(*_snap(h).vel_ned_m_s[:2]))
         assert speed > 3.0  # nose down accelerates the vehicle forward
         sticks[0] = 0
-        _wait("the stick centred", lambda: cm.sticks is not None and cm.sticks[0] == 0.0, 5)
+        wait_for("the stick centred", lambda: cm.sticks is not None and cm.sticks[0] == 0.0, 5)
         t2 = _snap(h).time_s
-        _wait("2 s of sim time", lambda: _snap(h).time_s > t2 + 2.0, 30)
+        wait_for("2 s of sim time", lambda: _snap(h).time_s > t2 + 2.0, 30)
         s = _snap(h)
         assert abs(math.degrees(s.euler_rad[1])) < 2.0  # level again
         assert float(np.hypot(*s.vel_ned_m_s[:2])) > 1.0  # and drifting on: no brake

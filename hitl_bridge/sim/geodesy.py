@@ -76,18 +76,21 @@ def ecef_to_geodetic(x_m: float, y_m: float, z_m: float) -> tuple[float, float, 
 
 
 @njit(cache=True)
+def _ned_basis(lat0_deg: float, lon0_deg: float) -> tuple[float, float, float, float]:
+    """(sin lat0, cos lat0, sin lon0, cos lon0): the NED frame's orientation in ECEF."""
+    lat0 = lat0_deg * _DEG
+    lon0 = lon0_deg * _DEG
+    return math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+
+
+@njit(cache=True)
 def ned_to_geodetic(
     n_m: float, e_m: float, d_m: float, lat0_deg: float, lon0_deg: float, alt0_m: float
 ) -> tuple[float, float, float]:
     """(lat deg, lon deg, ellipsoidal alt m) of a point ``(n, e, d)`` metres in the NED frame
     whose origin is the geodetic point (lat0_deg, lon0_deg, alt0_m)."""
     x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m)
-    lat0 = lat0_deg * _DEG
-    lon0 = lon0_deg * _DEG
-    sl = math.sin(lat0)
-    cl = math.cos(lat0)
-    so = math.sin(lon0)
-    co = math.cos(lon0)
+    sl, cl, so, co = _ned_basis(lat0_deg, lon0_deg)
     # R_ecef_ned columns: north, east, down unit vectors in ECEF
     dx = -sl * co * n_m - so * e_m - cl * co * d_m
     dy = -sl * so * n_m + co * e_m - cl * so * d_m
@@ -105,12 +108,7 @@ def geodetic_to_ned(
     dx = x - x0
     dy = y - y0
     dz = z - z0
-    lat0 = lat0_deg * _DEG
-    lon0 = lon0_deg * _DEG
-    sl = math.sin(lat0)
-    cl = math.cos(lat0)
-    so = math.sin(lon0)
-    co = math.cos(lon0)
+    sl, cl, so, co = _ned_basis(lat0_deg, lon0_deg)
     n = -sl * co * dx - sl * so * dy + cl * dz
     e = -so * dx + co * dy
     d = -cl * co * dx - cl * so * dy - sl * dz
