@@ -107,6 +107,35 @@ def test_prelock_pacing_is_no_faster_than_real_time() -> None:
     assert bridge.locked and plant.tick == 20
     assert sensors(peer) == [20 * DT_US]
 
+def test_prelock_hold_waits_for_a_slow_peer_at_tick_0() -> None:
+    """``prelock_speed=0``: the hello and tick 0 wait for the peer however long it takes to
+    start (here 0.3 s of silence before its first frame and 0.3 s more before its answer,
+    75 ticks of PX4's pacing), so the lock tick is 0 by protocol: no zero-input step, tick 0
+    sent once, the wait counted as a timeout."""
+    plant, bridge, peer = bridge_and_peer(prelock_speed=0, timeout_s=0.1)
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end:  # connected, silent: no tick goes out
+        bridge.service(0.02)
+    assert sensors(peer) == [] and plant.tick == 0
+    hello(peer)
+    bridge.service(0.0)
+    assert sensors(peer) == [0]
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end:  # tick 0 out, no answer yet: held, not resent
+        bridge.service(0.02)
+    assert sensors(peer) == [] and plant.tick == 0 and bridge.counters.timeouts >= 1
+    answer(peer, 0)
+    bridge.service(0.0)
+    assert bridge.locked and plant.tick == 1 and bridge.counters.prelock_steps == 0
+    assert sensors(peer) == [DT_US]
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf")])
+def test_prelock_speed_must_be_finite_and_not_negative(bad: float) -> None:
+    with pytest.raises(ValueError, match="prelock_speed"):
+        bridge_and_peer(prelock_speed=bad)
+
+
 
 def test_timeout_pauses_the_plant_and_does_not_resend(caplog: pytest.LogCaptureFixture) -> None:
     plant, bridge, peer = bridge_and_peer(timeout_s=0.05)

@@ -51,8 +51,9 @@ def test_two_processes_over_tcp_equal_the_in_process_loopback(tmp_path: Path,
     """`hitl-bridge sitl` + `hitl-bridge autopilot` over TCP fly the RW hover with the same
     actuator stream and final plant state, bit for bit, as run_loopback with the same seed,
     with the truth-fed estimator (HIL_STATE_QUATERNION every tick) and with the sensor
-    estimator (HIL_SENSOR + HIL_GPS). (Pre-lock pacing slowed to 0.05x so that the lock tick
-    does not depend on how long the autopilot process takes to answer its first frame.)"""
+    estimator (HIL_SENSOR + HIL_GPS). The bridge holds tick 0 until the autopilot answers it
+    (``--prelock-speed 0``): the lock tick is 0 by protocol, however long the autopilot process
+    takes to start (the assertion below failed on a slow machine with the old 0.05x pacing)."""
     seed, duration = 3, 2.0
     got = run_two_processes(seed, duration, workdir=tmp_path,
                             autopilot_args=["--hover", "5", "--estimator", estimator],
@@ -151,7 +152,10 @@ def test_bad_arguments_are_one_line_and_exit_2(argv: list[str]) -> None:
 
 def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None:
     """SIGTERM while an autopilot is connected: exit 0, one summary line, and a tlog that
-    pymavlink reads back to the last complete record."""
+    pymavlink reads back to the last complete record. Tick 0 is held until the peer answers
+    (``--prelock-speed 0``): with PX4's real-time pre-lock pacing a peer slower than one tick to
+    answer its first frame gets zero-input ticks it never answers, and the count below would
+    depend on the machine's speed."""
     from pymavlink import mavutil
 
     tlog = tmp_path / "run.tlog"
@@ -159,7 +163,8 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
     script.write_text(PEER)
     sitl = subprocess.Popen(
         [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--tlog",
-         str(tlog)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+         str(tlog), "--prelock-speed", "0"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     peer = None
     try:
         port = _read_port(sitl)

@@ -259,7 +259,7 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
     sc = run.scenario
     n = int(round(sc.duration_s * run.sim.physics_rate_hz))
     speed = 1.0 if sc.link.realtime else None
-    bridge = LoggingBridge(run, "tcpin://127.0.0.1:0", speed_factor=speed, prelock_speed=0.05,
+    bridge = LoggingBridge(run, "tcpin://127.0.0.1:0", speed_factor=speed, prelock_speed=0,
                            tlog=out / "link.tlog",
                            status_interval_s=10.0 if progress else 1e9)
     port = getattr(bridge.transport, "port", None)

@@ -217,7 +217,9 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     p.add_argument("--speed", type=float, metavar="X",
                    help="real-time factor once locked (default: as fast as possible)")
     p.add_argument("--prelock-speed", type=float, default=1.0, metavar="X",
-                   help="pacing before the first actuator message, x real time (default 1)")
+                   help="pacing before the first actuator message, x real time (default 1, "
+                        "PX4's need); 0 holds tick 0 until the autopilot answers it (the "
+                        "stand-in: the lock tick is then 0 whatever its start-up time)")
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="warn when an actuator message takes longer (s)")
     p.add_argument("--px4-params", metavar="FILE",

@@ -10,7 +10,10 @@ Schedule (PROTOCOL.md):
 
 * **Before the first HIL_ACTUATOR_CONTROLS** of an epoch the plant runs with zero inputs at
   wall-clock rate (``dt / prelock_speed`` per tick): PX4 boots on those sensors and marks them
-  stale if they come faster.
+  stale if they come faster. ``prelock_speed=0`` ("hold") instead holds tick 0 until the peer
+  answers it, and the hello until its first frame: the lock tick is then 0 by protocol, whatever
+  the peer's start-up time (the stand-in answers every HIL_SENSOR; PX4 needs paced sensors to
+  boot and cannot be held).
 * **After it** ("locked"): exactly one plant step per HIL_ACTUATOR_CONTROLS, then the next
   tick is sent at once (``speed_factor=None``) or at ``speed_factor`` x real time (absolute
   deadlines from the lock, no drift).
@@ -306,7 +309,8 @@ class SimBridge:
     :class:`Transport` (owned by the bridge from then on). ``speed_factor``: None = as fast as
     the autopilot answers once locked, else that multiple of real time. ``prelock_speed``:
     pacing before the lock as a multiple of real time (1 = PX4's requirement; tests slow it
-    to make the lock tick independent of process start-up time). ``gcs``: ground-station URLs
+    to make the lock tick independent of process start-up time; 0 = hold tick 0 until the
+    autopilot answers it, which the stand-in does and PX4 does not). ``gcs``: ground-station URLs
     or transports for forwarding. ``tlog``: a path or :class:`TlogWriter` (every frame both
     ways). ``reset(plant)`` starts each epoch (default :func:`reset_on_ground`).
     ``on_lock(bridge)`` is called once per epoch at the first actuator message.
@@ -325,8 +329,8 @@ class SimBridge:
                  src_component: int = 51) -> None:
         if speed_factor is not None and not speed_factor > 0:
             raise ValueError(f"speed_factor must be > 0 or None, got {speed_factor!r}")
-        if not prelock_speed > 0:
-            raise ValueError(f"prelock_speed must be > 0, got {prelock_speed!r}")
+        if not prelock_speed >= 0 or prelock_speed == float("inf"):
+            raise ValueError(f"prelock_speed must be finite and >= 0, got {prelock_speed!r}")
         if not timeout_s > 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s!r}")
         self.plant = plant
@@ -341,6 +345,8 @@ class SimBridge:
             raise
         self.speed_factor = speed_factor
         self.prelock_speed = prelock_speed
+        #: hold tick 0 (and the hello) until the peer answers: no pre-lock steps by protocol
+        self.prelock_hold = prelock_speed == 0
         self.timeout_s = timeout_s
         self.hello_timeout_s = hello_timeout_s
         self.reset_plant = reset
@@ -384,7 +390,8 @@ class SimBridge:
         self.channel_map.reset()
         self.sender.reset()
         self._phase = _HELLO
-        self._hello_deadline = now + self.hello_timeout_s
+        self._hello_deadline = (float("inf") if self.prelock_hold
+                                else now + self.hello_timeout_s)
         self._awaiting = False
         self.locked = False
         self._warned_timeout = False
@@ -436,7 +443,7 @@ class SimBridge:
             self._start_run(now)
         if self._phase == _RUN:
             if self._awaiting:
-                if not self.locked:
+                if not self.locked and not self.prelock_hold:
                     if now >= self._prelock_deadline():
                         self._step(ActuatorInputs.zeros())
                         self.counters.prelock_steps += 1
@@ -459,6 +466,8 @@ class SimBridge:
         return steps
 
     def _prelock_deadline(self) -> float:
+        if self.prelock_hold:
+            return self._wait_deadline  # no pre-lock steps: a late answer is a timeout
         return self._epoch_wall0 + (self.plant.tick + 1) * self.dt_s / self.prelock_speed
 
     def _send(self, now: float) -> None:

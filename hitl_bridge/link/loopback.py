@@ -145,15 +145,15 @@ def run_two_processes(seed: int, duration_s: float, *, autopilot_args: Sequence[
                       timeout_s: float = 120.0) -> dict[str, Any]:
     """``hitl-bridge sitl`` and ``hitl-bridge autopilot --connect`` as two processes over TCP
     on loopback (an ephemeral port); returns the sitl summary (same keys as
-    :meth:`SimBridge.summary`). Pre-lock pacing is slowed to 0.05x so that the lock tick does
-    not depend on process start-up time. Raises ``RuntimeError`` if sitl fails or times out;
-    both processes are ended in any case."""
+    :meth:`SimBridge.summary`). The bridge holds tick 0 until the autopilot answers it
+    (``--prelock-speed 0``), so the lock tick is 0 whatever the process start-up time.
+    Raises ``RuntimeError`` if sitl fails or times out; both processes are ended in any case."""
     workdir = Path(workdir)
     summary = workdir / "sitl_summary.json"
     root = Path(__file__).resolve().parents[2]
     sitl = subprocess.Popen(
         [sys.executable, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0",
-         "--seed", str(seed), "--duration", str(duration_s), "--prelock-speed", "0.05",
+         "--seed", str(seed), "--duration", str(duration_s), "--prelock-speed", "0",
          "--summary-json", str(summary), *sitl_args],
         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     ap: subprocess.Popen[bytes] | None = None
