@@ -233,8 +233,11 @@ def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
                           "--no-figures"], cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=env)
     try:
-        wait_for("run started", lambda: (out / "config" / "resolved.json").exists(), 60)
-        time.sleep(4.0)  # the loop is running, the signal handlers are installed
+        # the loop has flown about 2 s (the tlog grows ~45 kB per second of sim time) and
+        # its signal handlers are installed: an event of the run, not a guess at its speed
+        tlog_path = out / "link.tlog"
+        wait_for("2 s flown", lambda: tlog_path.exists() and tlog_path.stat().st_size > 90_000,
+                 300)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
     finally:

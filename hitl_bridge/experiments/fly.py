@@ -19,6 +19,7 @@ A run directory holds:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import enum
@@ -28,6 +29,7 @@ import math
 import platform
 import shutil
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,7 @@ from hitl_bridge import __version__
 from hitl_bridge.config import ConfigError
 from hitl_bridge.control.guidance import VtolState
 from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.journal import RunJournal
 from hitl_bridge.experiments.runner import COLUMNS, Run, RunLog, build, record, run_direct
 from hitl_bridge.experiments.scenario import Scenario, check_scenario, load_scenario
 from hitl_bridge.paths import controller_config, resolve_config
@@ -154,7 +157,9 @@ def write_config(sc: Scenario, run: Run, out: Path) -> None:
 
 def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str | None = None,
         seed: int | None = None, duration_s: float | None = None,
-        codec: bool = True, progress: bool = False) -> dict[str, Any]:
+        codec: bool = True, progress: bool = False,
+        stop: Callable[[], bool] | None = None, stopped_by: Callable[[], str] | None = None,
+        ) -> dict[str, Any]:
     """Fly a scenario and write its run directory; returns the summary.
 
     ``codec``: the bridge and the stand-in autopilot exchange real MAVLink frames (logged to
@@ -163,6 +168,12 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     with ``link.realtime``; see :mod:`hitl_bridge.experiments.remote`). False calls the
     autopilot directly, whatever the link. Raises :class:`ConfigError` for a bad scenario
     (before anything runs) and ``RuntimeError`` if the TCP autopilot fails.
+
+    In-process runs stream log.csv and a partial summary.json while they fly
+    (:mod:`~hitl_bridge.experiments.journal`): a killed run keeps what it flew up to the last
+    second. ``stop()`` (checked every few ticks) ends the run early; its summary then has
+    ``"complete": false`` and ``"stopped_by": stopped_by()`` (default ``"stop"``); a run that
+    flew its duration has ``"complete": true, "stopped_by": "duration"``.
     """
     if isinstance(scenario, Scenario):
         sc = scenario
@@ -194,18 +205,40 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     if codec and sc.link.mode == "tcp":
         from hitl_bridge.experiments.remote import fly_tcp
 
-        runlog, link = fly_tcp(run, out, out / "config" / "scenario.json", progress=progress)
-    elif codec:
-        runlog, link = _fly_loopback(run, out / "link.tlog", ticker)
-    else:
-        runlog = run_direct(run, on_tick=None if ticker is None else
-                            (lambda r, t, u: ticker(r.plant)))
-        link = {"mode": "direct"}
-    wall = time.perf_counter() - t0
-    write_csv(runlog, out / "log.csv")
-    summary = summarize(sc, run, runlog, wall, link)
-    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
-                                                 sort_keys=True) + "\n")
+        runlog, link = fly_tcp(run, out, out / "config" / "scenario.json", progress=progress,
+                               stop=stop)
+        wall = time.perf_counter() - t0
+        write_csv(runlog, out / "log.csv")
+        summary = summarize(sc, run, runlog, wall, link)
+        summary["complete"] = not link.get("stopped_early", False)
+        summary["stopped_by"] = ("duration" if summary["complete"] else
+                                 stopped_by() if stopped_by is not None else "stop")
+        (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
+                                                     sort_keys=True) + "\n")
+        return summary
+    n = int(round(sc.duration_s * run.sim.physics_rate_hz))
+    runlog = RunLog.allocate(n)
+    link = {"mode": "loopback" if codec else "direct"}
+    journal = RunJournal(out, runlog, lambda lg, w: summarize(sc, run, lg, w, link),
+                         stop=stop)
+    try:
+        if codec:
+            link = _fly_loopback(run, out / "link.tlog", runlog, journal, ticker)
+        else:
+            def on_tick(r: Run, t: Any, u: Any) -> None:
+                journal.tick()
+                if ticker is not None:
+                    ticker(r.plant)
+
+            run_direct(run, on_tick=on_tick, log=runlog, stop=journal.stop_requested)
+    except BaseException:
+        journal.close()  # log.csv holds every row recorded; summary.json the last partial one
+        raise
+    summary = summarize(sc, run, runlog, journal.wall_s, link)
+    summary["complete"] = runlog.n >= n
+    summary["stopped_by"] = ("duration" if summary["complete"] else
+                             stopped_by() if stopped_by is not None else "stop")
+    journal.finish(summary)
     return summary
 
 
@@ -237,14 +270,14 @@ class _Progress:
               f"  battery {100 * plant.battery.remaining:5.1f} %", file=sys.stderr, flush=True)
 
 
-def _fly_loopback(run: Run, tlog: Path,
-                  ticker: _Progress | None = None) -> tuple[RunLog, dict[str, Any]]:
-    """The loopback through the HIL codec: :func:`hitl_bridge.link.loopback.run_loopback`."""
+def _fly_loopback(run: Run, tlog: Path, runlog: RunLog, journal: RunJournal,
+                  ticker: _Progress | None = None) -> dict[str, Any]:
+    """The loopback through the HIL codec (:func:`hitl_bridge.link.loopback.run_loopback`),
+    recording into ``runlog``; returns the link summary."""
     from hitl_bridge.link.loopback import run_loopback
 
     sc = run.scenario
-    n = int(round(sc.duration_s * run.sim.physics_rate_hz))
-    runlog = RunLog.allocate(n)
+    n = runlog.data.shape[0]
     plant, ap = run.plant, run.autopilot
 
     def reset(p: Any) -> None:
@@ -257,6 +290,7 @@ def _fly_loopback(run: Run, tlog: Path,
     def on_tick(p: Any, a: Any) -> None:
         if runlog.n < n:
             record(runlog, run, pending["truth"], a.last_inputs)
+            journal.tick()
         pending["truth"] = p.truth()
         if ticker is not None:
             ticker(p)
@@ -267,10 +301,10 @@ def _fly_loopback(run: Run, tlog: Path,
     writer = TlogWriter(tlog, clock_us=lambda: plant.time_us)
     result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=writer,
                           on_tick=on_tick, reset=_first(reset, pending),
-                          autopilot_reset=run.autopilot_reset)
+                          autopilot_reset=run.autopilot_reset, stop=journal.stop_requested)
     summary = dict(result.summary)
     summary["mode"] = "loopback"
-    return runlog, summary
+    return summary
 
 
 def _first(reset: Any, pending: dict[str, Any]) -> Any:
@@ -292,7 +326,17 @@ def run_fly_command(args: Any) -> int:
     out = Path(args.out) if args.out else Path("runs") / sc.name
     print(f"flying {sc.name} ({sc.description}) with {sc.controller}, seed {sc.seed}, "
           f"{sc.duration_s:g} s -> {out}/", file=sys.stderr, flush=True)
-    summary = fly(sc, out, codec=not args.no_codec, progress=True)
+    if sc.reference.type == "ground_station":  # ends on SIGINT/SIGTERM by design
+        summary = fly(sc, out, codec=not args.no_codec, progress=True)
+    else:
+        with _signals_stop() as (stop, stopped_by):
+            summary = fly(sc, out, codec=not args.no_codec, progress=True, stop=stop,
+                          stopped_by=stopped_by)
+        if not summary.get("complete", True):
+            print(f"{sc.name}: stopped by {summary['stopped_by']} at sim "
+                  f"{summary['sim_time_s']:.1f} s of {sc.duration_s:g} s; the log and the "
+                  f"summary of what it flew are in {out}/", file=sys.stderr)
+            return 130 if summary["stopped_by"] == "SIGINT" else 143
     if not args.no_figures:
         from hitl_bridge.experiments.figures import run_figures
 
@@ -314,3 +358,24 @@ def run_fly_command(args: Any) -> int:
     print(line)
     print(f"report: {out / 'summary.json'}")
     return 0
+
+
+@contextlib.contextmanager
+def _signals_stop() -> Iterator[tuple[Callable[[], bool], Callable[[], str]]]:
+    """``(stop, stopped_by)`` for :func:`fly`: SIGINT and SIGTERM end the run at the next tick
+    instead of killing the process (a second signal of either kills it as usual)."""
+    import signal
+
+    got: list[str] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        got.append(signal.Signals(signum).name)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, old[s])
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield (lambda: bool(got)), (lambda: got[0] if got else "stop")
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -29,6 +29,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -250,9 +251,12 @@ def merge_logs(bridge_time_us: NDArray[np.int64], bridge: F64, ap_time_us: NDArr
 
 
 def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
-            connect_timeout_s: float = 120.0) -> tuple[RunLog, dict[str, Any]]:
+            connect_timeout_s: float = 120.0,
+            stop: Callable[[], bool] | None = None) -> tuple[RunLog, dict[str, Any]]:
     """Fly ``run`` with its autopilot in a subprocess over TCP (module doc). Returns the merged
     log and the link summary (the bridge's counters, the pacing, the autopilot's exit code).
+    ``stop()``, checked every scheduler pass: when true the run ends there (the summary's
+    ``stopped_early`` is then true).
 
     Raises ``RuntimeError`` if the autopilot does not connect within ``connect_timeout_s``,
     exits early or disconnects (a reconnect would start a new epoch mid-run)."""
@@ -270,8 +274,12 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
     ap_out = (out / "autopilot.out").open("w")
     proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=ap_out, stderr=subprocess.STDOUT)
     t0 = time.monotonic()
+    stopped = False
     try:
         while bridge.counters.steps < n:
+            if stop is not None and stop():
+                stopped = True
+                break
             bridge.service(0.05)
             if bridge.counters.disconnects:
                 raise RuntimeError(f"the autopilot disconnected at sim {bridge.sim_time_s:.3f}"
@@ -295,6 +303,7 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
         bridge.close()
         ap_out.close()
     summary["mode"] = "tcp"
+    summary["stopped_early"] = stopped
     summary["realtime"] = sc.link.realtime
     summary["autopilot_returncode"] = proc.returncode
     summary["pacing"] = bridge.pacing.summary(run.plant.dt_s)

@@ -233,12 +233,16 @@ def record(log: RunLog, run: Run, truth: GroundTruth, u: ActuatorInputs) -> None
 
 def run_direct(run: Run, duration_s: float | None = None,
                on_tick: Callable[[Run, GroundTruth, ActuatorInputs], None] | None = None,
+               *, log: RunLog | None = None, stop: Callable[[], bool] | None = None,
                ) -> RunLog:
-    """Fly the run with the autopilot called directly (no MAVLink); return the log."""
+    """Fly the run with the autopilot called directly (no MAVLink); return the log (``log``,
+    preallocated by the caller, or a new one). ``stop()``, checked after each plant step:
+    when true the run ends there (the log's ``n`` says how far)."""
     sc = run.scenario
     duration = sc.duration_s if duration_s is None else duration_s
     n = int(round(duration * run.sim.physics_rate_hz))
-    log = RunLog.allocate(n)
+    if log is None:
+        log = RunLog.allocate(n)
     plant, ap = run.plant, run.autopilot
     for _ in range(n):
         frame = plant.sample_sensors()
@@ -248,4 +252,6 @@ def run_direct(run: Run, duration_s: float | None = None,
         if on_tick is not None:
             on_tick(run, truth, u)
         plant.step(u)
+        if stop is not None and stop():
+            break
     return log

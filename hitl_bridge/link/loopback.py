@@ -93,13 +93,15 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
                  codec: bool = True, tlog_path: str | Path | TlogWriter | None = None,
                  on_tick: Callable[[Plant, StandInAutopilot], None] | None = None,
                  reset: Callable[[Plant], None] = reset_on_ground,
-                 autopilot_reset: dict[str, Any] | None = None) -> LoopbackResult:
+                 autopilot_reset: dict[str, Any] | None = None,
+                 stop: Callable[[], bool] | None = None) -> LoopbackResult:
     """Fly ``duration_s`` of sim time in one thread; ``on_tick(plant, autopilot)`` after each
     plant step. The plant is re-initialised by ``reset`` first (as every SITL epoch is).
     ``tlog_path`` (codec only): every frame of the autopilot link. Returns the counters (the
     bridge's :meth:`~SimBridge.summary` with the codec, a minimal one without).
     ``autopilot_reset``: keyword arguments of ``autopilot.reset`` (the initial flight mode,
-    trim), applied at the start as the peer applies them at each connection."""
+    trim), applied at the start as the peer applies them at each connection. ``stop()``,
+    checked after each plant step: when true the run ends there (``steps`` says how far)."""
     n_steps = round(duration_s * 1e6) // plant.dt_us
     if codec:
         a, b = memory_pair("loopback", max_bytes=1 << 22, threaded=False)
@@ -110,8 +112,12 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
             bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello
             while bridge.counters.steps < n_steps:
                 peer.service(0.0)
-                if bridge.service(0.0) and on_tick is not None:
-                    on_tick(plant, autopilot)
+                if bridge.service(0.0):
+                    if on_tick is not None:
+                        on_tick(plant, autopilot)
+                    if stop is not None and stop():
+                        break
+            n_steps = bridge.counters.steps
             wall = time.perf_counter() - t0
             summary = bridge.summary()
             summary["peer"] = peer.counters.as_dict()
@@ -124,7 +130,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
         channel_map = load_channel_map(plant)
         need_truth = autopilot.params.estimator == "ideal"
         t0 = time.perf_counter()
-        for _ in range(n_steps):
+        for done in range(n_steps):
             frame = plant.sample_sensors()
             autopilot.step(plant.time_us, frame, plant.truth() if need_truth else None)
             armed = autopilot.armed
@@ -132,6 +138,9 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
             plant.step(channel_map.decode_actuators(controls, armed))
             if on_tick is not None:
                 on_tick(plant, autopilot)
+            if stop is not None and stop():
+                n_steps = done + 1
+                break
         wall = time.perf_counter() - t0
         summary = {"steps": n_steps}
     sim_s = n_steps * plant.dt_s
