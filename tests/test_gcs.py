@@ -59,6 +59,9 @@ class Bench:
 
     def __init__(self, key: bytes | Path | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # the QGroundControl link streams ~20 kB/s (PX4 SITL's 50 Hz streams) and a test may
+        # pump for seconds before it reads: room for a minute of it, so nothing is dropped
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", 0))
         port = self.sock.getsockname()[1]
         self.veh = PointMassVehicleDouble(dt_s=0.02)
@@ -649,3 +652,47 @@ def test_geofence_upload_download_refusals_and_breach(bench: Bench) -> None:
     gcs.send(M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_FENCE))
     assert gcs.wait("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     assert cm.fence.empty and download(gcs, mtype=M.MAV_MISSION_TYPE_FENCE) == []
+
+
+def test_px4_streams_setpoints_estimator_pressure_vibration(bench: Bench) -> None:
+    """The streams PX4 sends that QGroundControl's instruments read: ATTITUDE_TARGET (the
+    setpoint's quaternion, body rates ignored), POSITION_TARGET_LOCAL_NED (unset axes flagged
+    ignored), ESTIMATOR_STATUS (solution flags follow the estimator's validity),
+    SCALED_PRESSURE and VIBRATION from the view; per-link modes: the API link ("onboard")
+    streams ATTITUDE at PX4's 100 Hz where the QGroundControl link ("normal") has 10 Hz."""
+    gcs = GroundStation(bench)
+    v = bench._view()
+    target = np.radians([5.0, -3.0, 90.0])
+    v.attitude_target_rad = target
+    v.thrust_target = 0.6
+    v.pos_target_ned_m = np.array([10.0, -4.0, -20.0])
+    v.pressure_hpa, v.diff_pressure_hpa, v.temperature_c = 954.6, 2.7, 11.8
+    v.vibration_m_s2 = np.array([0.3, 0.2, 0.5])
+    bench.pump = lambda: bench.server.poll(time.monotonic())  # type: ignore[method-assign]
+    bench.server.vehicle = v
+    at = gcs.wait("ATTITUDE_TARGET", timeout_s=3.0)
+    w, x, y, z = at.q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(2 * (w * y - z * x))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    assert_allclose([roll, pitch, yaw], target, atol=1e-6)  # float32 on the wire
+    assert at.type_mask == 0b111 and at.thrust == pytest.approx(0.6)
+    pt = gcs.wait("POSITION_TARGET_LOCAL_NED", timeout_s=3.0)
+    assert_allclose([pt.x, pt.y, pt.z], [10.0, -4.0, -20.0])
+    assert pt.type_mask & 0b111 == 0 and pt.type_mask & 0b111000 == 0b111000  # no velocity
+    es = gcs.wait("ESTIMATOR_STATUS", timeout_s=5.0)
+    assert es.flags & M.ESTIMATOR_POS_HORIZ_ABS and es.flags & M.ESTIMATOR_ATTITUDE
+    sp = gcs.wait("SCALED_PRESSURE", timeout_s=3.0)
+    assert (sp.press_abs, sp.temperature) == (pytest.approx(954.6), 1180)
+    vib = gcs.wait("VIBRATION", timeout_s=15.0)
+    assert_allclose([vib.vibration_x, vib.vibration_y, vib.vibration_z], [0.3, 0.2, 0.5],
+                    rtol=1e-6)
+    bench.cmdr.estimator_valid = False
+    gcs.inbox.clear()
+    es = gcs.wait("ESTIMATOR_STATUS", timeout_s=5.0)
+    assert es.flags == 0
+    # the onboard profile: PX4's API link rates
+    from hitl_bridge.link.gcs import LINK_RATES_HZ
+
+    assert LINK_RATES_HZ["onboard"][M.MAVLINK_MSG_ID_ATTITUDE] == 100.0
+    assert LINK_RATES_HZ["normal"][M.MAVLINK_MSG_ID_ATTITUDE] == 10.0

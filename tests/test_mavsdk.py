@@ -52,8 +52,8 @@ def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, 
         sc, tmp_path / "run", links=[f"udpout://127.0.0.1:{port}"], speed_factor=None,
         handle=h), daemon=True)
     th.start()
-    assert h.ready.wait(60)
-    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 60)
+    assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
     return h, th, port
 
 
@@ -72,9 +72,9 @@ def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
 
     th = threading.Thread(target=fly, daemon=True)
     th.start()
-    assert h.ready.wait(60)
+    assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
     # the plant publishes once it steps (after the kernels load: ~20 s on a cold cache)
-    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 60)
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
     ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         leg = _fly_with_mavsdk(ms, port, h)

@@ -47,8 +47,8 @@ def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
                           kwargs={"links": [f"udpout://127.0.0.1:{port}"], "speed_factor": speed,
                                   "handle": h, "signing_key": key}, daemon=True)
     th.start()
-    assert h.ready.wait(60)
-    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 30)
+    assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
+    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                      source_component=190)
     assert gcs.wait_heartbeat(timeout=10) is not None
@@ -72,7 +72,7 @@ def _snap(h: GroundStationRun) -> Snapshot:
 
 
 def _recv(gcs: Any, mtype: str, cond: Callable[[Any], bool], what: str,
-          timeout_s: float = 3.0) -> Any:
+          timeout_s: float = 30.0) -> Any:  # an event ends it; 30 s: a loaded machine
     """The next ``mtype`` message for which ``cond`` holds; AssertionError naming ``what``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -82,12 +82,12 @@ def _recv(gcs: Any, mtype: str, cond: Callable[[Any], bool], what: str,
     raise AssertionError(f"no {mtype} {what}")
 
 
-def _ack(gcs: Any, command: int, timeout_s: float = 3.0) -> int:
+def _ack(gcs: Any, command: int, timeout_s: float = 30.0) -> int:
     return int(_recv(gcs, "COMMAND_ACK", lambda m: m.command == command, f"for {command}",
                      timeout_s).result)
 
 
-def _param(gcs: Any, name: str, timeout_s: float = 3.0) -> float:
+def _param(gcs: Any, name: str, timeout_s: float = 30.0) -> float:
     return float(_recv(gcs, "PARAM_VALUE", lambda m: m.param_id == name, name,
                        timeout_s).param_value)
 
@@ -362,3 +362,26 @@ def _set_mode_result(gcs: Any, main_mode: int) -> int:
     gcs.mav.command_long_send(1, 1, m2.MAV_CMD_DO_SET_MODE, 0,
                               m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode, 0, 0, 0, 0, 0)
     return _ack(gcs, m2.MAV_CMD_DO_SET_MODE)
+
+
+def test_pressure_and_setpoint_streams_follow_the_vehicle(
+        standin: tuple[GroundStationRun, Any]) -> None:
+    """SCALED_PRESSURE is the ISA static pressure at the estimate's altitude; ATTITUDE_TARGET
+    is the identity with zero thrust while disarmed and the attitude loop's (level) setpoint in
+    the hover; POSITION_TARGET_LOCAL_NED holds the take-off height."""
+    from hitl_bridge.sim.atmosphere import isa
+
+    h, gcs = standin
+    gp = _recv(gcs, "GLOBAL_POSITION_INT", lambda m: True, "position")
+    sp = _recv(gcs, "SCALED_PRESSURE", lambda m: True, "pressure")
+    _, p_pa, _ = isa(gp.alt * 1e-3)
+    assert sp.press_abs == pytest.approx(p_pa * 0.01, abs=0.05)  # 0.05 hPa ~ 0.4 m
+    at = _recv(gcs, "ATTITUDE_TARGET", lambda m: True, "disarmed setpoint")
+    assert list(at.q) == [1.0, 0.0, 0.0, 0.0] and at.thrust == 0.0
+    home_d = _take_off(h, gcs, 12.0)
+    at = _recv(gcs, "ATTITUDE_TARGET", lambda m: m.thrust > 0.0, "hover setpoint")
+    w, x, y, z = at.q
+    assert abs(math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))) < 5.0
+    assert abs(math.degrees(math.asin(2 * (w * y - z * x)))) < 5.0
+    pt = _recv(gcs, "POSITION_TARGET_LOCAL_NED", lambda m: True, "hover target")
+    assert pt.z == pytest.approx(home_d - 12.0, abs=0.01)

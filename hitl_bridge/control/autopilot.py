@@ -261,6 +261,9 @@ class StandInAutopilot:
         self.saturated = False
         self.last_inputs = ActuatorInputs.zeros()
         self.last_setpoint: Setpoint | None = None
+        #: the last tick's sensor frame and navigation command (None: none / disarmed)
+        self.last_frame: SensorFrame | None = None
+        self.last_command: NavCommand | None = None
         self.last_estimate: StateEstimate | None = None
         self.last_moment = np.zeros(3)
         self.last_u = np.zeros(7)
@@ -291,6 +294,7 @@ class StandInAutopilot:
              truth: GroundTruth | None = None) -> ActuatorInputs:
         """One control tick at sim time ``time_us``; returns the physical plant inputs."""
         self.time_s = time_us * 1e-6
+        self.last_frame = frame
         try:
             est = self.estimate(frame, truth)
             self.last_estimate = est
@@ -313,6 +317,7 @@ class StandInAutopilot:
     def _control(self, est: StateEstimate) -> ActuatorInputs:
         vtol = self.guidance.state
         cmd = self.commander.step(self.time_s, est.pos_ned_m, est.vel_ned_m_s, vtol, self.landed)
+        self.last_command = cmd
         if cmd is None:
             self.armed = False
             self._controller_reset_pending = True

@@ -83,7 +83,9 @@ CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 MAX_READS_PER_POLL = 16  #: transport reads per link per poll (bounds the time in poll)
 PARAMS_PER_POLL = 24  #: PARAM_VALUEs per link per poll while a list is streaming
@@ -91,23 +93,42 @@ MISSION_RETRY_S = 1.0  #: re-request a mission item after this long without an a
 MISSION_RETRIES = 5
 MIN_INTERVAL_S = 0.004  #: fastest telemetry rate accepted (250 Hz)
 
-# Messages the server streams, default rate (Hz; 0 = off until requested). Defaults near PX4's
-# "normal" GCS link profile.
-DEFAULT_RATES_HZ: dict[int, float] = {
-    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 10.0,
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
-    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
-    mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
-    mavlink2.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-    mavlink2.MAVLINK_MSG_ID_ALTITUDE: 1.0,
-    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
-    mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+_M = mavlink2
+# Messages the server streams and their default rates (Hz; 0 = off until requested), per link
+# mode. "normal" (the QGroundControl link, UDP 14550) has the message set of PX4's mavlink
+# "normal" mode at its rates, except the seven position/attitude streams that PX4 SITL's
+# px4-rc.mavlink raises to 50 Hz: here 5-10 Hz, what QGroundControl needs (a Python server
+# packing 50 Hz streams on two links costs the in-process loop more than it gives; a ground
+# station wanting more asks with SET_MESSAGE_INTERVAL). "onboard" (the API link, UDP 14540) has
+# PX4's onboard-mode rates. Measured on PX4 SITL (airframe 1040) through `hitl-bridge sitl`, in
+# PX4's time; PX4's OPEN_DRONE_ID_*, PING, TIMESYNC, SYSTEM_TIME, ODOMETRY and HIGHRES_IMU are
+# not sent (docs/px4_differences.md).
+LINK_RATES_HZ: dict[str, dict[int, float]] = {
+    "normal": {
+        _M.MAVLINK_MSG_ID_ATTITUDE: 10.0, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0, _M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 5.0,
+        _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+        _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0, _M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+        _M.MAVLINK_MSG_ID_VFR_HUD: 4.0, _M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+        _M.MAVLINK_MSG_ID_ALTITUDE: 1.0, _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+        _M.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0, _M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+        _M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, _M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+        _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, _M.MAVLINK_MSG_ID_VIBRATION: 0.1,
+    },
+    "onboard": {
+        _M.MAVLINK_MSG_ID_ATTITUDE: 100.0, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+        _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0, _M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+        _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0, _M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+        _M.MAVLINK_MSG_ID_VFR_HUD: 10.0, _M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+        _M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+        _M.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0, _M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+        _M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0, _M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, _M.MAVLINK_MSG_ID_VIBRATION: 0.5,
+    },
 }
+#: the QGroundControl link's rates (the first link's)
+DEFAULT_RATES_HZ: dict[int, float] = LINK_RATES_HZ["normal"]
 
 # MAV_SYS_STATUS_SENSOR bits the stand-in reports present/enabled/healthy
 _SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -153,6 +174,18 @@ class VehicleView:
     gps_satellites: int = 12
     gps_hdop: float = 0.8
     gps_vdop: float = 1.2
+    #: (3,) attitude setpoint roll, pitch, yaw (rad; NaN: none yet) and its normalised thrust
+    attitude_target_rad: F64 = field(default_factory=lambda: np.full(3, math.nan))
+    thrust_target: float = math.nan
+    #: (3,) position and velocity setpoints, NED (NaN where the guidance sets none)
+    pos_target_ned_m: F64 = field(default_factory=lambda: np.full(3, math.nan))
+    vel_target_ned_m_s: F64 = field(default_factory=lambda: np.full(3, math.nan))
+    #: static and differential pressure (hPa) and temperature (degC), ISA at the altitude
+    pressure_hpa: float = 1013.25
+    diff_pressure_hpa: float = 0.0
+    temperature_c: float = 15.0
+    #: (3,) accelerometer vibration levels (m/s^2, RMS of the high-passed samples)
+    vibration_m_s2: F64 = field(default_factory=_zeros(3))
 
     @property
     def groundspeed_m_s(self) -> float:
@@ -258,12 +291,14 @@ class _Codec(mavlink2.MAVLink):  # type: ignore[misc]
 
 # --------------------------------------------------------------------------- links
 class _Link:
-    def __init__(self, url: str, endpoint: MavEndpoint, index: int) -> None:
+    def __init__(self, url: str, endpoint: MavEndpoint, index: int, mode: str) -> None:
         self.url = url
         self.ep = endpoint
         self.index = index
+        self.mode = mode
+        self.rates_hz = LINK_RATES_HZ[mode]
         self.intervals_s: dict[int, float] = {
-            mid: (1.0 / hz if hz > 0 else -1.0) for mid, hz in DEFAULT_RATES_HZ.items()}
+            mid: (1.0 / hz if hz > 0 else -1.0) for mid, hz in self.rates_hz.items()}
         self.next_due_s: dict[int, float] = {}
         self.next_heartbeat_s = 0.0
         self.param_queue: collections.deque[int] = collections.deque()
@@ -336,7 +371,8 @@ class GcsServer:
 
     def __init__(self, links: list[str], vehicle: VehicleView, commander: Commander,
                  params: ParamStore, sysid: int = 1, compid: int = 1,
-                 signing_key: bytes | str | Path | None = None) -> None:
+                 signing_key: bytes | str | Path | None = None,
+                 modes: list[str] | None = None) -> None:
         if not 1 <= sysid <= 255 or not 1 <= compid <= 255:
             raise ValueError("sysid and compid must be 1..255 (QGC ignores 0)")
         self.vehicle = vehicle
@@ -357,7 +393,11 @@ class GcsServer:
                     s.link_id = i & 0xFF
                     s.timestamp = signing_timestamp(time.time())
                     log.info("%s: MAVLink 2 signing on", url)
-                self._links.append(_Link(url, ep, i))
+                mode = modes[i] if modes is not None else ("normal" if i == 0 else "onboard")
+                if mode not in LINK_RATES_HZ:
+                    raise ValueError(f"link mode must be one of {sorted(LINK_RATES_HZ)}, got "
+                                     f"{mode!r}")
+                self._links.append(_Link(url, ep, i, mode))
         except BaseException:
             self.close()
             raise
@@ -399,6 +439,11 @@ class GcsServer:
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
             mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
+            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target_local_ned,
+            mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._estimator_status,
+            mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE: self._scaled_pressure,
+            mavlink2.MAVLINK_MSG_ID_VIBRATION: self._vibration,
             mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
             mavlink2.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
         }
@@ -712,10 +757,11 @@ class GcsServer:
         mid = int(mid_f) if math.isfinite(mid_f) else -1
         if mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             return mavlink2.MAV_RESULT_DENIED, "HEARTBEAT stays at 1 Hz"
-        if mid not in DEFAULT_RATES_HZ or not math.isfinite(interval_us):
+        if mid not in self._builders or mid == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION \
+                or not math.isfinite(interval_us):
             return mavlink2.MAV_RESULT_UNSUPPORTED, ""
-        if interval_us == 0:  # the default rate
-            hz = DEFAULT_RATES_HZ[mid]
+        if interval_us == 0:  # the link's default rate
+            hz = link.rates_hz.get(mid, 0.0)
             link.intervals_s[mid] = 1.0 / hz if hz > 0 else -1.0
         elif interval_us < 0:
             link.intervals_s[mid] = -1.0
@@ -1147,6 +1193,54 @@ class GcsServer:
         out += [0] * (16 - len(out))
         return mavlink2.MAVLink_servo_output_raw_message(self._time_usec() & 0xFFFFFFFF, 0, *out)
 
+    def _attitude_target(self) -> MAVLinkMessage:
+        """The attitude loop's setpoint (ignore the body rates: type_mask bits 0-2)."""
+        v = self.vehicle
+        e = v.attitude_target_rad
+        q = _quat_from_euler(e) if np.all(np.isfinite(e)) else [1.0, 0.0, 0.0, 0.0]
+        thrust = v.thrust_target if math.isfinite(v.thrust_target) else 0.0
+        return mavlink2.MAVLink_attitude_target_message(
+            self._time_boot_ms(), 0b111, q, 0.0, 0.0, 0.0, min(max(thrust, 0.0), 1.0))
+
+    def _position_target_local_ned(self) -> MAVLinkMessage:
+        """The guidance's position and velocity setpoints; unset axes flagged ignored."""
+        v = self.vehicle
+        p, vel = v.pos_target_ned_m, v.vel_target_ned_m_s
+        mask = 0b110111000000  # no acceleration, force, yaw or yaw rate setpoint
+        for i in range(3):
+            if not math.isfinite(float(p[i])):
+                mask |= 1 << i
+            if not math.isfinite(float(vel[i])):
+                mask |= 1 << (i + 3)
+        pz = [float(x) if math.isfinite(float(x)) else 0.0 for x in p]
+        vz = [float(x) if math.isfinite(float(x)) else 0.0 for x in vel]
+        return mavlink2.MAVLink_position_target_local_ned_message(
+            self._time_boot_ms(), mavlink2.MAV_FRAME_LOCAL_NED, mask, *pz, *vz, 0.0, 0.0, 0.0,
+            0.0, 0.0)
+
+    def _estimator_status(self) -> MAVLinkMessage:
+        """The solution flags of the stand-in's estimator (all or none: it has one validity);
+        its test ratios are not computed and sent as 0 (docs/px4_differences.md)."""
+        ok = self.commander.estimator_valid
+        flags = (mavlink2.ESTIMATOR_ATTITUDE | mavlink2.ESTIMATOR_VELOCITY_HORIZ
+                 | mavlink2.ESTIMATOR_VELOCITY_VERT | mavlink2.ESTIMATOR_POS_HORIZ_REL
+                 | mavlink2.ESTIMATOR_POS_HORIZ_ABS | mavlink2.ESTIMATOR_POS_VERT_ABS
+                 | mavlink2.ESTIMATOR_PRED_POS_HORIZ_REL
+                 | mavlink2.ESTIMATOR_PRED_POS_HORIZ_ABS) if ok else 0
+        return mavlink2.MAVLink_estimator_status_message(
+            self._time_usec(), flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _scaled_pressure(self) -> MAVLinkMessage:
+        v = self.vehicle
+        return mavlink2.MAVLink_scaled_pressure_message(
+            self._time_boot_ms(), v.pressure_hpa, v.diff_pressure_hpa,
+            _i16(v.temperature_c * 100), 0)
+
+    def _vibration(self) -> MAVLinkMessage:
+        vib = self.vehicle.vibration_m_s2
+        return mavlink2.MAVLink_vibration_message(self._time_usec(), float(vib[0]),
+                                                  float(vib[1]), float(vib[2]), 0, 0, 0)
+
     def _mission_current(self) -> MAVLinkMessage:
         cm = self.commander
         n = len(cm.mission)
@@ -1161,6 +1255,14 @@ class GcsServer:
         return mavlink2.MAVLink_mission_current_message(
             min(cm.mission_index, max(n - 1, 0)), n, state,
             1 if cm.mode == FlightMode.MISSION else 2)
+
+
+def _quat_from_euler(e: F64) -> list[float]:
+    cr, sr = math.cos(e[0] / 2), math.sin(e[0] / 2)
+    cp, sp = math.cos(e[1] / 2), math.sin(e[1] / 2)
+    cy, sy = math.cos(e[2] / 2), math.sin(e[2] / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
 def _i16(x: float) -> int:

@@ -54,6 +54,7 @@ from hitl_bridge.link.autopilot_peer import AutopilotPeer, warm_up
 from hitl_bridge.link.forward import DEFAULT_GCS_URLS
 from hitl_bridge.link.gcs import GcsServer, VehicleView, commander_params, view_from_state
 from hitl_bridge.link.param_store import ParamStore, ParamType
+from hitl_bridge.sim.atmosphere import isa
 from hitl_bridge.sim.measurements import ActuatorInputs
 from hitl_bridge.sim.plant import Plant
 
@@ -257,6 +258,8 @@ class StandInGcs:
         self.server = GcsServer(list(links), VehicleView(), commander, self.params,
                                 sysid=sysid, signing_key=signing_key)
         self.poll_interval_s = poll_interval_s
+        self._acc_mean: NDArray[np.float64] | None = None
+        self._acc_var = np.zeros(3)
         self._next_poll_s = 0.0
         self._connections = peer.counters.connections if peer is not None else 0
         self.polls = 0
@@ -280,8 +283,34 @@ class StandInGcs:
                          if math.isfinite(bat.remaining) else -1.0,
                          battery_consumed_mah=bat.consumed_mah
                          if math.isfinite(bat.consumed_mah) else -1.0)
+        frame = ap.last_frame
+        if frame is not None and frame.imu is not None:
+            # vibration: RMS of the accelerometer about its 1 s running mean, per axis
+            a = np.asarray(frame.imu.accel_frd_m_s2, dtype=float)
+            if self._acc_mean is None:
+                self._acc_mean = a.copy()
+            k = min(1.0, self.poll_interval_s)
+            self._acc_mean += k * (a - self._acc_mean)
+            self._acc_var += k * ((a - self._acc_mean) ** 2 - self._acc_var)
+        extra["vibration_m_s2"] = np.sqrt(self._acc_var)
+        sp, cmd = ap.last_setpoint, ap.last_command
+        if sp is not None and ap.armed:
+            extra["attitude_target_rad"] = np.asarray(sp.theta_d_rad, dtype=float).copy()
+            extra["thrust_target"] = extra["throttle"]
+        if cmd is not None and ap.armed:
+            pos_t = np.asarray(cmd.pos_ned_m, dtype=float).copy()
+            if ap.vtol_state != VtolState.MC:
+                pos_t[:2] = math.nan  # FW flies towards the point, it does not hold it
+            extra["pos_target_ned_m"] = pos_t
+            if cmd.vel_ned_m_s is not None:
+                vel_t = np.full(3, math.nan)
+                vel_t[:2] = cmd.vel_ned_m_s[:2]
+                extra["vel_target_ned_m_s"] = vel_t
         if est is None:
             return VehicleView(time_s=ap.time_s, **extra)
+        temp_k, p_pa, rho = isa(float(est.alt_msl_m), ap.sim.isa_temperature_offset_k)
+        extra.update(pressure_hpa=p_pa * 0.01, temperature_c=temp_k - 273.15,
+                     diff_pressure_hpa=0.005 * rho * float(est.airspeed_m_s) ** 2)
         return view_from_state(self.commander, ap.time_s, est.pos_ned_m, est.vel_ned_m_s,
                                est.q_wxyz, est.omega_frd_rad_s, float(est.airspeed_m_s),
                                **extra)
