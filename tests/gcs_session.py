@@ -22,6 +22,12 @@ from pymavlink.dialects.v20 import common as m
 
 GCS_SYSID, GCS_COMPID = 255, m.MAV_COMP_ID_MISSIONPLANNER
 
+#: streams of 10-100 Hz: counted and kept as the latest of their type, not queued
+HIGH_RATE = frozenset({
+    "ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED",
+    "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SERVO_OUTPUT_RAW", "ODOMETRY",
+    "HIGHRES_IMU", "TIMESYNC", "VFR_HUD", "GPS_RAW_INT", "ALTITUDE"})
+
 
 @dataclass
 class SessionRecord:
@@ -35,9 +41,12 @@ class SessionRecord:
     params: dict[str, tuple[float, int]] = field(default_factory=dict)
     acks: dict[str, int] = field(default_factory=dict)
     statustext: dict[str, list[int]] = field(default_factory=dict)
+    texts: dict[str, list[str]] = field(default_factory=dict)
     mission_acks: dict[str, int] = field(default_factory=dict)
     param_sets: dict[str, tuple[float, int] | None] = field(default_factory=dict)
     vehicle_time_s: float = 0.0
+    #: MAVSDK's first view of the vehicle (filled by the caller)
+    mavsdk: dict[str, Any] = field(default_factory=dict)
 
 
 class GcsSession:
@@ -47,6 +56,9 @@ class GcsSession:
 
     def __init__(self, sysid: int, vehicle: tuple[str, int] | None = None, port: int = 0):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # PX4 SITL streams ~25 kB per second of its time, several seconds per wall second in
+        # lockstep: room for a few seconds of it on a loaded machine, so no ACK is dropped
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.01)
         self.port = self.sock.getsockname()[1]
@@ -54,7 +66,8 @@ class GcsSession:
         self.peer = vehicle
         self.mav = m.MAVLink(None, GCS_SYSID, GCS_COMPID)
         self.mav.robust_parsing = True
-        self.queue: collections.deque[Any] = collections.deque(maxlen=20000)
+        self.queue: collections.deque[Any] = collections.deque(maxlen=5000)
+        self.latest: dict[str, Any] = {}
         self.counts: collections.Counter[str] = collections.Counter()
         self.counting = False
         self.boot_ms: list[int] = []
@@ -87,7 +100,9 @@ class GcsSession:
                     continue
                 if self.peer is None:
                     self.peer = addr
-                self.queue.append(msg)
+                self.latest[msg.get_type()] = msg
+                if msg.get_type() not in HIGH_RATE:  # looked at by type, never queued
+                    self.queue.append(msg)
                 if self.counting:
                     self.counts[msg.get_type()] += 1
                     if msg.get_type() == "ATTITUDE":
@@ -110,7 +125,7 @@ class GcsSession:
             if msg.get_type() in mtypes:
                 self.queue.remove(msg)
 
-    def command(self, cmd: int, *params: float, timeout_s: float = 5.0) -> int:
+    def command(self, cmd: int, *params: float, timeout_s: float = 10.0) -> int:
         """COMMAND_LONG to the autopilot; the COMMAND_ACK's result (-1: no answer)."""
         p = [*params, *([0.0] * (7 - len(params)))]
         self.forget("COMMAND_ACK")
@@ -119,11 +134,12 @@ class GcsSession:
         return -1 if ack is None else int(ack.result)
 
 
-def _statustexts(s: GcsSession, settle_s: float) -> list[int]:
+def _statustexts(s: GcsSession, settle_s: float, texts: list[str]) -> list[int]:
     s.pump(settle_s)
     out = []
     while (t := s.wait("STATUSTEXT", 0.0)) is not None:
         out.append(int(t.severity))
+        texts.append(str(t.text))
     return out
 
 
@@ -180,14 +196,17 @@ def _upload(s: GcsSession, mission_type: int, items: list[tuple[int, int, float,
 
 
 def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
-                home_alt_amsl_m: float, stream_s: float = 6.0) -> SessionRecord:
+                stream_s: float = 6.0) -> SessionRecord:
     """The scripted session (module doc); the vehicle on the ground, disarmed, ready."""
     rec = SessionRecord()
     hb = s.wait("HEARTBEAT", 60.0, lambda h: h.get_srcComponent() == 1)
     assert hb is not None, "no autopilot heartbeat"
     rec.heartbeat = {"type": hb.type, "autopilot": hb.autopilot, "base_mode": hb.base_mode,
                      "custom_mode": hb.custom_mode, "system_status": hb.system_status}
-    # streams, counted on the vehicle's clock
+    # streams, counted on the vehicle's clock from the first ATTITUDE on
+    assert s.wait("HEARTBEAT", 30.0) is not None
+    while "ATTITUDE" not in s.latest:
+        s.pump(0.05)
     s.counting = True
     s.pump(stream_s)
     s.counting = False
@@ -228,7 +247,7 @@ def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
     for label, cmd, params in GROUND_COMMANDS:
         s.forget("STATUSTEXT")
         rec.acks[label] = s.command(cmd, *params)
-        rec.statustext[label] = _statustexts(s, 0.3)
+        rec.statustext[label] = _statustexts(s, 0.3, rec.texts.setdefault(label, []))
         if cmd == m.MAV_CMD_DO_SET_MODE:
             s.command(m.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)  # back to Hold
     # missions: a mission, a fence, rally points; then clear all
@@ -253,15 +272,22 @@ def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
         rec.mission_acks[f"clear type {mt}"] = -1 if ack is None else int(ack.type)
     # in the air: a transition to FW while the take-off runs
     rec.acks["arm for take-off"] = s.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-    # COMMAND_LONG's take-off altitude is AMSL
+    # COMMAND_LONG's take-off altitude is AMSL: 20 m above where the vehicle stands now (as
+    # MAVSDK computes it; an estimate read at boot may not have converged)
+    s.forget("STATUSTEXT")
+    s.pump(0.3)
+    here_amsl_m = s.latest["GLOBAL_POSITION_INT"].alt * 1e-3
     rec.acks["take-off to 20 m"] = s.command(m.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6),
-                                             home_alt_amsl_m + 20.0)
+                                             here_amsl_m + 20.0)
+    rec.statustext["take-off to 20 m"] = _statustexts(
+        s, 0.3, rec.texts.setdefault("take-off to 20 m", []))
     s.wait("EXTENDED_SYS_STATE", 30.0,
            lambda e: e.landed_state == m.MAV_LANDED_STATE_TAKEOFF
            or e.landed_state == m.MAV_LANDED_STATE_IN_AIR)
     s.forget("STATUSTEXT")
     rec.acks["transition to FW during the take-off"] = s.command(
         m.MAV_CMD_DO_VTOL_TRANSITION, 4.0)
-    rec.statustext["transition to FW during the take-off"] = _statustexts(s, 0.3)
+    rec.statustext["transition to FW during the take-off"] = _statustexts(
+        s, 0.3, rec.texts.setdefault("transition to FW during the take-off", []))
     rec.acks["land"] = s.command(m.MAV_CMD_NAV_LAND)
     return rec

@@ -418,6 +418,10 @@ class Commander:
         if why is not None and not force:
             self._event(Severity.CRITICAL, why)
             return False, why
+        if self.mode in (FlightMode.RTL, FlightMode.LAND) and not self.in_air:
+            # Land or Return chosen on the ground: arming in them would take off or descend
+            # into the ground; hold instead, where a take-off or a mission starts from
+            self._set_mode(FlightMode.HOLD)
         self.armed = True
         self.home_ned_m = self.pos_ned_m.copy()
         self._hold_ned_m = self.pos_ned_m.copy()
@@ -490,17 +494,18 @@ class Commander:
         return True, ""
 
     def land(self) -> tuple[bool, str]:
-        """Land here (a FW vehicle transitions back first)."""
-        if not self.armed:
-            return False, "Land denied: disarmed"
+        """Land here (a FW vehicle transitions back first). On the ground, disarmed, the mode
+        becomes Land and nothing moves, as PX4 answers it (accepted)."""
         self._set_mode(FlightMode.LAND)
         self._target_ned_m = self.pos_ned_m.copy()
         return True, ""
 
     def rtl(self) -> tuple[bool, str]:
-        """Return to home at ``rtl_return_alt_m`` (or higher) and land there."""
-        if not self.armed or not self.in_air:
-            return False, "RTL denied: not in air"
+        """Return to home at ``rtl_return_alt_m`` (or higher) and land there. On the ground
+        the mode becomes Return and nothing moves (the vehicle is home), as PX4 answers it
+        (accepted); armed on the ground, the land detector then disarms it."""
+        if self.armed and not self.in_air:
+            return False, "RTL denied: landed"
         self._set_mode(FlightMode.RTL)
         return True, ""
 

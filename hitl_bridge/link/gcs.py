@@ -93,6 +93,10 @@ MISSION_RETRY_S = 1.0  #: re-request a mission item after this long without an a
 MISSION_RETRIES = 5
 MIN_INTERVAL_S = 0.004  #: fastest telemetry rate accepted (250 Hz)
 
+#: modes in which PX4 answers a transition to FW with TEMPORARILY_REJECTED (vtol_att_control:
+#: take-off, land, return; the stand-in has no orbit mode)
+_NO_FW_TRANSITION_MODES = (FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL)
+
 _M = mavlink2
 # Messages the server streams and their default rates (Hz; 0 = off until requested), per link
 # mode. "normal" (the QGroundControl link, UDP 14550) has the message set of PX4's mavlink
@@ -666,7 +670,15 @@ class GcsServer:
         if k == mavlink2.MAV_CMD_DO_VTOL_TRANSITION:
             if p[0] not in (float(VtolState.MC), float(VtolState.FW)):
                 return denied, "Transition: param1 must be 3 (MC) or 4 (FW)"
-            return self._ok(cm.transition(VtolState(int(p[0]))))
+            target = VtolState(int(p[0]))
+            if not (cm.armed and cm.in_air):
+                # PX4's vtol_att_control accepts it and its preflight check then complains
+                self.statustext(Severity.CRITICAL, "Transition ignored: vehicle on the ground")
+                return ok_res, ""
+            if target == VtolState.FW and cm.mode in _NO_FW_TRANSITION_MODES:
+                # PX4 (vtol_att_control): not now, retry later; no text
+                return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, ""
+            return self._ok(cm.transition(target))
         if k == mavlink2.MAV_CMD_NAV_LAND:
             return self._ok(cm.land())
         if k == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
