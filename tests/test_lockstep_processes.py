@@ -137,6 +137,9 @@ def test_autopilot_killed_and_restarted_ten_times(tmp_path: Path) -> None:
 @pytest.mark.parametrize("argv", [
     ["sitl", "--listen", "foo://x"],
     ["sitl", "--speed", "-1"],
+    ["sitl", "--speed", "fast"],
+    ["sitl", "--instances", "2"],
+    ["sitl", "--px4", "/nonexistent/px4"],
     ["sitl", "--listen", "tcpin://127.0.0.1:0", "--px4-params", "/nonexistent.params"],
     ["hitl", "--device", "/dev/nonexistent_tty", "--duration", "1"],
     ["autopilot", "--connect", "bogus"],
@@ -163,7 +166,7 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
     script.write_text(PEER)
     sitl = subprocess.Popen(
         [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--tlog",
-         str(tlog), "--prelock-speed", "0"],
+         str(tlog), "--prelock-speed", "0", "--speed", "max"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     peer = None
     try:
@@ -208,6 +211,7 @@ def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path)
     summary = tmp_path / "s.json"
     sitl = subprocess.Popen(
         [PY, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0", "--duration", "4",
+         "--speed", "max",
          "--px4-params", str(ROOT / "configs/px4/dual_system_hybrid.params"),
          "--px4-params-url", f"udpout://127.0.0.1:{api.getsockname()[1]}",
          "--summary-json", str(summary)],

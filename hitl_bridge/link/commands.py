@@ -18,8 +18,13 @@ import types
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hitl_bridge.link.forward import DEFAULT_GCS_URLS
+
+if TYPE_CHECKING:
+    from hitl_bridge.link.px4_params import Px4Param
+    from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
 
@@ -57,22 +62,54 @@ def _write_summary(path: str | None, summary: dict[str, object]) -> None:
         Path(path).write_text(json.dumps(summary, indent=1, sort_keys=True, default=str))
 
 
+#: ``--speed`` value for "as fast as the autopilot answers" (CI, campaigns)
+SPEED_MAX = "max"
+
+
+def sitl_speed(arg: str | None, environ: dict[str, str] | None = None) -> float | None:
+    """The real-time factor of ``hitl-bridge sitl``: ``--speed X`` (> 0) or ``max`` (None: as
+    fast as possible); without ``--speed`` PX4's ``PX4_SIM_SPEED_FACTOR`` if set, else 1 (real
+    time, as PX4's other simulators). Raises :class:`UsageError` for anything else."""
+    import os
+
+    env = os.environ if environ is None else environ
+    source, text = "--speed", arg
+    if text is None:
+        source, text = "PX4_SIM_SPEED_FACTOR", env.get("PX4_SIM_SPEED_FACTOR") or None
+        if text is None:
+            return 1.0
+    if text.strip().lower() == SPEED_MAX:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise UsageError(f"{source} must be a real-time factor > 0 or '{SPEED_MAX}', "
+                         f"got {text!r}")
+    return value
+
+
 def cmd_sitl(args: argparse.Namespace) -> int:
-    """Wait for PX4 SITL (or the stand-in) on ``--listen`` and fly the plant in lockstep."""
+    """Wait for PX4 SITL (or the stand-in) on ``--listen`` and fly the plant in lockstep; with
+    ``--px4`` start PX4 too (:mod:`hitl_bridge.link.sitl_run`)."""
     from hitl_bridge.link import px4_params
     from hitl_bridge.link.lockstep import SimBridge
     from hitl_bridge.link.loopback import build_plant
 
-    if args.speed is not None and not args.speed > 0:
-        raise UsageError(f"--speed must be > 0, got {args.speed}")
+    speed = sitl_speed(args.speed)
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
+    if args.instances is not None and args.px4 is None:
+        raise UsageError("--instances needs --px4 (the bridge starts the PX4 instances)")
     params: list[px4_params.Px4Param] = []
     if args.px4_params:
         try:
             params = px4_params.read_param_file(args.px4_params)
         except (px4_params.ParamFileError, OSError) as exc:
             raise UsageError(str(exc)) from None
+    if args.px4 is not None:
+        return _sitl_px4(args, speed, params)
     plant = build_plant(args.vehicle, args.sim, args.seed)
     threads: list[threading.Thread] = []
 
@@ -91,7 +128,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
     gcs = args.gcs if args.gcs is not None else []
     bridge = _open("sitl", lambda: SimBridge(
-        plant, args.listen, speed_factor=args.speed, prelock_speed=args.prelock_speed,
+        plant, args.listen, speed_factor=speed, prelock_speed=args.prelock_speed,
         timeout_s=args.timeout, tlog=args.tlog, gcs=gcs, on_lock=apply_in_background))
     assert isinstance(bridge, SimBridge)
     port = getattr(bridge.transport, "port", None)
@@ -109,6 +146,42 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         print("sitl: the bridge closed the simulator link: restart PX4 before the next run",
               file=sys.stderr)
     return 0
+
+
+def _sitl_px4(args: argparse.Namespace, speed: float | None,
+              params: list[Px4Param]) -> int:
+    """``hitl-bridge sitl --px4 PATH``: plants and PX4 instances together."""
+    from hitl_bridge.link.loopback import build_plant
+    from hitl_bridge.link.px4_launch import Px4LaunchError, find_px4
+    from hitl_bridge.link.sitl_run import SitlPx4Options, parse_listen, run_sitl_px4
+
+    n = 1 if args.instances is None else args.instances
+    if n < 1:
+        raise UsageError(f"--instances must be >= 1, got {n}")
+    if args.tlog or args.summary_json or args.gcs:
+        raise UsageError("--tlog/--summary-json/--gcs: with --px4 the run directory (--out) "
+                         "has link.tlog and summary.json, and PX4 serves ground stations")
+    if not args.boot_timeout > 0:
+        raise UsageError(f"--px4-boot-timeout must be > 0, got {args.boot_timeout}")
+    try:
+        build = find_px4(args.px4)
+        host, port = parse_listen(args.listen)
+        plant0 = build_plant(args.vehicle, args.sim, args.seed)
+        plants = {0: plant0}
+
+        def make_plant(i: int) -> Plant:
+            return plants.get(i) or build_plant(args.vehicle, args.sim, args.seed + i)
+
+        opts = SitlPx4Options(
+            build=build, instances=n, host=host, port=port, out=Path(args.out),
+            params=params, params_source=args.px4_params, speed_factor=speed,
+            prelock_speed=args.prelock_speed, timeout_s=args.timeout,
+            duration_s=args.duration, boot_timeout_s=args.boot_timeout,
+            stop_grace_s=args.stop_grace, make_plant=make_plant)
+        with _stop_on_signals() as stopped:
+            return run_sitl_px4(opts, stopped)
+    except Px4LaunchError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def cmd_hitl(args: argparse.Namespace) -> int:
@@ -214,8 +287,10 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     p.add_argument("--listen", default="tcpin://127.0.0.1:4560", metavar="URL")
     common(p)
     p.add_argument("--duration", type=float, metavar="S", help="sim seconds (default: forever)")
-    p.add_argument("--speed", type=float, metavar="X",
-                   help="real-time factor once locked (default: as fast as possible)")
+    p.add_argument("--speed", metavar="X|max",
+                   help="real-time factor once locked; 'max': as fast as PX4 answers (CI, "
+                        "campaigns). Default: $PX4_SIM_SPEED_FACTOR if set, else 1 (real "
+                        "time, as PX4's other simulators)")
     p.add_argument("--prelock-speed", type=float, default=1.0, metavar="X",
                    help="pacing before the first actuator message, x real time (default 1, "
                         "PX4's need); 0 holds tick 0 until the autopilot answers it (the "
@@ -223,10 +298,28 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="warn when an actuator message takes longer (s)")
     p.add_argument("--px4-params", metavar="FILE",
-                   help="apply this PX4 .params file once PX4 answers")
+                   help="PX4 .params file: with --px4 given to PX4 at boot; else pushed over "
+                        "--px4-params-url once PX4 answers (then restart PX4 once)")
     p.add_argument("--px4-params-url", default="udpout://127.0.0.1:14580", metavar="URL")
     p.add_argument("--gcs", action="append", metavar="URL",
                    help="forward non-HIL traffic to this endpoint (repeatable)")
+    p.add_argument("--px4", metavar="PATH",
+                   help="start PX4 SITL too: a build directory (bin/px4 + etc/), its bin/px4, "
+                        "or a launcher such as run-px4-sitl; --px4-params are given to it at "
+                        "boot (PX4_PARAM_<NAME>), it stops with the bridge")
+    p.add_argument("--instances", type=int, metavar="N",
+                   help="with --px4: N plants and N PX4 (simulator port +i, MAV_SYS_ID i+1, "
+                        "API port 14540+i; default 1)")
+    p.add_argument("--out", default="runs/sitl", metavar="DIR",
+                   help="with --px4: run directory (summary.json, truth.csv, link.tlog, "
+                        "px4.log, px4-N.ulg; instance-i/ for each of several); default "
+                        "%(default)s")
+    p.add_argument("--px4-boot-timeout", dest="boot_timeout", type=float, default=120.0,
+                   metavar="S", help="with --px4: wall seconds for PX4 to connect and answer "
+                                     "(default %(default)s)")
+    p.add_argument("--px4-stop-grace", dest="stop_grace", type=float, default=10.0,
+                   metavar="S", help="with --px4: wall seconds PX4 may take to shut down "
+                                     "before SIGKILL (default %(default)s)")
     p.set_defaults(func=wrap(cmd_sitl))
 
     p = sub.add_parser("hitl", help="real-time HIL with a flight controller on a serial port")

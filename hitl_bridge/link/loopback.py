@@ -103,7 +103,8 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
     n_steps = round(duration_s * 1e6) // plant.dt_us
     if codec:
         a, b = memory_pair("loopback", max_bytes=1 << 22, threaded=False)
-        bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, status_interval_s=1e9)
+        bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, speed_factor=None,
+                           status_interval_s=1e9)
         peer = AutopilotPeer(autopilot, b, reset_kwargs=autopilot_reset)
         t0 = time.perf_counter()
         try:
@@ -154,6 +155,7 @@ def run_two_processes(seed: int, duration_s: float, *, autopilot_args: Sequence[
     sitl = subprocess.Popen(
         [sys.executable, "-m", "hitl_bridge", "sitl", "--listen", "tcpin://127.0.0.1:0",
          "--seed", str(seed), "--duration", str(duration_s), "--prelock-speed", "0",
+         "--speed", "max",
          "--summary-json", str(summary), *sitl_args],
         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     ap: subprocess.Popen[bytes] | None = None

@@ -1,0 +1,561 @@
+"""Against the real PX4 SITL (marker ``px4``): flights, restarts, ground stations, bad input.
+
+PX4 is found through ``HITL_BRIDGE_PX4`` (a PX4 build directory, its ``bin/px4`` or a launcher
+such as ``run-px4-sitl``), else ``../shared/px4-sitl/run-px4-sitl`` beside the repository;
+without either every test here is skipped with one line saying so. PX4 instances use the first
+free instance number (simulator TCP 4560 + k, API UDP 14540 + k), so a PX4 someone else runs on
+the same machine does not collide; the ground-station port 14550 is PX4's own and shared.
+
+Everything runs lockstep as fast as PX4 answers (``--speed max``). Every wait is bounded by an
+event (a line of the bridge, a MAVLink message, a process exit) with a generous wall-clock
+ceiling; none assumes a machine speed. The flight is judged on the plant's true state
+(``truth.csv`` of the run directory), not on PX4's telemetry.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hitl_bridge.link.px4_launch import Px4Process, find_px4, param_env
+from hitl_bridge.link.px4_params import read_param_file
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+PARAMS = ROOT / "configs/px4/dual_system_hybrid.params"
+DEFAULT_PX4 = ROOT.parent / "shared/px4-sitl/run-px4-sitl"
+
+
+def _px4_path() -> tuple[Path | None, str]:
+    env = os.environ.get("HITL_BRIDGE_PX4")
+    if env:
+        return Path(env), f"HITL_BRIDGE_PX4={env}"
+    if DEFAULT_PX4.exists():
+        return DEFAULT_PX4, str(DEFAULT_PX4)
+    return None, ("no PX4 SITL build: set HITL_BRIDGE_PX4 to a PX4 build directory, bin/px4 "
+                  f"or run-px4-sitl (default {DEFAULT_PX4} is absent)")
+
+
+PX4, _WHY = _px4_path()
+pytestmark = [pytest.mark.px4, pytest.mark.network,
+              pytest.mark.skipif(PX4 is None, reason=_WHY)]
+
+# wall-clock ceilings: far above what any event takes here (boot 4 s, a flight 60-90 s)
+BOOT_S = 180.0
+FLIGHT_STAGE_S = 240.0
+MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND = 22, 21
+MAV_CMD_DO_VTOL_TRANSITION, MAV_CMD_COMPONENT_ARM_DISARM = 3000, 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+VTOL_MC, VTOL_FW = 3, 4
+LANDED_ON_GROUND = 1
+MAV_AUTOPILOT_PX4 = 12
+TAKEOFF_ALT_M = 30.0
+CRUISE_S = 30.0
+
+
+# ---------------------------------------------------------------------- helpers
+def _bindable(kind: int, port: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _free_instance(n: int = 1) -> int:
+    """The first k with PX4 instances k..k+n-1's ports free (simulator, API, GCS local)."""
+    for k in range(0, 20):
+        if all(_bindable(socket.SOCK_STREAM, 4560 + i)
+               and all(_bindable(socket.SOCK_DGRAM, p) for p in (14540 + i, 14580 + i,
+                                                                  18570 + i))
+               and not Path(f"/tmp/px4_lock-{i}").exists() for i in range(k, k + n)):
+            return k
+    pytest.skip("no free PX4 instance number (ports 4560+k / 14540+k in use)")
+
+
+def _px4_pids(marker: str) -> list[int]:
+    """Processes whose command line contains ``marker`` (a PX4 working directory)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if marker in cmd:
+                out.append(int(d.name))
+    return out
+
+
+class BridgeProc:
+    """``hitl-bridge sitl ...`` as a subprocess; stdout lines collected by a thread."""
+
+    def __init__(self, args: list[str], tmp: Path, env: dict[str, str] | None = None) -> None:
+        self.stderr_path = tmp / "bridge.err"
+        self.lines: list[str] = []
+        self._cv = threading.Condition()
+        full_env = dict(os.environ, TMPDIR=str(tmp), **(env or {}))
+        self.proc = subprocess.Popen([PY, "-m", "hitl_bridge", *args], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=self.stderr_path.open("w"),
+                                     text=True, env=full_env)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for ln in self.proc.stdout:
+            with self._cv:
+                self.lines.append(ln.rstrip("\n"))
+                self._cv.notify_all()
+        with self._cv:
+            self._cv.notify_all()
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace")
+
+    def wait_line(self, pred: Callable[[str], bool], what: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                for ln in self.lines:
+                    if pred(ln):
+                        return ln
+                if self.proc.poll() is not None and not self._reader.is_alive():
+                    raise AssertionError(f"bridge exited ({self.proc.returncode}) before "
+                                         f"{what}; stderr tail:\n{self.stderr()[-3000:]}")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out waiting for {what}; stderr tail:\n"
+                                         f"{self.stderr()[-3000:]}")
+                self._cv.wait(min(left, 0.5))
+
+    def stop(self, timeout_s: float = 120.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            rc = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+            raise AssertionError("the bridge did not stop after SIGTERM") from None
+        self._reader.join(timeout=10)
+        return rc
+
+
+class Gcs:
+    """A pymavlink ground station on one UDP port PX4 sends to (14540 + k or 14550)."""
+
+    def __init__(self, port: int, sysid: int) -> None:
+        from pymavlink import mavutil
+
+        self.m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
+                                            source_component=190, dialect="common")
+        self.sysid = sysid
+        self.st: dict[str, Any] = {"t_ms": 0, "alt_m": float("nan"), "vtol": None,
+                                   "landed": None, "armed": None, "hb": None}
+        self.acks: list[Any] = []
+        self.texts: list[str] = []
+
+    def close(self) -> None:
+        self.m.close()
+
+    def pump(self, timeout_s: float = 0.2) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            msg = self.m.recv_match(blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            if msg is None:
+                return
+            if msg.get_srcSystem() != self.sysid:
+                continue
+            t = msg.get_type()
+            if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                self.st["hb"] = msg
+                self.st["armed"] = bool(msg.base_mode & 128)
+            elif t == "GLOBAL_POSITION_INT":
+                self.st["alt_m"] = msg.relative_alt * 1e-3
+                self.st["t_ms"] = msg.time_boot_ms
+            elif t == "EXTENDED_SYS_STATE":
+                self.st["vtol"] = msg.vtol_state
+                self.st["landed"] = msg.landed_state
+            elif t == "COMMAND_ACK":
+                self.acks.append(msg)
+            elif t == "STATUSTEXT":
+                self.texts.append(msg.text)
+            if time.monotonic() >= deadline:
+                return
+
+    def wait(self, what: str, cond: Callable[[dict[str, Any]], bool],
+             timeout_s: float = FLIGHT_STAGE_S) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond(self.st):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out waiting for {what}; state {self.st}; PX4 "
+                                     f"said {self.texts[-8:]}")
+            self.pump(0.1)
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 1.0) -> int:
+        """COMMAND_LONG; the COMMAND_ACK result (3 tries of ``timeout_s`` each), -1 if none."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        for attempt in range(3):
+            self.acks.clear()
+            self.m.mav.command_long_send(self.sysid, 1, cmd, attempt, *p)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                self.pump(0.05)
+                for a in self.acks:
+                    if a.command == cmd:
+                        return int(a.result)
+        return -1
+
+    def until_accepted(self, what: str, cmd: int, *params: float,
+                       timeout_s: float = FLIGHT_STAGE_S) -> None:
+        """Repeat a command PX4 refuses for now (arming before EKF2 is ready, a transition
+        during take-off) until it is accepted."""
+        deadline = time.monotonic() + timeout_s
+        while (res := self.command(cmd, *params)) != 0:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{what}: PX4 kept answering {res}; it said "
+                                     f"{self.texts[-8:]}")
+            self.pump(0.5)
+
+    def stream(self, msg_id: int, interval_us: int) -> None:
+        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+
+
+def _read_truth(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    head, data = rows[0], np.array(rows[1:], dtype=float)
+    return {h: data[:, i] for i, h in enumerate(head)}
+
+
+def _no_px4_left(marker: str) -> None:
+    deadline = time.monotonic() + 15.0  # the kernel reaps a killed group asynchronously
+    while (left := _px4_pids(marker)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, f"PX4 processes left running: {left}"
+
+
+# ---------------------------------------------------------------------- (a) the flight
+def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> None:
+    """One command (``sitl --px4``) starts PX4 with the .params at boot; a pymavlink ground
+    station on PX4's API port arms, takes off to 30 m, transitions forward, cruises 30 s in
+    FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
+
+    Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
+    (PX4 main 752ecd3, 2 loaded cores, lockstep ~3-5x real time): climb to 30.0-30.5 m;
+    forward transition loses about 14-15 m; FW cruise airspeed 20-22 m/s; back transition
+    climbs about 5-7 m; max |roll| about 30 deg (the FW loiter), max |pitch| about 15-20 deg;
+    touchdown 0.4-0.7 m/s. The bounds below hold for that tuning with margin; tighten them
+    when configs/px4 is tuned for this vehicle (issue 9 item 3).
+    """
+    k = _free_instance()
+    out = tmp_path / "run"
+    bridge = BridgeProc(["sitl", "--px4", str(PX4), "--px4-params", str(PARAMS),
+                         "--speed", "max", "--listen", f"tcpin://127.0.0.1:{4560 + k}",
+                         "--out", str(out)], tmp_path,
+                        env={"PX4_PARAM_MIS_TAKEOFF_ALT": f"{TAKEOFF_ALT_M:g}"})
+    gcs = Gcs(14540 + k, k + 1)
+    ev: dict[str, float] = {}
+    try:
+        bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
+        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+        for mid, us in ((33, 50_000), (245, 100_000)):  # GLOBAL_POSITION_INT, EXT_SYS_STATE
+            gcs.stream(mid, us)
+        gcs.wait("telemetry", lambda s: s["vtol"] is not None and s["t_ms"] > 0)
+        gcs.until_accepted("arm", MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        ev["arm"] = gcs.st["t_ms"] * 1e-3
+        gcs.until_accepted("take-off", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                           math.nan, math.nan, timeout_s=30.0)
+        gcs.wait("30 m", lambda s: s["alt_m"] > TAKEOFF_ALT_M - 1.0)
+        t_alt = gcs.st["t_ms"]
+        gcs.wait("the climb to settle", lambda s: s["t_ms"] > t_alt + 5000)
+        ev["fw_cmd"] = gcs.st["t_ms"] * 1e-3
+        gcs.until_accepted("forward transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_FW)
+        gcs.wait("fixed wing", lambda s: s["vtol"] == VTOL_FW)
+        ev["fw_done"] = gcs.st["t_ms"] * 1e-3
+        gcs.wait("the cruise", lambda s: s["t_ms"] * 1e-3 > ev["fw_done"] + CRUISE_S)
+        ev["mc_cmd"] = gcs.st["t_ms"] * 1e-3
+        gcs.until_accepted("back transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_MC)
+        gcs.wait("multicopter", lambda s: s["vtol"] == VTOL_MC)
+        ev["mc_done"] = gcs.st["t_ms"] * 1e-3
+        t_mc = gcs.st["t_ms"]
+        gcs.wait("the hover to settle", lambda s: s["t_ms"] > t_mc + 5000)
+        gcs.until_accepted("land", MAV_CMD_NAV_LAND)
+        gcs.wait("landed and disarmed", lambda s: s["landed"] == LANDED_ON_GROUND
+                 and s["armed"] is False)
+        ev["disarmed"] = gcs.st["t_ms"] * 1e-3
+    finally:
+        gcs.close()
+        rc = bridge.stop()
+    assert rc == 0, bridge.stderr()[-2000:]
+    _no_px4_left("hitl-bridge-px4-")
+
+    tr = _read_truth(out / "truth.csv")
+    assert set(tr["epoch"]) == {1.0}
+    t, h = tr["time_s"], -tr["d_m"]
+    ground = tr["on_ground"] > 0.5
+    changes = np.nonzero(np.diff(ground.astype(int)))[0] + 1
+    figures: dict[str, float] = {}
+    # ground contact only at take-off and landing: one lift-off, one touchdown
+    assert len(changes) == 2 and not ground[changes[0]] and ground[changes[1]], \
+        f"ground contact changes at {t[changes]}"
+    t_off, t_td = t[changes[0]], t[changes[1]]
+    assert ev["arm"] - 1.0 < t_off < ev["fw_cmd"] and ev["mc_done"] < t_td <= ev["disarmed"]
+    air = (t >= t_off) & (t < t_td)
+
+    def during(t0: float, t1: float) -> np.ndarray:
+        return (t >= t0) & (t <= t1)
+
+    figures["climb_m"] = float(h[during(t_off, ev["fw_cmd"])].max())
+    w_fw = during(ev["fw_cmd"], ev["fw_done"] + 5.0)
+    h_fw0 = float(np.interp(ev["fw_cmd"], t, h))
+    figures["fw_transition_loss_m"] = h_fw0 - float(h[w_fw].min())
+    figures["fw_transition_max_roll_deg"] = float(np.abs(tr["roll_deg"][w_fw]).max())
+    w_cr = during(ev["fw_done"] + 5.0, ev["mc_cmd"])
+    figures["cruise_airspeed_mean_m_s"] = float(tr["airspeed_m_s"][w_cr].mean())
+    figures["cruise_airspeed_min_m_s"] = float(tr["airspeed_m_s"][w_cr].min())
+    figures["cruise_alt_span_m"] = float(np.ptp(h[w_cr]))
+    w_mc = during(ev["mc_cmd"], ev["mc_done"] + 5.0)
+    h_mc0 = float(np.interp(ev["mc_cmd"], t, h))
+    figures["mc_transition_climb_m"] = float(h[w_mc].max()) - h_mc0
+    figures["mc_transition_loss_m"] = h_mc0 - float(h[w_mc].min())
+    figures["max_abs_roll_deg"] = float(np.abs(tr["roll_deg"][air]).max())
+    figures["max_abs_pitch_deg"] = float(np.abs(tr["pitch_deg"][air]).max())
+    figures["touchdown_vd_m_s"] = float(tr["vd_m_s"][changes[1]])
+    figures["transition_fw_s"] = ev["fw_done"] - ev["fw_cmd"]
+    figures["transition_mc_s"] = ev["mc_done"] - ev["mc_cmd"]
+    print("px4 flight figures (plant truth):",
+          ", ".join(f"{k_}={v:.2f}" for k_, v in figures.items()))
+    (tmp_path / "figures.txt").write_text(repr(figures))
+
+    assert 27.0 <= figures["climb_m"] <= 36.0
+    assert 18.0 <= figures["cruise_airspeed_mean_m_s"] <= 26.0
+    assert figures["cruise_airspeed_min_m_s"] >= 15.0  # never near the 12 m/s stall
+    assert figures["fw_transition_loss_m"] <= 22.0  # PX4 defaults lose ~15 m (issue 9)
+    assert figures["mc_transition_loss_m"] <= 5.0
+    assert figures["mc_transition_climb_m"] <= 15.0
+    assert figures["max_abs_roll_deg"] <= 65.0  # FW_R_LIM 50 deg + overshoot
+    assert figures["max_abs_pitch_deg"] <= 35.0
+    assert 0.0 < figures["touchdown_vd_m_s"] <= 1.5
+
+    # (issue 9 item 5) PX4's ULog of the run, next to summary.json and link.tlog
+    from pyulog import ULog
+
+    ulogs = sorted(out.glob("px4-*.ulg"))
+    assert [u.name for u in ulogs] == ["px4-1.ulg"]
+    assert (out / "summary.json").exists() and (out / "link.tlog").stat().st_size > 10**6
+    ulog = ULog(str(ulogs[0]), ["estimator_status", "actuator_motors", "actuator_servos",
+                               "vehicle_status"])
+    topics = {d.name for d in ulog.data_list}
+    assert {"estimator_status", "actuator_motors", "actuator_servos"} <= topics
+    # logged from boot (SDLOG_MODE 2) over the whole flight, with the motors spinning
+    assert ulog.last_timestamp * 1e-6 >= ev["disarmed"] - 1.0
+    motors = next(d for d in ulog.data_list if d.name == "actuator_motors").data
+    assert float(np.nanmax(motors["control[0]"])) > 0.2
+
+
+# ---------------------------------------------------------------------- (b) + (c)
+def test_px4_restarted_mid_run_gets_a_new_epoch_and_ground_stations_see_px4(
+        tmp_path: Path) -> None:
+    """The two-terminal procedure: ``hitl-bridge sitl`` alone, PX4 started beside it (with the
+    .params as PX4_PARAM_ variables). MAVSDK on the API port and a QGroundControl-like
+    pymavlink on 14550 see PX4's own heartbeat (autopilot 12, sysid k+1); PX4 arms; PX4 is
+    stopped (the bridge keeps stepping, so it shuts down cleanly) and started again: the
+    bridge starts epoch 2 and the new PX4 arms too."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.info import Info
+    from pymavlink import mavutil
+
+    k = _free_instance()
+    bridge = BridgeProc(["sitl", "--listen", f"tcpin://127.0.0.1:{4560 + k}", "--speed",
+                         "max", "--summary-json", str(tmp_path / "s.json")], tmp_path)
+    bridge.wait_line(lambda ln: "listening on" in ln, "the bridge to listen", BOOT_S)
+    assert PX4 is not None
+    env = param_env(read_param_file(PARAMS))
+    env["PX4_SIM_SPEED_FACTOR"] = "10"
+    px4 = Px4Process(find_px4(PX4), k, env=env, log_path=tmp_path / "px4.log",
+                     workdir=tmp_path / f"px4-wd-{k}")
+    marker = str(tmp_path / f"px4-wd-{k}")
+    gcs = Gcs(14540 + k, k + 1)
+    ms: Any = None
+    try:
+        px4.start()
+        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None, BOOT_S)
+        assert gcs.st["hb"].autopilot == MAV_AUTOPILOT_PX4
+
+        # (c) QGroundControl's port: PX4 sends its GCS link to UDP 14550
+        qgc = mavutil.mavlink_connection("udpin:0.0.0.0:14550", source_system=255,
+                                         source_component=190)
+        try:
+            hb = None
+            deadline = time.monotonic() + 30
+            while (hb is None or hb.get_srcSystem() != k + 1) and time.monotonic() < deadline:
+                hb = qgc.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        finally:
+            qgc.close()
+        assert hb is not None and hb.get_srcSystem() == k + 1
+        assert hb.autopilot == MAV_AUTOPILOT_PX4 and hb.get_srcComponent() == 1
+        gcs.close()  # MAVSDK takes the API port now
+        # (c) MAVSDK as a PX4 SITL script connects
+        ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        ms.add_any_connection(f"udpin://0.0.0.0:{14540 + k}")
+        system = ms.first_autopilot(30.0)
+        assert system is not None
+        version = Info(system).get_version()
+        assert version is not None  # AUTOPILOT_VERSION answered by PX4 itself
+        ms.destroy()
+        ms = None
+        gcs = Gcs(14540 + k, k + 1)
+        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+        gcs.until_accepted("arm (epoch 1)", MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        gcs.wait("armed", lambda s: s["armed"] is True)
+
+        px4.request_stop()  # the bridge (another process) keeps stepping PX4's clock
+        deadline = time.monotonic() + 60
+        while px4.poll() is None:
+            assert time.monotonic() < deadline, "PX4 did not shut down"
+            time.sleep(0.1)
+        assert not px4.killed  # it finished its shutdown: the clock kept running
+        bridge_err = bridge.stderr()
+        assert "epoch 2" not in bridge_err
+
+        gcs.close()
+        gcs = Gcs(14540 + k, k + 1)
+        px4.start()
+        deadline = time.monotonic() + BOOT_S
+        while "epoch 2 starts" not in bridge.stderr():
+            assert time.monotonic() < deadline, "no epoch 2"
+            assert px4.poll() is None, px4.last_line(3)
+            time.sleep(0.1)
+        gcs.wait("PX4's heartbeat after the restart", lambda s: s["hb"] is not None, BOOT_S)
+        gcs.until_accepted("arm (epoch 2)", MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        gcs.wait("armed again", lambda s: s["armed"] is True)
+    finally:
+        if ms is not None:
+            ms.destroy()
+        gcs.close()
+        px4.request_stop()
+        deadline = time.monotonic() + 60
+        while px4.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        px4.kill()
+        rc = bridge.stop()
+    assert rc == 0
+    _no_px4_left(marker)
+    import json
+
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["epochs"] == 2 and s["bridge"]["disconnects"] >= 1
+
+
+# ---------------------------------------------------------------------- (d) two instances
+def test_two_instances_side_by_side(tmp_path: Path) -> None:
+    """``--instances 2``: two plants and two PX4, each with its simulator port, MAV_SYS_ID,
+    API port, log, truth and ULog; both stop with the bridge at --duration, cleanly."""
+    k = _free_instance(2)
+    out = tmp_path / "run"
+    bridge = BridgeProc(["sitl", "--px4", str(PX4), "--px4-params", str(PARAMS),
+                         "--instances", "2", "--speed", "max", "--duration", "20",
+                         "--listen", f"tcpin://127.0.0.1:{4560 + k}", "--out", str(out)],
+                        tmp_path)
+    gcs = [Gcs(14540 + k + i, k + 1 + i) for i in range(2)]
+    try:
+        for i in range(2):
+            bridge.wait_line(lambda ln, i=i: f"instance {i}: PX4" in ln and "booted" in ln,
+                             f"PX4 {i} to boot", BOOT_S)
+        for g in gcs:
+            g.wait(f"sysid {g.sysid}'s heartbeat", lambda s: s["hb"] is not None)
+            assert g.st["hb"].autopilot == MAV_AUTOPILOT_PX4
+        rc = bridge.proc.wait(timeout=FLIGHT_STAGE_S)  # --duration ends it
+    finally:
+        for g in gcs:
+            g.close()
+        rc = bridge.stop()
+    assert rc == 0, bridge.stderr()[-2000:]
+    _no_px4_left("hitl-bridge-px4-")
+    import json
+
+    err = bridge.stderr()
+    for i in range(2):
+        d = out / f"instance-{i}"
+        s = json.loads((d / "summary.json").read_text())
+        assert s["sim_port"] == 4560 + k + i and s["px4_instance"] == k + i
+        assert s["epochs"] == 1 and s["sim_time_s"] >= 20.0
+        assert s["px4"]["exit_code"] == 0 and not s["px4"]["killed"]
+        assert s["px4"]["ulogs"] == ["px4-1.ulg"] and (d / "px4-1.ulg").stat().st_size > 10**5
+        assert f"instance: {k + i}" in (d / "px4.log").read_text()
+        assert f"heartbeat sysid {k + 1 + i} compid 1 (autopilot 12" in err
+        tr = _read_truth(d / "truth.csv")
+        assert tr["time_s"][-1] >= 20.0 and np.all(tr["on_ground"] == 1)  # never armed
+
+
+# ---------------------------------------------------------------------- (e) bad input
+def _bad_run(tmp_path: Path, args: list[str], env: dict[str, str] | None = None,
+             timeout_s: float = 240.0) -> str:
+    """Run ``sitl`` expecting exit 2 with exactly one ``error:`` line; returns it."""
+    full_env = dict(os.environ, TMPDIR=str(tmp_path), **(env or {}))
+    p = subprocess.run([PY, "-m", "hitl_bridge", "sitl", *args], cwd=ROOT, env=full_env,
+                       capture_output=True, text=True, timeout=timeout_s)
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
+    assert p.returncode == 2 and len(errors) == 1, p.stderr[-3000:]
+    assert "Traceback" not in p.stderr
+    _no_px4_left("hitl-bridge-px4-")
+    assert not list(tmp_path.glob("hitl-bridge-px4-*")), "a PX4 working directory was left"
+    return errors[0]
+
+
+@pytest.mark.parametrize("what", ["missing", "directory", "elf", "script"])
+def test_px4_path_that_is_not_px4(tmp_path: Path, what: str) -> None:
+    path = {"missing": tmp_path / "nowhere" / "px4", "directory": tmp_path,
+            "elf": Path(sys.executable).resolve(), "script": tmp_path / "run.sh"}[what]
+    if what == "script":
+        path.write_text("#!/bin/sh\necho hello\n")
+        path.chmod(0o755)
+    k = _free_instance()
+    line = _bad_run(tmp_path, ["--px4", str(path), "--listen", f"tcpin://127.0.0.1:{4560 + k}",
+                               "--out", str(tmp_path / "run")])
+    assert str(path) in line
+    assert ("no such file" in line) if what == "missing" else ("not" in line and "PX4" in line)
+
+
+def test_px4_that_exits_during_boot_shows_its_last_line(tmp_path: Path) -> None:
+    k = _free_instance()
+    line = _bad_run(tmp_path, ["--px4", str(PX4), "--speed", "max", "--listen",
+                               f"tcpin://127.0.0.1:{4560 + k}", "--out", str(tmp_path / "run")],
+                    env={"PX4_SYS_AUTOSTART": "99999"})  # no such airframe: rcS exits
+    assert "exited during boot" in line and "no autostart file found" in line
+    assert (tmp_path / "run" / "px4.log").exists()
+
+
+def test_simulator_port_in_use(tmp_path: Path) -> None:
+    k = _free_instance()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 4560 + k))
+        s.listen()
+        line = _bad_run(tmp_path, ["--px4", str(PX4), "--listen",
+                                   f"tcpin://127.0.0.1:{4560 + k}", "--out", str(tmp_path)])
+    assert f"{4560 + k}" in line and "in use" in line
+
+
+def test_unknown_parameter_name(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.params"
+    bad.write_text(PARAMS.read_text() + "1\t1\tNO_SUCH_PARAM\t1\t6\n")
+    k = _free_instance()
+    line = _bad_run(tmp_path, ["--px4", str(PX4), "--px4-params", str(bad), "--listen",
+                               f"tcpin://127.0.0.1:{4560 + k}", "--out", str(tmp_path / "run")])
+    assert "NO_SUCH_PARAM" in line and str(bad) in line
