@@ -15,6 +15,7 @@ ceiling; none assumes a machine speed. The flight is judged on the plant's true 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -339,6 +340,9 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
     figures["touchdown_vd_m_s"] = float(tr["vd_m_s"][changes[1]])
     figures["transition_fw_s"] = ev["fw_done"] - ev["fw_cmd"]
     figures["transition_mc_s"] = ev["mc_done"] - ev["mc_cmd"]
+    summary = json.loads((out / "summary.json").read_text())
+    boot = summary["px4"]["boot_wall_s"]
+    figures["lockstep_x_real_time"] = summary["sim_time_s"] / (summary["wall_time_s"] - boot)
     print("px4 flight figures (plant truth):",
           ", ".join(f"{k_}={v:.2f}" for k_, v in figures.items()))
     (tmp_path / "figures.txt").write_text(repr(figures))
@@ -457,8 +461,6 @@ def test_px4_restarted_mid_run_gets_a_new_epoch_and_ground_stations_see_px4(
         rc = bridge.stop()
     assert rc == 0
     _no_px4_left(marker)
-    import json
-
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["epochs"] == 2 and s["bridge"]["disconnects"] >= 1
 
@@ -488,8 +490,6 @@ def test_two_instances_side_by_side(tmp_path: Path) -> None:
         rc = bridge.stop()
     assert rc == 0, bridge.stderr()[-2000:]
     _no_px4_left("hitl-bridge-px4-")
-    import json
-
     err = bridge.stderr()
     for i in range(2):
         d = out / f"instance-{i}"
