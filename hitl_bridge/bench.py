@@ -23,6 +23,7 @@ BENCHMARKS: list[tuple[str, str]] = [
     ("autopilot", "hitl_bridge.control.bench_autopilot:run"),
     ("loopback", "hitl_bridge.link.bench_loopback:run_loopback_bench"),
     ("realtime", "hitl_bridge.link.bench_loopback:run_realtime_bench"),
+    ("px4", "hitl_bridge.link.bench_px4:run"),  # needs a PX4 SITL build; else no figures
 ]
 
 

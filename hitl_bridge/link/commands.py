@@ -161,6 +161,9 @@ def _sitl_px4(args: argparse.Namespace, speed: float | None,
     if args.tlog or args.summary_json or args.gcs:
         raise UsageError("--tlog/--summary-json/--gcs: with --px4 the run directory (--out) "
                          "has link.tlog and summary.json, and PX4 serves ground stations")
+    if not args.prelock_speed > 0:
+        raise UsageError("--prelock-speed must be > 0 with --px4: PX4 boots on sensors paced "
+                         "in real time and cannot be held at tick 0")
     if not args.boot_timeout > 0:
         raise UsageError(f"--px4-boot-timeout must be > 0, got {args.boot_timeout}")
     try:
