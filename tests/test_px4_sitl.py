@@ -54,8 +54,8 @@ PX4, _WHY = _px4_path()
 pytestmark = [pytest.mark.px4, pytest.mark.network,
               pytest.mark.skipif(PX4 is None, reason=_WHY)]
 
-# wall-clock ceilings: far above what any event takes here (boot 4 s, a flight 60-90 s)
-BOOT_S = 180.0
+# wall-clock ceilings, far above what any event takes here (boot 4-6 s, a flight 60-190 s)
+BOOT_S = 400.0  # includes compiling the kernels on a cold cache (CI: a fresh clone)
 FLIGHT_STAGE_S = 240.0
 MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND = 22, 21
 MAV_CMD_DO_VTOL_TRANSITION, MAV_CMD_COMPONENT_ARM_DISARM = 3000, 400
@@ -258,11 +258,14 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
     FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
 
     Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
-    (PX4 main 752ecd3, 2 loaded cores, lockstep ~3-5x real time): climb to 30.0-30.5 m;
-    forward transition loses about 14-15 m; FW cruise airspeed 20-22 m/s; back transition
-    climbs about 5-7 m; max |roll| about 30 deg (the FW loiter), max |pitch| about 15-20 deg;
-    touchdown 0.4-0.7 m/s. The bounds below hold for that tuning with margin; tighten them
-    when configs/px4 is tuned for this vehicle (issue 9 item 3).
+    (PX4 main 752ecd3; three runs, identical to 0.1 m: lockstep is deterministic here):
+    climb to 30.2 m; the forward transition (4.7 s) loses 10.5 m and banks to 41 deg; FW
+    cruise (a loiter) at 24.0 m/s true airspeed on average, 22.0 m/s at least, altitude span
+    12.1 m (it recovers the transition's loss); the back transition (8.2 s) climbs 6.7 m and
+    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.68 m/s; lockstep
+    0.8-2.2x real time on 2 cores at load average 6-8 (other work). The bounds below hold for
+    that tuning with margin; tighten them when configs/px4 is tuned for this vehicle (issue 9
+    item 3).
     """
     k = _free_instance()
     out = tmp_path / "run"
@@ -559,3 +562,17 @@ def test_unknown_parameter_name(tmp_path: Path) -> None:
     line = _bad_run(tmp_path, ["--px4", str(PX4), "--px4-params", str(bad), "--listen",
                                f"tcpin://127.0.0.1:{4560 + k}", "--out", str(tmp_path / "run")])
     assert "NO_SUCH_PARAM" in line and str(bad) in line
+
+
+# ---------------------------------------------------------------------- bench (issue 9 item 6)
+def test_bench_reports_lockstep_speed_against_px4_and_a_bare_peer() -> None:
+    """``hitl-bridge bench --only px4``'s keys, with short windows: both phases lock and step
+    PX4 (the figures themselves depend on the machine's load; README has the measured ones)."""
+    from hitl_bridge.link import bench_px4
+
+    got = bench_px4.run(settle_s=2.0, window_s=4.0)
+    assert set(got) == {"px4_lockstep_steps_per_s", "px4_lockstep_bare_steps_per_s",
+                        "px4_lockstep_ratio_to_bare", "px4_lockstep_bridge_cpu_us_per_step"}
+    assert got["px4_lockstep_steps_per_s"] > 50 and got["px4_lockstep_bare_steps_per_s"] > 50
+    assert 0 < got["px4_lockstep_ratio_to_bare"] < 10
+    _no_px4_left("hitl-bridge-bench-px4-")

@@ -61,6 +61,7 @@ _ID_ACT = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 
 
 def find_default_px4() -> Path | None:
+    """HITL_BRIDGE_PX4, else ../shared/px4-sitl/run-px4-sitl beside the repository."""
     env = os.environ.get("HITL_BRIDGE_PX4")
     if env:
         return Path(env)
