@@ -258,11 +258,11 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
     FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
 
     Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
-    (PX4 main 752ecd3; three runs, identical to 0.1 m: lockstep is deterministic here):
+    (PX4 main 752ecd3; four runs, altitudes within 0.1 m of each other):
     climb to 30.2 m; the forward transition (4.7 s) loses 10.5 m and banks to 41 deg; FW
     cruise (a loiter) at 24.0 m/s true airspeed on average, 22.0 m/s at least, altitude span
     12.1 m (it recovers the transition's loss); the back transition (8.2 s) climbs 6.7 m and
-    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.68 m/s; lockstep
+    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.55-0.69 m/s; lockstep
     0.8-2.2x real time on 2 cores at load average 6-8 (other work). The bounds below hold for
     that tuning with margin; tighten them when configs/px4 is tuned for this vehicle (issue 9
     item 3).
