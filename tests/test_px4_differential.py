@@ -33,15 +33,11 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.px4, pytest.mark.network]
 
 
-def px4_launcher() -> Path | None:
-    """``$HITL_BRIDGE_PX4`` (a launcher such as run-px4-sitl), else ../shared/px4-sitl's."""
+def px4_path() -> Path | None:
+    """``$HITL_BRIDGE_PX4`` (a build directory, its bin/px4 or a launcher), else
+    ../shared/px4-sitl's run-px4-sitl; None when neither exists."""
     env = os.environ.get("HITL_BRIDGE_PX4")
-    if env:
-        p = Path(env)
-        if p.is_dir():
-            p = p / "run-px4-sitl"
-        return p if p.exists() else None
-    p = ROOT.parent / "shared" / "px4-sitl" / "run-px4-sitl"
+    p = Path(env) if env else ROOT.parent / "shared" / "px4-sitl" / "run-px4-sitl"
     return p if p.exists() else None
 
 
@@ -62,25 +58,27 @@ def _free_instance() -> int:
 
 
 class Px4Run:
-    """`hitl-bridge sitl` + PX4 SITL instance ``i`` (two processes, the documented two-terminal
-    procedure); both stopped in :meth:`stop`, the bridge last so that PX4's lockstep clock
-    keeps running while it shuts down."""
+    """`hitl-bridge sitl` (1x real time, its default) and PX4 SITL instance ``i`` as two
+    processes: the documented two-terminal procedure. :meth:`stop` stops PX4 while the bridge
+    still steps its lockstep clock, then the bridge."""
 
-    def __init__(self, launcher: Path, instance: int, workdir: Path) -> None:
+    def __init__(self, path: Path, instance: int, workdir: Path) -> None:
+        from hitl_bridge.link.px4_launch import Px4Process, find_px4
+
         self.instance = instance
         self.sysid = instance + 1
-        self.log = (workdir / "px4.out").open("w")
         self.sitl = subprocess.Popen(
             [sys.executable, "-m", "hitl_bridge", "sitl", "--listen",
              f"tcpin://127.0.0.1:{4560 + instance}", "--tlog", str(workdir / "link.tlog")],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=(workdir / "sitl.err").open("w"))
-        env = dict(os.environ, PX4_SITL_WORKDIR=str(workdir / "px4"))
-        self.px4 = subprocess.Popen([str(launcher), str(instance)], stdout=self.log,
-                                    stderr=subprocess.STDOUT, env=env, cwd=workdir)
-        self.out = workdir / "px4.out"
+        self.out = workdir / "px4.log"
+        self.px4 = Px4Process(find_px4(path), instance, env={}, log_path=self.out,
+                              workdir=workdir / "px4")
+        self.px4.start()
 
-    def wait_ready(self, timeout_s: float = 300.0) -> None:
-        """PX4's "Ready for takeoff!" (EKF2 aligned on the bridge's sensors, checks passed)."""
+    def wait_ready(self, timeout_s: float = 400.0) -> None:
+        """PX4's "Ready for takeoff!" (EKF2 aligned on the bridge's sensors, checks passed);
+        the ceiling covers the bridge compiling its kernels on a cold cache."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             assert self.px4.poll() is None, self.out.read_text()[-2000:]
@@ -91,13 +89,11 @@ class Px4Run:
         raise AssertionError("PX4 never became ready:\n" + self.out.read_text()[-2000:])
 
     def stop(self) -> None:
-        if self.px4.poll() is None:
-            self.px4.send_signal(signal.SIGTERM)  # the launcher's grace, then SIGKILL
-            try:
-                self.px4.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                self.px4.kill()
-                self.px4.wait(timeout=10)
+        self.px4.request_stop()  # the bridge process keeps stepping PX4's clock meanwhile
+        deadline = time.monotonic() + 60.0
+        while self.px4.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        self.px4.stop_now(5.0)
         if self.sitl.poll() is None:
             self.sitl.send_signal(signal.SIGTERM)
             try:
@@ -105,16 +101,16 @@ class Px4Run:
             except subprocess.TimeoutExpired:
                 self.sitl.kill()
                 self.sitl.wait(timeout=10)
-        self.log.close()
 
 
 @pytest.fixture(scope="module")
 def px4_record(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SessionRecord]:
-    launcher = px4_launcher()
-    if launcher is None:
-        pytest.skip("no PX4 SITL build: set HITL_BRIDGE_PX4 or provide ../shared/px4-sitl")
+    path = px4_path()
+    if path is None:
+        pytest.skip("no PX4 SITL build: set HITL_BRIDGE_PX4 to a PX4 build directory, bin/px4 "
+                    "or run-px4-sitl, or provide ../shared/px4-sitl")
     work = tmp_path_factory.mktemp("px4")
-    run = Px4Run(launcher, _free_instance(), work)
+    run = Px4Run(path, _free_instance(), work)
     try:
         run.wait_ready()
         view = mavsdk_view(14540 + run.instance)
