@@ -501,9 +501,10 @@ class Commander:
         return True, ""
 
     def rtl(self) -> tuple[bool, str]:
-        """Return to home at ``rtl_return_alt_m`` (or higher) and land there. On the ground
-        the mode becomes Return and nothing moves (the vehicle is home), as PX4 answers it
-        (accepted); armed on the ground, the land detector then disarms it."""
+        """Return to home at ``rtl_return_alt_m`` (or higher) and land there. On the ground,
+        disarmed, the mode becomes Return and nothing moves, as PX4 answers it (accepted;
+        arming then holds, see :meth:`arm`); armed on the ground it is refused (the return
+        would climb from the ground)."""
         if self.armed and not self.in_air:
             return False, "RTL denied: landed"
         self._set_mode(FlightMode.RTL)
