@@ -12,6 +12,13 @@ Every file under ``configs/`` starts with ``kind: NAME``; the kind selects the d
 
 Any violation raises :class:`ConfigError` whose message is one line naming the file, the key
 path and what was expected.  Nothing is half-built: the object exists only if all of it is valid.
+
+Hostile or broken files are refused before they cost anything (:data:`MAX_FILE_BYTES`,
+:data:`MAX_VALUES`, :data:`MAX_DEPTH`, :data:`MAX_SCALAR_CHARS`): a YAML alias names a value
+already parsed, so nine aliases of nine aliases of ... make a 400-byte file that expands to
+millions of values; the loader counts each value as often as aliases repeat it *while
+composing* and stops at the limit, before anything is constructed, walked or printed. Error
+messages quote values with :func:`short` (reprlib limits), never the whole value.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import dataclasses
 import enum
 import math
 import re
+import reprlib
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -30,6 +38,41 @@ import yaml
 
 T = TypeVar("T")
 
+# The shipped configs are at most 7.3 kB, 238 values and 5 levels deep (vehicle.yaml); the
+# limits are far above what a hand-written file needs and far below what costs time or memory.
+#: Bytes read from a config file; a longer file is refused unread.
+MAX_FILE_BYTES = 1 << 20
+#: Values (scalars, lists, mappings) in a file, each counted as often as aliases repeat it.
+MAX_VALUES = 100_000
+#: Nesting levels of lists and mappings (the composer recurses once per level).
+MAX_DEPTH = 32
+#: Characters in one scalar (below Python's 4300-digit limit on int(), so a long number is
+#: refused with its key instead of a ValueError from the YAML constructor).
+MAX_SCALAR_CHARS = 4096
+#: Characters of a key path in an error message.
+_MAX_KEY_CHARS = 120
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxset = 5
+_REPR.maxdict = 4
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlong = 40
+
+
+def short(value: object, limit: int = 80) -> str:
+    """``repr(value)`` within ``limit`` characters, at a cost bounded whatever the value's
+    size (reprlib: a few items per level, three levels): for error messages."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # noqa: BLE001 (a repr that fails must not hide the error it describes)
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _short_key(key: str) -> str:
+    return key if len(key) <= _MAX_KEY_CHARS else key[: _MAX_KEY_CHARS - 3] + "..."
+
 
 class ConfigError(ValueError):
     """A configuration file is wrong. ``str(err)`` is one line for the user."""
@@ -39,10 +82,10 @@ class ConfigError(ValueError):
         self.key = key
         self.expected = expected
         self.got = got
-        where = f"{file}: {key}" if key else file
+        where = f"{file}: {_short_key(key)}" if key else file
         msg = f"{where}: expected {expected}"
         if got is not dataclasses.MISSING:
-            msg += f", got {_short(got)}"
+            msg += f", got {short(got)}"
         super().__init__(msg)
 
 
@@ -54,11 +97,6 @@ class Invalid(ValueError):
         self.key = key
         self.expected = expected
         self.got = got
-
-
-def _short(value: object) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def num(
@@ -108,9 +146,72 @@ _SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.output
                                "hitl_bridge.experiments.scenario"]
 
 
+class _TooBig(Exception):
+    """Raised by :class:`_Loader` while composing; ``read_yaml`` makes it a ConfigError."""
+
+    def __init__(self, key: str, expected: str):
+        super().__init__(key)
+        self.key = key
+        self.expected = expected
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e6`` and ``1.0e6`` as numbers (YAML 1.2 does; PyYAML's
-    YAML 1.1 resolver wants ``1.0e+6`` and would hand the user a string)."""
+    """SafeLoader that refuses, while composing, what would be too big to construct
+    (:data:`MAX_VALUES` counted through aliases, :data:`MAX_DEPTH`, :data:`MAX_SCALAR_CHARS`,
+    recursive aliases) with the key path where it happened; and reads ``1e6`` and ``1.0e6`` as
+    numbers (YAML 1.2 does; PyYAML's YAML 1.1 resolver wants ``1.0e+6`` and would hand the
+    user a string)."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._path: list[str | int | None] = []
+        #: id(node) -> its number of values with aliases expanded; a node is in here once
+        #: composed, so an alias to a node not in here is an alias inside its own anchor
+        self._expanded: dict[int, int] = {}
+
+    def _key(self) -> str:
+        key = ""
+        for label in self._path:
+            if label is not None:
+                key = _join(key, label)
+        return key or "(top level)"
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        if isinstance(index, yaml.ScalarNode):  # the value of a mapping key
+            label: str | int | None = str(index.value)
+        elif isinstance(index, int):  # an item of a sequence
+            label = index
+        else:  # the root, or a mapping key itself
+            label = None if parent is None else "(a key)"
+        self._path.append(label)
+        if len(self._path) > MAX_DEPTH:
+            raise _TooBig(self._key(), f"at most {MAX_DEPTH} levels of nested lists and "
+                          "mappings")
+        alias = self.check_event(yaml.AliasEvent)
+        node = super().compose_node(parent, index)
+        assert node is not None  # the stubs say Optional; PyYAML always returns a node here
+        if alias:
+            size = self._expanded.get(id(node))
+            if size is None:
+                raise _TooBig(self._key(), "no alias inside the value it names (a recursive "
+                              "alias)")
+        else:
+            if isinstance(node, yaml.ScalarNode):
+                if len(node.value) > MAX_SCALAR_CHARS:
+                    raise _TooBig(self._key(), f"a value of at most {MAX_SCALAR_CHARS} "
+                                  f"characters (this one has {len(node.value)})")
+                size = 1
+            elif isinstance(node, yaml.SequenceNode):
+                size = 1 + sum(self._expanded[id(c)] for c in node.value)
+            else:
+                size = 1 + sum(self._expanded[id(k)] + self._expanded[id(v)]
+                               for k, v in node.value)
+            self._expanded[id(node)] = size
+        if size > MAX_VALUES:
+            raise _TooBig(self._key(), f"at most {MAX_VALUES} values in the file with its "
+                          f"aliases expanded (this one expands to {size})")
+        self._path.pop()
+        return node
 
 
 _Loader.add_implicit_resolver(
@@ -120,21 +221,62 @@ _Loader.add_implicit_resolver(
 )
 
 
-def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
-    """Read a YAML mapping; errors become :class:`ConfigError`."""
-    file = str(path)
+def _read_text(path: str | Path, file: str) -> str:
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(file, "", "an existing file") from None
     except OSError as exc:
         raise ConfigError(file, "", f"a readable file ({exc.strerror})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError(file, "", f"a config file of at most {MAX_FILE_BYTES} bytes (the "
+                          f"shipped ones are below 8 kB)", "a longer file")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        where = _undecodable_key(raw)
+        line = raw.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ConfigError(file, where, f"UTF-8 text (byte 0x{raw[exc.start]:02x} at line "
+                          f"{line}, column {col} is not)") from None
+
+
+def _undecodable_key(raw: bytes) -> str:
+    """The key path of the first value holding a byte that is not UTF-8, "" if not found (in
+    a comment or a key, or the file does not parse)."""
+    try:
+        data = yaml.load(raw.decode("utf-8", errors="replace"), Loader=_Loader)  # noqa: S506
+    except (yaml.YAMLError, _TooBig, ValueError):
+        return ""
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:  # bounded: the loader refused more than MAX_VALUES values
+        key, value = stack.pop()
+        if isinstance(value, str) and "\ufffd" in value:
+            return key
+        if isinstance(value, Mapping):
+            stack.extend((_join(key, str(k)), v) for k, v in reversed(list(value.items())))
+        elif isinstance(value, list):
+            stack.extend((_join(key, i), v) for i, v in reversed(list(enumerate(value))))
+    return ""
+
+
+def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
+    """Read a YAML mapping; errors become :class:`ConfigError`."""
+    file = str(path)
+    text = _read_text(path, file)
     try:
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
+    except _TooBig as exc:
+        raise ConfigError(file, exc.key, exc.expected) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        line = f" (line {mark.line + 1})" if mark is not None else ""
-        raise ConfigError(file, "", f"valid YAML{line}") from None
+        problem = getattr(exc, "problem", None)
+        detail = [f"line {mark.line + 1}"] if mark is not None else []
+        if problem:
+            detail.append(short(str(problem), 60).strip("'\""))
+        raise ConfigError(file, "", "valid YAML" + (f" ({': '.join(detail)})" if detail
+                                                    else "")) from None
     if not isinstance(data, Mapping):
         raise ConfigError(file, "", "a mapping of keys to values", data)
     return file, data
@@ -145,7 +287,7 @@ def load(path: str | Path, cls: type[T] | None = None) -> T:
     file, data = read_yaml(path)
     kinds = known_kinds()
     kind = data.get("kind")
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise ConfigError(file, "kind", f"one of {sorted(kinds)}", kind)
     target = kinds[kind]
     if cls is not None and target is not cls:
@@ -209,13 +351,19 @@ def _build(tp: Any, value: Any, file: str, key: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(file, key, "an integer", value)
+        if not -(2**63) <= value < 2**63:  # every int here ends in numpy or numba
+            raise ConfigError(file, key, "an integer of 64 bits (|n| < 2**63)", value)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(file, key, "a number", value)
-        if not math.isfinite(value):
+        try:
+            as_float = float(value)
+        except OverflowError:  # an int beyond 1.8e308
+            raise ConfigError(file, key, "a finite number", value) from None
+        if not math.isfinite(as_float):
             raise ConfigError(file, key, "a finite number", value)
-        return float(value)
+        return as_float
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(file, key, "a string", value)

@@ -35,6 +35,8 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from hitl_bridge.config import short
+
 log = logging.getLogger(__name__)
 
 #: MAVLink's param_id is char[16], NUL-terminated only when shorter.
@@ -121,17 +123,17 @@ def parse_param_line(line: str, path: str = "<string>", lineno: int = 0,
     sys_s, comp_s, name, value_s, type_s = (f.strip() for f in fields)
     for label, s in (("vehicle_id", sys_s), ("component_id", comp_s)):
         if not s.isdigit() or not 0 <= int(s) <= 255:
-            raise _err(path, lineno, f"expected {label} an integer 0..255, got {s!r}")
+            raise _err(path, lineno, f"expected {label} an integer 0..255, got {short(s)}")
     if vehicle_id is not None and int(sys_s) != vehicle_id:
         raise _err(path, lineno, f"expected vehicle_id {vehicle_id}, got {sys_s}")
     if not name or len(name) > MAX_NAME_LEN or not name.isascii() or not name.isprintable() \
             or " " in name:
         raise _err(path, lineno, f"expected a parameter name of 1..{MAX_NAME_LEN} printable "
-                   f"ASCII characters, got {name!r} ({len(name)} chars)")
+                   f"ASCII characters, got {short(name)} ({len(name)} chars)")
     try:
         ptype = ParamType(int(type_s))
     except ValueError:
-        raise _err(path, lineno, f"expected type 6 (INT32) or 9 (REAL32), got {type_s!r}") \
+        raise _err(path, lineno, f"expected type 6 (INT32) or 9 (REAL32), got {short(type_s)}") \
             from None
     value: int | float
     try:
@@ -142,8 +144,17 @@ def parse_param_line(line: str, path: str = "<string>", lineno: int = 0,
         encode_param_value(value, ptype)
     except ValueError:
         kind = "an int32" if ptype is ParamType.INT32 else "a finite float"
-        raise _err(path, lineno, f"expected {kind} value for {name}, got {value_s!r}") from None
+        raise _err(path, lineno, f"expected {kind} value for {name}, got {short(value_s)}") \
+            from None
     return Px4Param(name, value, ptype)
+
+
+#: A ``.params`` file larger than this is refused unread: PX4 has about 1,600 parameters, a
+#: full QGroundControl dump of them is ~60 kB.
+MAX_FILE_BYTES = 1 << 20
+#: A line longer than this is refused before it is parsed: five fields, a 16-character name
+#: and a float need < 60.
+MAX_LINE_CHARS = 256
 
 
 def read_param_file(path: str | Path, vehicle_id: int | None = None) -> list[Px4Param]:
@@ -151,22 +162,38 @@ def read_param_file(path: str | Path, vehicle_id: int | None = None) -> list[Px4
 
     ``vehicle_id``: if given, every line must carry it (QGroundControl refuses a file saved
     from another system id). Raises :class:`ParamFileError` (one line, ``file:line: ...``) for
-    a malformed line, a name longer than 16 characters, an unknown type, a bad value or a
-    parameter given twice; :class:`OSError` if the file cannot be read.
+    a file over :data:`MAX_FILE_BYTES`, a line over :data:`MAX_LINE_CHARS` or not UTF-8 text,
+    a NUL byte (a binary file), a malformed line, a name longer than 16 characters, an unknown
+    type, a bad value or a parameter given twice; :class:`OSError` if the file cannot be read.
     """
     p = str(path)
+    with open(p, "rb") as fh:
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ParamFileError(f"{p}: expected a .params file of at most {MAX_FILE_BYTES} bytes "
+                             f"(all of PX4's parameters take ~60 kB), got a longer file")
     params: list[Px4Param] = []
     seen: dict[str, int] = {}
-    with open(p, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            param = parse_param_line(line, p, lineno, vehicle_id)
-            if param is None:
-                continue
-            if param.name in seen:
-                raise _err(p, lineno, f"expected each parameter once, {param.name} already "
-                           f"on line {seen[param.name]}")
-            seen[param.name] = lineno
-            params.append(param)
+    for lineno, raw_line in enumerate(raw.splitlines(), start=1):
+        if len(raw_line) > MAX_LINE_CHARS:
+            raise _err(p, lineno, f"expected a line of at most {MAX_LINE_CHARS} characters, "
+                       f"got {len(raw_line)}")
+        if b"\0" in raw_line:
+            raise _err(p, lineno, f"expected text, got a NUL byte at column "
+                       f"{raw_line.index(0) + 1} (a binary file?)")
+        try:
+            line = raw_line.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise _err(p, lineno, f"expected UTF-8 text, got byte 0x{raw_line[exc.start]:02x} "
+                       f"at column {exc.start + 1}") from None
+        param = parse_param_line(line, p, lineno, vehicle_id)
+        if param is None:
+            continue
+        if param.name in seen:
+            raise _err(p, lineno, f"expected each parameter once, {param.name} already "
+                       f"on line {seen[param.name]}")
+        seen[param.name] = lineno
+        params.append(param)
     return params
 
 

@@ -1,0 +1,196 @@
+"""Bad input from the user gets one clear line and costs nothing (issue 14, item 2): config
+files that are hostile (an alias bomb), broken (not UTF-8, 20,000 levels deep, a 400-digit
+number, ``kind:`` a list) or too big; PX4 ``.params`` files of binary junk; command-line values
+that are NaN, infinite, negative or too big. Each CLI case runs as a real process: exit code
+2, exactly one ``error:`` line naming the file and the key (or the flag), no traceback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hitl_bridge import config
+from hitl_bridge.config import ConfigError
+from hitl_bridge.link import px4_params
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+VEHICLE = ROOT / "configs/vehicles/dual_system_hybrid.yaml"
+SCENARIO = ROOT / "configs/scenarios/step_rw_clean.yaml"
+
+
+def _cli(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([PY, "-m", "hitl_bridge", *argv], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _one_error_line(p: subprocess.CompletedProcess[str]) -> str:
+    """Exit code 2, one ``error:`` line, no traceback; returns that line."""
+    assert "Traceback" not in p.stderr, p.stderr[-3000:]
+    assert p.returncode == 2, (p.returncode, p.stderr[-3000:])
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1, p.stderr[-3000:]
+    assert len(errors[0]) < 400, errors[0][:400]
+    return errors[0]
+
+
+# ------------------------------------------------------------------------------ configs
+
+def _alias_bomb() -> str:
+    """~300 bytes: nine aliases of nine aliases ... under mass_kg, 9**8 = 43 million values
+    once expanded (what a loader that expands aliases, or prints the value, pays for)."""
+    text = "kind: vehicle\nmass_kg: [&a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"
+    prev = "a"
+    for name in "bcdefgh":
+        text += f", &{name} [" + ", ".join([f"*{prev}"] * 9) + "]"
+        prev = name
+    return text + "]\n"
+
+
+def _vehicle_with(mass_text: bytes) -> bytes:
+    raw = VEHICLE.read_bytes()
+    start = raw.index(b"\nmass_kg:") + 1
+    end = raw.index(b"\n", start)
+    return raw[:start] + b"mass_kg: " + mass_text + raw[end:]
+
+
+#: name -> (file bytes, the key path the error must name, words the error must contain)
+BAD_FILES: dict[str, tuple[bytes, str, str]] = {
+    "alias_bomb": (_alias_bomb().encode(), "mass_kg", "aliases expanded"),
+    "not_utf8": (_vehicle_with(b"\xff\xfe 11"), "mass_kg", "UTF-8"),
+    "kind_list": (b"kind: [vehicle, sim]\n", "kind", "one of"),
+    "kind_mapping": (b"kind: {vehicle: 1}\n", "kind", "one of"),
+    "400_digits": (_vehicle_with(b"9" * 400), "mass_kg", "a finite number"),
+    "deep_20000": (_vehicle_with(b"[" * 20000 + b"]" * 20000), "mass_kg", "levels"),
+    "recursive_alias": (_vehicle_with(b"&r [1, *r]"), "mass_kg", "recursive alias"),
+    "huge_scalar": (_vehicle_with(b"9" * 5000), "mass_kg", "characters"),
+}
+
+
+@pytest.fixture(params=sorted(BAD_FILES))
+def bad_file(request: pytest.FixtureRequest, tmp_path: Path) -> tuple[Path, str, str]:
+    content, key, words = BAD_FILES[request.param]
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(content)
+    return path, key, words
+
+
+def test_loader_names_file_and_key_in_one_line(bad_file: tuple[Path, str, str]) -> None:
+    path, key, words = bad_file
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError) as err:
+        config.load(path)
+    # the generous bound is for a loaded CI machine; the refusal itself is by count, below
+    assert time.perf_counter() - t0 < 20.0
+    msg = str(err.value)
+    assert "\n" not in msg and len(msg) < 300, msg
+    assert msg.startswith(f"{path}: {key}"), msg
+    assert words in msg
+
+
+def test_alias_bomb_is_refused_by_count_before_it_is_expanded(tmp_path: Path) -> None:
+    """The loader counts values through aliases while composing (no Python object of the bomb
+    is ever built) and refuses at MAX_VALUES; the error names the first item over the limit."""
+    path = tmp_path / "bomb.yaml"
+    path.write_text(_alias_bomb())
+    assert path.stat().st_size < 410
+    with pytest.raises(ConfigError) as err:
+        config.read_yaml(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: mass_kg[5]: expected at most {config.MAX_VALUES} values")
+    # 9**6 + ... : the count of the part composed so far, not of the whole bomb (9**8)
+    expanded = int(msg.rsplit("expands to ", 1)[1].rstrip(")"))
+    assert config.MAX_VALUES < expanded < 9 * config.MAX_VALUES
+
+
+def test_an_alias_within_the_limits_still_works(tmp_path: Path) -> None:
+    """Anchors and aliases are legitimate YAML: a file that reuses a block loads."""
+    text = VEHICLE.read_text()
+    path = tmp_path / "anchored.yaml"
+    path.write_text("defaults: &mass 11.0\n" + text.replace("mass_kg: 11.0", "mass_kg: *mass"))
+    _, data = config.read_yaml(path)
+    assert data["mass_kg"] == 11.0
+
+
+def test_a_file_over_the_size_limit_is_refused_unread(tmp_path: Path) -> None:
+    path = tmp_path / "big.yaml"
+    path.write_bytes(VEHICLE.read_bytes() + b"#" * config.MAX_FILE_BYTES)
+    with pytest.raises(ConfigError, match="at most 1048576 bytes"):
+        config.load(path)
+
+
+def test_error_values_are_quoted_short_whatever_their_size() -> None:
+    nested: list[object] = ["x"] * 9
+    for _ in range(7):  # the alias bomb as Python objects: shared, 9**8 leaves
+        nested = [nested] * 9
+    t0 = time.perf_counter()
+    text = config.short(nested)
+    assert time.perf_counter() - t0 < 1.0
+    assert len(text) <= 80
+    assert len(config.short("y" * 10**6)) <= 80
+    assert len(config.short(10**4000)) <= 80  # repr() itself refuses ints over 4300 digits
+
+
+@pytest.mark.parametrize("command", [
+    ["check-config"], ["fly"], ["sitl", "--listen", "tcpin://127.0.0.1:0", "--vehicle"],
+], ids=["check-config", "fly", "sitl--vehicle"])
+@pytest.mark.parametrize("case", ["alias_bomb", "not_utf8", "kind_list", "deep_20000"])
+def test_cli_bad_config_is_one_line_exit_2(tmp_path: Path, command: list[str],
+                                           case: str) -> None:
+    content, _, words = BAD_FILES[case]
+    if command == ["fly"]:  # fly wants a scenario: the same mistakes in a scenario file
+        content = content.replace(b"kind: vehicle", b"kind: scenario")
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(content)
+    t0 = time.monotonic()
+    line = _one_error_line(_cli(*command, str(path)))
+    assert time.monotonic() - t0 < 60.0  # start-up included; before the fix: 158 s, 3 GB
+    assert line.startswith(f"error: {path}: "), line
+    assert words in line, line
+
+
+# ------------------------------------------------------------------------- .params files
+
+PARAM_JUNK: dict[str, bytes] = {
+    "binary": bytes(range(256)) * 4,
+    "huge_line": b"1\t1\tMC_ROLL_P\t" + b"1" * 10_000_000 + b"\t9\n",
+    "not_utf8": b"1\t1\tMC_ROLL_\xff\t6.5\t9\n",
+    "long_value": b"1\t1\tMC_ROLL_P\t" + b"9" * 200 + b"\t6\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(PARAM_JUNK))
+def test_params_file_junk_is_one_line(tmp_path: Path, case: str) -> None:
+    path = tmp_path / "junk.params"
+    path.write_bytes(PARAM_JUNK[case])
+    with pytest.raises(px4_params.ParamFileError) as err:
+        px4_params.read_param_file(path)
+    msg = str(err.value)
+    assert "\n" not in msg and len(msg) < 200, msg[:300]
+    assert msg.startswith(f"{path}"), msg
+
+
+@pytest.mark.parametrize("case", ["binary", "not_utf8", "huge_line"])
+@pytest.mark.parametrize("command", [["px4-params"],
+                                     ["sitl", "--listen", "tcpin://127.0.0.1:0",
+                                      "--px4-params"]], ids=["px4-params", "sitl"])
+def test_cli_params_junk_is_one_line_exit_2(tmp_path: Path, case: str,
+                                            command: list[str]) -> None:
+    path = tmp_path / "junk.params"
+    path.write_bytes(PARAM_JUNK[case])
+    line = _one_error_line(_cli(*command, str(path)))
+    assert str(path) in line
+
+
+def test_unreadable_params_file_is_one_line(tmp_path: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip("root reads every file")
+    path = tmp_path / "locked.params"
+    path.write_text("1\t1\tMC_ROLL_P\t6.5\t9\n")
+    path.chmod(0)
+    _one_error_line(_cli("px4-params", str(path)))
