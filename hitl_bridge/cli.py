@@ -16,7 +16,10 @@ from hitl_bridge.config import ConfigError
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
+    """Each file, and every file it references (a scenario's vehicle, sim, autopilot,
+    controller; an autopilot's output map): one ``error:`` line per bad file."""
     from hitl_bridge import config
+    from hitl_bridge.experiments.scenario import Scenario, scenario_errors
 
     failed = 0
     for path in args.files:
@@ -25,8 +28,16 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             failed += 1
-        else:
-            print(f"ok: {path} ({type(obj).__name__})")
+            continue
+        errors = (scenario_errors(obj, path) if isinstance(obj, Scenario) else
+                  config.check_references(obj, path))
+        for err in errors:
+            print(f"error: {err}", file=sys.stderr)
+        failed += bool(errors)
+        if not errors:
+            refs = len(getattr(obj, "config_references", list)())
+            print(f"ok: {path} ({type(obj).__name__}" +
+                  (f", {refs} referenced file(s) ok)" if refs else ")"))
     return 2 if failed else 0
 
 

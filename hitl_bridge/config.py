@@ -8,7 +8,10 @@ Every file under ``configs/`` starts with ``kind: NAME``; the kind selects the d
   and fixed-length tuples, nested dataclasses, ``Enum`` (by value), ``Literal``, ``X | None``;
 * non-finite numbers (NaN, inf) anywhere;
 * ranges declared on a field with :func:`num` (``gt``, ``ge``, ``lt``, ``le``);
-* cross-field rules in a dataclass's ``validate()`` method, which raises :class:`Invalid`.
+* cross-field rules in a dataclass's ``validate()`` method, which raises :class:`Invalid`;
+* with :func:`check_references`, the files a dataclass names in its ``config_references()``
+  (a scenario's vehicle, sim, autopilot and controller; an autopilot's output map), each error
+  naming the bad file and key and the chain of files that referenced it.
 
 Any violation raises :class:`ConfigError` whose message is one line naming the file, the key
 path and what was expected.  Nothing is half-built: the object exists only if all of it is valid.
@@ -77,16 +80,26 @@ def _short_key(key: str) -> str:
 class ConfigError(ValueError):
     """A configuration file is wrong. ``str(err)`` is one line for the user."""
 
-    def __init__(self, file: str, key: str, expected: str, got: object = dataclasses.MISSING):
+    def __init__(self, file: str, key: str, expected: str, got: object = dataclasses.MISSING,
+                 *, via: tuple[str, ...] = ()):
         self.file = file
         self.key = key
         self.expected = expected
         self.got = got
+        #: ``"file: key"`` of the files that referenced this one, outermost first
+        self.via = via
         where = f"{file}: {_short_key(key)}" if key else file
         msg = f"{where}: expected {expected}"
         if got is not dataclasses.MISSING:
             msg += f", got {short(got)}"
+        if via:
+            msg += f" (referenced by {' -> '.join(via)})"
         super().__init__(msg)
+
+    def referenced_by(self, file: str, key: str) -> ConfigError:
+        """This error as seen from ``file``, whose ``key`` names the file it is about."""
+        return ConfigError(self.file, self.key, self.expected, self.got,
+                           via=(f"{file}: {key}", *self.via))
 
 
 class Invalid(ValueError):
@@ -427,6 +440,57 @@ def _build_dataclass(cls: type[Any], value: Any, file: str, key: str) -> Any:
     except Invalid as exc:
         raise ConfigError(file, _join(key, exc.key), exc.expected, exc.got) from None
     return obj
+
+
+def check_value(cls: type[Any], name: str, value: Any, file: str, key: str) -> Any:
+    """``value`` for field ``name`` of dataclass ``cls``, checked by the rules a file's value
+    gets (type, finiteness, range), errors naming ``key`` (e.g. the flag that gave it)."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    built = _build(typing.get_type_hints(cls)[name], value, file, key)
+    _check_range(built, f.metadata, file, key)
+    return built
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Reference:
+    """A config file that a config names (returned by a dataclass's ``config_references()``).
+
+    ``key``: where the name is in the referencing file; ``path``: the file, resolved; ``cls``:
+    the dataclass it must load into; ``missing``: what to expect when the file does not exist;
+    ``given``: the value as written, if not the path (a controller's short name).
+    """
+
+    key: str
+    path: Path
+    cls: type[Any]
+    missing: str = "the path of an existing config file"
+    given: str | None = None
+
+
+def check_references(obj: object, file: str, *, _seen: frozenset[Path] = frozenset()
+                     ) -> list[ConfigError]:
+    """Load every file ``obj`` references (its ``config_references()``), and theirs; one
+    :class:`ConfigError` per bad file, naming the referencing chain. Empty if all is well."""
+    refs: list[Reference] = getattr(obj, "config_references", list)()
+    errors: list[ConfigError] = []
+    for ref in refs:
+        if not ref.path.is_file():
+            errors.append(ConfigError(file, ref.key, ref.missing,
+                                      ref.given if ref.given is not None else str(ref.path)))
+            continue
+        where = ref.path.resolve()
+        if where in _seen:  # a file referencing itself, directly or not
+            errors.append(ConfigError(file, ref.key, "a file that does not reference itself",
+                                      str(ref.path)))
+            continue
+        try:
+            child = load(ref.path, ref.cls)
+        except ConfigError as exc:
+            errors.append(exc.referenced_by(file, ref.key))
+            continue
+        errors.extend(e.referenced_by(file, ref.key)
+                      for e in check_references(child, str(ref.path), _seen=_seen | {where}))
+    return errors
 
 
 def replace_path(obj: T, dotted: str, value: Any) -> T:

@@ -107,3 +107,51 @@ def test_numba_cache_is_keyed_by_the_source_tree(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()
     assert out[0] == out[1] == str(tmp_path / "mine")
+
+
+def _check_config(*files: Path | str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hitl_bridge", "check-config", *map(str, files)],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+
+
+def test_check_config_on_a_scenario_checks_every_file_it_references(tmp_path: Path) -> None:
+    """A scenario naming a bad vehicle, a sim file that is not a sim, an autopilot whose output
+    map is bad and a controller that does not exist: one error line per bad file, each naming
+    the bad file and key and the referencing chain; exit 2. Before: ``ok`` (the scenario
+    itself was the only file checked)."""
+    vehicle = tmp_path / "vehicle.yaml"
+    vehicle.write_text(yaml.safe_dump(_set(_base(VEHICLE), "mass_kg", -1.0)))
+    outputs = tmp_path / "outputs.yaml"
+    outputs.write_text("kind: outputs\nname: x\nchannels: []\nbogus_key: 1\n")
+    autopilot = tmp_path / "autopilot.yaml"
+    autopilot.write_text(yaml.safe_dump(
+        {**_base(ROOT / "configs/autopilot/default.yaml"), "outputs": str(outputs)}))
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({
+        **_base(ROOT / "configs/scenarios/step_rw_clean.yaml"),
+        "vehicle": str(vehicle), "sim": str(VEHICLE), "autopilot": str(autopilot),
+        "controller": "no-such-controller"}))
+    proc = _check_config(scenario)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 4, proc.stderr
+    assert errors[0] == (f"error: {vehicle}: mass_kg: expected a number > 0, got -1.0 "
+                         f"(referenced by {scenario}: vehicle)")
+    assert errors[1].startswith(f"error: {VEHICLE}: kind: expected 'sim'")
+    assert errors[1].endswith(f"(referenced by {scenario}: sim)")
+    assert errors[2].startswith(f"error: {outputs}: bogus_key: ")
+    assert errors[2].endswith(f"(referenced by {scenario}: autopilot -> {autopilot}: "
+                              "outputs)")
+    assert errors[3].startswith(f"error: {scenario}: controller: expected one of ")
+    assert errors[3].endswith("got 'no-such-controller'")
+    assert "ok:" not in proc.stdout
+
+
+def test_check_config_passes_the_shipped_scenarios_with_their_references() -> None:
+    scenarios = sorted((ROOT / "configs/scenarios").glob("*.yaml"))
+    proc = _check_config(*scenarios, ROOT / "configs/autopilot/default.yaml")
+    assert proc.returncode == 0, proc.stderr
+    oks = proc.stdout.splitlines()
+    assert len(oks) == len(scenarios) + 1
+    assert all("4 referenced file(s) ok" in ln for ln in oks[:-1])
+    assert oks[-1].endswith("(AutopilotParams, 1 referenced file(s) ok)")

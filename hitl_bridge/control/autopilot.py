@@ -104,6 +104,10 @@ class AutopilotParams:
     #: channel map shared with the link layer
     outputs: str = "configs/outputs/standard_vtol.yaml"
 
+    def config_references(self) -> list[config.Reference]:
+        """The output map file (checked by ``hitl-bridge check-config``)."""
+        return [config.Reference("outputs", resolve_config(self.outputs), OutputMapConfig)]
+
 
 class Commander(Protocol):
     """Whatever decides where to fly: the paper's mission or a ground station's commands.

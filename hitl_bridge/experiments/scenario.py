@@ -8,6 +8,7 @@ whether the estimator sees noisy sensors or ground truth, the duration, the seed
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -83,7 +84,8 @@ class Scenario:
     autopilot: str = "configs/autopilot/default.yaml"
     controller: str = "fxtdo-fxtismc"
     estimator: Literal["sensors", "ideal"] = "ideal"
-    duration_s: float = num(gt=0, le=36000)
+    #: bounded by the memory its log takes (:func:`log_memory_error`), not by a constant
+    duration_s: float = num(gt=0)
     seed: int = num(0, ge=0)
     initial: InitialState = field(default_factory=InitialState)
     reference: Reference
@@ -101,53 +103,121 @@ class Scenario:
                 raise Invalid("initial.mode", "rw_hover or fw_cruise for an attitude step "
                               "(the vehicle must be flying)", self.initial.mode)
 
+    def config_references(self) -> list[config.Reference]:
+        """The vehicle, sim, autopilot and controller files (and, through the autopilot's,
+        the output map): checked by :func:`scenario_errors` and ``check-config``."""
+        from hitl_bridge.control.attitude import ControllerConfig, known_controllers
+        from hitl_bridge.control.autopilot import AutopilotParams
+        from hitl_bridge.sim.params import SimParams, VehicleParams
+
+        names = ", ".join(sorted(known_controllers()))
+        return [config.Reference("vehicle", resolve_config(self.vehicle), VehicleParams),
+                config.Reference("sim", resolve_config(self.sim), SimParams),
+                config.Reference("autopilot", resolve_config(self.autopilot), AutopilotParams),
+                config.Reference("controller", controller_config(self.controller),
+                                 ControllerConfig,
+                                 f"one of {names} or the path of a controller YAML",
+                                 given=self.controller)]
+
 
 def load_scenario(path: str | Path, *, controller: str | None = None, seed: int | None = None,
                   duration_s: float | None = None) -> Scenario:
     """Load and check a scenario (and what it references) before anything runs.
 
-    Overrides from the command line are applied and checked the same way. Raises
-    :class:`ConfigError` (one line) for every mistake.
+    Overrides from the command line are checked by the same rules as the file's values; their
+    errors name the flag (``--seed``, ``--duration``, ``--controller``) instead of the key.
+    Raises :class:`ConfigError` (one line) for every mistake.
     """
     sc = config.load(resolve_config(path), Scenario)
     file = str(path)
     if controller is not None:
         sc = replace(sc, controller=controller)
     if seed is not None:
-        if seed < 0:
-            raise ConfigError(file, "seed", "an integer >= 0", seed)
-        sc = replace(sc, seed=seed)
+        sc = replace(sc, seed=config.check_value(Scenario, "seed", seed, file, "--seed"))
     if duration_s is not None:
-        if not (math.isfinite(duration_s) and duration_s > 0):
-            raise ConfigError(file, "duration_s", "a number > 0", duration_s)
-        sc = replace(sc, duration_s=duration_s)
-    check_scenario(sc, file)
+        sc = replace(sc, duration_s=config.check_value(Scenario, "duration_s", duration_s,
+                                                       file, "--duration"))
+    flags = {"controller": "--controller" if controller is not None else "controller",
+             "duration_s": "--duration" if duration_s is not None else "duration_s"}
+    try:
+        sc.validate()  # the file's cross-field rules, now with the overrides
+    except Invalid as exc:
+        raise ConfigError(file, exc.key, exc.expected, exc.got) from None
+    check_scenario(sc, file, keys=flags)
     return sc
 
 
-def check_scenario(sc: Scenario, file: str) -> None:
-    """Cross-file checks: referenced configs exist and load, the controller exists, the
-    duration is a whole number of physics steps."""
-    from hitl_bridge.control.attitude import ControllerConfig
-    from hitl_bridge.control.autopilot import AutopilotParams
-    from hitl_bridge.sim.params import SimParams, VehicleParams
+def check_scenario(sc: Scenario, file: str, *, keys: dict[str, str] | None = None) -> None:
+    """Raise the first of :func:`scenario_errors`."""
+    errors = scenario_errors(sc, file, keys=keys)
+    if errors:
+        raise errors[0]
 
-    for key, cls in (("vehicle", VehicleParams), ("sim", SimParams),
-                     ("autopilot", AutopilotParams)):
-        path = resolve_config(getattr(sc, key))
-        if not path.exists():
-            raise ConfigError(file, key, "the path of an existing config file", str(path))
-        config.load(path, cls)
-    cpath = controller_config(sc.controller)
-    if not cpath.exists():
-        from hitl_bridge.control.attitude import known_controllers
 
-        names = sorted(k for k in known_controllers())
-        raise ConfigError(file, "controller", "one of " + ", ".join(names) +
-                          " or the path of a controller YAML", sc.controller)
-    config.load(cpath, ControllerConfig)
+def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = None
+                    ) -> list[ConfigError]:
+    """Cross-file checks, every error (empty if none): the referenced configs exist and load
+    (each error names the bad file and key, and this file's key that referenced it), the
+    duration is a whole number of physics steps and its log fits in memory. ``keys`` renames
+    a key in the errors (a command-line flag that overrode it)."""
+    from hitl_bridge.sim.params import SimParams
+
+    keys = keys or {}
+    errors = config.check_references(sc, file)
+    if any(e.via[:1] == (f"{file}: sim",) or (e.file == file and e.key == "sim")
+           for e in errors):
+        return errors  # no physics rate to check the duration against
     sim = config.load(resolve_config(sc.sim), SimParams)
+    key = keys.get("duration_s", "duration_s")
     steps = sc.duration_s * sim.physics_rate_hz
     if abs(steps - round(steps)) > 1e-6:
-        raise ConfigError(file, "duration_s", f"a multiple of the physics step "
-                          f"({1.0 / sim.physics_rate_hz:g} s)", sc.duration_s)
+        errors.append(ConfigError(file, key, f"a multiple of the physics step "
+                                  f"({1.0 / sim.physics_rate_hz:g} s)", sc.duration_s))
+    memory = log_memory_error(sc.duration_s, sim.physics_rate_hz, file, key)
+    if memory is not None:
+        errors.append(memory)
+    ckey = keys.get("controller", "controller")
+    return [ConfigError(e.file, ckey, e.expected, e.got, via=e.via)
+            if e.file == file and e.key == "controller" else e for e in errors]
+
+
+def available_memory_bytes() -> int | None:
+    """Memory the kernel could give this process now (Linux MemAvailable), else physical
+    memory, else None (unknown: nothing is refused)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _bytes_text(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    raise AssertionError("unreachable")
+
+
+def log_memory_error(duration_s: float, physics_rate_hz: float, file: str,
+                     key: str = "duration_s") -> ConfigError | None:
+    """The run's log (:class:`hitl_bridge.experiments.runner.RunLog`) is allocated whole
+    before the run, one row of float64 per physics tick: a duration whose log does not fit in
+    the memory available now would fail at once (MemoryError) or get the process killed."""
+    from hitl_bridge.experiments.runner import COLUMNS
+
+    per_s = physics_rate_hz * len(COLUMNS) * 8
+    need = duration_s * per_s
+    avail = available_memory_bytes()
+    if avail is None or need <= avail:
+        return None
+    return ConfigError(file, key, f"at most {math.floor(avail / per_s):d} s: the run's log "
+                       f"is held in memory, {physics_rate_hz:g} Hz x {len(COLUMNS)} columns x "
+                       f"8 B = {_bytes_text(per_s)} per simulated second, {_bytes_text(need)} "
+                       f"for this run, {_bytes_text(avail)} available", duration_s)
