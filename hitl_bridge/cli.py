@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from hitl_bridge import __version__
+from hitl_bridge.cli_args import OneLineParser, UsageError, integer, output_dir, positive, seed
 from hitl_bridge.config import ConfigError
 
 
@@ -64,12 +65,20 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from hitl_bridge.experiments.reproduce import run_reproduce_command
 
+    output_dir(args.out, "--out")
     return run_reproduce_command(args)
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
+    from hitl_bridge.cli_args import SEED_MAX
     from hitl_bridge.experiments.campaign import run_campaign_command
 
+    if not args.seed_list and args.first_seed + args.seeds - 1 > SEED_MAX:
+        raise UsageError(f"--first-seed {args.first_seed} --seeds {args.seeds}: expected "
+                         f"seeds of 64 bits (the last would be {args.first_seed + args.seeds - 1}"
+                         f" > 2**63 - 1)")
+    if args.out:
+        output_dir(args.out, "--out")
     return run_campaign_command(args)
 
 
@@ -94,22 +103,13 @@ def _cmd_px4_params(args: argparse.Namespace) -> int:
 
 def _link_command(func: Callable[[argparse.Namespace], int]
                   ) -> Callable[[argparse.Namespace], int]:
-    """sitl / hitl / autopilot (hitl_bridge.link.commands): a UsageError is one line, exit 2."""
-
-    def run(args: argparse.Namespace) -> int:
-        from hitl_bridge.link.commands import UsageError
-
-        try:
-            return func(args)
-        except UsageError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-
-    return run
+    """sitl / hitl / autopilot (hitl_bridge.link.commands): a UsageError is one line, exit 2
+    (main() does that for every command; kept as the sub-parsers' hook)."""
+    return func
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="hitl-bridge",
         description="PX4-compatible HIL/SITL bridge and plant for a dual-system hybrid UAV.",
     )
@@ -129,14 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plant-demo", help="drop, hover and cruise the plant open loop; report")
     p.add_argument("--vehicle", default="configs/vehicles/dual_system_hybrid.yaml")
     p.add_argument("--sim", default="configs/sim/default.yaml")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.set_defaults(func=_cmd_plant_demo)
 
     p = sub.add_parser("px4-params", help="validate PX4 .params files; --apply sends them")
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--apply", metavar="URL",
                    help="send PARAM_SET over this link, e.g. udpout://127.0.0.1:14580")
-    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+    p.add_argument("--timeout", type=positive, default=1.0, metavar="S",
                    help="wait per attempt for the PARAM_VALUE echo (s)")
     p.set_defaults(func=_cmd_px4_params)
 
@@ -154,9 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", metavar="NAME",
                    help="attitude controller: fxtdo-fxtismc, ndi, ftdo-ntsmc or a YAML path")
     p.add_argument("--out", metavar="DIR", help="run directory (default: runs/SCENARIO)")
-    p.add_argument("--seed", type=int, metavar="N", help="random seed (default: scenario's)")
-    p.add_argument("--duration", type=float, metavar="S", help="sim seconds (default: "
-                   "scenario's)")
+    p.add_argument("--seed", type=seed, metavar="N", help="random seed (default: scenario's)")
+    p.add_argument("--duration", type=positive, metavar="S", help="sim seconds (default: "
+                   "scenario's; at most what the in-memory log leaves room for)")
     p.add_argument("--no-codec", action="store_true",
                    help="call the autopilot directly instead of over MAVLink (no link.tlog)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: %(default)s)")
     p.add_argument("--only", type=int, nargs="+", choices=range(2, 8), metavar="N",
                    help="only these tables (2-7)")
-    p.add_argument("--jobs", type=int, default=2, metavar="J",
+    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
                    help="parallel worker processes for the as-fast-as-possible runs "
                         "(default 2; real-time runs run all at once besides)")
     p.set_defaults(func=_cmd_reproduce)
@@ -185,13 +185,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", nargs="+", metavar="NAME",
                    default=["fxtdo-fxtismc", "ndi", "ftdo-ntsmc"],
                    help="controllers, the first is the paired baseline (default: %(default)s)")
-    p.add_argument("--seeds", type=int, default=10, metavar="N",
+    p.add_argument("--seeds", type=integer(ge=1), default=10, metavar="N",
                    help="number of seeds (default: %(default)s)")
-    p.add_argument("--first-seed", type=int, default=1, metavar="S",
+    p.add_argument("--first-seed", type=seed, default=1, metavar="S",
                    help="first seed (default: %(default)s)")
-    p.add_argument("--seed-list", type=int, nargs="+", metavar="S",
+    p.add_argument("--seed-list", type=seed, nargs="+", metavar="S",
                    help="explicit seeds instead of --seeds/--first-seed")
-    p.add_argument("--jobs", type=int, default=2, metavar="J",
+    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
                    help="parallel worker processes (default: %(default)s)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: "
                    "runs/campaign-SCENARIO)")
@@ -218,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args))
-    except ConfigError as exc:
+    except (ConfigError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

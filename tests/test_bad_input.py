@@ -194,3 +194,93 @@ def test_unreadable_params_file_is_one_line(tmp_path: Path) -> None:
     path.write_text("1\t1\tMC_ROLL_P\t6.5\t9\n")
     path.chmod(0)
     _one_error_line(_cli("px4-params", str(path)))
+
+
+# ---------------------------------------------------------------------- command-line values
+
+STEP = "configs/scenarios/step_rw_clean.yaml"
+BAD_ARGS: list[tuple[list[str], str]] = [
+    # (argv, what the one error line must contain)
+    (["fly", STEP, "--duration", "nan"], "--duration: expected a number > 0, got 'nan'"),
+    (["fly", STEP, "--duration", "-1"], "--duration: expected a number > 0"),
+    (["fly", STEP, "--duration", "0"], "--duration: expected a number > 0"),
+    (["fly", STEP, "--duration", "inf"], "--duration: expected a number > 0"),
+    (["fly", STEP, "--seed", "-1"], "--seed: expected an integer >= 0"),
+    (["fly", STEP, "--seed", "9" * 30], "--seed: expected an integer >= 0 and <= "
+                                        "9223372036854775807"),
+    (["fly", STEP, "--seed", "9" * 5000], "--seed: expected an integer"),
+    (["autopilot", "--hover", "nan"], "--hover: expected a number >= 0 and <= 5000"),
+    (["autopilot", "--hover", "-3"], "--hover: expected a number >= 0"),
+    (["sitl", "--speed", "nan"], "--speed: expected a number > 0"),
+    (["sitl", "--speed", "inf"], "--speed: expected a number > 0"),
+    (["sitl", "--timeout", "-1"], "--timeout: expected a number > 0"),
+    (["sitl", "--prelock-speed", "nan"], "--prelock-speed: expected a number >= 0"),
+    (["sitl", "--prelock-speed", "-1"], "--prelock-speed: expected a number >= 0"),
+    (["sitl", "--duration", "inf"], "--duration: expected a number > 0"),
+    (["sitl", "--seed", "-5"], "--seed: expected an integer >= 0"),
+    (["hitl", "--baud", "-1"], "--baud: expected an integer >= 1"),
+    (["hitl", "--baud", "nan"], "--baud: expected an integer >= 1"),
+    (["hitl", "--baud", "9" * 20], "--baud: expected an integer >= 1 and <= 2147483647"),
+    (["hitl", "--duration", "nan"], "--duration: expected a number > 0"),
+    (["px4-params", "--timeout", "inf", "configs/px4/dual_system_hybrid.params"],
+     "--timeout: expected a number > 0"),
+    (["campaign", STEP, "--seeds", "-1"], "--seeds: expected an integer >= 1"),
+    (["campaign", STEP, "--seeds", "inf"], "--seeds: expected an integer >= 1"),
+    (["campaign", STEP, "--jobs", "0"], "--jobs: expected an integer >= 1"),
+    (["campaign", STEP, "--first-seed", str(2**63 - 10), "--seeds", "20"],
+     "expected seeds of 64 bits"),
+    (["reproduce", "--only", "nan"], "--only: invalid int value: 'nan'"),
+    (["reproduce", "--only", "-2"], "--only: invalid choice"),
+    (["reproduce", "--jobs", "-1"], "--jobs: expected an integer >= 1"),
+    (["fly", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+]
+
+
+@pytest.mark.parametrize("argv,says", BAD_ARGS, ids=[" ".join(a[0])[:60] for a in BAD_ARGS])
+def test_bad_cli_value_is_one_line_exit_2(argv: list[str], says: str) -> None:
+    assert says in _one_error_line(_cli(*argv))
+
+
+def test_fly_duration_beyond_memory_states_the_arithmetic() -> None:
+    """--duration 1e9 was a MemoryError from allocating the log: 1e9 s x 250 Hz x 58 columns
+    x 8 B = 116 TB. The limit is that arithmetic against the memory available, not a
+    constant."""
+    line = _one_error_line(_cli("fly", STEP, "--duration", "1e9"))
+    assert line.startswith(f"error: {STEP}: --duration: expected at most "), line
+    assert "250 Hz x 58 columns x 8 B = 116 kB per simulated second, 116 TB for this run" \
+        in line
+
+
+def test_duration_in_a_scenario_file_has_the_same_memory_rule(tmp_path: Path) -> None:
+    path = tmp_path / "long.yaml"
+    path.write_text((ROOT / STEP).read_text().replace("duration_s: 10.0", "duration_s: 1e12"))
+    with pytest.raises(ConfigError, match=r": duration_s: expected at most \d+ s: the run's "
+                       "log is held in memory"):
+        from hitl_bridge.experiments.scenario import load_scenario
+
+        load_scenario(path)
+
+
+def test_fly_out_naming_a_file_is_one_line_before_flying(tmp_path: Path) -> None:
+    target = tmp_path / "a_file"
+    target.write_text("keep me")
+    line = _one_error_line(_cli("fly", STEP, "--out", str(target), "--no-figures"))
+    assert line == f"error: --out {target}: expected a directory, got an existing file"
+    assert target.read_text() == "keep me"
+
+
+def test_fly_out_in_an_unwritable_place_is_one_line() -> None:
+    # /proc refuses a new directory even to root
+    line = _one_error_line(_cli("fly", STEP, "--out", "/proc/hitl-bridge-test/run"))
+    assert line.startswith("error: --out /proc/hitl-bridge-test/run: expected a directory that "
+                           "can be created")
+
+
+@pytest.mark.parametrize("argv", [
+    ["sitl", "--summary-json", "/proc/hitl-bridge-test/s.json"],
+    ["sitl", "--tlog", "/tmp"],
+    ["autopilot", "--scenario", STEP, "--log", "/proc/hitl-bridge-test/a.csv"],
+    ["campaign", STEP, "--out", "/proc/hitl-bridge-test"],
+], ids=["summary-json", "tlog-dir", "autopilot-log", "campaign-out"])
+def test_output_paths_are_checked_before_the_run(argv: list[str]) -> None:
+    _one_error_line(_cli(*argv))

@@ -290,6 +290,9 @@ def run_fly_command(args: Any) -> int:
     sc = load_scenario(args.scenario, controller=args.controller, seed=args.seed,
                        duration_s=args.duration)
     out = Path(args.out) if args.out else Path("runs") / sc.name
+    from hitl_bridge.cli_args import output_dir
+
+    output_dir(out, "--out" if args.out else "the run directory")  # before flying, not after
     print(f"flying {sc.name} ({sc.description}) with {sc.controller}, seed {sc.seed}, "
           f"{sc.duration_s:g} s -> {out}/", file=sys.stderr, flush=True)
     summary = fly(sc, out, codec=not args.no_codec, progress=True)

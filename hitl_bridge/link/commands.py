@@ -19,13 +19,31 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from hitl_bridge.cli_args import (
+    OneLineParser,
+    UsageError,
+    integer,
+    number,
+    output_file,
+    positive,
+    seed,
+)
 from hitl_bridge.link.forward import DEFAULT_GCS_URLS
+
+__all__ = ["UsageError", "add_parsers", "cmd_autopilot", "cmd_hitl", "cmd_sitl"]
 
 log = logging.getLogger(__name__)
 
+#: The largest --baud: the kernel's termios2 speed field is a C int.
+BAUD_MAX = 2**31 - 1
 
-class UsageError(Exception):
-    """A user mistake: one line, exit code 2."""
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Files written during or at the end of a run, checked before it starts."""
+    for flag in ("tlog", "summary_json", "log"):
+        path = getattr(args, flag, None)
+        if path:
+            output_file(path, "--" + flag.replace("_", "-"))
 
 
 @contextmanager
@@ -67,6 +85,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed must be > 0, got {args.speed}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
+    _check_outputs(args)
     params: list[px4_params.Px4Param] = []
     if args.px4_params:
         try:
@@ -118,6 +137,7 @@ def cmd_hitl(args: argparse.Namespace) -> int:
 
     if args.baud <= 0:
         raise UsageError(f"--baud must be > 0, got {args.baud}")
+    _check_outputs(args)
     url = args.device if "://" in args.device else f"serial://{args.device}?baud={args.baud}"
     plant = build_plant(args.vehicle, args.sim, args.seed)
     gcs = args.gcs if args.gcs is not None else list(DEFAULT_GCS_URLS)
@@ -146,6 +166,7 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
     from hitl_bridge.link.standin_gcs import PX4_GCS_URLS, StandInGcs, serve_peer
     from hitl_bridge.link.transport import Transport, open_transport
 
+    _check_outputs(args)
     if getattr(args, "scenario", None):
         # the scenario's autopilot and commander (hitl_bridge.experiments.runner.build)
         from hitl_bridge.experiments.remote import run_autopilot
@@ -192,7 +213,7 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
+def add_parsers(sub: argparse._SubParsersAction[OneLineParser],
                 wrap: Callable[[Callable[[argparse.Namespace], int]],
                                Callable[[argparse.Namespace], int]]) -> None:
     """Register the three sub-commands on the CLI's sub-parser set."""
@@ -206,21 +227,22 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--vehicle", default=DEFAULT_VEHICLE)
         p.add_argument("--sim", default=DEFAULT_SIM)
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=seed, default=0)
         p.add_argument("--tlog", metavar="PATH", help="write every frame of the link")
         p.add_argument("--summary-json", metavar="PATH", help="write the final counters")
 
     p = sub.add_parser("sitl", help="lockstep simulator for PX4 SITL (or the stand-in)")
     p.add_argument("--listen", default="tcpin://127.0.0.1:4560", metavar="URL")
     common(p)
-    p.add_argument("--duration", type=float, metavar="S", help="sim seconds (default: forever)")
-    p.add_argument("--speed", type=float, metavar="X",
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="sim seconds (default: forever)")
+    p.add_argument("--speed", type=positive, metavar="X",
                    help="real-time factor once locked (default: as fast as possible)")
-    p.add_argument("--prelock-speed", type=float, default=1.0, metavar="X",
+    p.add_argument("--prelock-speed", type=number(ge=0), default=1.0, metavar="X",
                    help="pacing before the first actuator message, x real time (default 1, "
                         "PX4's need); 0 holds tick 0 until the autopilot answers it (the "
                         "stand-in: the lock tick is then 0 whatever its start-up time)")
-    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+    p.add_argument("--timeout", type=positive, default=1.0, metavar="S",
                    help="warn when an actuator message takes longer (s)")
     p.add_argument("--px4-params", metavar="FILE",
                    help="apply this PX4 .params file once PX4 answers")
@@ -231,9 +253,9 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
 
     p = sub.add_parser("hitl", help="real-time HIL with a flight controller on a serial port")
     p.add_argument("--device", default="/dev/ttyACM0")
-    p.add_argument("--baud", type=int, default=921600)
+    p.add_argument("--baud", type=integer(ge=1, le=BAUD_MAX), default=921600)
     common(p)
-    p.add_argument("--duration", type=float, metavar="S", help="seconds (default: forever)")
+    p.add_argument("--duration", type=positive, metavar="S", help="seconds (default: forever)")
     p.add_argument("--gcs", action="append", metavar="URL",
                    help="ground-station endpoint (repeatable; default udpout 14550 and 14540)")
     p.set_defaults(func=wrap(cmd_hitl))
@@ -250,12 +272,13 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
                    help="build the autopilot and its commander from this scenario (as "
                         "`hitl-bridge fly` does); --vehicle/--sim/--autopilot/--estimator/"
                         "--hover are then the scenario's")
-    p.add_argument("--seed", type=int, metavar="N", help="with --scenario: its seed")
+    p.add_argument("--seed", type=seed, metavar="N", help="with --scenario: its seed")
     p.add_argument("--log", metavar="PATH",
                    help="with --scenario: per control tick time_us, references, estimates, "
                         "moments and commands (CSV)")
     p.add_argument("--estimator", choices=("sensors", "ideal"))
-    p.add_argument("--hover", type=float, metavar="M",
+    # the range of a scenario's initial.altitude_m
+    p.add_argument("--hover", type=number(ge=0, le=5000), metavar="M",
                    help="hold a hover at M metres instead of taking ground-station commands "
                         "(with --no-gcs and no --hover: the paper's full mission)")
     p.add_argument("--gcs", action="append", metavar="URL",
