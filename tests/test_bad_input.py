@@ -284,3 +284,40 @@ def test_fly_out_in_an_unwritable_place_is_one_line() -> None:
 ], ids=["summary-json", "tlog-dir", "autopilot-log", "campaign-out"])
 def test_output_paths_are_checked_before_the_run(argv: list[str]) -> None:
     _one_error_line(_cli(*argv))
+
+
+@pytest.mark.serial
+def test_hitl_without_duration_starts_and_stops_on_sigterm(tmp_path: Path) -> None:
+    """``hitl --device DEV --baud B``, the documented command, with no --duration: it used to
+    die at start-up allocating a jitter record for 1e9 s (1.82 TiB); now it runs until
+    SIGTERM and prints its summary."""
+    import select
+    import signal
+
+    master, slave = os.openpty()
+    summary = tmp_path / "summary.json"
+    proc = subprocess.Popen(
+        [PY, "-m", "hitl_bridge", "hitl", "--device", os.ttyname(slave), "--baud", "921600",
+         "--gcs", "udpout://127.0.0.1:9", "--summary-json", str(summary)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # the loop is running once HIL frames come out of the pty (an event, not a sleep)
+        received = 0
+        deadline = time.monotonic() + 60
+        while received < 10_000 and time.monotonic() < deadline and proc.poll() is None:
+            if select.select([master], [], [], 0.1)[0]:
+                received += len(os.read(master, 1 << 16))
+        assert proc.poll() is None and received >= 10_000, proc.communicate()[1][-2000:]
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0, err[-2000:]
+    assert "Traceback" not in err
+    assert out.splitlines()[0].startswith("hitl: serial://")
+    assert out.splitlines()[-1].startswith("hitl: sim "), out
+    assert summary.is_file()

@@ -22,7 +22,7 @@ from hitl_bridge.link.hil import (
     hil_actuator_controls_payload,
 )
 from hitl_bridge.link.mav import Framer, MavEndpoint
-from hitl_bridge.link.realtime import RealtimeBridge
+from hitl_bridge.link.realtime import LatenessHistogram, RealtimeBridge
 from hitl_bridge.link.transport import memory_pair
 
 DT_US = 4000
@@ -106,3 +106,38 @@ def test_deadlines_are_absolute() -> None:
     frames = MavEndpoint(b, 1, 1).recv_frames(0.0)
     assert [int(f.unpack()[0]) for f in frames if f.msg_id == HIL_SENSOR.id] == \
         [k * DT_US for k in range(50)]
+
+
+def test_lateness_histogram_matches_numpy_in_fixed_memory() -> None:
+    """Count and maximum exact; p50 and p99 equal numpy's (inverted_cdf, the order statistic)
+    within the bin: 1 us below 2048 us, 0.55 % above; the counters do not grow with the
+    number of values (a HITL run without --duration used to allocate 1e9 s x 250 Hz x 8 B =
+    1.82 TiB at start-up)."""
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.gamma(2.0, 40.0, 200_000),  # a healthy loop, tens of us
+                             rng.uniform(4000.0, 30_000.0, 3000),  # missed deadlines
+                             [1.5e6, 0.0]])
+    rng.shuffle(values)
+    h = LatenessHistogram()
+    size = len(h.counts)
+    for v in values:
+        h.add(float(v))
+    assert len(h.counts) == size == 5889
+    assert h.n == values.size and h.max_us == values.max()
+    for q in (0.5, 0.99, 0.999, 1.0):
+        ref = float(np.percentile(values, 100 * q, method="inverted_cdf"))
+        tol = 1.0 if ref < h.LINEAR_US else 0.0055 * ref
+        assert abs(h.quantile(q) - ref) <= tol, (q, h.quantile(q), ref)
+    assert LatenessHistogram().quantile(0.5) == 0.0
+
+
+def test_run_without_duration_ends_on_stop() -> None:
+    """``run(None)``: no end but ``stop()``, nothing allocated for the length of the run."""
+    a, b = memory_pair("rt-forever")
+    plant = plant_fixtures.plant()
+    bridge = RealtimeBridge(plant, a, status_interval_s=1e9)
+    stats = bridge.run(None, stop=lambda: plant.tick >= 25)
+    bridge.close()
+    b.close()
+    assert stats.steps == 25 == plant.tick
+    assert stats.p50_us <= stats.p99_us <= stats.max_us

@@ -145,10 +145,9 @@ def cmd_hitl(args: argparse.Namespace) -> int:
     assert isinstance(bridge, RealtimeBridge)
     print(f"hitl: {url} open, forwarding to {', '.join(gcs) or 'no ground station'}",
           flush=True)
-    duration = args.duration if args.duration is not None else 1e9
     try:
         with _stop_on_signals() as stopped:
-            bridge.run(duration, stop=stopped)
+            bridge.run(args.duration, stop=stopped)  # None: until SIGINT/SIGTERM
     finally:
         line = bridge.summary_line()
         summary = bridge.summary()

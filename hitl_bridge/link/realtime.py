@@ -7,10 +7,12 @@ advances the plant one step with the **latest** HIL_ACTUATOR_CONTROLS received (
 hold; zeros before the first). In HITL ``flags`` is a bitmask of motor channels, not the
 lockstep bit: it is kept raw and not interpreted; armed is mode bit 128.
 
-Lateness: ``jitter = actual start - deadline`` is recorded for every step; a step that starts
-more than one period late is a missed deadline (counted). A late step is **caught up**, run at
-once, never dropped: every tick goes out, in order, with its own sim time, and the schedule
-returns to the absolute grid afterwards.
+Lateness: ``jitter = actual start - deadline`` is recorded for every step, in a histogram of
+fixed size (:class:`LatenessHistogram`: exact count and maximum, p50/p99 to 1 us below 2 ms and
+to 0.55 % above), so a run without an end holds the same memory on its first day as on its
+hundredth; a step that starts more than one period late is a missed deadline (counted). A
+late step is **caught up**, run at once, never dropped: every tick goes out, in order, with
+its own sim time, and the schedule returns to the absolute grid afterwards.
 
 While waiting for a deadline the bridge reads the link (actuator messages; everything else is
 relayed to the ground stations, see :mod:`.forward`) and the ground stations (relayed to the
@@ -23,14 +25,12 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import numpy as np
-from numpy.typing import NDArray
 
 from hitl_bridge.link.forward import Forwarder
 from hitl_bridge.link.hil import HIL_ACTUATOR_CONTROLS, MODE_FLAG_SAFETY_ARMED
@@ -50,6 +50,57 @@ from hitl_bridge.sim.plant import Plant
 log = logging.getLogger(__name__)
 
 _ID_ACT = int(HIL_ACTUATOR_CONTROLS.id)
+
+
+class LatenessHistogram:
+    """Count, maximum and quantiles of a stream of lateness values (us, >= 0) in fixed memory.
+
+    Bins are 1 us wide below :attr:`LINEAR_US` (2048 us: every value a healthy 250 Hz loop
+    produces, at the resolution of the old per-step record), then :attr:`PER_OCTAVE` bins per
+    doubling (each 0.54 % wide) for :attr:`OCTAVES` doublings (to 2.2e12 us, 25 days); above
+    that one last bin. 5889 counters whatever the run's length, and no allocation per step.
+    A quantile is the bin holding the ``ceil(q n)``-th smallest value (numpy's
+    ``inverted_cdf``), reported at the bin's centre, never above the exact maximum.
+    """
+
+    LINEAR_US = 2048
+    PER_OCTAVE = 128
+    OCTAVES = 30
+
+    def __init__(self) -> None:
+        self.counts = [0] * (self.LINEAR_US + self.PER_OCTAVE * self.OCTAVES + 1)
+        self.n = 0
+        self.max_us = 0.0
+
+    def add(self, value_us: float) -> None:
+        v = value_us if value_us > 0.0 else 0.0  # NaN and negatives count as on time
+        self.n += 1
+        if v > self.max_us:
+            self.max_us = v
+        if v < self.LINEAR_US:
+            i = int(v)
+        else:
+            i = self.LINEAR_US + int(math.log2(v / self.LINEAR_US) * self.PER_OCTAVE)
+            i = min(i, len(self.counts) - 1)
+        self.counts[i] += 1
+
+    def _bin_centre(self, i: int) -> float:
+        if i < self.LINEAR_US:
+            return i + 0.5
+        k = i - self.LINEAR_US
+        return float(self.LINEAR_US * 2.0 ** ((k + 0.5) / self.PER_OCTAVE))
+
+    def quantile(self, q: float) -> float:
+        """The ``q`` quantile (0 < q <= 1), us; 0 with no values."""
+        if self.n == 0:
+            return 0.0
+        rank = max(1, math.ceil(q * self.n))
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen >= rank:
+                return min(self._bin_centre(i), self.max_us)
+        return self.max_us
 
 
 @dataclass(slots=True)
@@ -99,7 +150,7 @@ class RealtimeBridge:
         self._epoch = 0
         self.last_flags = 0
         self.armed = False
-        self._jitter: list[float] = []
+        self.lateness = LatenessHistogram()
         self.missed = 0
         self.wall_time_s = 0.0
 
@@ -135,27 +186,26 @@ class RealtimeBridge:
         if self.forwarder.enabled:
             self.forwarder.poll(self.ep)
 
-    def run(self, duration_s: float, *, stop: Callable[[], bool] | None = None) -> JitterStats:
-        """Run ``duration_s`` of real time (rounded to whole steps) or until ``stop()``."""
-        n = round(duration_s / self.dt_s)
-        dt = self.dt_s
-        jitter = np.zeros(n)
+    def run(self, duration_s: float | None, *,
+            stop: Callable[[], bool] | None = None) -> JitterStats:
+        """Run ``duration_s`` of real time (rounded to whole steps; None: until ``stop()``)
+        or until ``stop()``."""
+        n = None if duration_s is None else round(duration_s / self.dt_s)
         # Everything allocated so far (modules, compiled kernels, configs: ~125k objects) goes
         # to the collector's permanent generation. A full collection over them takes ~26 ms
         # here (six missed deadlines at 250 Hz); the loop allocates little, so one comes about
         # once an hour of HITL, and with the freeze it scans only what the run allocated.
         gc.freeze()
         try:
-            return self._run(n, dt, jitter, stop)
+            return self._run(n, self.dt_s, stop)
         finally:
             gc.unfreeze()
 
-    def _run(self, n: int, dt: float, jitter: NDArray[np.float64],
-             stop: Callable[[], bool] | None) -> JitterStats:
+    def _run(self, n: int | None, dt: float, stop: Callable[[], bool] | None) -> JitterStats:
         start = time.monotonic()
         status_next = start + self.status_interval_s
         k = 0
-        while k < n:
+        while n is None or k < n:
             if stop is not None and stop():
                 break
             deadline = start + k * dt
@@ -171,7 +221,7 @@ class RealtimeBridge:
             if self.on_step is not None:
                 self.on_step(k)
             late = time.monotonic() - deadline
-            jitter[k] = late
+            self.lateness.add(late * 1e6)
             if late > dt:
                 self.missed += 1
             self.sender.send_tick(self.plant)
@@ -182,15 +232,11 @@ class RealtimeBridge:
                 status_next = now + self.status_interval_s
                 self._status(k, now - start)
         self.wall_time_s = time.monotonic() - start
-        self._jitter = (jitter[:k] * 1e6).tolist()
         return self.jitter_stats()
 
     def jitter_stats(self) -> JitterStats:
-        j: NDArray[np.float64] = np.asarray(self._jitter)
-        if j.size == 0:
-            return JitterStats(0, 0.0, 0.0, 0.0, self.missed)
-        return JitterStats(int(j.size), float(np.percentile(j, 50)),
-                           float(np.percentile(j, 99)), float(j.max()), self.missed)
+        h = self.lateness
+        return JitterStats(h.n, h.quantile(0.50), h.quantile(0.99), h.max_us, self.missed)
 
     def _status(self, k: int, wall_s: float) -> None:
         lc = self.transport.counters
