@@ -65,7 +65,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from hitl_bridge.experiments.reproduce import run_reproduce_command
 
-    output_dir(args.out, "--out")
+    output_dir(args.out, "--out", keep=False)
     return run_reproduce_command(args)
 
 
@@ -78,7 +78,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                          f"seeds of 64 bits (the last would be {args.first_seed + args.seeds - 1}"
                          f" > 2**63 - 1)")
     if args.out:
-        output_dir(args.out, "--out")
+        output_dir(args.out, "--out", keep=False)
     return run_campaign_command(args)
 
 

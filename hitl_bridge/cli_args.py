@@ -83,18 +83,26 @@ seed = integer(ge=0, le=SEED_MAX)
 positive = number(gt=0)
 
 
-def output_dir(path: str | Path, flag: str) -> Path:
-    """Create ``path`` (a run's output directory) now, so that a file in its place or an
-    unwritable location is one line before the run, not a traceback after it."""
+def output_dir(path: str | Path, flag: str, *, keep: bool = True) -> Path:
+    """Check that ``path`` can be a run's output directory by creating it, so that a file in
+    its place or an unwritable location is one line before the run, not a traceback after it
+    (permission bits do not tell: root may write anywhere but not in /proc). ``keep=False``
+    removes again the directories this created (the command creates them once its other
+    checks have passed)."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{flag} {out}: expected a directory, got an existing file")
+    missing = [d for d in (out, *out.parents) if not d.exists()]
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"{flag} {out}: expected a directory that can be created "
                          f"({exc.strerror})") from None
-    if not os.access(out, os.W_OK | os.X_OK):
+    writable = os.access(out, os.W_OK | os.X_OK)
+    if not keep:
+        for d in missing:  # deepest first, each empty
+            d.rmdir()
+    if not writable:
         raise UsageError(f"{flag} {out}: expected a writable directory")
     return out
 

@@ -321,3 +321,23 @@ def test_hitl_without_duration_starts_and_stops_on_sigterm(tmp_path: Path) -> No
     assert out.splitlines()[0].startswith("hitl: serial://")
     assert out.splitlines()[-1].startswith("hitl: sim "), out
     assert summary.is_file()
+
+
+def test_output_dir_probe_leaves_no_trace(tmp_path: Path) -> None:
+    from hitl_bridge.cli_args import output_dir
+
+    out = tmp_path / "a" / "b" / "c"
+    output_dir(out, "--out", keep=False)
+    assert not (tmp_path / "a").exists()
+    output_dir(out, "--out")
+    assert out.is_dir()
+
+
+def test_signing_key_from_a_device_is_refused_without_reading_it_whole() -> None:
+    """``autopilot --signing-key /dev/zero`` read forever (Path.read_bytes of a device)."""
+    from hitl_bridge.link.gcs import load_signing_key
+
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="more than 1024 bytes"):
+        load_signing_key("/dev/zero")
+    assert time.perf_counter() - t0 < 5.0

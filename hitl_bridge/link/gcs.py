@@ -194,6 +194,10 @@ class GcsCounters:
 
 
 # --------------------------------------------------------------------------- signing
+#: Bytes read from a signing key file (64 hex digits and some whitespace fit many times).
+_MAX_KEY_FILE_BYTES = 1024
+
+
 def load_signing_key(source: bytes | str | Path) -> bytes:
     """The 32-byte signing key: raw ``bytes``, or a file holding 32 raw bytes or 64 hex
     digits (whitespace ignored). Raises ValueError naming the file, never showing the key."""
@@ -204,9 +208,13 @@ def load_signing_key(source: bytes | str | Path) -> bytes:
         path = Path(source)
         where = f"signing key file {path}"
         try:
-            data = path.read_bytes()
+            with path.open("rb") as fh:  # a key is 32 or ~65 bytes: never read a device whole
+                data = fh.read(_MAX_KEY_FILE_BYTES + 1)
         except OSError as exc:
             raise ValueError(f"{where}: cannot read ({exc.strerror})") from None
+        if len(data) > _MAX_KEY_FILE_BYTES:
+            raise ValueError(f"{where}: expected 32 raw bytes or 64 hex digits, got a file of "
+                             f"more than {_MAX_KEY_FILE_BYTES} bytes")
     if len(data) == 32:
         return data
     text = data.strip()
