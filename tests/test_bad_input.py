@@ -41,15 +41,15 @@ def _one_error_line(p: subprocess.CompletedProcess[str]) -> str:
 
 # ------------------------------------------------------------------------------ configs
 
-def _alias_bomb() -> str:
-    """~300 bytes: nine aliases of nine aliases ... under mass_kg, 9**8 = 43 million values
-    once expanded (what a loader that expands aliases, or prints the value, pays for)."""
-    text = "kind: vehicle\nmass_kg: [&a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"
+def _alias_bomb_value() -> bytes:
+    """~300 bytes: nine aliases of nine aliases ... 9**8 = 43 million values once expanded
+    (what a loader that expands aliases, or an error message that prints the value, pays)."""
+    text = "[&a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"
     prev = "a"
     for name in "bcdefgh":
         text += f", &{name} [" + ", ".join([f"*{prev}"] * 9) + "]"
         prev = name
-    return text + "]\n"
+    return (text + "]").encode()
 
 
 def _vehicle_with(mass_text: bytes) -> bytes:
@@ -61,7 +61,8 @@ def _vehicle_with(mass_text: bytes) -> bytes:
 
 #: name -> (file bytes, the key path the error must name, words the error must contain)
 BAD_FILES: dict[str, tuple[bytes, str, str]] = {
-    "alias_bomb": (_alias_bomb().encode(), "mass_kg", "aliases expanded"),
+    # the vehicle file with the bomb as mass_kg: before, 158 s and 3 GB to print the error
+    "alias_bomb": (_vehicle_with(_alias_bomb_value()), "mass_kg", "aliases expanded"),
     "not_utf8": (_vehicle_with(b"\xff\xfe 11"), "mass_kg", "UTF-8"),
     "kind_list": (b"kind: [vehicle, sim]\n", "kind", "one of"),
     "kind_mapping": (b"kind: {vehicle: 1}\n", "kind", "one of"),
@@ -97,7 +98,7 @@ def test_alias_bomb_is_refused_by_count_before_it_is_expanded(tmp_path: Path) ->
     """The loader counts values through aliases while composing (no Python object of the bomb
     is ever built) and refuses at MAX_VALUES; the error names the first item over the limit."""
     path = tmp_path / "bomb.yaml"
-    path.write_text(_alias_bomb())
+    path.write_bytes(b"kind: vehicle\nmass_kg: " + _alias_bomb_value() + b"\n")
     assert path.stat().st_size < 410
     with pytest.raises(ConfigError) as err:
         config.read_yaml(path)
