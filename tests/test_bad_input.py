@@ -29,6 +29,24 @@ def _cli(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=timeout)
 
 
+def _main(argv: list[str], capsys: pytest.CaptureFixture[str]
+          ) -> subprocess.CompletedProcess[str]:
+    """``main(argv)`` in this process, from the repository root, as a CompletedProcess
+    (argparse exits by SystemExit)."""
+    from hitl_bridge.cli import main
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(cwd)
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(argv, rc, out, err)
+
+
 def _one_error_line(p: subprocess.CompletedProcess[str]) -> str:
     """Exit code 2, one ``error:`` line, no traceback; returns that line."""
     assert "Traceback" not in p.stderr, p.stderr[-3000:]
@@ -137,22 +155,38 @@ def test_error_values_are_quoted_short_whatever_their_size() -> None:
     assert len(config.short(10**4000)) <= 80  # repr() itself refuses ints over 4300 digits
 
 
-@pytest.mark.parametrize("command", [
-    ["check-config"], ["fly"], ["sitl", "--listen", "tcpin://127.0.0.1:0", "--vehicle"],
-], ids=["check-config", "fly", "sitl--vehicle"])
-@pytest.mark.parametrize("case", ["alias_bomb", "not_utf8", "kind_list", "deep_20000"])
-def test_cli_bad_config_is_one_line_exit_2(tmp_path: Path, command: list[str],
-                                           case: str) -> None:
+CONFIG_COMMANDS = {"check-config": ["check-config"], "fly": ["fly"],
+                   "sitl--vehicle": ["sitl", "--listen", "tcpin://127.0.0.1:0", "--vehicle"]}
+
+
+def _bad_config_file(tmp_path: Path, command: str, case: str) -> tuple[Path, str]:
     content, _, words = BAD_FILES[case]
-    if command == ["fly"]:  # fly wants a scenario: the same mistakes in a scenario file
+    if command == "fly" and case == "400_digits":  # in a scenario's number
+        content = SCENARIO.read_bytes().replace(b"duration_s: 10.0", b"duration_s: " + b"9" * 400)
+    elif command == "fly":  # fly wants a scenario: the same mistakes in a scenario file
         content = content.replace(b"kind: vehicle", b"kind: scenario")
     path = tmp_path / "bad.yaml"
     path.write_bytes(content)
+    return path, words
+
+
+@pytest.mark.parametrize("command", sorted(CONFIG_COMMANDS))
+@pytest.mark.parametrize("case", ["alias_bomb", "not_utf8", "kind_list", "deep_20000",
+                                  "400_digits"])
+def test_cli_bad_config_is_one_line_exit_2(tmp_path: Path, command: str, case: str,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    path, words = _bad_config_file(tmp_path, command, case)
+    line = _one_error_line(_main([*CONFIG_COMMANDS[command], str(path)], capsys))
+    assert line.startswith(f"error: {path}: ") and words in line, line
+
+
+@pytest.mark.parametrize("command", sorted(CONFIG_COMMANDS))
+def test_alias_bomb_through_a_real_process_fails_fast(tmp_path: Path, command: str) -> None:
+    path, words = _bad_config_file(tmp_path, command, "alias_bomb")
     t0 = time.monotonic()
-    line = _one_error_line(_cli(*command, str(path)))
+    line = _one_error_line(_cli(*CONFIG_COMMANDS[command], str(path)))
     assert time.monotonic() - t0 < 60.0  # start-up included; before the fix: 158 s, 3 GB
-    assert line.startswith(f"error: {path}: "), line
-    assert words in line, line
+    assert line.startswith(f"error: {path}: mass_kg") and words in line, line
 
 
 # ------------------------------------------------------------------------- .params files
@@ -176,16 +210,26 @@ def test_params_file_junk_is_one_line(tmp_path: Path, case: str) -> None:
     assert msg.startswith(f"{path}"), msg
 
 
+PARAM_COMMANDS = {"px4-params": ["px4-params"],
+                  "sitl": ["sitl", "--listen", "tcpin://127.0.0.1:0", "--px4-params"]}
+
+
 @pytest.mark.parametrize("case", ["binary", "not_utf8", "huge_line"])
-@pytest.mark.parametrize("command", [["px4-params"],
-                                     ["sitl", "--listen", "tcpin://127.0.0.1:0",
-                                      "--px4-params"]], ids=["px4-params", "sitl"])
-def test_cli_params_junk_is_one_line_exit_2(tmp_path: Path, case: str,
-                                            command: list[str]) -> None:
+@pytest.mark.parametrize("command", sorted(PARAM_COMMANDS))
+def test_cli_params_junk_is_one_line_exit_2(tmp_path: Path, case: str, command: str,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "junk.params"
     path.write_bytes(PARAM_JUNK[case])
-    line = _one_error_line(_cli(*command, str(path)))
+    line = _one_error_line(_main([*PARAM_COMMANDS[command], str(path)], capsys))
     assert str(path) in line
+
+
+@pytest.mark.parametrize("command", sorted(PARAM_COMMANDS))
+def test_params_junk_through_a_real_process(tmp_path: Path, command: str) -> None:
+    path = tmp_path / "junk.params"
+    path.write_bytes(PARAM_JUNK["not_utf8"])
+    line = _one_error_line(_cli(*PARAM_COMMANDS[command], str(path)))
+    assert line.startswith(f"error: {path}:1: expected UTF-8 text"), line
 
 
 def test_unreadable_params_file_is_one_line(tmp_path: Path) -> None:
@@ -238,7 +282,20 @@ BAD_ARGS: list[tuple[list[str], str]] = [
 
 
 @pytest.mark.parametrize("argv,says", BAD_ARGS, ids=[" ".join(a[0])[:60] for a in BAD_ARGS])
-def test_bad_cli_value_is_one_line_exit_2(argv: list[str], says: str) -> None:
+def test_bad_cli_value_is_one_line_exit_2(argv: list[str], says: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """Every case through the CLI's main() (fast); one per command below as a real process."""
+    assert says in _one_error_line(_main(argv, capsys))
+
+
+#: one case per command (and per kind of check) as a real process: exit code and stderr
+SUBPROCESS_CASES = [0, 7, 9, 12, 16, 20, 21, 25]
+
+
+@pytest.mark.parametrize("case", SUBPROCESS_CASES,
+                         ids=[" ".join(BAD_ARGS[i][0])[:60] for i in SUBPROCESS_CASES])
+def test_bad_cli_value_in_a_real_process(case: int) -> None:
+    argv, says = BAD_ARGS[case]
     assert says in _one_error_line(_cli(*argv))
 
 
