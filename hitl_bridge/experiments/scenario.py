@@ -139,10 +139,6 @@ def load_scenario(path: str | Path, *, controller: str | None = None, seed: int 
                                                        file, "--duration"))
     flags = {"controller": "--controller" if controller is not None else "controller",
              "duration_s": "--duration" if duration_s is not None else "duration_s"}
-    try:
-        sc.validate()  # the file's cross-field rules, now with the overrides
-    except Invalid as exc:
-        raise ConfigError(file, exc.key, exc.expected, exc.got) from None
     check_scenario(sc, file, keys=flags)
     return sc
 
