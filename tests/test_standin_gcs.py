@@ -92,12 +92,23 @@ def _param(gcs: Any, name: str, timeout_s: float = 30.0) -> float:
                        timeout_s).param_value)
 
 
+def _param_set(gcs: Any, name: str, value: float, tries: int = 6) -> float:
+    """PARAM_SET as QGroundControl sends it: re-sent when no PARAM_VALUE answers within 5 s
+    (UDP; the set is idempotent); the value echoed."""
+    for _ in range(tries):
+        gcs.mav.param_set_send(1, 1, name.encode(), value, m2.MAV_PARAM_TYPE_REAL32)
+        try:
+            return _param(gcs, name, 5.0)
+        except AssertionError:
+            continue
+    raise AssertionError(f"no PARAM_VALUE {name} after {tries} PARAM_SETs")
+
+
 def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
     """MIS_TAKEOFF_ALT, arm, NAV_TAKEOFF (each acknowledged), wait for the hover 1 m below
     ``alt_m``; returns home's down coordinate."""
     home_d = float(_snap(h).pos_ned_m[2])
-    gcs.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt_m, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "MIS_TAKEOFF_ALT") == alt_m
+    assert _param_set(gcs, "MIS_TAKEOFF_ALT", alt_m) == alt_m
     gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
     gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
@@ -165,8 +176,7 @@ def test_param_set_in_flight_changes_the_controller(
     ap = h.run.autopilot
     home_d = _take_off(h, gcs, 15.0)
     # in flight: the sliding-mode reaching gain mu 20 -> 30
-    gcs.mav.param_set_send(1, 1, b"SMC_MU", 30.0, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "SMC_MU") == 30.0
+    assert _param_set(gcs, "SMC_MU", 30.0) == 30.0
     assert ap.attitude.gains.controller.mu == 30.0
     assert ap.attitude._P[Q_MU] == 30.0  # the running kernel's flat parameter array
     t_set = _snap(h).time_s
@@ -176,13 +186,11 @@ def test_param_set_in_flight_changes_the_controller(
     assert np.all(np.abs(np.degrees(s.euler_rad[:2])) < 3.0)
     assert abs((home_d - float(s.pos_ned_m[2])) - 15.0) < 1.5
     # a bad value (sigma must be in (0, 1)) is refused; the old value comes back
-    gcs.mav.param_set_send(1, 1, b"SMC_SIGMA", 1.5, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "SMC_SIGMA") == pytest.approx(0.1)
+    assert _param_set(gcs, "SMC_SIGMA", 1.5) == pytest.approx(0.1)
     assert ap.attitude.gains.controller.sigma == pytest.approx(0.1)
     assert h.gcs is not None and h.gcs.server.counters.params_refused >= 1
     # the allocator's gamma goes into its packed parameters too
-    gcs.mav.param_set_send(1, 1, b"CA_WLS_GAMMA", 1e5, m2.MAV_PARAM_TYPE_REAL32)
-    assert _param(gcs, "CA_WLS_GAMMA") == pytest.approx(1e5)
+    assert _param_set(gcs, "CA_WLS_GAMMA", 1e5) == pytest.approx(1e5)
     assert ap.allocator.params.gamma == pytest.approx(1e5)
 
 
