@@ -170,6 +170,7 @@ def build(sc: Scenario, commander: Any = None) -> Run:
                                     estimator=sc.estimator, mission=sc.reference.mission)
     plant = Plant(vehicle, sim, np.random.default_rng(sc.seed))
     plant_kw, ap_kw, trim_euler = initial_state(sc, plant)
+    plant.schedule_faults(sc.faults)
     plant.reset(**plant_kw)
     if commander is None:
         if sc.reference.type == "paper_mission":

@@ -16,6 +16,7 @@ from hitl_bridge import config
 from hitl_bridge.config import ConfigError, Invalid, num, register_kind
 from hitl_bridge.control.mission import PaperMissionParams
 from hitl_bridge.paths import controller_config, resolve_config
+from hitl_bridge.sim.faults import FaultSpec
 
 Vec3 = tuple[float, float, float]
 
@@ -89,6 +90,9 @@ class Scenario:
     reference: Reference
     disturbances: Disturbances = field(default_factory=Disturbances)
     link: Link = field(default_factory=Link)
+    #: plant faults on a time schedule (hitl_bridge.sim.faults: target, type, start_s, end_s
+    #: and the type's parameters)
+    faults: tuple[FaultSpec, ...] = ()
     #: the physics rate must divide into this duration; checked against the sim config
     #: when the run is built (see check_scenario)
 
@@ -147,7 +151,29 @@ def check_scenario(sc: Scenario, file: str) -> None:
                           " or the path of a controller YAML", sc.controller)
     config.load(cpath, ControllerConfig)
     sim = config.load(resolve_config(sc.sim), SimParams)
+    if sc.faults:
+        check_faults(sc.faults, config.load(resolve_config(sc.vehicle), VehicleParams), file)
     steps = sc.duration_s * sim.physics_rate_hz
     if abs(steps - round(steps)) > 1e-6:
         raise ConfigError(file, "duration_s", f"a multiple of the physics step "
                           f"({1.0 / sim.physics_rate_hz:g} s)", sc.duration_s)
+
+
+def check_faults(faults: tuple[FaultSpec, ...], vehicle: object, file: str,
+                 key: str = "faults") -> None:
+    """Faults against the vehicle: a stuck deflection within the servo limit, cells to lose."""
+    from hitl_bridge.sim.faults import FaultType
+
+    surfaces = vehicle.surfaces  # type: ignore[attr-defined]
+    cells = vehicle.battery.cells  # type: ignore[attr-defined]
+    for i, f in enumerate(faults):
+        max_deg = (getattr(surfaces, f.target.value).max_deflection_deg
+                   if f.type == FaultType.STUCK else None)
+        if max_deg is not None and f.deflection_deg is not None \
+                and abs(f.deflection_deg) > max_deg:
+            raise ConfigError(file, f"{key}[{i}].deflection_deg",
+                              f"a deflection within the servo limit (+-{max_deg:g} deg)",
+                              f.deflection_deg)
+        if f.type == FaultType.CELL_FAILURE and (f.cells_lost or 1) >= cells:
+            raise ConfigError(file, f"{key}[{i}].cells_lost",
+                              f"fewer than the pack's {cells} cells", f.cells_lost)

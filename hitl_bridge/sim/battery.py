@@ -113,7 +113,24 @@ class Battery:
         pb[_B_RINT] = params.internal_resistance_ohm
         self._pb = pb
         self._st = np.zeros(_S_N)
+        self.cells_lost = 0
         self.reset()
+
+    def set_cells_lost(self, n: int) -> None:
+        """``n`` of the series cells failed shorted (0: none): the pack's open-circuit voltage
+        and internal resistance become those of the remaining cells; the terminal voltage is
+        re-evaluated at the present current (a fault of :mod:`hitl_bridge.sim.faults`)."""
+        cells = self.p.cells
+        if not 0 <= n < cells:
+            raise ValueError(f"cells lost must be 0..{cells - 1}, got {n}")
+        self.cells_lost = n
+        pb = self._pb
+        pb[_B_CELLS] = cells - n
+        # n = 0 restores the configured values themselves (bit for bit)
+        r = self.p.internal_resistance_ohm
+        pb[_B_RINT] = r if n == 0 else r * (cells - n) / cells
+        st = self._st
+        st[_S_V] = _terminal_voltage(st[_S_MAH], st[_S_I], pb, _LIPO_OCV_V)
 
     def reset(self) -> None:
         st = self._st

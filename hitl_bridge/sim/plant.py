@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
@@ -88,6 +88,9 @@ from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 from hitl_bridge.sim.rigid_body import rigid_body_derivatives
 from hitl_bridge.sim.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
 from hitl_bridge.sim.wind import WindModel
+
+if TYPE_CHECKING:
+    from hitl_bridge.sim.faults import FaultInjector, FaultSpec
 
 F64 = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -291,6 +294,9 @@ class Plant:
         self.battery = Battery(vehicle.battery, vehicle.powertrain)
         self._c_m = np.array([self.p[P_ROTOR + i * R_STRIDE + R_CM] for i in range(N_ROTORS)])
         self._speed_reference_v = float(vehicle.powertrain.speed_reference_voltage_v)
+        #: the plant's faults (:mod:`hitl_bridge.sim.faults`); None until one is scheduled,
+        #: and then the step is the same computation as before, bit for bit
+        self.faults: FaultInjector | None = None
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -333,6 +339,8 @@ class Plant:
         self.battery.reset()
         self._wind.reset()
         self._sensors.reset()
+        if self.faults is not None:
+            self.faults.reset()
         self.wind_vector = zero_wind()
         self._evaluate()
 
@@ -358,6 +366,10 @@ class Plant:
             self._raise_input(bad, float(vals[bad]))
         out = self.outputs
         x = self.x
+        faults = self.faults
+        if faults is not None:
+            faults.update(self.tick * self.dt_us)
+            vals = faults.actuators(vals, x)
         vn, ve, vd = out[O_VEL_NED], out[O_VEL_NED + 1], out[O_VEL_NED + 2]
         wind = self._wind.step(self.tick * self.dt_us, float(out[O_VA]), float(-x[X_POS + 2]),
                                math.sqrt(vn * vn + ve * ve + vd * vd))
@@ -470,9 +482,33 @@ class Plant:
         )
 
     def sample_sensors(self) -> SensorFrame:
-        """The sensor suite's samples for the current tick (from :meth:`truth`)."""
+        """The sensor suite's samples for the current tick (from :meth:`truth`), with the
+        active sensor faults applied."""
+        faults = self.faults
+        if faults is not None:
+            faults.update(self.tick * self.dt_us)  # before: a noise fault acts inside
         frame: SensorFrame = self._sensors.sample(self.truth(), self.tick)
+        if faults is not None:
+            faults.sensors(frame)
         return frame
+
+    @property
+    def sensor_suite(self) -> Any:
+        """The sensor suite (what :meth:`sample_sensors` samples)."""
+        return self._sensors
+
+    def fault_injector(self) -> FaultInjector:
+        """The plant's :class:`~hitl_bridge.sim.faults.FaultInjector`, created on first use."""
+        if self.faults is None:
+            from hitl_bridge.sim.faults import FaultInjector
+
+            self.faults = FaultInjector(self)
+        return self.faults
+
+    def schedule_faults(self, specs: Sequence[FaultSpec]) -> None:
+        """Schedule a scenario's faults (nothing happens, and nothing is created, for none)."""
+        for spec in specs:
+            self.fault_injector().schedule(spec)
 
 
 # --------------------------------------------------------------------------- composition

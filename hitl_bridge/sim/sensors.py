@@ -164,6 +164,11 @@ class SensorSuite:
         self._baro_rw = s.barometer.bias_random_walk_hpa * math.sqrt(1.0 / s.barometer.rate_hz)
         self._air_rw = s.airspeed.bias_random_walk_hpa * math.sqrt(1.0 / s.airspeed.rate_hz)
 
+        #: white-noise multipliers (a sensor-noise fault, :mod:`hitl_bridge.sim.faults`);
+        #: 1.0 multiplies exactly, so the default changes no sample
+        self._nf_baro = 1.0
+        self._nf_air = 1.0
+        self._nf_gps = 1.0
         self._imu_bias = np.zeros(6)
         self._mag_bias = np.zeros(3)
         self._baro_bias_hpa = 0.0
@@ -188,6 +193,27 @@ class SensorSuite:
         for name, width in self._widths.items():
             self._noise[name] = np.empty((BLOCK, width))
             self._k[name] = BLOCK
+
+    def set_noise_factor(self, sensor: str, factor: float) -> None:
+        """Scale the white-noise standard deviation of ``sensor`` (accelerometer, gyroscope,
+        magnetometer, barometer, airspeed, gps) to ``factor`` times its configured value."""
+        s = self.sim.sensors
+        if not (math.isfinite(factor) and factor >= 0.0):
+            raise ValueError(f"noise factor must be finite and >= 0, got {factor}")
+        if sensor == "accelerometer":
+            self._p_imu[0] = s.accelerometer.noise_std * factor
+        elif sensor == "gyroscope":
+            self._p_imu[3] = s.gyroscope.noise_std * factor
+        elif sensor == "magnetometer":
+            self._p_mag[0] = s.magnetometer.noise_std_gauss * factor
+        elif sensor == "barometer":
+            self._nf_baro = factor
+        elif sensor == "airspeed":
+            self._nf_air = factor
+        elif sensor == "gps":
+            self._nf_gps = factor
+        else:
+            raise ValueError(f"unknown sensor {sensor!r}")
 
     def _row(self, name: str) -> int:
         k = self._k[name]
@@ -242,7 +268,7 @@ class SensorSuite:
         c = self.sim.sensors.barometer
         k = self._row("baro")  # first: it may draw a new block
         nz = self._noise["baro"][k]
-        p_hpa = p_pa * 0.01 + self._baro_bias_hpa + c.noise_std_hpa * nz[0]
+        p_hpa = p_pa * 0.01 + self._baro_bias_hpa + (c.noise_std_hpa * self._nf_baro) * nz[0]
         self._baro_bias_hpa += self._baro_rw * nz[1]
         temp_c = t_k - KELVIN_C + c.temperature_noise_std_c * nz[2]
         return BaroSample(time_us, float(p_hpa), float(temp_c),
@@ -256,7 +282,8 @@ class SensorSuite:
         k = self._row("air")  # first: it may draw a new block
         nz = self._noise["air"][k]
         u_fwd = max(u, 0.0)
-        dp_hpa = 0.5 * rho * u_fwd * u_fwd * 0.01 + self._air_bias_hpa + c.noise_std_hpa * nz[0]
+        dp_hpa = (0.5 * rho * u_fwd * u_fwd * 0.01 + self._air_bias_hpa
+                  + (c.noise_std_hpa * self._nf_air) * nz[0])
         self._air_bias_hpa += self._air_rw * nz[1]
         return AirspeedSample(time_us, float(dp_hpa))
 
@@ -285,10 +312,13 @@ class SensorSuite:
         k = self._row("gps")  # first: it may draw a new block
         nz = self._noise["gps"][k]
         pos, vel = fix
+        h_std = c.horizontal_noise_std_m * self._nf_gps
         lat, lon, alt = ned_to_geodetic(
-            pos[0] + c.horizontal_noise_std_m * nz[0], pos[1] + c.horizontal_noise_std_m * nz[1],
-            pos[2] + c.vertical_noise_std_m * nz[2], home.lat_deg, home.lon_deg, home.alt_msl_m)
+            pos[0] + h_std * nz[0], pos[1] + h_std * nz[1],
+            pos[2] + (c.vertical_noise_std_m * self._nf_gps) * nz[2], home.lat_deg,
+            home.lon_deg, home.alt_msl_m)
         frame.gps = GpsSample(
             time_us=valid_tick * self.dt_us, lat_deg=lat, lon_deg=lon, alt_msl_m=alt,
-            vel_ned_m_s=vel + c.velocity_noise_std_m_s * nz[3:6], eph_m=c.eph_m, epv_m=c.epv_m,
+            vel_ned_m_s=vel + (c.velocity_noise_std_m_s * self._nf_gps) * nz[3:6],
+            eph_m=c.eph_m, epv_m=c.epv_m,
             fix_type=c.fix_type, satellites_visible=c.satellites_visible)
