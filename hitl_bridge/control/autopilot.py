@@ -51,6 +51,7 @@ from hitl_bridge.control.estimator import (
     IdealEstimator,
     StateEstimate,
 )
+from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
 from hitl_bridge.control.guidance import (
     Guidance,
     GuidanceParams,
@@ -101,6 +102,8 @@ class AutopilotParams:
     allocator: AllocatorParams = field(default_factory=AllocatorParams)
     mission: PaperMissionParams = field(default_factory=PaperMissionParams)
     land_detector: LandDetectorParams = field(default_factory=LandDetectorParams)
+    #: failure detection and failsafes (lift-motor loss, airspeed sensor, position loss)
+    failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     #: channel map shared with the link layer
     outputs: str = "configs/outputs/standard_vtol.yaml"
 
@@ -237,6 +240,8 @@ class StandInAutopilot:
         self.allocator_params_vector = self.allocator.packed_params
         self.invalid_steps = 0
         self._warned = False
+        self.failsafe = FailsafeMonitor(params.failsafe, self.dt_s)
+        self._frame: SensorFrame | None = None
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -252,6 +257,7 @@ class StandInAutopilot:
         if self.ideal is not None:
             self.ideal.reset()
         self.guidance.reset(yaw_rad=yaw_rad, vtol=vtol)
+        self.failsafe.reset()
         self.allocator.reset()
         self.attitude.reset(np.zeros(3), np.zeros(3))
         self.landed = landed
@@ -291,6 +297,7 @@ class StandInAutopilot:
              truth: GroundTruth | None = None) -> ActuatorInputs:
         """One control tick at sim time ``time_us``; returns the physical plant inputs."""
         self.time_s = time_us * 1e-6
+        self._frame = frame
         try:
             est = self.estimate(frame, truth)
             self.last_estimate = est
@@ -319,6 +326,8 @@ class StandInAutopilot:
             self.allocator.reset()
             return ActuatorInputs.zeros()
         self.armed = True
+        cmd = self.failsafe.step(self.time_s, est, self._frame, cmd, vtol, self.landed,
+                                 self.last_inputs, self.estimator is not None)
         sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
                                 cmd, on_ground=self.landed)
         self.last_setpoint = sp

@@ -204,6 +204,11 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     wall = time.perf_counter() - t0
     write_csv(runlog, out / "log.csv")
     summary = summarize(sc, run, runlog, wall, link)
+    from hitl_bridge.experiments.fault_report import fault_section
+
+    faults = fault_section(run.plant, run.autopilot, runlog.as_dict())
+    if faults is not None:
+        summary["faults"] = faults
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
                                                  sort_keys=True) + "\n")
     return summary
