@@ -308,6 +308,7 @@ def _encode_param(ptype: ParamType, value: float) -> float:
 MANUAL_CONTROL_LOSS_S = 0.5
 _AXIS_UNUSED = 32767  # INT16_MAX: the axis is not used (common.xml)
 _RALLY_POINT = 5100  # MAV_CMD_NAV_RALLY_POINT
+_INJECT_FAILURE = 420  # MAV_CMD_INJECT_FAILURE
 _FENCE_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT,
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
@@ -367,6 +368,9 @@ class GcsServer:
         self._rally: list[MissionItem] = []
         self._last_mission_current: tuple[int, int] | None = None
         self._last_state = (commander.armed, commander.mode)
+        #: MAV_CMD_INJECT_FAILURE's handler (:mod:`hitl_bridge.link.failure_injection`),
+        #: set by the owner of the plant; None: the command is UNSUPPORTED
+        self.failure_injection: Any = None
         self._handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
             mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink2.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
@@ -666,7 +670,19 @@ class GcsServer:
                 return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, ""
             after.append(out)
             return ok_res, ""
+        if k == _INJECT_FAILURE:
+            return self._inject_failure(p)
         return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+
+    # ------------------------------------------------------------------ failure injection
+    def _inject_failure(self, p: Any) -> tuple[int, str]:
+        """MAV_CMD_INJECT_FAILURE: the plant's failure injection decides (DENIED unless
+        SYS_FAILURE_EN is 1, as PX4)."""
+        fi = self.failure_injection
+        if fi is None:
+            return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+        result, text = fi.command(float(p[0]), float(p[1]), float(p[2]))
+        return int(result), text
 
     @staticmethod
     def _ok(outcome: tuple[bool, str]) -> tuple[int, str]:

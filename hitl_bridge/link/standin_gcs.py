@@ -242,7 +242,7 @@ class StandInGcs:
                  peer: AutopilotPeer | None = None, commander: Commander | None = None,
                  commander_settings: CommanderParams | None = None,
                  signing_key: bytes | str | Path | None = None, sysid: int = 1,
-                 poll_interval_s: float = POLL_INTERVAL_S) -> None:
+                 poll_interval_s: float = POLL_INTERVAL_S, plant: Any = None) -> None:
         self.autopilot = autopilot
         self.peer = peer
         home = autopilot.sim.home
@@ -256,6 +256,12 @@ class StandInGcs:
         self.params = build_param_store(autopilot, commander, sysid)
         self.server = GcsServer(list(links), VehicleView(), commander, self.params,
                                 sysid=sysid, signing_key=signing_key)
+        # MAV_CMD_INJECT_FAILURE onto the plant, when this process holds it (``plant``)
+        from hitl_bridge.link.failure_injection import FailureInjection
+
+        self.failure_injection = FailureInjection(plant)
+        self.failure_injection.register(self.params)
+        self.server.failure_injection = self.failure_injection
         self.poll_interval_s = poll_interval_s
         self._next_poll_s = 0.0
         self._connections = peer.counters.connections if peer is not None else 0
@@ -483,7 +489,8 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
     t0 = time.perf_counter()
     old_handlers: dict[int, Any] = {}
     try:
-        gcs = StandInGcs(ap, links, peer=peer, commander=cm, signing_key=signing_key)
+        gcs = StandInGcs(ap, links, peer=peer, commander=cm, signing_key=signing_key,
+                         plant=plant)
         h.gcs = gcs
         if install_signals:
             import signal
@@ -538,6 +545,11 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
     wall = time.perf_counter() - t0
     try:
         summary = summarize(sc, run, whole, wall, link)
+        from hitl_bridge.experiments.fault_report import fault_section
+
+        faults = fault_section(plant, ap, whole.as_dict())
+        if faults is not None:
+            summary["faults"] = faults
     finally:
         del whole  # the mapping, before its file goes
         log_stream.remove_scratch()
