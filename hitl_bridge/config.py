@@ -105,7 +105,7 @@ def _import_schemas() -> None:
 #: Modules that register config kinds. Add yours here.
 _SCHEMA_MODULES: list[str] = ["hitl_bridge.sim.params", "hitl_bridge.link.outputs",
                                "hitl_bridge.control.attitude", "hitl_bridge.control.autopilot",
-                               "hitl_bridge.experiments.scenario"]
+                               "hitl_bridge.experiments.scenario", "hitl_bridge.link.link_faults"]
 
 
 class _Loader(yaml.SafeLoader):

@@ -507,3 +507,80 @@ def test_gps_loss_in_fw_flies_on_wings_level_at_altitude() -> None:
     assert np.max(np.abs(log.column("roll_deg")[after])) < 12.0
     assert run.autopilot.vtol_state == VtolState.FW
     assert N_ROTORS == 5
+
+
+# --------------------------------------------------------------------------- link faults
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _faulty_pair(**kw: Any) -> tuple[Any, Any, _Clock]:
+    from hitl_bridge.link.link_faults import FaultyTransport, LinkFaultParams
+    from hitl_bridge.link.transport import memory_pair
+
+    a, b = memory_pair(f"lf-{id(kw)}")
+    clock = _Clock()
+    return FaultyTransport(a, LinkFaultParams(**kw), clock=clock), b, clock
+
+
+def test_link_delay_and_jitter_hold_frames_back_in_order() -> None:
+    fa, b, clock = _faulty_pair(delay_ms=20.0, jitter_ms=10.0, seed=4)
+    for i in range(50):
+        fa.send(bytes([i]))
+        clock.t += 0.001
+    fa.recv(0.0)
+    first = b.recv(0.0)
+    # by 49 ms only the frames sent 20-30 ms earlier are out, in order
+    assert list(first) == list(range(len(first))) and 10 <= len(first) <= 30
+    clock.t += 0.1
+    fa.recv(0.0)
+    got = first + b.recv(0.0)
+    assert list(got) == list(range(50))  # all of them, none reordered
+    # received bytes are held back likewise
+    b.send(b"xyz")
+    assert fa.recv(0.0) == b""
+    clock.t += 0.031
+    assert fa.recv(0.0) == b"xyz"
+
+
+def test_link_frame_loss_rate_and_count() -> None:
+    fa, b, clock = _faulty_pair(loss=0.3, seed=7)
+    for _ in range(2000):
+        fa.send(b"\xfd" * 10)
+    received = len(b.recv(0.0)) // 10
+    assert fa.lost + received == 2000
+    assert fa.counters.dropped == fa.lost
+    assert abs(fa.lost - 600) < 4 * math.sqrt(2000 * 0.3 * 0.7)  # binomial, 4 sd
+
+
+def test_link_faults_only_in_their_window() -> None:
+    fa, b, clock = _faulty_pair(loss=1.0, start_s=1.0, end_s=2.0)
+    fa.send(b"a")
+    clock.t += 1.5
+    fa.send(b"b")
+    clock.t += 1.0
+    fa.send(b"c")
+    assert b.recv(0.0) == b"ac"
+
+
+def test_sitl_faults_file_refuses_link_faults(tmp_path: Path) -> None:
+    import argparse
+
+    from hitl_bridge.link.commands import UsageError, _fault_file
+
+    path = tmp_path / "f.yaml"
+    path.write_text("kind: faults\nfaults:\n  - {target: pusher, type: lost, start_s: 3}\n"
+                    "link: {delay_ms: 20}\n")
+    p, _ = _hover_plant()
+    with pytest.raises(UsageError, match="link faults apply to the real-time hitl link"):
+        _fault_file(argparse.Namespace(faults=str(path)), p, link_ok=False)
+    link = _fault_file(argparse.Namespace(faults=str(path)), p, link_ok=True)
+    assert link is not None and link.delay_ms == 20.0
+    assert p.faults is not None and p.faults.faults[0].spec.describe() == "pusher lost"
+    path.write_text("kind: faults\nfaults:\n  - {target: pusher, type: lost, strat_s: 3}\n")
+    with pytest.raises(UsageError, match=r"f.yaml: faults\[0\].strat_s"):
+        _fault_file(argparse.Namespace(faults=str(path)), p, link_ok=True)

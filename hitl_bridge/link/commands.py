@@ -18,6 +18,7 @@ import types
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from hitl_bridge.link.forward import DEFAULT_GCS_URLS
 
@@ -57,6 +58,30 @@ def _write_summary(path: str | None, summary: dict[str, object]) -> None:
         Path(path).write_text(json.dumps(summary, indent=1, sort_keys=True, default=str))
 
 
+def _fault_file(args: argparse.Namespace, plant: Any, *, link_ok: bool) -> Any:
+    """``--faults FILE``: schedule its plant faults on ``plant``; return its link faults (None
+    without). A bad file is a one-line UsageError naming file and key."""
+    path = getattr(args, "faults", None)
+    if not path:
+        return None
+    from hitl_bridge import config
+    from hitl_bridge.config import ConfigError
+    from hitl_bridge.experiments.scenario import check_faults
+    from hitl_bridge.link.link_faults import FaultFile
+
+    try:
+        ff = config.load(path, FaultFile)
+        check_faults(ff.faults, plant.vehicle, str(path))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    if ff.link is not None and not link_ok:
+        raise UsageError(f"{path}: link: link faults apply to the real-time hitl link only "
+                         "(a lockstep link that loses a frame stalls)")
+    plant.schedule_faults(ff.faults)
+    log.info("faults from %s: %s", path, "; ".join(f.describe() for f in ff.faults) or "none")
+    return ff.link
+
+
 def cmd_sitl(args: argparse.Namespace) -> int:
     """Wait for PX4 SITL (or the stand-in) on ``--listen`` and fly the plant in lockstep."""
     from hitl_bridge.link import px4_params
@@ -74,6 +99,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         except (px4_params.ParamFileError, OSError) as exc:
             raise UsageError(str(exc)) from None
     plant = build_plant(args.vehicle, args.sim, args.seed)
+    _fault_file(args, plant, link_ok=False)
     threads: list[threading.Thread] = []
 
     def apply_in_background(bridge: SimBridge) -> None:
@@ -120,8 +146,19 @@ def cmd_hitl(args: argparse.Namespace) -> int:
         raise UsageError(f"--baud must be > 0, got {args.baud}")
     url = args.device if "://" in args.device else f"serial://{args.device}?baud={args.baud}"
     plant = build_plant(args.vehicle, args.sim, args.seed)
+    link_faults = _fault_file(args, plant, link_ok=True)
     gcs = args.gcs if args.gcs is not None else list(DEFAULT_GCS_URLS)
-    bridge = _open("hitl", lambda: RealtimeBridge(plant, url, gcs=gcs, tlog=args.tlog))
+
+    def make_bridge() -> RealtimeBridge:
+        if link_faults is None:
+            return RealtimeBridge(plant, url, gcs=gcs, tlog=args.tlog)
+        from hitl_bridge.link.link_faults import FaultyTransport
+        from hitl_bridge.link.transport import open_transport
+
+        return RealtimeBridge(plant, FaultyTransport(open_transport(url), link_faults), gcs=gcs,
+                              tlog=args.tlog)
+
+    bridge = _open("hitl", make_bridge)
     assert isinstance(bridge, RealtimeBridge)
     print(f"hitl: {url} open, forwarding to {', '.join(gcs) or 'no ground station'}",
           flush=True)
@@ -209,6 +246,9 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser],
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--tlog", metavar="PATH", help="write every frame of the link")
         p.add_argument("--summary-json", metavar="PATH", help="write the final counters")
+        p.add_argument("--faults", metavar="FILE",
+                       help="a kind: faults file: plant faults on the sim clock (the scenario "
+                            "syntax), and link faults (hitl)")
 
     p = sub.add_parser("sitl", help="lockstep simulator for PX4 SITL (or the stand-in)")
     p.add_argument("--listen", default="tcpin://127.0.0.1:4560", metavar="URL")
