@@ -584,3 +584,24 @@ def test_sitl_faults_file_refuses_link_faults(tmp_path: Path) -> None:
     path.write_text("kind: faults\nfaults:\n  - {target: pusher, type: lost, strat_s: 3}\n")
     with pytest.raises(UsageError, match=r"f.yaml: faults\[0\].strat_s"):
         _fault_file(argparse.Namespace(faults=str(path)), p, link_ok=True)
+
+
+def test_fly_writes_the_faults_section(tmp_path: Path) -> None:
+    import json
+
+    from hitl_bridge.experiments.fly import fly
+
+    sc = config.load(ROOT / "configs/scenarios/fault_motor_hover.yaml", Scenario)
+    summary = fly(dataclasses.replace(sc, duration_s=6.0), tmp_path)  # through the HIL codec
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written["faults"]["faults"][0]["target"] == "lift_1"
+    assert written["faults"]["faults"][0]["started_s"] == 2.0
+    assert written["faults"]["log"] == [{"t_s": 2.0, "event": "start", "fault": "lift_1 lost",
+                                         "source": "scenario"}]
+    fs = written["faults"]["failsafes"]
+    assert [e["failsafe"] for e in fs] == [Failsafe.MOTOR_TRANSITION.value]
+    assert summary["faults"]["faults"][0]["reaction"]["vtol_state_changes"][0]["state"] == \
+        "TRANSITION_FW"
+    # a run without faults has no section
+    assert "faults" not in fly(dataclasses.replace(sc, duration_s=0.2, faults=()),
+                               tmp_path / "none")

@@ -326,8 +326,14 @@ class StandInAutopilot:
             self.allocator.reset()
             return ActuatorInputs.zeros()
         self.armed = True
+        n_events = len(self.failsafe.events)
         cmd = self.failsafe.step(self.time_s, est, self._frame, cmd, vtol, self.landed,
                                  self.last_inputs, self.estimator is not None)
+        if len(self.failsafe.events) != n_events:
+            announce = getattr(self.commander, "announce_failsafe", None)
+            for e in self.failsafe.events[n_events:]:
+                if announce is not None:
+                    announce(f"Failsafe: {e['failsafe']}")
         sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
                                 cmd, on_ground=self.landed)
         self.last_setpoint = sp

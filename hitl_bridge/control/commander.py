@@ -374,6 +374,11 @@ class Commander:
         log.info("commander: %s", text)
         self._events.append((severity, text))
 
+    def announce_failsafe(self, text: str) -> None:
+        """A failsafe of the autopilot (:mod:`hitl_bridge.control.failsafe`), for the ground
+        station's STATUSTEXT (critical, as PX4 announces its failsafes)."""
+        self._event(Severity.CRITICAL, text[:50])
+
     def pop_events(self) -> list[tuple[Severity, str]]:
         """Events since the last call (severity, text up to 50 characters)."""
         out = list(self._events)
