@@ -605,3 +605,55 @@ def test_fly_writes_the_faults_section(tmp_path: Path) -> None:
     # a run without faults has no section
     assert "faults" not in fly(dataclasses.replace(sc, duration_s=0.2, faults=()),
                                tmp_path / "none")
+
+
+def _monitor_est(airspeed: float = 21.0) -> Any:
+    from types import SimpleNamespace
+
+    return SimpleNamespace(airspeed_m_s=airspeed, vel_ned_m_s=np.array([21.0, 0.0, 0.0]),
+                           position_valid=True, pos_ned_m=np.array([0.0, 0.0, -150.0]),
+                           euler_rad=np.zeros(3))
+
+
+@pytest.mark.parametrize("case", ["stuck", "missing"])
+def test_airspeed_check_detects_a_frozen_or_missing_pitot_in_fw(case: str) -> None:
+    from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
+    from hitl_bridge.control.guidance import NavCommand
+    from hitl_bridge.sim.measurements import AirspeedSample, SensorFrame
+
+    dt = 0.004
+    mon = FailsafeMonitor(FailsafeParams(), dt)
+    cmd = NavCommand(vtol=VtolState.FW)
+    rng = np.random.default_rng(1)
+    fired_at = None
+    for k in range(750):  # 3 s; the fault from 1 s
+        t = k * dt
+        frame = SensorFrame(round(t * 1e6))
+        if k % 5 == 0:  # 50 Hz
+            if t < 1.0:
+                frame.airspeed = AirspeedSample(frame.time_us, 2.7 + 0.01 * rng.standard_normal())
+            elif case == "stuck":
+                frame.airspeed = AirspeedSample(frame.time_us, 2.75)
+        est = _monitor_est()
+        out = mon.step(t, est, frame, cmd, VtolState.FW, False, ActuatorInputs.zeros(), True)
+        assert out is cmd  # the airspeed check changes the airspeed, not the command
+        if not mon.airspeed_valid and fired_at is None:
+            fired_at = t
+            assert est.airspeed_m_s == 21.0  # synthetic: the ground speed
+    assert fired_at is not None
+    # stuck: the 50th repeat of the reading (1 s at 50 Hz); missing: more than 1 s without one
+    assert_allclose(fired_at, 1.0 + (0.98 if case == "stuck" else 0.984), atol=0.025)
+    assert [e["failsafe"] for e in mon.events] == [Failsafe.AIRSPEED_INVALID.value]
+
+
+def test_airspeed_check_is_quiet_in_mc_and_on_a_good_sensor() -> None:
+    from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
+    from hitl_bridge.control.guidance import NavCommand
+    from hitl_bridge.sim.measurements import SensorFrame
+
+    mon = FailsafeMonitor(FailsafeParams(), 0.004)
+    cmd = NavCommand()
+    for k in range(1000):  # 4 s hovering with no pitot reading at all: not checked in MC
+        assert mon.step(k * 0.004, _monitor_est(0.0), SensorFrame(k * 4000), cmd, VtolState.MC,
+                        False, ActuatorInputs.zeros(), True) is cmd
+    assert mon.events == [] and mon.airspeed_valid
