@@ -57,11 +57,12 @@ def reaction(log: dict[str, np.ndarray], t0_s: float) -> dict[str, Any]:
 
 
 def fault_section(plant: Any, autopilot: Any, log: dict[str, np.ndarray]) -> dict[str, Any] | None:
-    """The summary's ``faults`` section, or None when the run had no fault."""
+    """The summary's ``faults`` section, or None when the run had no fault and no failsafe
+    fired (a failsafe without a plant fault is reported too: it is a false alarm)."""
     faults = getattr(plant, "faults", None)
-    if faults is None:
-        return None
     fs_events = list(getattr(getattr(autopilot, "failsafe", None), "events", []))
+    if faults is None:
+        return None if not fs_events else {"faults": [], "log": [], "failsafes": fs_events}
     items = []
     for f in faults.faults:
         starts = [e for e in faults.events if e["event"] == "start"
