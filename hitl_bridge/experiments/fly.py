@@ -91,7 +91,7 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
         "backward": metrics.transitions(t, state, int(VtolState.TRANSITION_MC), alt),
     }
     mission = getattr(run.commander, "mission", None)
-    return {
+    out = {
         "scenario": sc.name,
         "controller": sc.controller,
         "estimator": sc.estimator,
@@ -113,6 +113,12 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
         "version": __version__,
         "python": platform.python_version(),
     }
+    from hitl_bridge.experiments.fault_report import fault_section
+
+    faults = fault_section(run.plant, run.autopilot, runlog.as_dict())
+    if faults is not None:  # only in runs with a fault or a failsafe
+        out["faults"] = faults
+    return out
 
 
 def jsonable(obj: Any) -> Any:
@@ -204,11 +210,6 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     wall = time.perf_counter() - t0
     write_csv(runlog, out / "log.csv")
     summary = summarize(sc, run, runlog, wall, link)
-    from hitl_bridge.experiments.fault_report import fault_section
-
-    faults = fault_section(run.plant, run.autopilot, runlog.as_dict())
-    if faults is not None:
-        summary["faults"] = faults
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
                                                  sort_keys=True) + "\n")
     return summary

@@ -544,12 +544,7 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
     whole = log_stream.close()
     wall = time.perf_counter() - t0
     try:
-        summary = summarize(sc, run, whole, wall, link)
-        from hitl_bridge.experiments.fault_report import fault_section
-
-        faults = fault_section(plant, ap, whole.as_dict())
-        if faults is not None:
-            summary["faults"] = faults
+        summary = summarize(sc, run, whole, wall, link)  # with the faults section
     finally:
         del whole  # the mapping, before its file goes
         log_stream.remove_scratch()
