@@ -241,7 +241,6 @@ class StandInAutopilot:
         self.invalid_steps = 0
         self._warned = False
         self.failsafe = FailsafeMonitor(params.failsafe, self.dt_s)
-        self._frame: SensorFrame | None = None
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -267,6 +266,9 @@ class StandInAutopilot:
         self.saturated = False
         self.last_inputs = ActuatorInputs.zeros()
         self.last_setpoint: Setpoint | None = None
+        #: the last tick's sensor frame and navigation command (None: none / disarmed)
+        self.last_frame: SensorFrame | None = None
+        self.last_command: NavCommand | None = None
         self.last_estimate: StateEstimate | None = None
         self.last_moment = np.zeros(3)
         self.last_u = np.zeros(7)
@@ -297,7 +299,7 @@ class StandInAutopilot:
              truth: GroundTruth | None = None) -> ActuatorInputs:
         """One control tick at sim time ``time_us``; returns the physical plant inputs."""
         self.time_s = time_us * 1e-6
-        self._frame = frame
+        self.last_frame = frame
         try:
             est = self.estimate(frame, truth)
             self.last_estimate = est
@@ -320,6 +322,7 @@ class StandInAutopilot:
     def _control(self, est: StateEstimate) -> ActuatorInputs:
         vtol = self.guidance.state
         cmd = self.commander.step(self.time_s, est.pos_ned_m, est.vel_ned_m_s, vtol, self.landed)
+        self.last_command = cmd
         if cmd is None:
             self.armed = False
             self._controller_reset_pending = True
@@ -327,7 +330,7 @@ class StandInAutopilot:
             return ActuatorInputs.zeros()
         self.armed = True
         n_events = len(self.failsafe.events)
-        cmd = self.failsafe.step(self.time_s, est, self._frame, cmd, vtol, self.landed,
+        cmd = self.failsafe.step(self.time_s, est, self.last_frame, cmd, vtol, self.landed,
                                  self.last_inputs, self.estimator is not None)
         if len(self.failsafe.events) != n_events:
             announce = getattr(self.commander, "announce_failsafe", None)
