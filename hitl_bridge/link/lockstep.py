@@ -93,6 +93,7 @@ from hitl_bridge.link.mav import (
 )
 from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.link.transport import Transport, open_transport
+from hitl_bridge.link.validate import BadField, InputGuard, in_range, int_in
 from hitl_bridge.paths import resolve_config
 from hitl_bridge.sim.measurements import F64, ActuatorInputs
 from hitl_bridge.sim.plant import Plant
@@ -212,22 +213,52 @@ class HilSender:
                 ep.tlog.write(p)
 
 
-def handle_set_message_interval(ep: MavEndpoint, sender: HilSender, frame: RawFrame) -> bool:
+_SMI = "COMMAND_LONG(SET_MESSAGE_INTERVAL)"
+#: the largest interval MESSAGE_INTERVAL can report back (its interval_us is an int32)
+MAX_INTERVAL_US = 2**31 - 1
+
+
+def handle_set_message_interval(ep: MavEndpoint, sender: HilSender, frame: RawFrame,
+                                guard: InputGuard) -> bool:
     """If ``frame`` is a COMMAND_LONG SET_MESSAGE_INTERVAL, apply it (HIL_STATE_QUATERNION is
-    the only message whose rate we set), answer COMMAND_ACK and return True."""
+    the only message whose rate we set), answer COMMAND_ACK and return True. param1 must be an
+    integer message id, param2 an interval in -1..:data:`MAX_INTERVAL_US` us: anything else is
+    answered MAV_RESULT_DENIED and refused through ``guard`` (counted, logged)."""
     if frame.msg_id != _ID_COMMAND_LONG:
         return False
     msg = ep.decode(frame)
     if msg.command != MAV_CMD_SET_MESSAGE_INTERVAL:
         return False
-    if int(msg.param1) == _ID_STATE:
-        sender.set_state_interval(float(msg.param2))
-        result = mavlink2.MAV_RESULT_ACCEPTED
+    try:
+        mid = int_in(_SMI, "param1", msg.param1, 0, 2**24 - 1)
+        interval_us = in_range(_SMI, "param2", msg.param2, -1.0, MAX_INTERVAL_US)
+    except BadField as exc:
+        guard.refuse(exc)
+        result = mavlink2.MAV_RESULT_DENIED
     else:
-        result = mavlink2.MAV_RESULT_UNSUPPORTED
+        if mid == _ID_STATE:
+            sender.set_state_interval(interval_us)
+            result = mavlink2.MAV_RESULT_ACCEPTED
+        else:
+            result = mavlink2.MAV_RESULT_UNSUPPORTED
     ep.send(mavlink2.MAVLink_command_ack_message(MAV_CMD_SET_MESSAGE_INTERVAL, result, 0, 0,
                                                  frame.sysid, frame.compid))
     return True
+
+
+def decode_checked(channel_map: ChannelMap, controls: F64, armed: bool,
+                   guard: InputGuard) -> ActuatorInputs:
+    """:meth:`ChannelMap.decode_actuators` (its policy: a non-finite value holds the channel's
+    last valid one, an out-of-range one is clamped, both counted there), and a frame with a
+    non-finite value on a channel in use refused through ``guard`` as well (counted once per
+    frame, with the other bad fields of every link)."""
+    before = channel_map.counters.nonfinite
+    u = channel_map.decode_actuators(controls, armed)
+    if channel_map.counters.nonfinite != before:
+        bad = next(float(c) for c in controls if not np.isfinite(c))
+        guard.refuse(BadField("HIL_ACTUATOR_CONTROLS", "controls", bad,
+                              "not finite (channel held at its last valid value)"))
+    return u
 
 
 #: HIL_ACTUATOR_CONTROLS' leading time_usec and flags; its controls are float32 at byte 16
@@ -353,7 +384,13 @@ class SimBridge:
         self.on_lock = on_lock
         self.status_interval_s = status_interval_s
         self.counters = BridgeCounters()
+        self.guard = InputGuard(f"sitl {self.transport.url}")
         self.sender = HilSender(self.ep, self.counters)
+        #: what the bridge acts on, by message id (the rest is relayed or counted): the fuzz
+        #: test sends extreme values of every field of each of these
+        self.handlers: dict[int, Callable[[RawFrame, float], int]] = {
+            _ID_ACT: self._actuators, _ID_HEARTBEAT: self._heartbeat,
+            _ID_COMMAND_LONG: self._command_long}
         self.dt_us = plant.dt_us
         self.dt_s = plant.dt_s
         #: SHA-256 over every HIL_ACTUATOR_CONTROLS payload applied (the actuator stream)
@@ -482,20 +519,30 @@ class SimBridge:
 
     def _handle(self, f: RawFrame, now: float) -> int:
         mid = f.msg_id
-        if mid == _ID_ACT:
-            return self._actuators(f, now)
+        handler = self.handlers.get(mid)
+        if handler is not None:
+            return handler(f, now)
         if mid in HIL_IDS:
             self.counters.unexpected_hil += 1  # simulator-side HIL traffic from the peer
             return 0
         self.counters.non_hil_in += 1
-        if mid == _ID_HEARTBEAT and not self._hb_logged:
+        self.forwarder.to_gcs(f)
+        return 0
+
+    def _heartbeat(self, f: RawFrame, now: float) -> int:
+        self.counters.non_hil_in += 1
+        if not self._hb_logged:
             self._hb_logged = True
             hb = self.ep.decode(f)
             log.info("sitl: autopilot heartbeat sysid %d compid %d (autopilot %d, type %d)",
                      f.sysid, f.compid, hb.autopilot, hb.type)
-        if handle_set_message_interval(self.ep, self.sender, f):
-            return 0
         self.forwarder.to_gcs(f)
+        return 0
+
+    def _command_long(self, f: RawFrame, now: float) -> int:
+        self.counters.non_hil_in += 1
+        if not handle_set_message_interval(self.ep, self.sender, f, self.guard):
+            self.forwarder.to_gcs(f)  # commands for the ground station's side
         return 0
 
     def _actuators(self, f: RawFrame, now: float) -> int:
@@ -513,7 +560,7 @@ class SimBridge:
         controls = np.frombuffer(payload, _F32, N_CONTROLS, 16).astype(np.float64)
         self.last_controls = controls
         self.actuator_hash.update(payload)
-        u = self.channel_map.decode_actuators(controls, bool(payload[80] & _ARMED))
+        u = decode_checked(self.channel_map, controls, bool(payload[80] & _ARMED), self.guard)
         self._step(u)
         if not self.locked:
             self.locked = True
@@ -559,6 +606,7 @@ class SimBridge:
             "forward": self.forwarder.counters.as_dict(),
             "outputs": {"clamped": self.channel_map.counters.clamped,
                         "nonfinite": self.channel_map.counters.nonfinite},
+            "bad_fields": self.guard.as_dict(),
             "actuator_sha256": self.actuator_hash.hexdigest(),
             "state_sha256": hashlib.sha256(self.plant.x.tobytes()).hexdigest(),
         }
@@ -570,7 +618,7 @@ class SimBridge:
                 f"{s['wall_time_s']:.1f} s wall, {b['steps']} steps, {b['actuator_in']} "
                 f"actuator msgs, timeouts {b['timeouts']}, dropped {lk['dropped']}, bad frames "
                 f"{lk['bad_crc'] + lk['unknown_ids']}, clamped {s['outputs']['clamped']}, "
-                f"non-finite {s['outputs']['nonfinite']}")
+                f"non-finite {s['outputs']['nonfinite']}, bad fields {s['bad_fields']['bad']}")
 
     def run(self, duration_s: float | None = None, *, stop: Callable[[], bool] | None = None,
             poll_s: float = 0.05) -> dict[str, Any]:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.link.forward import Forwarder
 from hitl_bridge.link.hil import HIL_ACTUATOR_CONTROLS, MODE_FLAG_SAFETY_ARMED
@@ -38,18 +39,21 @@ from hitl_bridge.link.lockstep import (
     HIL_IDS,
     BridgeCounters,
     HilSender,
+    decode_checked,
     handle_set_message_interval,
     load_channel_map,
 )
 from hitl_bridge.link.mav import MavEndpoint, RawFrame, TlogWriter
 from hitl_bridge.link.outputs import ChannelMap
 from hitl_bridge.link.transport import Transport, open_transport
+from hitl_bridge.link.validate import InputGuard
 from hitl_bridge.sim.measurements import ActuatorInputs
 from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
 
 _ID_ACT = int(HIL_ACTUATOR_CONTROLS.id)
+_ID_COMMAND_LONG = mavlink2.MAVLINK_MSG_ID_COMMAND_LONG
 
 
 @dataclass(slots=True)
@@ -91,6 +95,7 @@ class RealtimeBridge:
             self.ep.close()
             raise
         self.counters = BridgeCounters()
+        self.guard = InputGuard(f"hitl {self.transport.url}")
         self.sender = HilSender(self.ep, self.counters)
         self.on_step = on_step
         self.status_interval_s = status_interval_s
@@ -102,20 +107,31 @@ class RealtimeBridge:
         self._jitter: list[float] = []
         self.missed = 0
         self.wall_time_s = 0.0
+        #: what the bridge acts on, by message id (the rest is relayed to the ground stations)
+        self.handlers: dict[int, Callable[[RawFrame], None]] = {
+            _ID_ACT: self._actuators, _ID_COMMAND_LONG: self._command_long}
 
     def _handle(self, f: RawFrame) -> None:
-        if f.msg_id == _ID_ACT:
-            w = f.unpack()
-            self.counters.actuator_in += 1
-            self.last_flags = int(w[1])  # HITL: motor bitmask, not interpreted
-            self.armed = bool(w[18] & MODE_FLAG_SAFETY_ARMED)
-            self._inputs = self.channel_map.decode_actuators(w[2:18], self.armed)
-            return
-        if f.msg_id in HIL_IDS:
+        handler = self.handlers.get(f.msg_id)
+        if handler is not None:
+            handler(f)
+        elif f.msg_id in HIL_IDS:
             self.counters.unexpected_hil += 1
-            return
+        else:
+            self.counters.non_hil_in += 1
+            self.forwarder.to_gcs(f)
+
+    def _actuators(self, f: RawFrame) -> None:
+        w = f.unpack()
+        self.counters.actuator_in += 1
+        self.last_flags = int(w[1])  # HITL: motor bitmask, not interpreted
+        self.armed = bool(w[18] & MODE_FLAG_SAFETY_ARMED)
+        self._inputs = decode_checked(self.channel_map, np.asarray(w[2:18], dtype=np.float64),
+                                      self.armed, self.guard)
+
+    def _command_long(self, f: RawFrame) -> None:
         self.counters.non_hil_in += 1
-        if not handle_set_message_interval(self.ep, self.sender, f):
+        if not handle_set_message_interval(self.ep, self.sender, f, self.guard):
             self.forwarder.to_gcs(f)
 
     def _pump(self, timeout_s: float) -> None:
@@ -207,6 +223,7 @@ class RealtimeBridge:
             "sim_time_s": self.plant.time_us * 1e-6, "wall_time_s": self.wall_time_s,
             "bridge": self.counters.as_dict(), "link": self.transport.counters.as_dict(),
             "forward": self.forwarder.counters.as_dict(),
+            "bad_fields": self.guard.as_dict(),
             "jitter_us_p50": js.p50_us, "jitter_us_p99": js.p99_us, "jitter_us_max": js.max_us,
             "missed_deadlines": js.missed_deadlines,
         }
