@@ -563,7 +563,8 @@ def test_malformed_frames_counted_never_crash(bench: Bench) -> None:
     nan = math.nan
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, nan).result == M.MAV_RESULT_DENIED
     assert gcs.command(M.MAV_CMD_DO_SET_MODE, nan, nan, nan).result == M.MAV_RESULT_DENIED
-    assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, nan).result == M.MAV_RESULT_UNSUPPORTED
+    # a supported command with an invalid parameter (common.xml's DENIED; was UNSUPPORTED)
+    assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, nan).result == M.MAV_RESULT_DENIED
     assert gcs.command(M.MAV_CMD_DO_VTOL_TRANSITION, math.inf).result == M.MAV_RESULT_DENIED
     gcs.send(M.MAVLink_param_set_message(1, 1, b"\xff\xfe\x00", 1.0, 9))
     gcs.send(M.MAVLink_param_request_read_message(1, 1, b"", 30000))
@@ -577,6 +578,7 @@ def test_malformed_frames_counted_never_crash(bench: Bench) -> None:
                                             0, 0, 0, 0))
     assert gcs.wait("COMMAND_ACK", timeout_s=0.2) is None
     assert bench.server.counters.handler_errors == 0
+    assert bench.server.guard.bad == 4  # the NaN/inf parameters, counted by message and field
     # and the link still works
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
 

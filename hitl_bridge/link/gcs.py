@@ -63,6 +63,14 @@ from hitl_bridge.control.guidance import VtolState
 from hitl_bridge.link.mav import IFLAG_SIGNED, STX_V1, MavEndpoint, MAVLinkMessage, RawFrame
 from hitl_bridge.link.param_store import ParamStore, ParamType
 from hitl_bridge.link.transport import LinkCounters, open_transport
+from hitl_bridge.link.validate import (
+    BadField,
+    InputGuard,
+    finite,
+    finite_or_nan,
+    in_range,
+    int_in,
+)
 
 log = logging.getLogger(__name__)
 
@@ -313,6 +321,66 @@ _FENCE_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
 
+#: the MAV_MISSION_RESULT of a mission item field that failed its check
+_MISSION_PARAM_ERRORS = {
+    "param1": MissionItemError.INVALID_PARAM1, "param2": MissionItemError.INVALID_PARAM2,
+    "param3": MissionItemError.INVALID_PARAM3, "param4": MissionItemError.INVALID_PARAM4,
+    "x": MissionItemError.INVALID_PARAM5_X, "y": MissionItemError.INVALID_PARAM6_Y,
+    "z": MissionItemError.INVALID_PARAM7}
+
+
+def _message_id(message: str, field: str, value: float) -> float:
+    return int_in(message, field, value, 0, 2**24 - 1)  # MAVLink 2 ids are 24 bits
+
+
+def _interval_us(message: str, field: str, value: float) -> float:
+    # -1 stops, 0 is the default rate; MESSAGE_INTERVAL reports the interval as an int32
+    return in_range(message, field, value, -1.0, 2**31 - 1)
+
+
+#: A field check: (message name, field name, value) -> the value, or raises BadField.
+FieldRule = Callable[[str, str, float], float]
+_F: FieldRule = finite
+_N: FieldRule = finite_or_nan  # NaN = not set (common.xml)
+
+#: The commands the server runs, with the check of each of the 7 parameters it reads (None:
+#: not read). A command not listed is answered MAV_RESULT_UNSUPPORTED; one whose parameter
+#: fails is answered MAV_RESULT_DENIED (counted in ``guard``). COMMAND_INT's param5/6 are its
+#: integer x, y.
+COMMAND_RULES: dict[int, tuple[FieldRule | None, ...]] = {
+    mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: (_F, _N, None, None, None, None, None),
+    mavlink2.MAV_CMD_NAV_TAKEOFF: (None, None, None, None, None, None, _N),
+    mavlink2.MAV_CMD_DO_VTOL_TRANSITION: (_F, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_NAV_LAND: (None,) * 7,
+    mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: (None,) * 7,
+    mavlink2.MAV_CMD_DO_SET_MODE: (_F, _F, _F, None, None, None, None),
+    mavlink2.MAV_CMD_DO_REPOSITION: (None, None, None, _N, _N, _N, _N),
+    mavlink2.MAV_CMD_MISSION_START: (None,) * 7,
+    mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: (_F, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL: (_message_id, _interval_us, None, None, None, None,
+                                            None),
+    mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL: (_message_id, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_REQUEST_MESSAGE: (_message_id, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: (None,) * 7,
+}
+
+
+def check_command(cmd: _Cmd) -> None:
+    """Raise BadField for the first parameter of ``cmd`` that fails its :data:`COMMAND_RULES`
+    check (unknown commands pass: they are answered unsupported)."""
+    rules = COMMAND_RULES.get(cmd.command)
+    if rules is None:
+        return
+    kind = "COMMAND_INT" if cmd.is_int else "COMMAND_LONG"
+    entry = mavlink2.enums["MAV_CMD"].get(cmd.command)
+    message = f"{kind}({entry.name if entry is not None else cmd.command})"
+    names = ("param1", "param2", "param3", "param4") + (
+        ("x", "y", "z") if cmd.is_int else ("param5", "param6", "param7"))
+    for rule, name, value in zip(rules, names, cmd.params, strict=True):
+        if rule is not None:
+            rule(message, name, value)
+
+
 _INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
 
@@ -344,6 +412,7 @@ class GcsServer:
         self.params = params
         self.sysid, self.compid = sysid, compid
         self.counters = GcsCounters()
+        self.guard = InputGuard("gcs")
         self._key = load_signing_key(signing_key) if signing_key is not None else None
         self._links: list[_Link] = []
         try:
@@ -367,7 +436,9 @@ class GcsServer:
         self._rally: list[MissionItem] = []
         self._last_mission_current: tuple[int, int] | None = None
         self._last_state = (commander.armed, commander.mode)
-        self._handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
+        #: what the server acts on, by message id (the fuzz test sends extreme values of
+        #: every field of each of these; commands: :data:`COMMAND_RULES`)
+        self.handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
             mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink2.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             mavlink2.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
@@ -510,11 +581,13 @@ class GcsServer:
         if frame.sysid == self.sysid and frame.compid == self.compid:
             c.not_for_us += 1  # our own frames coming back (a loop in the network)
             return
-        handler = self._handlers.get(frame.msg_id)
+        handler = self.handlers.get(frame.msg_id)
         if handler is None:
             return
         try:
             handler(link, msg, now)
+        except BadField as exc:  # a field failed its check: the message is ignored
+            self.guard.refuse(exc)
         except Exception:  # a malformed but CRC-valid message must not stop the vehicle
             c.handler_errors += 1
             log.exception("%s: error handling %s", link.url, msg.get_type())
@@ -558,18 +631,22 @@ class GcsServer:
 
     def _on_manual_control(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
         """Sticks, scaled as PX4's mavlink receiver does (x, y, r / 1000; z / 1000 in 0..1,
-        0.5 centre). An axis at INT16_MAX is "not used": centred. Non-finite cannot occur
-        (int16 fields)."""
+        0.5 centre). An axis at INT16_MAX is "not used": centred; one outside -1000..1000
+        refuses the message (BadField)."""
         if int(msg.target) not in (0, self.sysid):
             self.counters.not_for_us += 1
             return
 
-        def axis(v: int, centre: float = 0.0) -> float:
-            return centre if v == _AXIS_UNUSED else v / 1000.0
+        def axis(name: str, v: int, centre: float = 0.0) -> float:
+            if v == _AXIS_UNUSED:
+                return centre
+            return in_range("MANUAL_CONTROL", name, v, -1000, 1000) / 1000.0
+
+        sticks = (axis("x", msg.x), axis("y", msg.y), axis("z", msg.z, 0.5), axis("r", msg.r))
 
         self.counters.manual_control_in += 1
         self._manual_last_s = now
-        self.commander.manual_control(axis(msg.x), axis(msg.y), axis(msg.z, 0.5), axis(msg.r))
+        self.commander.manual_control(*sticks)
 
     def _check_manual_control(self, now: float) -> None:
         last = self._manual_last_s
@@ -584,7 +661,13 @@ class GcsServer:
         c = self.counters
         c.commands += 1
         after: list[MAVLinkMessage] = []
-        result, reason = self._run_command(link, cmd, after)
+        try:
+            check_command(cmd)
+        except BadField as exc:
+            self.guard.refuse(exc)
+            result, reason = mavlink2.MAV_RESULT_DENIED, ""
+        else:
+            result, reason = self._run_command(link, cmd, after)
         if result == mavlink2.MAV_RESULT_UNSUPPORTED:
             c.commands_unsupported += 1
         elif result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -603,6 +686,8 @@ class GcsServer:
         ok_res = mavlink2.MAV_RESULT_ACCEPTED
         denied = mavlink2.MAV_RESULT_DENIED
         k = cmd.command
+        if k not in COMMAND_RULES:
+            return mavlink2.MAV_RESULT_UNSUPPORTED, ""
         if k == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(p[1]) == _FORCE_MAGIC if math.isfinite(p[1]) else False
             if p[0] == 1.0:
@@ -762,8 +847,14 @@ class GcsServer:
         if not self._for_us(msg):
             return
         name = self._param_name(msg)
-        value = _decode_param(int(msg.param_type), float(msg.param_value))
-        ok, why = self.params.set(name, value)
+        try:
+            ptype = int_in("PARAM_SET", "param_type", msg.param_type, 1, 10)  # MAV_PARAM_TYPE
+            value = finite("PARAM_SET", "param_value", _decode_param(ptype, msg.param_value))
+        except BadField as exc:
+            self.guard.refuse(exc)
+            ok, why = False, f"{name}: {exc.field} {exc.why}"
+        else:
+            ok, why = self.params.set(name, value)
         if ok:
             self.counters.params_set += 1
             log.info("parameter %s = %g", name, value)
@@ -838,9 +929,16 @@ class GcsServer:
             self._request_item(up, len(up.items))  # out of order: ask again for ours
             up.last_s = now
             return
-        item = self._item_from_msg(msg)
-        err: MissionItemError | None
-        if item is None:
+        err: MissionItemError | None = None
+        try:
+            item = self._item_from_msg(msg)
+        except BadField as exc:
+            self.guard.refuse(exc)
+            item = None
+            err = _MISSION_PARAM_ERRORS[exc.field]
+        if err is not None:
+            pass  # a field failed its check
+        elif item is None:
             err = MissionItemError.UNSUPPORTED_FRAME
         elif mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
             err = (None if item.command in FENCE_COMMANDS else MissionItemError.UNSUPPORTED)
@@ -918,6 +1016,15 @@ class GcsServer:
 
     @staticmethod
     def _item_from_msg(msg: MAVLinkMessage) -> MissionItem | None:
+        """The item (None: a float message whose x, y do not fit its frame's int32); raises
+        BadField for an infinite param1..4 (NaN: not set), a non-finite x, y or z."""
+        name = msg.get_type()
+        for i in range(1, 5):
+            finite_or_nan(name, f"param{i}", getattr(msg, f"param{i}"))
+        finite(name, "z", msg.z)
+        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_ITEM:
+            finite(name, "x", msg.x)
+            finite(name, "y", msg.y)
         frame = int(msg.frame)
         if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_ITEM:
             if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
