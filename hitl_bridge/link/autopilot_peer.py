@@ -19,6 +19,15 @@ BATTERY_STATUS from the simulator (the plant's pack) is kept in :attr:`battery`.
 Policies: a HIL_SENSOR with another id is counted and ignored; in ideal mode, before any truth
 arrived, the answer is disarmed zeros (counted in ``no_truth``); every other frame is counted
 and kept in :attr:`received` (the last 256) for whoever serves the ground station.
+
+Field checks (:mod:`.validate`; each refusal counted in :attr:`AutopilotPeer.guard` and logged,
+rate-limited): a clock HIL_SENSOR whose ``time_usec`` runs backwards or jumps more than
+:data:`MAX_SENSOR_GAP_US` is answered with the last command and does not step the controllers;
+one with a non-finite value is counted and stepped (the estimator refuses the bad samples,
+the good ones of the frame are used); a HIL_GPS with latitude/longitude out of range, a
+HIL_STATE_QUATERNION with a non-finite or non-unit attitude, non-finite rates or position out of
+range, and a BATTERY_STATUS with a remaining charge outside -1..100 % are ignored (the previous
+one stays in use).
 """
 
 from __future__ import annotations
@@ -26,7 +35,7 @@ from __future__ import annotations
 import collections
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -55,6 +64,7 @@ from hitl_bridge.link.hil import (
 from hitl_bridge.link.lockstep import endpoint
 from hitl_bridge.link.mav import RawFrame, TlogWriter
 from hitl_bridge.link.transport import Transport, open_transport
+from hitl_bridge.link.validate import BadField, InputGuard, finite, in_range, int_in
 from hitl_bridge.sim.geodesy import geodetic_to_ned
 from hitl_bridge.sim.measurements import (
     F64,
@@ -68,6 +78,9 @@ from hitl_bridge.sim.measurements import (
 log = logging.getLogger(__name__)
 
 PX4_STATE_INTERVAL_US = 5000  #: what PX4 SITL asks for on connect (PROTOCOL.md)
+#: the largest step of the clock between two HIL_SENSOR (id 0) a simulator makes (it sends
+#: every physics tick, 4 ms); the first one of a connection counts from time 0
+MAX_SENSOR_GAP_US = 1_000_000
 
 _ID_SENSOR = int(HIL_SENSOR.id)
 _ID_GPS = int(HIL_GPS.id)
@@ -96,6 +109,16 @@ class PeerCounters:
 
 
 _STATE_UNPACK = HIL_STATE_QUATERNION.unpacker.unpack
+_SENSOR_UNPACK = HIL_SENSOR.unpacker.unpack
+_GPS_UNPACK = HIL_GPS.unpacker.unpack
+_BATTERY_UNPACK = mavlink2.MAVLink_battery_status_message.unpacker.unpack
+#: (field, index in the unpacked payload) of the floats the stand-in reads
+_SENSOR_FLOATS = tuple((n, i + 1) for i, n in enumerate(
+    ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag", "abs_pressure",
+     "diff_pressure", "pressure_alt", "temperature")))
+_STATE_FLOATS = (("attitude_quaternion", 1), ("attitude_quaternion", 2),
+                 ("attitude_quaternion", 3), ("attitude_quaternion", 4), ("rollspeed", 5),
+                 ("pitchspeed", 6), ("yawspeed", 7))
 _MG_TO_M_S2 = G0_M_S2 * 1e-3
 
 
@@ -215,6 +238,15 @@ class AutopilotPeer:
         self._sensor_decoder = HilSensorDecoder()
         self.reset_kwargs = reset_kwargs or {}
         self.counters = PeerCounters()
+        self.guard = InputGuard(f"autopilot {self.transport.url}")
+        #: what the peer acts on, by message id (everything else goes to :attr:`received`):
+        #: the fuzz test sends extreme values of every field of each of these
+        self.handlers: dict[int, Callable[[RawFrame], int]] = {
+            _ID_SENSOR: self._sensor, _ID_GPS: self._gps_frame, _ID_STATE: self._state_frame,
+            ID_BATTERY_STATUS: self._battery_frame}
+        self._last_sensor_us = 0
+        self._last_controls: Sequence[float] = _ZEROS16
+        self._last_armed = False
         self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
         self._seen_epoch = 0
         self._gps: GpsSample | None = None
@@ -231,6 +263,8 @@ class AutopilotPeer:
         self._state = None
         self._truth = None
         self.battery = None
+        self._last_sensor_us = 0
+        self._last_controls, self._last_armed = _ZEROS16, False
         mav = self.ep.mav
         hb = mavlink2.MAVLink_heartbeat_message(
             MAV_TYPE_VTOL_FIXEDROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
@@ -266,24 +300,47 @@ class AutopilotPeer:
             self._seen_epoch = self.transport.epoch
             self._on_connect()
         steps = 0
+        handlers = self.handlers
         for f in frames:
-            mid = f.msg_id
-            if mid == _ID_SENSOR:
-                steps += self._sensor(f)
-            elif mid == _ID_GPS:
-                self.counters.gps_in += 1
-                self._gps = decode_hil_gps(f)
-            elif mid == _ID_STATE:
-                self.counters.state_in += 1
-                self._state = f
-                self._truth = None
-            elif mid == ID_BATTERY_STATUS:
-                self.counters.battery_in += 1
-                self.battery = decode_battery_status(f)
+            handler = handlers.get(f.msg_id)
+            if handler is not None:
+                try:
+                    steps += handler(f)
+                except BadField as exc:  # the frame is ignored (module doc)
+                    self.guard.refuse(exc)
             else:
                 self.counters.other_in += 1
                 self.received.append(f)
         return steps
+
+    def _gps_frame(self, f: RawFrame) -> int:
+        self.counters.gps_in += 1
+        w = _GPS_UNPACK(f.payload)  # time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, ...
+        int_in("HIL_GPS", "lat", w[1], -900_000_000, 900_000_000)
+        int_in("HIL_GPS", "lon", w[2], -1_800_000_000, 1_800_000_000)
+        self._gps = decode_hil_gps(f)
+        return 0
+
+    def _state_frame(self, f: RawFrame) -> int:
+        self.counters.state_in += 1
+        w = _STATE_UNPACK(f.payload)  # time_usec, q[4], rates[3], lat, lon, alt, ...
+        for name, i in _STATE_FLOATS:
+            finite("HIL_STATE_QUATERNION", name, w[i])
+        if not 0.5 <= math.sqrt(w[1] ** 2 + w[2] ** 2 + w[3] ** 2 + w[4] ** 2) <= 1.5:
+            raise BadField("HIL_STATE_QUATERNION", "attitude_quaternion", w[1:5],
+                           "not a unit quaternion")
+        int_in("HIL_STATE_QUATERNION", "lat", w[8], -900_000_000, 900_000_000)
+        int_in("HIL_STATE_QUATERNION", "lon", w[9], -1_800_000_000, 1_800_000_000)
+        self._state = f
+        self._truth = None
+        return 0
+
+    def _battery_frame(self, f: RawFrame) -> int:
+        self.counters.battery_in += 1
+        w = _BATTERY_UNPACK(f.payload)
+        in_range("BATTERY_STATUS", "battery_remaining", w[17], -1, 100)  # -1: unknown
+        self.battery = decode_battery_status(f)
+        return 0
 
     def _sensor(self, f: RawFrame) -> int:
         c = self.counters
@@ -292,10 +349,24 @@ class AutopilotPeer:
             return 0
         c.sensors_in += 1
         frame = self._sensor_decoder.decode(f)
+        t = frame.time_us
+        if not self._last_sensor_us <= t <= self._last_sensor_us + MAX_SENSOR_GAP_US:
+            # the lockstep clock never runs backwards nor skips a second: answer (the
+            # simulator waits for it) with the last command, but do not run the controllers
+            # back in time or a day ahead (one such frame would lock out every later one)
+            self.guard.refuse(BadField("HIL_SENSOR", "time_usec", t,
+                                       f"not within 0..{MAX_SENSOR_GAP_US} us after the last"))
+            self._answer(t, self._last_controls, self._last_armed)
+            return 1
+        self._last_sensor_us = t
+        w = _SENSOR_UNPACK(f.payload)
+        if not math.isfinite(sum(w[1:14])):
+            # counted here; the estimator refuses the non-finite samples (and counts them)
+            name, v = next((n, w[i]) for n, i in _SENSOR_FLOATS if not math.isfinite(w[i]))
+            self.guard.refuse(BadField("HIL_SENSOR", name, v, "not finite"))
         if self._gps is not None:
             frame.gps = self._gps
             self._gps = None
-        t = frame.time_us
         ap = self.autopilot
         truth = None
         if self.ideal:
@@ -310,10 +381,14 @@ class AutopilotPeer:
             ap.step(t, frame, truth)
             armed = ap.armed
             controls = ap.controls().tolist() if armed else _ZEROS16
+        self._answer(t, controls, armed)
+        return 1
+
+    def _answer(self, t: int, controls: Sequence[float], armed: bool) -> None:
         payload = _ACT_PACK(t, 1, *controls, MODE_FLAG_SAFETY_ARMED if armed else 0)
         self.ep.send_payload(HIL_ACTUATOR_CONTROLS, payload)
-        c.actuators_out += 1
-        return 1
+        self.counters.actuators_out += 1
+        self._last_controls, self._last_armed = controls, armed
 
     def run(self, *, stop: object = None, poll_s: float = 0.05,
             max_steps: int | None = None) -> dict[str, int]:
