@@ -535,3 +535,35 @@ def test_gcs_server_survives_extreme_values_of_every_handled_message() -> None:
         wait_for("a heartbeat", lambda: client.pump() or client._heartbeats() > 0, 5.0)
     finally:
         client.close()
+
+
+# --------------------------------------------------------------------------- the log
+def test_refusals_are_all_counted_but_logged_at_most_once_per_interval(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """A flood of bad frames cannot flood the log: one line per (message, field) per
+    LOG_INTERVAL_S, saying how many were refused since; every refusal counted."""
+    import logging
+
+    from hitl_bridge.link.validate import InputGuard, finite
+
+    now = [0.0]
+    guard = InputGuard("test", log_interval_s=10.0, clock=lambda: now[0])
+    caplog.set_level(logging.WARNING)
+    for i in range(100_000):
+        now[0] = i * 1e-4  # 10 s of refusals at 10 kHz
+        for field in ("param1", "param2"):
+            try:
+                finite("COMMAND_LONG", field, math.nan)
+            except BadField as exc:
+                guard.refuse(exc)
+    lines = [r.getMessage() for r in caplog.records]
+    assert guard.bad == 200_000 and guard.by_field == {"COMMAND_LONG.param1": 100_000,
+                                                       "COMMAND_LONG.param2": 100_000}
+    assert len(lines) == 2 and all("COMMAND_LONG refused: param" in ln for ln in lines)
+    now[0] = 10.0
+    try:
+        finite("COMMAND_LONG", "param1", math.inf)
+    except BadField as exc:
+        guard.refuse(exc)
+    assert len(caplog.records) == 3
+    assert "(99999 more refused since the last report)" in caplog.records[-1].getMessage()

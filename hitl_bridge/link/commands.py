@@ -187,8 +187,12 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
         peer.close()
         if gcs is not None:
             gcs.close()
+    links = [peer.transport.counters] + ([gcs.server.link_counters(i)
+                                          for i in range(len(gcs.links))] if gcs else [])
+    bad = peer.guard.bad + (gcs.server.guard.bad if gcs is not None else 0)
     print(f"autopilot: {counters['connections']} connection(s), {counters['sensors_in']} "
-          f"sensor steps, {counters['actuators_out']} actuator msgs", flush=True)
+          f"sensor steps, {counters['actuators_out']} actuator msgs, bad fields {bad}, bad "
+          f"frames {sum(c.bad_crc + c.unknown_ids for c in links)}", flush=True)
     return 0
 
 

@@ -322,6 +322,7 @@ class StandInGcs:
     def summary(self) -> dict[str, Any]:
         return {"links": self.links, "polls": self.polls,
                 "counters": self.server.counters.as_dict(),
+                "bad_fields": self.server.guard.as_dict(),
                 "link_counters": [self.server.link_counters(i).as_dict()
                                   for i in range(len(self.links))]}
 
@@ -518,6 +519,7 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
             gcs.update()
         link = bridge.summary()
         link["peer"] = peer.counters.as_dict()
+        link["peer_bad_fields"] = peer.guard.as_dict()
         link["mode"] = "loopback"
         link["gcs"] = gcs.summary()
     except BaseException:
