@@ -16,7 +16,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +134,6 @@ def test_reported_set_message_interval_nan_inf_keeps_sitl_running(tmp_path: Path
 M = mavlink2
 CLASSES: dict[int, type[Any]] = M.mavlink_map
 SMI = M.MAV_CMD_SET_MESSAGE_INTERVAL
-LAT_E7, LON_E7 = 473977420, 85455940
 
 
 def _finite(v: Any) -> bool:
@@ -159,20 +158,8 @@ def _smi_bad(v: dict[str, Any]) -> bool:
         and math.isfinite(p2) and -1 <= p2 <= 2**31 - 1)
 
 
-def _sim_cases() -> Iterator[tuple[int, fuzz.Case]]:
-    """Every case of every id the simulator bridges act on (SimBridge.handlers: the same ids
-    as RealtimeBridge.handlers, checked in the tests)."""
-    bases = {
-        M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: dict(controls=[0.5] * 8 + [0.0] * 8,
-                                                     mode=128, flags=1),
-        M.MAVLINK_MSG_ID_HEARTBEAT: dict(type=22, autopilot=12, system_status=3,
-                                         mavlink_version=3),
-        M.MAVLINK_MSG_ID_COMMAND_LONG: dict(command=SMI, param1=115.0, param2=5000.0),
-    }
-    for mid, base in bases.items():
-        cls = CLASSES[mid]
-        for case in fuzz.cases(cls, fuzz.baseline(cls, **base)):
-            yield mid, case
+def _sim_cases() -> list[tuple[int, fuzz.Case]]:
+    return fuzz.all_cases(list(fuzz.sim_bases().items()))
 
 
 def _sim_expect_bad(mid: int, v: dict[str, Any], mapped: set[int]) -> bool:
@@ -272,22 +259,8 @@ def test_realtime_bridge_survives_extreme_values_of_every_handled_message() -> N
 
 
 # --------------------------------------------------------------------------- (d) the peer
-def _sensor_base(t_us: int) -> dict[str, Any]:
-    return fuzz.baseline(CLASSES[HIL_SENSOR.id], time_usec=t_us, zacc=-9.81, xmag=0.2, zmag=0.4,
-                         abs_pressure=1013.0, temperature=15.0, fields_updated=0x1FFF)
-
-
-def _peer_bases(t_us: int) -> dict[int, dict[str, Any]]:
-    return {
-        HIL_SENSOR.id: _sensor_base(t_us),
-        M.MAVLINK_MSG_ID_HIL_GPS: dict(time_usec=t_us, fix_type=3, lat=LAT_E7, lon=LON_E7,
-                                       alt=488000, eph=80, epv=120, satellites_visible=12),
-        M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: dict(
-            time_usec=t_us, attitude_quaternion=[1.0, 0.0, 0.0, 0.0], lat=LAT_E7, lon=LON_E7,
-            alt=488000),
-        M.MAVLINK_MSG_ID_BATTERY_STATUS: dict(voltages=[4000] * 6 + [65535] * 4,
-                                              current_battery=1000, battery_remaining=90),
-    }
+_sensor_base = fuzz.sensor_base
+_peer_bases = fuzz.peer_bases
 
 
 def _peer_expect_bad(mid: int, v: dict[str, Any], last_us: int) -> bool:
@@ -419,40 +392,8 @@ def _for_us(v: dict[str, Any], mission: bool = False) -> bool:
     return v.get("target_system", 0) in (0, 1) and v.get("target_component", 0) in comps
 
 
-def _gcs_cases() -> Iterator[tuple[int, fuzz.Case]]:
-    """Every case of every message id and command the ground-station server acts on."""
-    target = dict(target_system=1, target_component=1)
-    for mid in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
-        for cmd in COMMAND_RULES:
-            cls = CLASSES[mid]
-            base = fuzz.baseline(cls, command=cmd, **target)
-            if cmd in (SMI, M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_MESSAGE_INTERVAL):
-                base.update(param1=30.0, param2=100000.0)  # ATTITUDE at 10 Hz
-            yield from ((mid, c) for c in fuzz.cases(cls, base))
-    bases: dict[int, dict[str, Any]] = {
-        M.MAVLINK_MSG_ID_SET_MODE: dict(target_system=1, base_mode=1,
-                                        custom_mode=(4 << 16) | (3 << 24)),
-        M.MAVLINK_MSG_ID_MANUAL_CONTROL: dict(target=1, z=500),
-        M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: target,
-        M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: dict(param_id=b"MPC_XY_VEL_MAX", param_index=-1,
-                                                  **target),
-        M.MAVLINK_MSG_ID_PARAM_SET: dict(param_id=b"MPC_XY_VEL_MAX", param_value=5.0,
-                                         param_type=9, **target),
-        M.MAVLINK_MSG_ID_MISSION_COUNT: target,
-        M.MAVLINK_MSG_ID_MISSION_ITEM_INT: dict(frame=6, command=16, x=LAT_E7, y=LON_E7,
-                                                z=10.0, autocontinue=1, **target),
-        M.MAVLINK_MSG_ID_MISSION_ITEM: dict(frame=3, command=16, x=LAT_E7 * 1e-7,
-                                            y=LON_E7 * 1e-7, z=10.0, autocontinue=1, **target),
-        M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: target,
-        M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: target,
-        M.MAVLINK_MSG_ID_MISSION_REQUEST: target,
-        M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: target,
-        M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: target,
-        M.MAVLINK_MSG_ID_MISSION_ACK: target,
-    }
-    for mid, base in bases.items():
-        cls = CLASSES[mid]
-        yield from ((mid, c) for c in fuzz.cases(cls, fuzz.baseline(cls, **base)))
+def _gcs_cases() -> list[tuple[int, fuzz.Case]]:
+    return fuzz.all_cases(fuzz.gcs_bases())
 
 
 def _gcs_expect_bad(mid: int, v: dict[str, Any]) -> bool:

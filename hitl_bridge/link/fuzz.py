@@ -125,3 +125,91 @@ def pack(mav: mavlink2.MAVLink, msg: Any) -> bytes:
     frame: bytes = msg.pack(mav, force_mavlink1=False)
     mav.seq = (mav.seq + 1) & 0xFF
     return frame
+
+
+# --------------------------------------------------------------------------- the handled ids
+# Valid baselines of what each link's handlers act on (their dispatch tables: SimBridge and
+# RealtimeBridge.handlers, AutopilotPeer.handlers, GcsServer.handlers and COMMAND_RULES).
+# The tests check that these cover the tables, so a new handler needs a baseline here.
+_M = mavlink2
+LAT_E7, LON_E7 = 473977420, 85455940  #: near the configs' home (Zurich)
+SIM_SET_INTERVAL = dict(command=_M.MAV_CMD_SET_MESSAGE_INTERVAL, param1=115.0, param2=5000.0)
+
+
+def sim_bases() -> dict[int, dict[str, Any]]:
+    """What the simulator bridges act on (from the autopilot)."""
+    return {
+        _M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS: dict(controls=[0.5] * 8 + [0.0] * 8,
+                                                      mode=128, flags=1),
+        _M.MAVLINK_MSG_ID_HEARTBEAT: dict(type=22, autopilot=12, system_status=3,
+                                          mavlink_version=3),
+        _M.MAVLINK_MSG_ID_COMMAND_LONG: SIM_SET_INTERVAL,
+    }
+
+
+def sensor_base(t_us: int) -> dict[str, Any]:
+    """A plausible HIL_SENSOR at rest (all fields)."""
+    return baseline(_M.MAVLink_hil_sensor_message, time_usec=t_us, zacc=-9.81, xmag=0.2,
+                    zmag=0.4, abs_pressure=1013.0, temperature=15.0, fields_updated=0x1FFF)
+
+
+def peer_bases(t_us: int) -> dict[int, dict[str, Any]]:
+    """What the stand-in acts on (from the simulator), at sim time ``t_us``."""
+    return {
+        _M.MAVLINK_MSG_ID_HIL_SENSOR: sensor_base(t_us),
+        _M.MAVLINK_MSG_ID_HIL_GPS: dict(time_usec=t_us, fix_type=3, lat=LAT_E7, lon=LON_E7,
+                                        alt=488000, eph=80, epv=120, satellites_visible=12),
+        _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: dict(
+            time_usec=t_us, attitude_quaternion=[1.0, 0.0, 0.0, 0.0], lat=LAT_E7, lon=LON_E7,
+            alt=488000),
+        _M.MAVLINK_MSG_ID_BATTERY_STATUS: dict(voltages=[4000] * 6 + [65535] * 4,
+                                               current_battery=1000, battery_remaining=90),
+    }
+
+
+def gcs_bases() -> list[tuple[int, dict[str, Any]]]:
+    """What the ground-station server acts on, COMMAND_LONG and COMMAND_INT once per command
+    it runs (sent to sysid 1, compid 1)."""
+    from hitl_bridge.link.gcs import COMMAND_RULES
+
+    target = dict(target_system=1, target_component=1)
+    out: list[tuple[int, dict[str, Any]]] = []
+    for mid in (_M.MAVLINK_MSG_ID_COMMAND_LONG, _M.MAVLINK_MSG_ID_COMMAND_INT):
+        for cmd in COMMAND_RULES:
+            base: dict[str, Any] = dict(command=cmd, **target)
+            if cmd in (_M.MAV_CMD_SET_MESSAGE_INTERVAL, _M.MAV_CMD_REQUEST_MESSAGE,
+                       _M.MAV_CMD_GET_MESSAGE_INTERVAL):
+                base.update(param1=30.0, param2=100000.0)  # ATTITUDE at 10 Hz
+            out.append((mid, base))
+    out += [
+        (_M.MAVLINK_MSG_ID_SET_MODE, dict(target_system=1, base_mode=1,
+                                          custom_mode=(4 << 16) | (3 << 24))),
+        (_M.MAVLINK_MSG_ID_MANUAL_CONTROL, dict(target=1, z=500)),
+        (_M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, target),
+        (_M.MAVLINK_MSG_ID_PARAM_REQUEST_READ, dict(param_id=b"MPC_XY_VEL_MAX",
+                                                    param_index=-1, **target)),
+        (_M.MAVLINK_MSG_ID_PARAM_SET, dict(param_id=b"MPC_XY_VEL_MAX", param_value=5.0,
+                                           param_type=9, **target)),
+        (_M.MAVLINK_MSG_ID_MISSION_COUNT, target),
+        (_M.MAVLINK_MSG_ID_MISSION_ITEM_INT, dict(frame=6, command=16, x=LAT_E7, y=LON_E7,
+                                                  z=10.0, autocontinue=1, **target)),
+        (_M.MAVLINK_MSG_ID_MISSION_ITEM, dict(frame=3, command=16, x=LAT_E7 * 1e-7,
+                                              y=LON_E7 * 1e-7, z=10.0, autocontinue=1,
+                                              **target)),
+        (_M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, target),
+        (_M.MAVLINK_MSG_ID_MISSION_REQUEST_INT, target),
+        (_M.MAVLINK_MSG_ID_MISSION_REQUEST, target),
+        (_M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, target),
+        (_M.MAVLINK_MSG_ID_MISSION_SET_CURRENT, target),
+        (_M.MAVLINK_MSG_ID_MISSION_ACK, target),
+    ]
+    return out
+
+
+def all_cases(bases: list[tuple[int, dict[str, Any]]]) -> list[tuple[int, Case]]:
+    """Every :func:`cases` of every (message id, baseline)."""
+    out: list[tuple[int, Case]] = []
+    for mid, base in bases:
+        cls = _M.mavlink_map[mid]
+        out += [(mid, c) for c in cases(cls, baseline(cls, **base))]
+    return out
