@@ -266,6 +266,7 @@ _peer_bases = fuzz.peer_bases
 def _peer_expect_bad(mid: int, v: dict[str, Any], last_us: int) -> bool:
     lat_ok = -900_000_000 <= v.get("lat", 0) <= 900_000_000
     lon_ok = -1_800_000_000 <= v.get("lon", 0) <= 1_800_000_000
+    alt_ok = -1_000_000 <= v.get("alt", 0) <= 86_000_000  # mm
     if mid == HIL_SENSOR.id:
         if v["id"] != 0:
             return False
@@ -275,13 +276,14 @@ def _peer_expect_bad(mid: int, v: dict[str, Any], last_us: int) -> bool:
         in_time = last_us <= v["time_usec"] <= last_us + MAX_SENSOR_GAP_US
         return not in_time or not all(math.isfinite(x) for x in floats)
     if mid == M.MAVLINK_MSG_ID_HIL_GPS:
-        return not (lat_ok and lon_ok)
+        return not (lat_ok and lon_ok and alt_ok)
     if mid == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
         q = v["attitude_quaternion"]
         rates = [v["rollspeed"], v["pitchspeed"], v["yawspeed"]]
         if not (_finite(q) and _finite(rates)):
             return True
-        return not (0.5 <= math.sqrt(sum(x * x for x in q)) <= 1.5 and lat_ok and lon_ok)
+        return not (0.5 <= math.sqrt(sum(x * x for x in q)) <= 1.5 and lat_ok and lon_ok
+                    and alt_ok)
     if mid == M.MAVLINK_MSG_ID_BATTERY_STATUS:
         return not -1 <= v["battery_remaining"] <= 100
     return False
@@ -474,6 +476,31 @@ def test_gcs_server_survives_extreme_values_of_every_handled_message() -> None:
             m.get_type() == "PARAM_VALUE" and m.param_id == "MAV_TYPE" for m in client.got),
             5.0)
         wait_for("a heartbeat", lambda: client.pump() or client._heartbeats() > 0, 5.0)
+    finally:
+        client.close()
+
+
+def test_telemetry_of_a_state_far_off_its_wire_fields_is_saturated_not_raised() -> None:
+    """Found by scripts/fuzz_links.py: the stand-in's estimate, driven 2000 km up by a HIL_GPS
+    at int32 max mm, ended `hitl-bridge autopilot` in GLOBAL_POSITION_INT's pack (struct.error:
+    argument out of range). Every telemetry message now packs for any view (NaN, +-1e30)."""
+    from hitl_bridge.link.gcs import VehicleView
+
+    client = GcsClient()
+    server = client.gcs.server
+    mav = M.MAVLink(None, 1, 1)
+    try:
+        for x in (math.nan, 1e30, -1e30, math.inf):
+            arr = np.full(3, x)
+            server.vehicle = VehicleView(
+                time_s=1.0, lat_deg=x, lon_deg=x, alt_msl_m=x, pos_ned_m=arr, vel_ned_m_s=arr,
+                q_wxyz=np.full(4, x), euler_rad=arr, omega_frd_rad_s=arr, airspeed_m_s=x,
+                throttle=x, battery_voltage_v=x, battery_current_a=x, battery_remaining_pct=x,
+                battery_consumed_mah=x)
+            for build in server._builders.values():
+                msg = build()
+                if msg is not None:
+                    msg.pack(mav)  # raised struct.error / ValueError before
     finally:
         client.close()
 

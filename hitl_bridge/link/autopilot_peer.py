@@ -24,10 +24,10 @@ Field checks (:mod:`.validate`; each refusal counted in :attr:`AutopilotPeer.gua
 rate-limited): a clock HIL_SENSOR whose ``time_usec`` runs backwards or jumps more than
 :data:`MAX_SENSOR_GAP_US` is answered with the last command and does not step the controllers;
 one with a non-finite value is counted and stepped (the estimator refuses the bad samples,
-the good ones of the frame are used); a HIL_GPS with latitude/longitude out of range, a
-HIL_STATE_QUATERNION with a non-finite or non-unit attitude, non-finite rates or position out of
-range, and a BATTERY_STATUS with a remaining charge outside -1..100 % are ignored (the previous
-one stays in use).
+the good ones of the frame are used); a HIL_GPS with latitude/longitude or altitude
+(:data:`MAX_ALT_MM`) out of range, a HIL_STATE_QUATERNION with a non-finite or non-unit
+attitude, non-finite rates or position out of range, and a BATTERY_STATUS with a remaining
+charge outside -1..100 % are ignored (the previous one stays in use).
 """
 
 from __future__ import annotations
@@ -81,6 +81,10 @@ PX4_STATE_INTERVAL_US = 5000  #: what PX4 SITL asks for on connect (PROTOCOL.md)
 #: the largest step of the clock between two HIL_SENSOR (id 0) a simulator makes (it sends
 #: every physics tick, 4 ms); the first one of a connection counts from time 0
 MAX_SENSOR_GAP_US = 1_000_000
+#: the altitudes (mm) a HIL_GPS or HIL_STATE_QUATERNION may report: the Dead Sea shore to the
+#: top of the standard atmosphere the plant models (beyond, the estimate and the telemetry
+#: built from it would leave their wire fields)
+MIN_ALT_MM, MAX_ALT_MM = -1_000_000, 86_000_000
 
 _ID_SENSOR = int(HIL_SENSOR.id)
 _ID_GPS = int(HIL_GPS.id)
@@ -318,6 +322,7 @@ class AutopilotPeer:
         w = _GPS_UNPACK(f.payload)  # time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, ...
         int_in("HIL_GPS", "lat", w[1], -900_000_000, 900_000_000)
         int_in("HIL_GPS", "lon", w[2], -1_800_000_000, 1_800_000_000)
+        int_in("HIL_GPS", "alt", w[3], MIN_ALT_MM, MAX_ALT_MM)
         self._gps = decode_hil_gps(f)
         return 0
 
@@ -331,6 +336,7 @@ class AutopilotPeer:
                            "not a unit quaternion")
         int_in("HIL_STATE_QUATERNION", "lat", w[8], -900_000_000, 900_000_000)
         int_in("HIL_STATE_QUATERNION", "lon", w[9], -1_800_000_000, 1_800_000_000)
+        int_in("HIL_STATE_QUATERNION", "alt", w[10], MIN_ALT_MM, MAX_ALT_MM)
         self._state = f
         self._truth = None
         return 0

@@ -187,6 +187,7 @@ class GcsCounters:
     stale_stream: int = 0  #: a new signed stream more than a minute behind our clock
     not_for_us: int = 0  #: addressed to another system/component, or our own echo
     handler_errors: int = 0  #: a handler raised: logged, the link goes on
+    telemetry_errors: int = 0  #: a telemetry message that could not be packed (not sent)
     commands: int = 0
     commands_unsupported: int = 0
     commands_refused: int = 0
@@ -545,9 +546,15 @@ class GcsServer:
                 continue
             due = link.next_due_s.get(mid, now)
             if now >= due:
-                msg = self._builders[mid]()
-                if msg is not None:
-                    self._send(link, msg)
+                try:
+                    msg = self._builders[mid]()
+                    if msg is not None:
+                        self._send(link, msg)
+                except (ValueError, OverflowError, struct.error) as exc:  # a value off its field
+                    self.counters.telemetry_errors += 1
+                    if self.counters.telemetry_errors == 1:
+                        log.warning("%s: telemetry message %d not sent: %s (further ones are "
+                                    "only counted)", link.url, mid, exc)
                 # keep the phase, but never try to catch up a backlog after a stall
                 nxt = due + interval
                 link.next_due_s[mid] = nxt if nxt > now else now + interval
@@ -1162,11 +1169,10 @@ class GcsServer:
         health = _SENSORS
         if self.commander.prearm_failure() is not None and not self.commander.armed:
             health &= ~mavlink2.MAV_SYS_STATUS_PREARM_CHECK
-        mv = int(v.battery_voltage_v * 1000) if math.isfinite(v.battery_voltage_v) else 0xFFFF
-        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
         return mavlink2.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, health, 0, min(mv, 0xFFFF), max(min(ca, 32767), -1),
-            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, 0, 0, 0, 0)
+            _SENSORS, _SENSORS, health, 0, _sat(v.battery_voltage_v * 1000, 0, 0xFFFF, 0xFFFF),
+            _sat(v.battery_current_a * 100, -1, 32767, -1),
+            _sat(v.battery_remaining_pct, -1, 100, -1), 0, 0, 0, 0, 0, 0)
 
     def _battery_status(self) -> MAVLinkMessage | None:
         v = self.vehicle
@@ -1175,12 +1181,12 @@ class GcsServer:
             # MAVSDK would report as NaN volts
             return None
         volts = [0xFFFF] * 10
-        volts[0] = min(int(v.battery_voltage_v * 1000), 0xFFFE)
-        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
+        volts[0] = _sat(v.battery_voltage_v * 1000, 0, 0xFFFE, 0xFFFF)
         return mavlink2.MAVLink_battery_status_message(
             0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 32767, volts,
-            max(min(ca, 32767), -1), int(v.battery_consumed_mah), -1,
-            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, [0] * 4, 0, 0)
+            _sat(v.battery_current_a * 100, -1, 32767, -1),
+            _sat(v.battery_consumed_mah, -1, _INT32_MAX, -1), -1,
+            _sat(v.battery_remaining_pct, -1, 100, -1), 0, 0, [0] * 4, 0, 0)
 
     def _attitude(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1201,9 +1207,9 @@ class GcsServer:
         v = self.vehicle
         vel = v.vel_ned_m_s
         return mavlink2.MAVLink_global_position_int_message(
-            self._time_boot_ms(), round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
-            round(v.alt_msl_m * 1000), round(self._rel_alt_m() * 1000),
-            *(_i16(x * 100) for x in vel), round(v.heading_deg * 100) % 36000)
+            self._time_boot_ms(), _i32(v.lat_deg * 1e7), _i32(v.lon_deg * 1e7),
+            _i32(v.alt_msl_m * 1000), _i32(self._rel_alt_m() * 1000),
+            *(_i16(x * 100) for x in vel), _sat(v.heading_deg * 100, 0, 35999, 0xFFFF))
 
     def _local_position_ned(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1217,17 +1223,18 @@ class GcsServer:
         cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0 if v.groundspeed_m_s > 0.5 \
             else None
         return mavlink2.MAVLink_gps_raw_int_message(
-            self._time_usec(), v.gps_fix_type, round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
-            round(v.alt_msl_m * 1000), min(int(v.gps_hdop * 100), 0xFFFE),
-            min(int(v.gps_vdop * 100), 0xFFFE), min(int(v.groundspeed_m_s * 100), 0xFFFE),
+            self._time_usec(), v.gps_fix_type, _i32(v.lat_deg * 1e7), _i32(v.lon_deg * 1e7),
+            _i32(v.alt_msl_m * 1000), _sat(v.gps_hdop * 100, 0, 0xFFFE, 0xFFFF),
+            _sat(v.gps_vdop * 100, 0, 0xFFFE, 0xFFFF),
+            _sat(v.groundspeed_m_s * 100, 0, 0xFFFE, 0xFFFF),
             0xFFFF if cog is None else int(cog * 100) % 36000, v.gps_satellites,
-            round(v.alt_msl_m * 1000), 0, 0, 0, 0, 0)
+            _i32(v.alt_msl_m * 1000), 0, 0, 0, 0, 0)
 
     def _vfr_hud(self) -> MAVLinkMessage:
         v = self.vehicle
         return mavlink2.MAVLink_vfr_hud_message(
-            v.airspeed_m_s, v.groundspeed_m_s, int(v.heading_deg) % 360,
-            int(max(min(v.throttle, 1.0), 0.0) * 100), v.alt_msl_m, -float(v.vel_ned_m_s[2]))
+            v.airspeed_m_s, v.groundspeed_m_s, _sat(v.heading_deg, 0, 359, 0),
+            _sat(v.throttle * 100, 0, 100, 0), v.alt_msl_m, -float(v.vel_ned_m_s[2]))
 
     def _altitude(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1240,7 +1247,7 @@ class GcsServer:
         lat, lon, alt = cm.home_geo
         h = cm.home_ned_m
         return mavlink2.MAVLink_home_position_message(
-            round(lat * 1e7), round(lon * 1e7), round(alt * 1000), h[0], h[1], h[2],
+            _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), h[0], h[1], h[2],
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self._time_usec())
 
     def _extended_sys_state(self) -> MAVLinkMessage:
@@ -1270,8 +1277,24 @@ class GcsServer:
             1 if cm.mode == FlightMode.MISSION else 2)
 
 
+def _sat(x: float, lo: int, hi: int, unknown: int) -> int:
+    """``x`` rounded and saturated to ``lo..hi`` for an integer wire field; ``unknown`` if it
+    is NaN (a state driven far off by its inputs must still be reportable)."""
+    if math.isnan(x):
+        return unknown
+    if x <= lo:
+        return lo
+    if x >= hi:
+        return hi
+    return round(x)
+
+
 def _i16(x: float) -> int:
-    return max(min(round(x), 32767), -32768)
+    return _sat(x, -32768, 32767, 0)
+
+
+def _i32(x: float) -> int:
+    return _sat(x, -(2**31), _INT32_MAX, 0)
 
 
 def commander_params(store: ParamStore, commander: Commander) -> None:
