@@ -419,7 +419,7 @@ def _gcs_expect_bad(mid: int, v: dict[str, Any]) -> bool:
         t = v["param_type"]
         return not 1 <= t <= 10 or (t > 6 and not math.isfinite(v["param_value"]))
     if mid in (M.MAVLINK_MSG_ID_MISSION_ITEM_INT, M.MAVLINK_MSG_ID_MISSION_ITEM):
-        if not (_for_us(v, mission=True) and v["seq"] == 0 and v["mission_type"] == 0):
+        if not (_for_us(v, mission=True) and v["seq"] == 0 and v["mission_type"] in (0, 1, 2)):
             return False  # not the item the upload waits for: asked again, not read
         xy = [v["x"], v["y"]] if mid == M.MAVLINK_MSG_ID_MISSION_ITEM else []
         return (any(math.isinf(v[f"param{i}"]) for i in range(1, 5))
@@ -435,12 +435,13 @@ def test_gcs_server_survives_extreme_values_of_every_handled_message() -> None:
         fuzzed = {mid for mid, _ in _gcs_cases()}
         assert set(server.handlers) == fuzzed  # every handler fuzzed
         n = expected = 0
-        count1 = M.MAVLink_mission_count_message(1, 1, 1, 0)
         for mid, case in _gcs_cases():
             bad0 = server.guard.bad
             msg = case.message()
             if mid in (M.MAVLINK_MSG_ID_MISSION_ITEM_INT, M.MAVLINK_MSG_ID_MISSION_ITEM):
-                client.send(count1, msg)  # an upload of one item, waiting for item 0
+                # an upload of one item of its type, waiting for item 0
+                client.send(M.MAVLink_mission_count_message(1, 1, 1, case.values["mission_type"]),
+                            msg)
             else:
                 client.send(msg)
             bad = _gcs_expect_bad(mid, case.values)

@@ -196,6 +196,11 @@ def gcs_bases() -> list[tuple[int, dict[str, Any]]]:
         (_M.MAVLINK_MSG_ID_MISSION_ITEM, dict(frame=3, command=16, x=LAT_E7 * 1e-7,
                                               y=LON_E7 * 1e-7, z=10.0, autocontinue=1,
                                               **target)),
+        # a geofence circle and a rally point (their uploads: mission_type 1 and 2)
+        (_M.MAVLINK_MSG_ID_MISSION_ITEM_INT, dict(frame=5, command=5003, param1=500.0,
+                                                  x=LAT_E7, y=LON_E7, mission_type=1, **target)),
+        (_M.MAVLINK_MSG_ID_MISSION_ITEM_INT, dict(frame=6, command=5100, x=LAT_E7, y=LON_E7,
+                                                  z=30.0, mission_type=2, **target)),
         (_M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, target),
         (_M.MAVLINK_MSG_ID_MISSION_REQUEST_INT, target),
         (_M.MAVLINK_MSG_ID_MISSION_REQUEST, target),
