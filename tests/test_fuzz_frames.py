@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.link import fuzz
 from hitl_bridge.link.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
-from hitl_bridge.link.gcs import COMMAND_RULES
+from hitl_bridge.link.gcs import COMMAND_RULES, signing_timestamp
 from hitl_bridge.link.hil import HIL_ACTUATOR_CONTROLS, HIL_SENSOR
 from hitl_bridge.link.lockstep import SimBridge
 from hitl_bridge.link.loopback import build_autopilot
@@ -342,14 +342,19 @@ class GcsClient:
     """A ground station on a real UDP socket and the stand-in's server, pumped from this
     thread (the server's one-thread rule) until it has read what was sent."""
 
-    def __init__(self) -> None:
+    def __init__(self, key: bytes | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         port = self.sock.getsockname()[1]
         self.ap = build_autopilot(hover_alt_m=5.0, estimator="ideal")
-        self.gcs = StandInGcs(self.ap, [f"udpout://127.0.0.1:{port}"], poll_interval_s=0.0)
+        self.gcs = StandInGcs(self.ap, [f"udpout://127.0.0.1:{port}"], poll_interval_s=0.0,
+                              signing_key=key)
         self.mav = M.MAVLink(None, GCS_SYSID, GCS_COMPID)
+        if key is not None:  # every frame we send is signed with the server's key
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = signing_timestamp(time.time())
         self.parser = M.MAVLink(None, 0, 0)
         self.parser.robust_parsing = True
         self.got: list[Any] = []
@@ -428,8 +433,10 @@ def _gcs_expect_bad(mid: int, v: dict[str, Any]) -> bool:
 
 
 @pytest.mark.network
-def test_gcs_server_survives_extreme_values_of_every_handled_message() -> None:
-    client = GcsClient()
+@pytest.mark.parametrize("signed", [False, True])
+def test_gcs_server_survives_extreme_values_of_every_handled_message(signed: bool) -> None:
+    """Signed too: a correctly signed frame passes the signature and meets the same checks."""
+    client = GcsClient(bytes(range(32)) if signed else None)
     server = client.gcs.server
     try:
         fuzzed = {mid for mid, _ in _gcs_cases()}
