@@ -45,6 +45,12 @@ Policies, stated once:
 * Non-HIL frames from the autopilot are counted and relayed to the ground stations (see
   :mod:`.forward`); COMMAND_LONG SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION is consumed and
   acknowledged.
+* **Field checks** (:mod:`.validate`): what the bridge acts on (:attr:`SimBridge.handlers`)
+  is checked first; SET_MESSAGE_INTERVAL with a param1 that is not an integer message id or a
+  param2 outside -1..:data:`MAX_INTERVAL_US` is answered MAV_RESULT_DENIED; an actuator message
+  with a non-finite value on a channel in use follows the channel map's policy above. Each
+  refusal is counted (``summary()["bad_fields"]``, by message and field) and logged,
+  rate-limited; none raises.
 """
 
 from __future__ import annotations
