@@ -23,6 +23,13 @@ for APIs) as a PX4 vehicle would (PROTOCOL.md, "What a ground station needs from
   (unsigned, wrongly signed, MAVLink 1 and replayed frames are dropped and counted; no reply,
   as PX4 and ArduPilot do); outgoing frames are signed. The key is never logged.
 
+Field checks (:mod:`hitl_bridge.link.validate`, the server's ``guard``): every command's
+parameters by :data:`COMMAND_RULES` (refused: MAV_RESULT_DENIED), PARAM_SET's type and value
+(refused: the PARAM_VALUE of the unchanged value), mission items' params, x, y, z (refused:
+MISSION_ACK MAV_MISSION_INVALID_PARAMn), MANUAL_CONTROL's axes (refused: ignored); each refusal
+counted by message and field and logged, rate-limited. Telemetry fields saturate, so a state
+driven far off by its inputs is still reported.
+
 Threading: one thread owns the server (``poll`` and the vehicle/commander it reads); pymavlink
 keeps per-link sequence numbers and signing timestamps without locks (PROTOCOL.md).
 

@@ -14,7 +14,9 @@ returns to the absolute grid afterwards.
 
 While waiting for a deadline the bridge reads the link (actuator messages; everything else is
 relayed to the ground stations, see :mod:`.forward`) and the ground stations (relayed to the
-flight controller). Bad actuator values follow :class:`ChannelMap`'s policy. A reopened port
+flight controller). Bad actuator values follow :class:`ChannelMap`'s policy; fields are
+checked as in the lockstep bridge (:mod:`.validate`, ``summary()["bad_fields"]``: a bad
+SET_MESSAGE_INTERVAL is answered MAV_RESULT_DENIED). A reopened port
 (``epoch`` of the transport) zeroes the held command: a rebooted controller comes back
 disarmed. The plant itself keeps running in real time (HITL has no epochs of sim time).
 """
