@@ -99,7 +99,7 @@ from hitl_bridge.link.mav import (
 )
 from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.link.transport import Transport, open_transport
-from hitl_bridge.link.validate import BadField, InputGuard, in_range, int_in
+from hitl_bridge.link.validate import LOG_INTERVAL_S, BadField, InputGuard, in_range, int_in
 from hitl_bridge.paths import resolve_config
 from hitl_bridge.sim.measurements import F64, ActuatorInputs
 from hitl_bridge.sim.plant import Plant
@@ -165,6 +165,7 @@ class HilSender:
     def __init__(self, ep: MavEndpoint, counters: BridgeCounters) -> None:
         self.ep = ep
         self.counters = counters
+        self._interval_log_next = 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -182,8 +183,14 @@ class HilSender:
             self.state_interval_us = int(interval_us) if interval_us > 0 else \
                 DEFAULT_STATE_INTERVAL_US
         self._interval_pending = True
-        log.info("HIL_STATE_QUATERNION interval: %s", "off" if self.state_interval_us is None
-                 else f"{self.state_interval_us} us")
+        # a flood of (valid) requests must not flood the log: changes at most once per
+        # LOG_INTERVAL_S at INFO, the rest at DEBUG
+        now = time.monotonic()
+        level = logging.INFO if now >= self._interval_log_next else logging.DEBUG
+        if level == logging.INFO:
+            self._interval_log_next = now + LOG_INTERVAL_S
+        log.log(level, "HIL_STATE_QUATERNION interval: %s", "off"
+                if self.state_interval_us is None else f"{self.state_interval_us} us")
 
     def send_tick(self, plant: Plant) -> None:
         """Sample the plant's sensors at its current tick and send them."""
