@@ -104,7 +104,7 @@ class Stream:
         return self.valid + self.garbage
 
 
-def _read_line(proc: subprocess.Popen[str], key: str, timeout_s: float = 120.0) -> str:
+def _read_line(proc: subprocess.Popen[str], key: str, timeout_s: float = 600.0) -> str:
     assert proc.stdout is not None
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -227,7 +227,7 @@ def fuzz_standin(n: int, seed: int, workdir: Path, do_peer: bool, do_gcs: bool
          f"tcp://127.0.0.1:{lst.getsockname()[1]}", "--gcs",
          f"udpout://127.0.0.1:{gsock.getsockname()[1]}"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True)
-    lst.settimeout(120)
+    lst.settimeout(600)  # the stand-in warms its compiled kernels up first (slow when loaded)
     s, _ = lst.accept()
     s.settimeout(30)
     mav = M.MAVLink(None, 1, 51)
