@@ -7,8 +7,9 @@ Links, each a subprocess of this script:
   between the fuzz, so the plant keeps stepping while it is fuzzed);
 * ``peer``: ``hitl-bridge autopilot`` (the stand-in) over TCP; this script is the simulator;
 * ``gcs``: the same stand-in's ground-station UDP port; this script is QGroundControl (paced:
-  every 500 frames a PARAM_REQUEST_READ must be answered before it goes on, so no datagram is
-  lost to a full socket buffer; the kernel's drop counter of that socket is printed);
+  every 100 frames a GET_MESSAGE_INTERVAL must be answered before it goes on, so that few
+  datagrams are lost to a full socket buffer; the kernel's drop counter of that socket is
+  printed);
 * ``hitl``: ``hitl-bridge hitl`` on a pseudo-terminal (``os.openpty``); this script is the
   flight controller.
 
@@ -55,6 +56,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ID_SENSOR = M.MAVLINK_MSG_ID_HIL_SENSOR
 ID_ACT = M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 BATCH = 200  #: fuzz chunks per write
+PROBE_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 FLUSH = bytes(300)  #: ends any incomplete candidate a huge length field opened (< 280 bytes)
 
 
@@ -269,7 +271,10 @@ def fuzz_standin(n: int, seed: int, workdir: Path, do_peer: bool, do_gcs: bool
         _, addr = gsock.recvfrom(65536)  # its first heartbeat: where it listens
         rss_g0 = rss_mb(proc.pid)
         stream = Stream(fuzz.all_cases(fuzz.gcs_bases()), seed + 1, 255, 190)
-        probe = M.MAVLink_param_request_read_message(1, 1, b"MAV_TYPE", -1)
+        # GET_MESSAGE_INTERVAL of LOCAL_POSITION_NED: its MESSAGE_INTERVAL answer comes only
+        # from this probe (the fuzz asks for ATTITUDE's or ids that are not streamed)
+        probe = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
+                                               float(PROBE_ID), 0, 0, 0, 0, 0, 0)
         t0 = time.perf_counter()
 
         def synced() -> None:
@@ -278,13 +283,13 @@ def fuzz_standin(n: int, seed: int, workdir: Path, do_peer: bool, do_gcs: bool
             while time.monotonic() < deadline:
                 data, _ = gsock.recvfrom(65536)
                 for f in greader.feed(data):
-                    if f.msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and f.payload[8:16] \
-                            == b"MAV_TYPE":
+                    if f.msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL and f.unpack()[1] \
+                            == PROBE_ID:
                         return
             raise RuntimeError("the ground-station server stopped answering")
 
         while stream.sent < n:
-            for _ in range(25):  # 25 datagrams of 20 chunks, then a probe
+            for _ in range(5):  # 5 datagrams of 20 chunks, then a probe
                 k = min(20, n - stream.sent)
                 if k <= 0:
                     break
