@@ -23,6 +23,13 @@ for APIs) as a PX4 vehicle would (PROTOCOL.md, "What a ground station needs from
   (unsigned, wrongly signed, MAVLink 1 and replayed frames are dropped and counted; no reply,
   as PX4 and ArduPilot do); outgoing frames are signed. The key is never logged.
 
+Field checks (:mod:`hitl_bridge.link.validate`, the server's ``guard``): every command's
+parameters by :data:`COMMAND_RULES` (refused: MAV_RESULT_DENIED), PARAM_SET's type and value
+(refused: the PARAM_VALUE of the unchanged value), mission items' params, x, y, z (refused:
+MISSION_ACK MAV_MISSION_INVALID_PARAMn), MANUAL_CONTROL's axes (refused: ignored); each refusal
+counted by message and field and logged, rate-limited. Telemetry fields saturate, so a state
+driven far off by its inputs is still reported.
+
 Threading: one thread owns the server (``poll`` and the vehicle/commander it reads); pymavlink
 keeps per-link sequence numbers and signing timestamps without locks (PROTOCOL.md).
 
@@ -63,6 +70,14 @@ from hitl_bridge.control.guidance import VtolState
 from hitl_bridge.link.mav import IFLAG_SIGNED, STX_V1, MavEndpoint, MAVLinkMessage, RawFrame
 from hitl_bridge.link.param_store import ParamStore, ParamType
 from hitl_bridge.link.transport import LinkCounters, open_transport
+from hitl_bridge.link.validate import (
+    BadField,
+    InputGuard,
+    finite,
+    finite_or_nan,
+    in_range,
+    int_in,
+)
 
 log = logging.getLogger(__name__)
 
@@ -216,6 +231,7 @@ class GcsCounters:
     stale_stream: int = 0  #: a new signed stream more than a minute behind our clock
     not_for_us: int = 0  #: addressed to another system/component, or our own echo
     handler_errors: int = 0  #: a handler raised: logged, the link goes on
+    telemetry_errors: int = 0  #: a telemetry message that could not be packed (not sent)
     commands: int = 0
     commands_unsupported: int = 0
     commands_refused: int = 0
@@ -361,6 +377,68 @@ _FENCE_FRAMES = frozenset({mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_
                            mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
 
+#: the MAV_MISSION_RESULT of a mission item field that failed its check
+_MISSION_PARAM_ERRORS = {
+    "param1": MissionItemError.INVALID_PARAM1, "param2": MissionItemError.INVALID_PARAM2,
+    "param3": MissionItemError.INVALID_PARAM3, "param4": MissionItemError.INVALID_PARAM4,
+    "x": MissionItemError.INVALID_PARAM5_X, "y": MissionItemError.INVALID_PARAM6_Y,
+    "z": MissionItemError.INVALID_PARAM7}
+
+
+def _message_id(message: str, field: str, value: float) -> float:
+    return int_in(message, field, value, 0, 2**24 - 1)  # MAVLink 2 ids are 24 bits
+
+
+def _interval_us(message: str, field: str, value: float) -> float:
+    # -1 stops, 0 is the default rate; MESSAGE_INTERVAL reports the interval as an int32
+    return in_range(message, field, value, -1.0, 2**31 - 1)
+
+
+#: A field check: (message name, field name, value) -> the value, or raises BadField.
+FieldRule = Callable[[str, str, float], float]
+_F: FieldRule = finite
+_N: FieldRule = finite_or_nan  # NaN = not set (common.xml)
+
+#: The commands the server runs, with the check of each of the 7 parameters it reads (None:
+#: not read). A command not listed is answered MAV_RESULT_UNSUPPORTED; one whose parameter
+#: fails is answered MAV_RESULT_DENIED (counted in ``guard``). COMMAND_INT's param5/6 are its
+#: integer x, y.
+COMMAND_RULES: dict[int, tuple[FieldRule | None, ...]] = {
+    mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: (_F, _N, None, None, None, None, None),
+    mavlink2.MAV_CMD_NAV_TAKEOFF: (None, None, None, None, None, None, _N),
+    mavlink2.MAV_CMD_DO_VTOL_TRANSITION: (_F, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_NAV_LAND: (None,) * 7,
+    mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: (None,) * 7,
+    mavlink2.MAV_CMD_DO_SET_MODE: (_F, _F, _F, None, None, None, None),
+    mavlink2.MAV_CMD_DO_REPOSITION: (None, None, None, _N, _N, _N, _N),
+    mavlink2.MAV_CMD_MISSION_START: (None,) * 7,
+    mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: (_F, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL: (_message_id, _interval_us, None, None, None, None,
+                                            None),
+    mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL: (_message_id, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_REQUEST_MESSAGE: (_message_id, None, None, None, None, None, None),
+    mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: (None,) * 7,
+    # failure unit, failure type, instance (hitl_bridge.link.failure_injection)
+    _INJECT_FAILURE: (_F, _F, _F, None, None, None, None),
+}
+
+
+def check_command(cmd: _Cmd) -> None:
+    """Raise BadField for the first parameter of ``cmd`` that fails its :data:`COMMAND_RULES`
+    check (unknown commands pass: they are answered unsupported)."""
+    rules = COMMAND_RULES.get(cmd.command)
+    if rules is None:
+        return
+    kind = "COMMAND_INT" if cmd.is_int else "COMMAND_LONG"
+    entry = mavlink2.enums["MAV_CMD"].get(cmd.command)
+    message = f"{kind}({entry.name if entry is not None else cmd.command})"
+    names = ("param1", "param2", "param3", "param4") + (
+        ("x", "y", "z") if cmd.is_int else ("param5", "param6", "param7"))
+    for rule, name, value in zip(rules, names, cmd.params, strict=True):
+        if rule is not None:
+            rule(message, name, value)
+
+
 _INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
 
@@ -393,6 +471,7 @@ class GcsServer:
         self.params = params
         self.sysid, self.compid = sysid, compid
         self.counters = GcsCounters()
+        self.guard = InputGuard("gcs")
         self._key = load_signing_key(signing_key) if signing_key is not None else None
         self._links: list[_Link] = []
         try:
@@ -423,7 +502,9 @@ class GcsServer:
         #: MAV_CMD_INJECT_FAILURE's handler (:mod:`hitl_bridge.link.failure_injection`),
         #: set by the owner of the plant; None: the command is UNSUPPORTED
         self.failure_injection: Any = None
-        self._handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
+        #: what the server acts on, by message id (the fuzz test sends extreme values of
+        #: every field of each of these; commands: :data:`COMMAND_RULES`)
+        self.handlers: dict[int, Callable[[_Link, MAVLinkMessage, float], None]] = {
             mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink2.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             mavlink2.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
@@ -535,9 +616,15 @@ class GcsServer:
                 continue
             due = link.next_due_s.get(mid, now)
             if now >= due:
-                msg = self._builders[mid]()
-                if msg is not None:
-                    self._send(link, msg)
+                try:
+                    msg = self._builders[mid]()
+                    if msg is not None:
+                        self._send(link, msg)
+                except (ValueError, OverflowError, struct.error) as exc:  # a value off its field
+                    self.counters.telemetry_errors += 1
+                    if self.counters.telemetry_errors == 1:
+                        log.warning("%s: telemetry message %d not sent: %s (further ones are "
+                                    "only counted)", link.url, mid, exc)
                 # keep the phase, but never try to catch up a backlog after a stall
                 nxt = due + interval
                 link.next_due_s[mid] = nxt if nxt > now else now + interval
@@ -571,11 +658,13 @@ class GcsServer:
         if frame.sysid == self.sysid and frame.compid == self.compid:
             c.not_for_us += 1  # our own frames coming back (a loop in the network)
             return
-        handler = self._handlers.get(frame.msg_id)
+        handler = self.handlers.get(frame.msg_id)
         if handler is None:
             return
         try:
             handler(link, msg, now)
+        except BadField as exc:  # a field failed its check: the message is ignored
+            self.guard.refuse(exc)
         except Exception:  # a malformed but CRC-valid message must not stop the vehicle
             c.handler_errors += 1
             log.exception("%s: error handling %s", link.url, msg.get_type())
@@ -619,18 +708,22 @@ class GcsServer:
 
     def _on_manual_control(self, link: _Link, msg: MAVLinkMessage, now: float) -> None:
         """Sticks, scaled as PX4's mavlink receiver does (x, y, r / 1000; z / 1000 in 0..1,
-        0.5 centre). An axis at INT16_MAX is "not used": centred. Non-finite cannot occur
-        (int16 fields)."""
+        0.5 centre). An axis at INT16_MAX is "not used": centred; one outside -1000..1000
+        refuses the message (BadField)."""
         if int(msg.target) not in (0, self.sysid):
             self.counters.not_for_us += 1
             return
 
-        def axis(v: int, centre: float = 0.0) -> float:
-            return centre if v == _AXIS_UNUSED else v / 1000.0
+        def axis(name: str, v: int, centre: float = 0.0) -> float:
+            if v == _AXIS_UNUSED:
+                return centre
+            return in_range("MANUAL_CONTROL", name, v, -1000, 1000) / 1000.0
+
+        sticks = (axis("x", msg.x), axis("y", msg.y), axis("z", msg.z, 0.5), axis("r", msg.r))
 
         self.counters.manual_control_in += 1
         self._manual_last_s = now
-        self.commander.manual_control(axis(msg.x), axis(msg.y), axis(msg.z, 0.5), axis(msg.r))
+        self.commander.manual_control(*sticks)
 
     def _check_manual_control(self, now: float) -> None:
         last = self._manual_last_s
@@ -645,7 +738,13 @@ class GcsServer:
         c = self.counters
         c.commands += 1
         after: list[MAVLinkMessage] = []
-        result, reason = self._run_command(link, cmd, after)
+        try:
+            check_command(cmd)
+        except BadField as exc:
+            self.guard.refuse(exc)
+            result, reason = mavlink2.MAV_RESULT_DENIED, ""
+        else:
+            result, reason = self._run_command(link, cmd, after)
         if result == mavlink2.MAV_RESULT_UNSUPPORTED:
             c.commands_unsupported += 1
         elif result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -664,6 +763,8 @@ class GcsServer:
         ok_res = mavlink2.MAV_RESULT_ACCEPTED
         denied = mavlink2.MAV_RESULT_DENIED
         k = cmd.command
+        if k not in COMMAND_RULES:
+            return mavlink2.MAV_RESULT_UNSUPPORTED, ""
         if k == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(p[1]) == _FORCE_MAGIC if math.isfinite(p[1]) else False
             if p[0] == 1.0:
@@ -844,8 +945,14 @@ class GcsServer:
         if not self._for_us(msg):
             return
         name = self._param_name(msg)
-        value = _decode_param(int(msg.param_type), float(msg.param_value))
-        ok, why = self.params.set(name, value)
+        try:
+            ptype = int_in("PARAM_SET", "param_type", msg.param_type, 1, 10)  # MAV_PARAM_TYPE
+            value = finite("PARAM_SET", "param_value", _decode_param(ptype, msg.param_value))
+        except BadField as exc:
+            self.guard.refuse(exc)
+            ok, why = False, f"{name}: {exc.field} {exc.why}"
+        else:
+            ok, why = self.params.set(name, value)
         if ok:
             self.counters.params_set += 1
             log.info("parameter %s = %g", name, value)
@@ -920,9 +1027,16 @@ class GcsServer:
             self._request_item(up, len(up.items))  # out of order: ask again for ours
             up.last_s = now
             return
-        item = self._item_from_msg(msg)
-        err: MissionItemError | None
-        if item is None:
+        err: MissionItemError | None = None
+        try:
+            item = self._item_from_msg(msg)
+        except BadField as exc:
+            self.guard.refuse(exc)
+            item = None
+            err = _MISSION_PARAM_ERRORS[exc.field]
+        if err is not None:
+            pass  # a field failed its check
+        elif item is None:
             err = MissionItemError.UNSUPPORTED_FRAME
         elif mtype == mavlink2.MAV_MISSION_TYPE_FENCE:
             err = (None if item.command in FENCE_COMMANDS else MissionItemError.UNSUPPORTED)
@@ -1000,6 +1114,15 @@ class GcsServer:
 
     @staticmethod
     def _item_from_msg(msg: MAVLinkMessage) -> MissionItem | None:
+        """The item (None: a float message whose x, y do not fit its frame's int32); raises
+        BadField for an infinite param1..4 (NaN: not set), a non-finite x, y or z."""
+        name = msg.get_type()
+        for i in range(1, 5):
+            finite_or_nan(name, f"param{i}", getattr(msg, f"param{i}"))
+        finite(name, "z", msg.z)
+        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_ITEM:
+            finite(name, "x", msg.x)
+            finite(name, "y", msg.y)
         frame = int(msg.frame)
         if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_MISSION_ITEM:
             if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
@@ -1137,11 +1260,10 @@ class GcsServer:
         health = _SENSORS
         if self.commander.prearm_failure() is not None and not self.commander.armed:
             health &= ~mavlink2.MAV_SYS_STATUS_PREARM_CHECK
-        mv = int(v.battery_voltage_v * 1000) if math.isfinite(v.battery_voltage_v) else 0xFFFF
-        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
         return mavlink2.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, health, 0, min(mv, 0xFFFF), max(min(ca, 32767), -1),
-            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, 0, 0, 0, 0)
+            _SENSORS, _SENSORS, health, 0, _sat(v.battery_voltage_v * 1000, 0, 0xFFFF, 0xFFFF),
+            _sat(v.battery_current_a * 100, -1, 32767, -1),
+            _sat(v.battery_remaining_pct, -1, 100, -1), 0, 0, 0, 0, 0, 0)
 
     def _battery_status(self) -> MAVLinkMessage | None:
         v = self.vehicle
@@ -1150,12 +1272,12 @@ class GcsServer:
             # MAVSDK would report as NaN volts
             return None
         volts = [0xFFFF] * 10
-        volts[0] = min(int(v.battery_voltage_v * 1000), 0xFFFE)
-        ca = int(v.battery_current_a * 100) if math.isfinite(v.battery_current_a) else -1
+        volts[0] = _sat(v.battery_voltage_v * 1000, 0, 0xFFFE, 0xFFFF)
         return mavlink2.MAVLink_battery_status_message(
             0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 32767, volts,
-            max(min(ca, 32767), -1), int(v.battery_consumed_mah), -1,
-            int(max(min(v.battery_remaining_pct, 100), -1)), 0, 0, [0] * 4, 0, 0)
+            _sat(v.battery_current_a * 100, -1, 32767, -1),
+            _sat(v.battery_consumed_mah, -1, _INT32_MAX, -1), -1,
+            _sat(v.battery_remaining_pct, -1, 100, -1), 0, 0, [0] * 4, 0, 0)
 
     def _attitude(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1176,9 +1298,9 @@ class GcsServer:
         v = self.vehicle
         vel = v.vel_ned_m_s
         return mavlink2.MAVLink_global_position_int_message(
-            self._time_boot_ms(), round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
-            round(v.alt_msl_m * 1000), round(self._rel_alt_m() * 1000),
-            *(_i16(x * 100) for x in vel), round(v.heading_deg * 100) % 36000)
+            self._time_boot_ms(), _i32(v.lat_deg * 1e7), _i32(v.lon_deg * 1e7),
+            _i32(v.alt_msl_m * 1000), _i32(self._rel_alt_m() * 1000),
+            *(_i16(x * 100) for x in vel), _sat(v.heading_deg * 100, 0, 35999, 0xFFFF))
 
     def _local_position_ned(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1192,17 +1314,18 @@ class GcsServer:
         cog = math.degrees(math.atan2(vel[1], vel[0])) % 360.0 if v.groundspeed_m_s > 0.5 \
             else None
         return mavlink2.MAVLink_gps_raw_int_message(
-            self._time_usec(), v.gps_fix_type, round(v.lat_deg * 1e7), round(v.lon_deg * 1e7),
-            round(v.alt_msl_m * 1000), min(int(v.gps_hdop * 100), 0xFFFE),
-            min(int(v.gps_vdop * 100), 0xFFFE), min(int(v.groundspeed_m_s * 100), 0xFFFE),
+            self._time_usec(), v.gps_fix_type, _i32(v.lat_deg * 1e7), _i32(v.lon_deg * 1e7),
+            _i32(v.alt_msl_m * 1000), _sat(v.gps_hdop * 100, 0, 0xFFFE, 0xFFFF),
+            _sat(v.gps_vdop * 100, 0, 0xFFFE, 0xFFFF),
+            _sat(v.groundspeed_m_s * 100, 0, 0xFFFE, 0xFFFF),
             0xFFFF if cog is None else int(cog * 100) % 36000, v.gps_satellites,
-            round(v.alt_msl_m * 1000), 0, 0, 0, 0, 0)
+            _i32(v.alt_msl_m * 1000), 0, 0, 0, 0, 0)
 
     def _vfr_hud(self) -> MAVLinkMessage:
         v = self.vehicle
         return mavlink2.MAVLink_vfr_hud_message(
-            v.airspeed_m_s, v.groundspeed_m_s, int(v.heading_deg) % 360,
-            int(max(min(v.throttle, 1.0), 0.0) * 100), v.alt_msl_m, -float(v.vel_ned_m_s[2]))
+            v.airspeed_m_s, v.groundspeed_m_s, _sat(v.heading_deg, 0, 359, 0),
+            _sat(v.throttle * 100, 0, 100, 0), v.alt_msl_m, -float(v.vel_ned_m_s[2]))
 
     def _altitude(self) -> MAVLinkMessage:
         v = self.vehicle
@@ -1215,7 +1338,7 @@ class GcsServer:
         lat, lon, alt = cm.home_geo
         h = cm.home_ned_m
         return mavlink2.MAVLink_home_position_message(
-            round(lat * 1e7), round(lon * 1e7), round(alt * 1000), h[0], h[1], h[2],
+            _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), h[0], h[1], h[2],
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self._time_usec())
 
     def _extended_sys_state(self) -> MAVLinkMessage:
@@ -1301,8 +1424,24 @@ def _quat_from_euler(e: F64) -> list[float]:
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
+def _sat(x: float, lo: int, hi: int, unknown: int) -> int:
+    """``x`` rounded and saturated to ``lo..hi`` for an integer wire field; ``unknown`` if it
+    is NaN (a state driven far off by its inputs must still be reportable)."""
+    if math.isnan(x):
+        return unknown
+    if x <= lo:
+        return lo
+    if x >= hi:
+        return hi
+    return round(x)
+
+
 def _i16(x: float) -> int:
-    return max(min(round(x), 32767), -32768)
+    return _sat(x, -32768, 32767, 0)
+
+
+def _i32(x: float) -> int:
+    return _sat(x, -(2**31), _INT32_MAX, 0)
 
 
 def commander_params(store: ParamStore, commander: Commander) -> None:
