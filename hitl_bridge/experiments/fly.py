@@ -94,7 +94,7 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
         "backward": metrics.transitions(t, state, int(VtolState.TRANSITION_MC), alt),
     }
     mission = getattr(run.commander, "mission", None)
-    return {
+    out = {
         "scenario": sc.name,
         "controller": sc.controller,
         "estimator": sc.estimator,
@@ -116,6 +116,12 @@ def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
         "version": __version__,
         "python": platform.python_version(),
     }
+    from hitl_bridge.experiments.fault_report import fault_section
+
+    faults = fault_section(run.plant, run.autopilot, runlog.as_dict())
+    if faults is not None:  # only in runs with a fault or a failsafe
+        out["faults"] = faults
+    return out
 
 
 def jsonable(obj: Any) -> Any:

@@ -17,6 +17,7 @@ from hitl_bridge import config
 from hitl_bridge.config import ConfigError, Invalid, num, register_kind
 from hitl_bridge.control.mission import PaperMissionParams
 from hitl_bridge.paths import controller_config, resolve_config
+from hitl_bridge.sim.faults import FaultSpec
 
 Vec3 = tuple[float, float, float]
 
@@ -91,6 +92,9 @@ class Scenario:
     reference: Reference
     disturbances: Disturbances = field(default_factory=Disturbances)
     link: Link = field(default_factory=Link)
+    #: plant faults on a time schedule (hitl_bridge.sim.faults: target, type, start_s, end_s
+    #: and the type's parameters)
+    faults: tuple[FaultSpec, ...] = ()
     #: the physics rate must divide into this duration; checked against the sim config
     #: when the run is built (see check_scenario)
 
@@ -156,7 +160,7 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
     (each error names the bad file and key, and this file's key that referenced it), the
     duration is a whole number of physics steps and its log fits in memory. ``keys`` renames
     a key in the errors (a command-line flag that overrode it)."""
-    from hitl_bridge.sim.params import SimParams
+    from hitl_bridge.sim.params import SimParams, VehicleParams
 
     keys = keys or {}
     errors = config.check_references(sc, file)
@@ -164,6 +168,14 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
            for e in errors):
         return errors  # no physics rate to check the duration against
     sim = config.load(resolve_config(sc.sim), SimParams)
+    vehicle_ok = not any(e.via[:1] == (f"{file}: vehicle",)
+                         or (e.file == file and e.key == "vehicle") for e in errors)
+    if sc.faults and vehicle_ok:
+        try:
+            check_faults(sc.faults, config.load(resolve_config(sc.vehicle), VehicleParams),
+                         file)
+        except ConfigError as exc:
+            errors.append(exc)
     key = keys.get("duration_s", "duration_s")
     steps = sc.duration_s * sim.physics_rate_hz
     if abs(steps - round(steps)) > 1e-6:
@@ -217,3 +229,23 @@ def log_memory_error(duration_s: float, physics_rate_hz: float, file: str,
                        f"is held in memory, {physics_rate_hz:g} Hz x {len(COLUMNS)} columns x "
                        f"8 B = {_bytes_text(per_s)} per simulated second, {_bytes_text(need)} "
                        f"for this run, {_bytes_text(avail)} available", duration_s)
+
+
+def check_faults(faults: tuple[FaultSpec, ...], vehicle: object, file: str,
+                 key: str = "faults") -> None:
+    """Faults against the vehicle: a stuck deflection within the servo limit, cells to lose."""
+    from hitl_bridge.sim.faults import FaultType
+
+    surfaces = vehicle.surfaces  # type: ignore[attr-defined]
+    cells = vehicle.battery.cells  # type: ignore[attr-defined]
+    for i, f in enumerate(faults):
+        max_deg = (getattr(surfaces, f.target.value).max_deflection_deg
+                   if f.type == FaultType.STUCK else None)
+        if max_deg is not None and f.deflection_deg is not None \
+                and abs(f.deflection_deg) > max_deg:
+            raise ConfigError(file, f"{key}[{i}].deflection_deg",
+                              f"a deflection within the servo limit (+-{max_deg:g} deg)",
+                              f.deflection_deg)
+        if f.type == FaultType.CELL_FAILURE and (f.cells_lost or 1) >= cells:
+            raise ConfigError(file, f"{key}[{i}].cells_lost",
+                              f"fewer than the pack's {cells} cells", f.cells_lost)
