@@ -252,27 +252,20 @@ def _no_px4_left(marker: str) -> None:
 
 
 # ---------------------------------------------------------------------- (a) the flight
-def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> None:
-    """One command (``sitl --px4``) starts PX4 with the .params at boot; a pymavlink ground
-    station on PX4's API port arms, takes off to 30 m, transitions forward, cruises 30 s in
-    FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
-
-    Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
-    (PX4 main 752ecd3; four runs, altitudes within 0.1 m of each other):
-    climb to 30.2 m; the forward transition (4.7 s) loses 10.5 m and banks to 41 deg; FW
-    cruise (a loiter) at 24.0 m/s true airspeed on average, 22.0 m/s at least, altitude span
-    12.1 m (it recovers the transition's loss); the back transition (8.2 s) climbs 6.7 m and
-    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.55-0.69 m/s; lockstep
-    0.8-2.2x real time on 2 cores at load average 6-8 (other work). The bounds below hold for
-    that tuning with margin; tighten them when configs/px4 is tuned for this vehicle (issue 9
-    item 3).
-    """
+def fly_vtol_flight(px4: Path, params: Path, tmp_path: Path,
+                    px4_env: dict[str, str] | None = None) -> tuple[Path, dict[str, float],
+                                                                  dict[str, float]]:
+    """Fly arm, take-off to 30 m, forward transition, 30 s FW, back transition, land with
+    ``sitl --px4`` and a pymavlink ground station; return the run directory, the events (PX4
+    boot time, s) and the figures from the plant's truth.csv. ``px4_env``: extra
+    ``PX4_PARAM_<NAME>`` variables (override the .params file; scripts/px4_flight.py uses them
+    to try a tuning before writing it into the file)."""
     k = _free_instance()
     out = tmp_path / "run"
-    bridge = BridgeProc(["sitl", "--px4", str(PX4), "--px4-params", str(PARAMS),
+    env = {"PX4_PARAM_MIS_TAKEOFF_ALT": f"{TAKEOFF_ALT_M:g}", **(px4_env or {})}
+    bridge = BridgeProc(["sitl", "--px4", str(px4), "--px4-params", str(params),
                          "--speed", "max", "--listen", f"tcpin://127.0.0.1:{4560 + k}",
-                         "--out", str(out)], tmp_path,
-                        env={"PX4_PARAM_MIS_TAKEOFF_ALT": f"{TAKEOFF_ALT_M:g}"})
+                         "--out", str(out)], tmp_path, env=env)
     gcs = Gcs(14540 + k, k + 1)
     ev: dict[str, float] = {}
     try:
@@ -308,7 +301,11 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
         rc = bridge.stop()
     assert rc == 0, bridge.stderr()[-2000:]
     _no_px4_left("hitl-bridge-px4-")
+    return out, ev, flight_figures(out, ev)
 
+
+def flight_figures(out: Path, ev: dict[str, float]) -> dict[str, float]:
+    """The figures of one flight from its run directory's truth.csv (plant truth)."""
     tr = _read_truth(out / "truth.csv")
     assert set(tr["epoch"]) == {1.0}
     t, h = tr["time_s"], -tr["d_m"]
@@ -326,14 +323,19 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
         return (t >= t0) & (t <= t1)
 
     figures["climb_m"] = float(h[during(t_off, ev["fw_cmd"])].max())
+    w_tr = during(ev["fw_cmd"], ev["fw_done"])
+    figures["fw_transition_max_roll_deg"] = float(np.abs(tr["roll_deg"][w_tr]).max())
     w_fw = during(ev["fw_cmd"], ev["fw_done"] + 5.0)
     h_fw0 = float(np.interp(ev["fw_cmd"], t, h))
     figures["fw_transition_loss_m"] = h_fw0 - float(h[w_fw].min())
-    figures["fw_transition_max_roll_deg"] = float(np.abs(tr["roll_deg"][w_fw]).max())
+    figures["fw_transition_climb_m"] = float(h[w_fw].max()) - h_fw0
+    figures["fw_transition_5s_max_roll_deg"] = float(np.abs(tr["roll_deg"][w_fw]).max())
     w_cr = during(ev["fw_done"] + 5.0, ev["mc_cmd"])
     figures["cruise_airspeed_mean_m_s"] = float(tr["airspeed_m_s"][w_cr].mean())
     figures["cruise_airspeed_min_m_s"] = float(tr["airspeed_m_s"][w_cr].min())
     figures["cruise_alt_span_m"] = float(np.ptp(h[w_cr]))
+    figures["cruise_alt_dev_m"] = float(np.abs(h[w_cr] - h_fw0).max())
+    figures["cruise_max_roll_deg"] = float(np.abs(tr["roll_deg"][w_cr]).max())
     w_mc = during(ev["mc_cmd"], ev["mc_done"] + 5.0)
     h_mc0 = float(np.interp(ev["mc_cmd"], t, h))
     figures["mc_transition_climb_m"] = float(h[w_mc].max()) - h_mc0
@@ -346,6 +348,26 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
     summary = json.loads((out / "summary.json").read_text())
     boot = summary["px4"]["boot_wall_s"]
     figures["lockstep_x_real_time"] = summary["sim_time_s"] / (summary["wall_time_s"] - boot)
+    return figures
+
+
+def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> None:
+    """One command (``sitl --px4``) starts PX4 with the .params at boot; a pymavlink ground
+    station on PX4's API port arms, takes off to 30 m, transitions forward, cruises 30 s in
+    FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
+
+    Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
+    (PX4 main 752ecd3; four runs, altitudes within 0.1 m of each other):
+    climb to 30.2 m; the forward transition (4.7 s) loses 10.5 m and banks to 41 deg; FW
+    cruise (a loiter) at 24.0 m/s true airspeed on average, 22.0 m/s at least, altitude span
+    12.1 m (it recovers the transition's loss); the back transition (8.2 s) climbs 6.7 m and
+    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.55-0.69 m/s; lockstep
+    0.8-2.2x real time on 2 cores at load average 6-8 (other work). The bounds below hold for
+    that tuning with margin; tighten them when configs/px4 is tuned for this vehicle (issue 9
+    item 3).
+    """
+    assert PX4 is not None
+    out, ev, figures = fly_vtol_flight(PX4, PARAMS, tmp_path)
     print("px4 flight figures (plant truth):",
           ", ".join(f"{k_}={v:.2f}" for k_, v in figures.items()))
     (tmp_path / "figures.txt").write_text(repr(figures))
