@@ -34,6 +34,7 @@ from hitl_bridge.link.px4_params import (
     param_set_frame,
     read_param_file,
 )
+from hitl_bridge.sim.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid.params"
@@ -95,12 +96,38 @@ def test_airspeeds_ordered_and_above_stall() -> None:
     assert p["FW_AIRSPD_STALL"] < p["FW_AIRSPD_MIN"] <= p["VT_ARSP_TRANS"] \
         < p["FW_AIRSPD_TRIM"] < p["FW_AIRSPD_MAX"]
     assert p["VT_ARSP_BLEND"] < p["VT_ARSP_TRANS"]
-    assert (p["VT_ARSP_TRANS"], p["FW_AIRSPD_TRIM"]) == (18.0, 21.0)
     # level flight at FW_AIRSPD_MIN needs a lift coefficient below the plant's linear range
     a = v.aero
     cl_needed = 2 * v.mass_kg * 9.80665 / (1.225 * a.wing_area_m2 * p["FW_AIRSPD_MIN"] ** 2)
     assert cl_needed < a.C_L_0 + a.C_L_alpha * a.stall_alpha0_rad
     assert p["WEIGHT_BASE"] == p["WEIGHT_GROSS"] == v.mass_kg
+
+
+def _level_trim(v: VehicleParams, airspeed_m_s: float) -> tuple[float, float]:
+    """(alpha, delta_e) rad of wings-level unaccelerated flight at ``airspeed_m_s`` (sea level):
+    lift = weight and zero pitching moment, from the plant's linear coefficients (thrust and
+    drag moments left out; delta_e positive trailing edge down)."""
+    a = v.aero
+    cl = 2 * v.mass_kg * 9.80665 / (1.225 * a.wing_area_m2 * airspeed_m_s ** 2)
+    alpha, delta_e = np.linalg.solve([[a.C_L_alpha, a.C_L_delta_e], [a.C_m_alpha, a.C_m_delta_e]],
+                                     [cl - a.C_L_0, -a.C_m_0])
+    return float(alpha), float(delta_e)
+
+
+def test_fixed_wing_trim_matches_plant() -> None:
+    """FW_PSP_OFF is the level-flight pitch (= alpha) and TRIM_PITCH the elevator PX4 needs
+    at FW_AIRSPD_TRIM; TRIM_PITCH + FW_DTRIM_P_VMAX the elevator at FW_AIRSPD_MAX. PX4's pitch
+    torque +1 is full trailing edge up (the output map reverses the ruddervators)."""
+    v = config.load(VEHICLE)
+    p = _by_name(PARAMS)
+    full_rad = math.radians(v.surfaces.ruddervator_right.max_deflection_deg)
+    alpha_trim, de_trim = _level_trim(v, p["FW_AIRSPD_TRIM"])
+    alpha_tr, _ = _level_trim(v, p["VT_ARSP_TRANS"])
+    # the transition ramps the pitch to FW_PSP_OFF: between the alphas at VT_ARSP_TRANS and trim
+    assert alpha_trim - 0.01 <= math.radians(p["FW_PSP_OFF"]) <= alpha_tr + 0.01
+    assert_allclose(p["TRIM_PITCH"], -de_trim / full_rad, atol=0.02)
+    _, de_max = _level_trim(v, p["FW_AIRSPD_MAX"])
+    assert_allclose(p["TRIM_PITCH"] + p["FW_DTRIM_P_VMAX"], -de_max / full_rad, atol=0.03)
 
 
 def test_output_functions_follow_channel_map() -> None:

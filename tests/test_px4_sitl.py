@@ -372,15 +372,20 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
           ", ".join(f"{k_}={v:.2f}" for k_, v in figures.items()))
     (tmp_path / "figures.txt").write_text(repr(figures))
 
-    assert 27.0 <= figures["climb_m"] <= 36.0
-    assert 18.0 <= figures["cruise_airspeed_mean_m_s"] <= 26.0
-    assert figures["cruise_airspeed_min_m_s"] >= 15.0  # never near the 12 m/s stall
-    assert figures["fw_transition_loss_m"] <= 22.0  # PX4 defaults lose ~15 m (issue 9)
-    assert figures["mc_transition_loss_m"] <= 5.0
-    assert figures["mc_transition_climb_m"] <= 15.0
-    assert figures["max_abs_roll_deg"] <= 65.0  # FW_R_LIM 50 deg + overshoot
-    assert figures["max_abs_pitch_deg"] <= 35.0
-    assert 0.0 < figures["touchdown_vd_m_s"] <= 1.5
+    # issue 9's goals for the tuned configs/px4
+    assert figures["fw_transition_loss_m"] <= 2.0
+    assert figures["fw_transition_climb_m"] <= 2.0
+    assert figures["fw_transition_max_roll_deg"] <= 10.0
+    assert figures["cruise_alt_dev_m"] <= 3.0
+    assert figures["mc_transition_climb_m"] <= 2.0
+    assert figures["mc_transition_loss_m"] <= 2.0
+    assert 0.0 < figures["touchdown_vd_m_s"] <= 1.0
+    # the rest of the flight, with margin over what is measured
+    assert 29.0 <= figures["climb_m"] <= 32.0
+    assert 20.0 <= figures["cruise_airspeed_mean_m_s"] <= 24.0  # FW_AIRSPD_TRIM 21 m/s
+    assert figures["cruise_airspeed_min_m_s"] >= 18.0  # far from the 12 m/s stall
+    assert figures["max_abs_roll_deg"] <= 40.0  # FW_R_LIM 35 deg + overshoot
+    assert figures["max_abs_pitch_deg"] <= 30.0  # MPC_TILTMAX_AIR 25 deg + overshoot
 
     # (issue 9 item 5) PX4's ULog of the run, next to summary.json and link.tlog
     from pyulog import ULog
