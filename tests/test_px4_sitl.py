@@ -356,15 +356,17 @@ def test_px4_flies_a_vtol_flight_judged_on_the_plant_truth(tmp_path: Path) -> No
     station on PX4's API port arms, takes off to 30 m, transitions forward, cruises 30 s in
     FW, transitions back, lands; PX4 disarms by itself. Judged on the plant's truth.csv.
 
-    Measured with PX4's default gains for airframe 1040 and configs/px4 as of this test
-    (PX4 main 752ecd3; four runs, altitudes within 0.1 m of each other):
-    climb to 30.2 m; the forward transition (4.7 s) loses 10.5 m and banks to 41 deg; FW
-    cruise (a loiter) at 24.0 m/s true airspeed on average, 22.0 m/s at least, altitude span
-    12.1 m (it recovers the transition's loss); the back transition (8.2 s) climbs 6.7 m and
-    loses 0.1 m; max |roll| 51.5 deg, max |pitch| 29 deg; touchdown at 0.55-0.69 m/s; lockstep
-    0.8-2.2x real time on 2 cores at load average 6-8 (other work). The bounds below hold for
-    that tuning with margin; tighten them when configs/px4 is tuned for this vehicle (issue 9
-    item 3).
+    Measured with configs/px4 tuned for this vehicle (PX4 main 752ecd3; three runs, figures
+    within 0.2 m of each other): climb to 30.3 m; the forward transition (5.3 s) loses
+    1.5 m and rolls at most 2.7-4.1 deg; FW cruise (a 300 m loiter) at 21.8 m/s true
+    airspeed on average, 21.5 m/s at least, never more than 0.4 m from the altitude the
+    transition started at; the back transition (20 s, it ends on VT_B_TRANS_DUR at ~8 m/s)
+    climbs 1.2 m and loses 0.6 m; max |roll| 35.7 deg (the capture turn into the loiter, at
+    FW_R_LIM), max |pitch| 24 deg (the multicopter stopping after the back transition, at
+    MPC_TILTMAX_AIR); touchdown at 0.65-0.68 m/s. With 1040's gains (before the tuning) the same
+    flight lost 10.5 m in the forward transition, banked to 41 deg right after it, spanned
+    12 m in cruise, climbed 6.7 m in the back transition and rolled to 51.5 deg. The
+    assertions are issue 9's goals; the forward transition's sink has the least margin.
     """
     assert PX4 is not None
     out, ev, figures = fly_vtol_flight(PX4, PARAMS, tmp_path)
