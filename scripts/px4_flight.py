@@ -2,8 +2,10 @@
 
     .venv/bin/python scripts/px4_flight.py [--params FILE] [--out DIR] [NAME=VALUE ...]
 
-NAME=VALUE pairs are PX4 parameters given at boot on top of the .params file (as
-``PX4_PARAM_<NAME>``), so a tuning can be tried before it is written into the file. The flight
+NAME=VALUE pairs are PX4 parameters that replace or extend the .params file's (a copy with them
+merged, ``params.params`` of --out, is what PX4 gets: the bridge gives PX4 the file's values as
+``PX4_PARAM_<NAME>`` over any set in its environment), so a tuning can be tried before it is
+written into the file. A new name is REAL32 unless its value is written as an integer. The flight
 and the figures are those of tests/test_px4_sitl.py (``fly_vtol_flight``); the run directory
 (truth.csv, px4-1.ulg) is kept under --out.
 """
@@ -20,6 +22,25 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from test_px4_sitl import PARAMS, PX4, fly_vtol_flight  # noqa: E402
 
+from hitl_bridge.link.px4_params import (  # noqa: E402
+    ParamType,
+    Px4Param,
+    format_param_file,
+    read_param_file,
+)
+
+
+def merged(params: list[Px4Param], overrides: list[str]) -> list[Px4Param]:
+    """``params`` with NAME=VALUE ``overrides`` replacing values or appended."""
+    by_name = {p.name: p for p in params}
+    for kv in overrides:
+        name, _, text = kv.partition("=")
+        old = by_name.get(name)
+        is_int = old.type is ParamType.INT32 if old else text.lstrip("-").isdigit()
+        by_name[name] = (Px4Param(name, int(text), ParamType.INT32) if is_int
+                         else Px4Param(name, float(text), ParamType.REAL32))
+    return list(by_name.values())
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -30,12 +51,11 @@ def main() -> int:
     if PX4 is None:
         print("error: no PX4 SITL build found (set HITL_BRIDGE_PX4)", file=sys.stderr)
         return 2
-    env = {}
-    for kv in a.overrides:
-        name, _, value = kv.partition("=")
-        env[f"PX4_PARAM_{name}"] = value
     a.out.mkdir(parents=True, exist_ok=True)
-    out, ev, figures = fly_vtol_flight(PX4, a.params, a.out, env)
+    params = a.out / "params.params"
+    params.write_text(format_param_file(merged(read_param_file(a.params), a.overrides),
+                                        header=[f"{a.params} with {' '.join(a.overrides)}"]))
+    out, ev, figures = fly_vtol_flight(PX4, params, a.out)
     (a.out / "figures.json").write_text(json.dumps({"overrides": a.overrides, "events": ev,
                                                     "figures": figures}, indent=1))
     for k, v in figures.items():
