@@ -360,12 +360,16 @@ def test_hitl_without_duration_starts_and_stops_on_sigterm(tmp_path: Path) -> No
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         # the loop is running once HIL frames come out of the pty (an event, not a sleep)
+        # (600 s: a cold numba cache compiles the plant first, minutes on a loaded machine)
         received = 0
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 600
         while received < 10_000 and time.monotonic() < deadline and proc.poll() is None:
             if select.select([master], [], [], 0.1)[0]:
                 received += len(os.read(master, 1 << 16))
-        assert proc.poll() is None and received >= 10_000, proc.communicate()[1][-2000:]
+        if proc.poll() is not None or received < 10_000:
+            proc.kill()  # never wait on a process that may still be running
+            _, err = proc.communicate(timeout=30)
+            raise AssertionError(f"hitl sent {received} bytes: {err[-2000:]}")
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
     finally:

@@ -60,14 +60,15 @@ def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
     worker.start()
     try:
         os.write(master, heartbeat + command)
-        deadline = time.monotonic() + 10.0
+        # an event ends the wait; the ceiling covers a cold numba cache compiling the plant
+        deadline = time.monotonic() + 600.0
         while len(times) < n_steps and time.monotonic() < deadline:
             if select.select([master], [], [], 0.05)[0]:
                 for f in framer.feed(os.read(master, 65536)):
                     if f.msg_id == HIL_SENSOR.id:
                         times.append(int(f.unpack()[0]))
     finally:
-        worker.join(timeout=10)
+        worker.join(timeout=60)
         bridge.close()
         os.close(master)
         os.close(slave)

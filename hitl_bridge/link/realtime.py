@@ -211,6 +211,7 @@ class RealtimeBridge:
         """Run ``duration_s`` of real time (rounded to whole steps; None: until ``stop()``)
         or until ``stop()``."""
         n = None if duration_s is None else round(duration_s / self.dt_s)
+        warm_up_kernels(self.plant)
         # Everything allocated so far (modules, compiled kernels, configs: ~125k objects) goes
         # to the collector's permanent generation. A full collection over them takes ~26 ms
         # here (six missed deadlines at 250 Hz); the loop allocates little, so one comes about
@@ -289,3 +290,25 @@ class RealtimeBridge:
     def close(self) -> None:
         self.ep.close()
         self.forwarder.close()
+
+
+def warm_up_kernels(plant: Plant) -> None:
+    """Load (or, on a cold numba cache, compile) every kernel a real-time step calls, on a
+    throwaway plant and endpoint, before the clock starts: a first step that compiled for
+    tens of seconds would put every deadline after it behind (measured: all 2,500 steps of a
+    10 s run late by 30 s on a cold cache)."""
+    from hitl_bridge.link.transport import memory_pair
+
+    spare = Plant(plant.vehicle, plant.sim, np.random.default_rng(0))
+    spare.reset(on_ground=True)
+    a, b = memory_pair(f"warm-up-{id(spare)}", max_bytes=1 << 20, threaded=False)
+    ep = MavEndpoint(a, 1, 51)
+    try:
+        sender = HilSender(ep, BridgeCounters())
+        for _ in range(3):
+            spare.sample_sensors()
+            sender.send_tick(spare)
+            spare.step(ActuatorInputs.zeros())
+    finally:
+        ep.close()
+        b.close()
