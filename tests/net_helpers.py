@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import subprocess
 import time
 from collections.abc import Callable
 
@@ -21,3 +22,16 @@ def wait_for(what: str, cond: Callable[[], bool], timeout_s: float, poll_s: floa
             return
         time.sleep(poll_s)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def read_port(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
+    """The port ``hitl-bridge sitl`` prints ("... (port N) ...") on its stdout."""
+    deadline = time.monotonic() + timeout_s
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if "(port " in line:
+            return int(line.split("(port ")[1].split(")")[0])
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError("sitl did not print its port")

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import plant_fixtures
 import pytest
-from net_helpers import wait_for
+from net_helpers import read_port, wait_for
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.link import fuzz
@@ -82,18 +82,6 @@ while True:
 """
 
 
-def _read_port(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
-    deadline = time.monotonic() + timeout_s
-    assert proc.stdout is not None
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if "(port " in line:
-            return int(line.split("(port ")[1].split(")")[0])
-        if not line and proc.poll() is not None:
-            break
-    raise AssertionError("sitl did not print its port")
-
-
 @pytest.mark.network
 def test_reported_set_message_interval_nan_inf_keeps_sitl_running(tmp_path: Path) -> None:
     """The defect of issue 14: SET_MESSAGE_INTERVAL with param1 NaN or +-inf, or param2 +inf,
@@ -109,7 +97,7 @@ def test_reported_set_message_interval_nan_inf_keeps_sitl_running(tmp_path: Path
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peer = None
     try:
-        port = _read_port(sitl)
+        port = read_port(sitl)
         peer = subprocess.Popen([PY, str(script), str(port)], stdout=subprocess.PIPE, text=True)
         assert peer.stdout is not None
         line = peer.stdout.readline()  # bounded: the peer exits when the link closes

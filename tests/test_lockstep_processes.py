@@ -14,6 +14,7 @@ from pathlib import Path
 
 import plant_fixtures
 import pytest
+from net_helpers import read_port
 
 from hitl_bridge.link.lockstep import SimBridge
 from hitl_bridge.link.loopback import (
@@ -31,18 +32,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _fds() -> int:
     return len(os.listdir("/proc/self/fd"))
-
-
-def _read_port(proc: subprocess.Popen[str], timeout_s: float = 30.0) -> int:
-    deadline = time.monotonic() + timeout_s
-    assert proc.stdout is not None
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if "(port " in line:
-            return int(line.split("(port ")[1].split(")")[0])
-        if not line and proc.poll() is not None:
-            break
-    raise AssertionError("sitl did not print its port")
 
 
 @pytest.mark.parametrize("estimator", ["ideal", "sensors"])
@@ -170,7 +159,7 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     peer = None
     try:
-        port = _read_port(sitl)
+        port = read_port(sitl)
         peer = subprocess.Popen([PY, str(script), str(port)])
         deadline = time.monotonic() + 20
         while (not tlog.exists() or tlog.stat().st_size < 20000) and time.monotonic() < deadline:
@@ -218,7 +207,7 @@ def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path)
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     peer = None
     try:
-        port = _read_port(sitl)
+        port = read_port(sitl)
         peer = subprocess.Popen([PY, str(script), str(port)])
         data, _ = api.recvfrom(65536)
         assert sitl.wait(timeout=60) == 0

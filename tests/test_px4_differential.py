@@ -42,19 +42,14 @@ def px4_path() -> Path | None:
 
 
 def _free_instance() -> int:
-    """A PX4 instance whose simulator (4560+i), GCS (18570+i) and API (14580+i, 14540+i)
-    ports are all free here (other PX4s may run on the machine)."""
-    for i in range(5, 10):
-        try:
-            with socket.socket() as t:
-                t.bind(("127.0.0.1", 4560 + i))
-            for port in (18570 + i, 14580 + i, 14540 + i):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as u:
-                    u.bind(("0.0.0.0", port))
-            return i
-        except OSError:
-            continue
-    pytest.skip("no free PX4 instance 5-9 (ports 4565-4569 and their UDP ports in use)")
+    """A PX4 instance whose simulator, GCS and API ports are all free here (other PX4s may
+    run on the machine)."""
+    from hitl_bridge.link.px4_launch import free_px4_instance
+
+    k = free_px4_instance()
+    if k is None:
+        pytest.skip("no free PX4 instance (ports 4560+k and their UDP ports in use)")
+    return k
 
 
 class Px4Run:

@@ -79,13 +79,12 @@ def _bindable(kind: int, port: int) -> bool:
 
 def _free_instance(n: int = 1) -> int:
     """The first k with PX4 instances k..k+n-1's ports free (simulator, API, GCS local)."""
-    for k in range(0, 20):
-        if all(_bindable(socket.SOCK_STREAM, 4560 + i)
-               and all(_bindable(socket.SOCK_DGRAM, p) for p in (14540 + i, 14580 + i,
-                                                                  18570 + i))
-               and not Path(f"/tmp/px4_lock-{i}").exists() for i in range(k, k + n)):
-            return k
-    pytest.skip("no free PX4 instance number (ports 4560+k / 14540+k in use)")
+    from hitl_bridge.link.px4_launch import free_px4_instance
+
+    k = free_px4_instance(n)
+    if k is None:
+        pytest.skip("no free PX4 instance number (ports 4560+k / 14540+k in use)")
+    return k
 
 
 def _px4_pids(marker: str) -> list[int]:

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link.px4_launch import Px4Process, find_px4, param_env
+from hitl_bridge.link.px4_launch import Px4Process, find_px4, free_px4_instance, param_env
 from hitl_bridge.link.px4_params import read_param_file
 from hitl_bridge.paths import CONFIG_DIR
 
@@ -69,17 +69,10 @@ def find_default_px4() -> Path | None:
 
 
 def _free_instance() -> int:
-    for k in range(20):
-        try:
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", 4560 + k))
-            for p in (14540 + k, 14580 + k, 18570 + k):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as u:
-                    u.bind(("127.0.0.1", p))
-        except OSError:
-            continue
-        return k
-    raise RuntimeError("no free PX4 instance (ports 4560+k)")
+    k = free_px4_instance()
+    if k is None:
+        raise RuntimeError("no free PX4 instance (ports 4560+k)")
+    return k
 
 
 def prepared_frames(n_ticks: int, seed: int = 0) -> list[bytes]:

@@ -42,6 +42,7 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -120,6 +121,26 @@ def find_px4(path: str | Path) -> Px4Build:
     if head.startswith(b"#!") and b"px4" in head.lower():
         return Px4Build(given, launcher=p, metadata=_metadata(p.parent / "etc"))
     raise Px4LaunchError(f"--px4 {path}: not PX4 ({hint})")
+
+
+def free_px4_instance(n: int = 1) -> int | None:
+    """The first k (0..9: above 9 PX4 SITL shares one API port) with PX4 instances k..k+n-1
+    free here: simulator TCP 4560+i, API UDP 14540+i and 14580+i, GCS UDP 18570+i bindable
+    and no PX4 lock file; None if there is none."""
+    def bindable(kind: int, port: int) -> bool:
+        try:
+            with socket.socket(socket.AF_INET, kind) as s:
+                s.bind(("127.0.0.1", port))
+            return True
+        except OSError:
+            return False
+
+    for k in range(0, 11 - n):
+        if all(bindable(socket.SOCK_STREAM, 4560 + i)
+               and all(bindable(socket.SOCK_DGRAM, p) for p in (14540 + i, 14580 + i, 18570 + i))
+               and not Path(f"/tmp/px4_lock-{i}").exists() for i in range(k, k + n)):
+            return k
+    return None
 
 
 def known_param_names(build: Px4Build) -> frozenset[str] | None:
