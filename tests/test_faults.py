@@ -406,6 +406,8 @@ def test_lift_motor_loss_in_hover_gives_an_emergency_transition_to_fw() -> None:
     # diagonal partner
     assert fs.failed_motor == 0
     assert [e["failsafe"] for e in fs.events] == [Failsafe.MOTOR_TRANSITION.value]
+    assert fs.events[0]["mode"] == "HOLD"  # the FW loiter, shown as PX4's Hold
+    assert run.autopilot.allocator.failed_rotors == set()  # motor_reallocate_in_transition
     delay = r["failsafes"][0]["delay_s"]
     assert 0.25 <= delay <= 0.5
     states = [c["state"] for c in r["vtol_state_changes"]]
@@ -437,6 +439,64 @@ def test_lift_motor_loss_without_the_failsafe_sinks() -> None:
     vd = log.column("vd_m_s")
     assert r["altitude_lost_m"] > 30.0
     assert np.mean(vd[-250:]) > 5.0  # sinking at more than 5 m/s
+
+
+def test_a_failed_rotor_leaves_the_allocation_and_comes_back_bit_for_bit() -> None:
+    from hitl_bridge.control.allocation import T1, AllocationMode, AllocatorParams, WlsAllocator
+
+    alloc = WlsAllocator(vehicle(), AllocatorParams(), 0.004)
+    nominal = alloc.packed_params.copy()
+    b_nominal = alloc.effectiveness(0.0)
+    alloc.reset(np.array([0, 0, 0, 30.0, 10, 10, 10]))  # lift_1 was at full thrust
+    alloc.set_failed_rotors({0})
+    b = alloc.effectiveness(0.0)
+    assert np.all(b[:, T1] == 0.0) and np.array_equal(b[:, T1 + 1:], b_nominal[:, T1 + 1:])
+    assert alloc.u_max[T1] == 0.0
+    # a hover's effort: the dead rotor gets nothing, even from a previous full-thrust command
+    weight = vehicle().mass_kg * 9.80665
+    for _ in range(200):
+        u = alloc.solve(np.array([0.0, 0.0, 0.0, weight]), 0.0, AllocationMode.RW)
+    assert u[T1] == 0.0
+    # roll and pitch balance on three quad-X rotors zeroes the dead rotor's diagonal partner
+    # (lift_2) and leaves the two others carrying the thrust, the yaw torque unbalanced
+    assert u[T1 + 1] < 0.05 * weight
+    assert_allclose(u[T1 + 2], u[T1 + 3], rtol=0.05)
+    alloc.set_failed_rotors(())
+    assert np.array_equal(alloc.packed_params, nominal)
+    with pytest.raises(ValueError, match="0..3"):
+        alloc.set_failed_rotors({4})
+
+
+def _low_motor_loss(reallocate: bool) -> tuple[Run, RunLog, dict[str, Any]]:
+    sc = config.load(ROOT / "configs/scenarios/fault_motor_hover.yaml", Scenario)
+    sc = dataclasses.replace(sc, initial=dataclasses.replace(sc.initial, altitude_m=10.0),
+                             duration_s=22.0)
+
+    def tweak(run: Run) -> None:
+        if not reallocate:  # the allocator is not told: it asks the dead rotor for more
+            run.autopilot.allocator.set_failed_rotors = lambda rotors: None  # type: ignore[method-assign]
+
+    return _fly(sc, tweak)
+
+
+def test_lift_motor_loss_low_lands_on_three_rotors_with_the_rotor_out_of_the_allocation(
+) -> None:
+    run, log, section = _low_motor_loss(True)
+    r = section["faults"][0]["reaction"]
+    _, _, section_off = _low_motor_loss(False)
+    r_off = section_off["faults"][0]["reaction"]
+    print("motor loss at 10 m, rotor out of the allocation:", r)
+    print("motor loss at 10 m, allocator not told:", r_off)
+    fs = run.autopilot.failsafe
+    assert [e["failsafe"] for e in fs.events] == [Failsafe.MOTOR_LAND.value]
+    assert fs.events[0]["mode"] == "LAND"
+    assert run.autopilot.allocator.failed_rotors == {0}
+    assert np.all(log.column("throttle_1")[log.column("t_s") > fs.events[0]["t_s"] + 0.01] == 0)
+    # a controlled descent instead of a fall: touchdown at about 1 m/s, not above 5
+    assert r["touchdown_s"] is not None and r_off["touchdown_s"] is not None
+    assert r["touchdown_vertical_speed_m_s"] < 2.0
+    assert r_off["touchdown_vertical_speed_m_s"] > 4.0
+    assert r["time_to_touchdown_s"] > 3.0 * r_off["time_to_touchdown_s"]
 
 
 def _airspeed_fault_run(checks: bool) -> tuple[Run, RunLog, dict[str, Any]]:

@@ -474,6 +474,8 @@ class WlsAllocator:
         self.params = params
         self.dt_s = float(dt_s)
         self._p = _pack_params(vehicle, params, self.dt_s)
+        #: lift rotors (0..3) the allocator no longer uses (:meth:`set_failed_rotors`)
+        self.failed_rotors: frozenset[int] = frozenset()
         self._max_iter = int(params.max_iterations)
         self._u = np.zeros(N_U)
         self._ws = np.zeros(N_U, dtype=np.int64)
@@ -548,8 +550,33 @@ class WlsAllocator:
         """Use ``params`` from the next solve on (in flight: the packed parameter array is
         rewritten in place, so views of it stay valid; the working set is kept)."""
         self._p[:] = _pack_params(self.vehicle, params, self.dt_s)
+        self._apply_failed_rotors()
         self._max_iter = int(params.max_iterations)
         self.params = params
+
+    def set_failed_rotors(self, rotors: frozenset[int] | set[int] | tuple[int, ...]) -> None:
+        """Stop using the lift rotors ``rotors`` (indices 0..3, PX4 quad-X order; empty: all
+        rotors back), from the next solve on: their effectiveness columns become zero and their
+        thrust range collapses to 0, so the solve fixes them at 0 and spreads the effort over
+        what is left (what an autopilot does once it has declared a motor lost: PX4's control
+        allocator drops a failed motor from its effectiveness matrix). W_u keeps the nominal
+        ranges, so the other actuators' weights do not change. The packed array is rewritten in
+        place (views of it stay valid)."""
+        failed = frozenset(int(i) for i in rotors)
+        if not failed <= {0, 1, 2, 3}:
+            raise ValueError(f"lift rotors are 0..3, got {sorted(failed)}")
+        self.failed_rotors = failed
+        nominal = _pack_params(self.vehicle, self.params, self.dt_s)
+        self._p[_P_B0:_P_BQ] = nominal[_P_B0:_P_BQ]
+        self._p[_P_UMAX:_P_UMAX + N_U] = nominal[_P_UMAX:_P_UMAX + N_U]
+        self._apply_failed_rotors()
+
+    def _apply_failed_rotors(self) -> None:
+        for i in self.failed_rotors:
+            col = T1 + i
+            for r in range(N_V):
+                self._p[_P_B0 + r * N_U + col] = 0.0
+            self._p[_P_UMAX + col] = 0.0
 
     def reset(self, u0: NDArray[np.float64] | None = None) -> None:
         """Forget the working set; the previous solution becomes ``u0`` (7,) or zeros.

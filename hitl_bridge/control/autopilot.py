@@ -23,7 +23,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numba import njit
@@ -51,7 +51,8 @@ from hitl_bridge.control.estimator import (
     IdealEstimator,
     StateEstimate,
 )
-from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
+from hitl_bridge.control.commander import FlightMode
+from hitl_bridge.control.failsafe import Failsafe, FailsafeMonitor, FailsafeParams
 from hitl_bridge.control.guidance import (
     Guidance,
     GuidanceParams,
@@ -261,6 +262,8 @@ class StandInAutopilot:
             self.ideal.reset()
         self.guidance.reset(yaw_rad=yaw_rad, vtol=vtol)
         self.failsafe.reset()
+        if self.allocator.failed_rotors:
+            self.allocator.set_failed_rotors(())
         self.allocator.reset()
         self.attitude.reset(np.zeros(3), np.zeros(3))
         self.landed = landed
@@ -337,10 +340,7 @@ class StandInAutopilot:
         cmd = self.failsafe.step(self.time_s, est, self.last_frame, cmd, vtol, self.landed,
                                  self.last_inputs, self.estimator is not None)
         if len(self.failsafe.events) != n_events:
-            announce = getattr(self.commander, "announce_failsafe", None)
-            for e in self.failsafe.events[n_events:]:
-                if announce is not None:
-                    announce(f"Failsafe: {e['failsafe']}")
+            self._on_failsafe(self.failsafe.events[n_events:])
         sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
                                 cmd, on_ground=self.landed)
         self.last_setpoint = sp
@@ -377,6 +377,27 @@ class StandInAutopilot:
             out[4] = self.allocator.pusher_throttle(sp.thrust_fw_n, sp.alloc_mode)
             out[5:8] = u[0:3]
         return ActuatorInputs(out)
+
+    def _on_failsafe(self, events: list[dict[str, Any]]) -> None:
+        """React to failsafes that just fired: a lift-motor loss that lands takes that rotor
+        out of the allocation (the other three then hold roll and pitch as well as they can,
+        rather than the allocator asking the dead rotor for ever more; in the emergency
+        transition only with ``motor_reallocate_in_transition``, see
+        :class:`~hitl_bridge.control.failsafe.FailsafeParams`); the commander shows the
+        failsafe's mode (HEARTBEAT custom_mode) and announces it (STATUSTEXT)."""
+        fs = self.failsafe
+        failed = fs.failed_motor
+        reallocate = (Failsafe.MOTOR_LAND in fs.active
+                      or fs.p.motor_reallocate_in_transition)
+        if failed is not None and reallocate and failed not in self.allocator.failed_rotors:
+            self.allocator.set_failed_rotors(self.allocator.failed_rotors | {failed})
+        announce = getattr(self.commander, "announce_failsafe", None)
+        for e in events:
+            if announce is None:
+                continue
+            mode = e.get("mode")
+            announce(f"Failsafe: {e['failsafe']}",
+                     None if mode is None else FlightMode[mode])
 
     def _update_landed(self, est: StateEstimate, sp: Setpoint) -> None:
         p = self.params.land_detector

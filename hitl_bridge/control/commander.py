@@ -374,10 +374,17 @@ class Commander:
         log.info("commander: %s", text)
         self._events.append((severity, text))
 
-    def announce_failsafe(self, text: str) -> None:
+    def announce_failsafe(self, text: str, mode: FlightMode | None = None) -> None:
         """A failsafe of the autopilot (:mod:`hitl_bridge.control.failsafe`), for the ground
-        station's STATUSTEXT (critical, as PX4 announces its failsafes)."""
+        station's STATUSTEXT (critical, as PX4 announces its failsafes), and the mode it puts
+        the vehicle in (None: the mode stays). The failsafe flies the vehicle from then on
+        (it overrides this commander's command); the mode is what PX4 would show for it, in
+        HEARTBEAT.custom_mode, with the "Mode ..." event a mode change gives."""
         self._event(Severity.CRITICAL, text[:50])
+        if mode is not None:
+            self._set_mode(mode)
+            self._target_ned_m = self.pos_ned_m.copy()
+            self._hold_ned_m = self.pos_ned_m.copy()
 
     def pop_events(self) -> list[tuple[Severity, str]]:
         """Events since the last call (severity, text up to 50 characters)."""

@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.config import num
+from hitl_bridge.control.commander import FlightMode
 from hitl_bridge.control.guidance import NavCommand, VtolState
 from hitl_bridge.sim.measurements import ActuatorInputs, SensorFrame
 
@@ -67,6 +68,13 @@ class FailsafeParams:
     motor_transition_min_height_m: float = num(20.0, ge=0)
     #: bank angle of the FW loiter after an emergency transition, deg
     motor_loiter_roll_deg: float = num(15.0, ge=0, lt=45)
+    #: take the failed rotor out of the allocation in the emergency transition too (it always
+    #: is when landing). Off by default: on three rotors the allocator holds altitude, roll
+    #: and pitch through the transition (lowest point 0.8 m below the start, against 6.5 m)
+    #: but gives up yaw (a 55 deg swing), and the FW phase starts in a 19 deg sideslip that
+    #: the saturated A-tail does not recover (21 m lost by 14 s); with the dead rotor still in
+    #: the allocation its partner stays near zero and the yaw swing is 22 deg
+    motor_reallocate_in_transition: bool = False
     # --- airspeed sensor (ASPD_DO_CHECKS)
     airspeed_checks: bool = True
     airspeed_timeout_s: float = num(1.0, gt=0)
@@ -86,6 +94,25 @@ class Failsafe(enum.Enum):
     AIRSPEED_INVALID = "airspeed invalid: synthetic airspeed"
     POSITION_DESCEND = "position lost: descend"
     POSITION_LOITER = "position lost: FW loiter"
+
+    @property
+    def mode(self) -> FlightMode | None:
+        """The commander mode a ground station sees once this failsafe is in force (None:
+        the mode stays), as PX4 shows its own: a motor failure's Land (COM_ACT_FAIL_ACT 2)
+        or, after the emergency transition, Hold (the FW loiter; COM_ACT_FAIL_ACT 1); a
+        position loss's Descend, which PX4 reports as AUTO_LAND in HEARTBEAT.custom_mode (MC
+        and FW alike: PX4's FW flies Descend as its fixed-bank GPS-failure loiter); an
+        invalid airspeed changes no mode (PX4 only warns and flies on synthetic airspeed)."""
+        return _MODES[self]
+
+
+_MODES: dict[Failsafe, FlightMode | None] = {
+    Failsafe.MOTOR_TRANSITION: FlightMode.HOLD,
+    Failsafe.MOTOR_LAND: FlightMode.LAND,
+    Failsafe.AIRSPEED_INVALID: None,
+    Failsafe.POSITION_DESCEND: FlightMode.LAND,
+    Failsafe.POSITION_LOITER: FlightMode.LAND,
+}
 
 
 class FailsafeMonitor:
@@ -115,7 +142,9 @@ class FailsafeMonitor:
 
     def _fire(self, t_s: float, fs: Failsafe, check: str, detail: str) -> None:
         self.active.add(fs)
-        self.events.append({"t_s": t_s, "check": check, "failsafe": fs.value, "detail": detail})
+        mode = fs.mode
+        self.events.append({"t_s": t_s, "check": check, "failsafe": fs.value, "detail": detail,
+                            "mode": None if mode is None else mode.name})
         log.warning("failsafe at %.3f s: %s (%s)", t_s, fs.value, detail)
 
     # ------------------------------------------------------------------ the tick
