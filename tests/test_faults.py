@@ -230,6 +230,60 @@ def test_dropout_sends_no_samples_and_clears_the_hil_bits() -> None:
     assert air_after == 25  # 0.5 s of airspeed at 50 Hz once the dropout ended
 
 
+def test_slow_and_intermittent_sensors_drop_the_stated_share_of_samples() -> None:
+    # airspeed at 50 Hz: slow (1 in 5) -> 10 Hz; barometer intermittent, out for the first
+    # 0.3 s of every 0.5 s from its start at 1 s; the magnetometer as a control
+    p = _sensor_plant(faults=(_spec("airspeed", "slow"),
+                              _spec("barometer", "intermittent", start_s=1.0, period_s=0.5,
+                                    duty=0.6)))
+    air, baro_t, mag = 0, [], 0
+    for _ in range(750):  # 3 s at 250 Hz
+        f = p.sample_sensors()
+        air += f.airspeed is not None
+        mag += f.mag is not None
+        if f.baro is not None:
+            baro_t.append(f.time_us * 1e-6)
+        p.step(ActuatorInputs.zeros())
+    assert air == 150 // 5  # 3 s x 50 Hz / 5
+    bt = np.array(baro_t)
+    late = bt[bt >= 1.0]
+    phase = np.mod(late - 1.0, 0.5)
+    assert np.all(phase >= 0.3 - 1e-9)  # never inside an outage
+    assert len(bt[bt < 1.0]) > 0 and len(late) > 0
+    # the baro's share of samples after the start is the working 40 %
+    n_before = len(bt[bt < 1.0])
+    assert_allclose(len(late) / (2.0 * n_before), 0.4, atol=0.03)
+    assert mag > 0
+
+
+def test_inject_failure_types_slow_intermittent_delayed() -> None:
+    p, _ = _hover_plant()
+    fi = FailureInjection(p, enabled=1)
+    gyro, motor = float(FailureUnit.SENSOR_GYRO), float(FailureUnit.SYSTEM_MOTOR)
+    slow, delayed = float(FailureType.SLOW), float(FailureType.DELAYED)
+    intermittent = float(FailureType.INTERMITTENT)
+    assert fi.command(gyro, slow, 0.0) == (MAV_RESULT_ACCEPTED, "")
+    assert fi.command(float(FailureUnit.SENSOR_GPS), intermittent, 1.0) == (
+        MAV_RESULT_ACCEPTED, "")
+    assert p.faults is not None
+    assert [s.describe() for s in p.faults.active] == [
+        "gyroscope slow (rate_divisor 5)", "gps intermittent (period_s 1.0, duty 0.5)"]
+    refused = {
+        (gyro, delayed, 0.0): "Inject failure: DELAYED not simulated (link)",
+        (motor, slow, 1.0): "Inject failure: SLOW motor not simulated",
+        (motor, intermittent, 0.0): "Inject failure: INTERMITTENT motor not simulated",
+        (float(FailureUnit.SYSTEM_BATTERY), intermittent, 0.0):
+            "Inject failure: INTERMITTENT battery not simulated",
+        (motor, float(FailureType.OFF), 6.0): "Inject failure: no motor 6",
+        (float(FailureUnit.SENSOR_VIO), 1.0, 0.0): "Inject failure: no vio simulated",
+        (gyro, 9.0, 0.0): "Inject failure: unknown type 9",
+    }
+    for (unit, ftype, inst), text in refused.items():
+        assert fi.command(unit, ftype, inst) == (MAV_RESULT_UNSUPPORTED, text)
+        assert len(text) <= 50  # one STATUSTEXT
+    assert len(p.faults.active) == 2  # a refusal changes nothing
+
+
 def test_gps_no_fix_reports_fix_type_0() -> None:
     p = _sensor_plant(faults=(_spec("gps", "no_fix", start_s=0.5),))
     fixes = []

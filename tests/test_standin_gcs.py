@@ -5,7 +5,9 @@ ground-station scenario. Truth comes from the plant (``GroundStationRun.snapshot
 
 from __future__ import annotations
 
+import json
 import math
+import struct
 import os
 import signal
 import subprocess
@@ -393,3 +395,46 @@ def test_pressure_and_setpoint_streams_follow_the_vehicle(
     assert abs(math.degrees(math.asin(2 * (w * y - z * x)))) < 5.0
     pt = _recv(gcs, "POSITION_TARGET_LOCAL_NED", lambda m: True, "hover target")
     assert pt.z == pytest.approx(home_d - 12.0, abs=0.01)
+
+
+def test_motor_failure_injected_by_the_ground_station_lands_in_land_mode(
+        tmp_path: Path) -> None:
+    """SYS_FAILURE_EN 1, then MAV_CMD_INJECT_FAILURE (motor 1 off) in a 10 m hover, all over
+    the ground-station link at 4x real time: the failsafe's STATUSTEXT, HEARTBEAT's
+    custom_mode AUTO_LAND (what QGroundControl shows as "Land"), and on the plant's truth a
+    descent on three rotors to a touchdown below 2 m/s (the summary's faults section)."""
+    from hitl_bridge.control.commander import FlightMode
+
+    h, th, gcs = _start(tmp_path / "run", speed=4.0)
+    try:
+        _take_off(h, gcs, 10.0)
+        one = struct.unpack("<f", struct.pack("<i", 1))[0]  # INT32 bytewise, as PX4
+        for _ in range(6):  # UDP: re-sent like QGroundControl until it is echoed
+            gcs.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", one, m2.MAV_PARAM_TYPE_INT32)
+            try:
+                _param(gcs, "SYS_FAILURE_EN", 5.0)
+                break
+            except AssertionError:
+                continue
+        gcs.mav.command_long_send(1, 1, 420, 0, 101, 1, 1, 0, 0, 0, 0)  # motor 1 OFF
+        assert _ack(gcs, 420) == m2.MAV_RESULT_ACCEPTED
+        text = _recv(gcs, "STATUSTEXT", lambda m: "motor failure" in m.text,
+                     "announcing the motor failsafe")
+        assert text.severity == m2.MAV_SEVERITY_CRITICAL
+        assert text.text == "Failsafe: motor failure: land"
+        hb = _recv(gcs, "HEARTBEAT",
+                   lambda m: m.custom_mode == FlightMode.LAND.custom_mode,
+                   "in AUTO_LAND after the failsafe")
+        assert hb.base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
+        wait_for("touchdown", lambda: _snap(h).on_ground, 120)
+    finally:
+        h.stop_event.set()
+        th.join(60)
+        gcs.close()
+    assert not th.is_alive()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    (fault,) = summary["faults"]["faults"]
+    r = fault["reaction"]
+    print("motor 1 off injected at 10 m over the GCS link:", r)
+    assert [f["mode"] for f in r["failsafes"]] == ["LAND"]
+    assert r["touchdown_s"] is not None and r["touchdown_vertical_speed_m_s"] < 2.0

@@ -14,8 +14,8 @@ unit                types -> plant fault
 SENSOR_GYRO (0),    OK: clear; OFF: dropout; STUCK: freeze; GARBAGE: noise x100;
 ACCEL (1), MAG (2), WRONG: drift (gyro 0.01 rad/s/s, accel 0.1 m/s^2/s, mag 0.01 G/s on x;
 BARO (3),           baro +0.5 hPa/s; airspeed -0.2 hPa/s: a blocked pitot reads ever less;
-AIRSPEED (8),       GPS 1 m/s north)
-GPS (4)
+AIRSPEED (8),       GPS 1 m/s north); SLOW: one sample in 5; INTERMITTENT: out for 0.5 s of
+GPS (4)             every 1 s; DELAYED: refused (UNSUPPORTED, below)
 SYSTEM_MOTOR (101)  instance 1-4 lift rotors, 5 pusher, 0 all five: OK clear, OFF lost,
                     WRONG degraded to half thrust
 SYSTEM_SERVO (102)  instance 1 aileron, 2 right, 3 left ruddervator, 0 all: OK clear,
@@ -24,7 +24,19 @@ SYSTEM_BATTERY      OK clear; OFF or WRONG: one cell fails (shorted)
 (100)
 ==================  =========================================================================
 
-Other units and types (SLOW, DELAYED, INTERMITTENT, ...) are UNSUPPORTED, as in PX4.
+Everything else is MAV_RESULT_UNSUPPORTED, as PX4 answers a type its simulator does not
+model, with a STATUSTEXT saying why (the text :meth:`FailureInjection.command` returns):
+
+* DELAYED on a sensor: a HIL sample goes out in the frame it is taken in, and a delay line
+  would hold the whole frame (every sensor) back; a delay is a link fault instead (``link:``
+  ``delay_ms`` in a faults file, on the real-time links);
+* SLOW, DELAYED, INTERMITTENT on a motor, a servo or the battery: no model of a slow or
+  intermittent actuator or pack (a motor's speed lag is its time constant, a vehicle
+  parameter); STUCK and GARBAGE on a motor, GARBAGE and WRONG on a servo, STUCK, GARBAGE,
+  SLOW, DELAYED, INTERMITTENT on the battery likewise;
+* an instance above 1 on a sensor (the plant has one of each), above 5 on a motor, above 3 on
+  a servo; any other unit (optical flow, VIO, distance sensor, avoidance, RC and MAVLink
+  signal: the plant has none of them, or they are not the simulator's).
 """
 
 from __future__ import annotations
@@ -137,7 +149,7 @@ class FailureInjection:
             return mavlink2.MAV_RESULT_UNSUPPORTED, ""
         specs, targets = self._specs(unit, ftype, instance)
         if specs is None:
-            return mavlink2.MAV_RESULT_UNSUPPORTED, ""
+            return mavlink2.MAV_RESULT_UNSUPPORTED, self.refusal(unit, ftype, instance)
         inj = self.plant.fault_injector()
         t_s = self.plant.time_us * 1e-6
         inj.clear(targets)
@@ -148,6 +160,29 @@ class FailureInjection:
         log.warning("MAV_CMD_INJECT_FAILURE unit %d type %d instance %d at %.3f s", unit, ftype,
                     instance, t_s)
         return mavlink2.MAV_RESULT_ACCEPTED, ""
+
+    @staticmethod
+    def refusal(unit: int, ftype: int, instance: int) -> str:
+        """Why a command is unsupported, for the STATUSTEXT (at most 50 characters)."""
+        try:
+            uname = FailureUnit(unit).name.split("_", 1)[1].lower()
+        except ValueError:
+            return f"Inject failure: unknown unit {unit}"
+        try:
+            tname = FailureType(ftype).name
+        except ValueError:
+            return f"Inject failure: unknown type {ftype}"
+        if unit not in _SENSOR and unit not in (FailureUnit.SYSTEM_MOTOR,
+                                                FailureUnit.SYSTEM_SERVO,
+                                                FailureUnit.SYSTEM_BATTERY):
+            return f"Inject failure: no {uname} simulated"
+        count = (1 if unit in _SENSOR else len(_MOTORS) if unit == FailureUnit.SYSTEM_MOTOR
+                 else len(_SERVOS) if unit == FailureUnit.SYSTEM_SERVO else 1)
+        if instance > count:
+            return f"Inject failure: no {uname} {instance}"
+        if unit in _SENSOR and ftype == FailureType.DELAYED:
+            return "Inject failure: DELAYED not simulated (link)"
+        return f"Inject failure: {tname} {uname} not simulated"
 
     @staticmethod
     def _specs(unit: int, ftype: int, instance: int
@@ -163,6 +198,8 @@ class FailureInjection:
                 t.OFF: (FaultType.DROPOUT, {}), t.STUCK: (FaultType.FREEZE, {}),
                 t.GARBAGE: (FaultType.NOISE, {"noise_factor": 100.0}),
                 t.WRONG: (FaultType.DRIFT, _WRONG_DRIFT[target]),
+                t.SLOW: (FaultType.SLOW, {"rate_divisor": 5}),
+                t.INTERMITTENT: (FaultType.INTERMITTENT, {"period_s": 1.0, "duty": 0.5}),
             }
             if ftype == t.OK:
                 return [], (target,)

@@ -35,6 +35,12 @@ The models (what each fault does to the plant, and nothing else):
 * **sensor dropout**: no new samples: the frame carries None for that sensor, so the HIL link
   clears its ``fields_updated`` bits (HIL_SENSOR) or sends no HIL_GPS. The accelerometer and
   the gyroscope share one IMU sample: the dropout of either drops both (bits 0-5).
+* **sensor slow** (``rate_divisor`` n, default 5; PX4's FAILURE_TYPE_SLOW): the sensor reports
+  at 1/n of its rate: one sample in n is sent, the others are dropped as in a dropout (the
+  first sample after the start is sent).
+* **sensor intermittent** (``period_s`` T, default 1 s, ``duty`` d, default 0.5; PX4's
+  FAILURE_TYPE_INTERMITTENT): the sensor drops out for the first d T of every period T counted
+  from the fault's start, and works in between.
 * **GPS no fix** (``no_fix``): HIL_GPS is still sent, with fix_type 0 and 0 satellites (PX4 and
   the stand-in reject a fix below 3D). "GPS loss" is either this or a GPS dropout.
 * **battery cell failure** (``cells_lost`` n): n of the pack's series cells fail shorted: the
@@ -110,6 +116,8 @@ class FaultType(enum.Enum):
     DROPOUT = "dropout"
     NO_FIX = "no_fix"
     CELL_FAILURE = "cell_failure"
+    SLOW = "slow"
+    INTERMITTENT = "intermittent"
 
 
 ROTORS = (FaultTarget.LIFT_1, FaultTarget.LIFT_2, FaultTarget.LIFT_3, FaultTarget.LIFT_4,
@@ -117,7 +125,8 @@ ROTORS = (FaultTarget.LIFT_1, FaultTarget.LIFT_2, FaultTarget.LIFT_3, FaultTarge
 SURFACES = (FaultTarget.AILERON, FaultTarget.RUDDERVATOR_RIGHT, FaultTarget.RUDDERVATOR_LEFT)
 SENSORS = (FaultTarget.ACCELEROMETER, FaultTarget.GYROSCOPE, FaultTarget.MAGNETOMETER,
            FaultTarget.BAROMETER, FaultTarget.AIRSPEED, FaultTarget.GPS)
-_SENSOR_TYPES = (FaultType.FREEZE, FaultType.DRIFT, FaultType.NOISE, FaultType.DROPOUT)
+_SENSOR_TYPES = (FaultType.FREEZE, FaultType.DRIFT, FaultType.NOISE, FaultType.DROPOUT,
+                 FaultType.SLOW, FaultType.INTERMITTENT)
 #: the fault types of each target
 ALLOWED: dict[FaultTarget, tuple[FaultType, ...]] = {
     **{t: (FaultType.LOST, FaultType.DEGRADED) for t in ROTORS},
@@ -139,8 +148,10 @@ _VECTOR_DRIFT = ("drift_m_s2_per_s", "drift_rad_s_per_s", "drift_gauss_per_s",
                  "drift_ned_m_per_s")
 #: the parameter keys each fault type needs (required) and may have (optional)
 _REQUIRED = {FaultType.DEGRADED: ("thrust_factor",), FaultType.NOISE: ("noise_factor",)}
-_OPTIONAL = {FaultType.STUCK: ("deflection_deg",), FaultType.CELL_FAILURE: ("cells_lost",)}
+_OPTIONAL = {FaultType.STUCK: ("deflection_deg",), FaultType.CELL_FAILURE: ("cells_lost",),
+             FaultType.SLOW: ("rate_divisor",), FaultType.INTERMITTENT: ("period_s", "duty")}
 _PARAM_KEYS = ("thrust_factor", "deflection_deg", "noise_factor", "cells_lost",
+               "rate_divisor", "period_s", "duty",
                "drift_m_s2_per_s", "drift_rad_s_per_s", "drift_gauss_per_s", "drift_hpa_per_s",
                "drift_ned_m_per_s")
 
@@ -159,6 +170,9 @@ class FaultSpec:
     deflection_deg: float | None = num(None, ge=-90, le=90)
     noise_factor: float | None = num(None, ge=0, le=1000)
     cells_lost: int | None = num(None, ge=1, le=23)
+    rate_divisor: int | None = num(None, ge=2, le=1000)
+    period_s: float | None = num(None, gt=0, le=3600)
+    duty: float | None = num(None, gt=0, lt=1)
     drift_m_s2_per_s: Vec3 | None = None
     drift_rad_s_per_s: Vec3 | None = None
     drift_gauss_per_s: Vec3 | None = None
@@ -406,7 +420,30 @@ class FaultInjector:
     def sensors(self, frame: SensorFrame) -> None:
         """Apply the active sensor faults to ``frame`` in place."""
         for f in self._fx.sensor:
-            _SENSOR_HOOKS[f.spec.target](self, f, frame)
+            kind = f.spec.type
+            if kind == FaultType.SLOW or kind == FaultType.INTERMITTENT:
+                self._rate_fault(f, frame)
+            else:
+                _SENSOR_HOOKS[f.spec.target](self, f, frame)
+
+    def _rate_fault(self, f: _Fault, frame: SensorFrame) -> None:
+        """Slow (one sample in n) and intermittent (out for d T of every T) sensors: the
+        dropped samples go as in a dropout (the IMU's accelerometer and gyroscope together)."""
+        name = _FRAME_FIELD[f.spec.target]
+        if getattr(frame, name) is None:
+            return
+        spec = f.spec
+        if spec.type == FaultType.SLOW:
+            n = spec.rate_divisor or 5
+            count = 0 if f.held is None else int(f.held)
+            f.held = count + 1
+            if count % n != 0:
+                setattr(frame, name, None)
+            return
+        period_us = round((spec.period_s or 1.0) * 1e6)
+        out_us = round((spec.duty if spec.duty is not None else 0.5) * period_us)
+        if (int(self.plant.time_us) - f.start_us) % period_us < out_us:
+            setattr(frame, name, None)
 
     # per sensor: freeze / drift / dropout (noise acts inside the sensor suite)
     def _accel_or_gyro(self, f: _Fault, frame: SensorFrame) -> None:
@@ -501,6 +538,12 @@ class FaultInjector:
                 home.alt_msl_m)
 
 
+#: the SensorFrame field each sensor's samples are in
+_FRAME_FIELD = {
+    FaultTarget.ACCELEROMETER: "imu", FaultTarget.GYROSCOPE: "imu",
+    FaultTarget.MAGNETOMETER: "mag", FaultTarget.BAROMETER: "baro",
+    FaultTarget.AIRSPEED: "airspeed", FaultTarget.GPS: "gps",
+}
 _SENSOR_HOOKS = {
     FaultTarget.ACCELEROMETER: FaultInjector._accel_or_gyro,
     FaultTarget.GYROSCOPE: FaultInjector._accel_or_gyro,
