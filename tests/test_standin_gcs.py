@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading

@@ -45,13 +45,13 @@ from hitl_bridge.control.attitude import (
     ControllerConfig,
     make_controller,
 )
+from hitl_bridge.control.commander import FlightMode
 from hitl_bridge.control.estimator import (
     Estimator,
     EstimatorParams,
     IdealEstimator,
     StateEstimate,
 )
-from hitl_bridge.control.commander import FlightMode
 from hitl_bridge.control.failsafe import Failsafe, FailsafeMonitor, FailsafeParams
 from hitl_bridge.control.guidance import (
     Guidance,

@@ -1,0 +1,233 @@
+"""PX4's own failsafes against the plant's faults (marker ``px4``): with ``SYS_FAILURE_EN`` 1,
+MAV_CMD_INJECT_FAILURE sent to PX4 as MAVSDK's ``failure.inject`` sends it, judged on the
+plant's truth (``truth.csv``), on what PX4 sends to the simulator (``link.tlog``) and on what
+PX4 tells the ground station (HEARTBEAT custom_mode, STATUSTEXT).
+
+Where PX4 acts (PX4 main 752ecd3, the build in ../shared/px4-sitl): simulator_mavlink handles
+the sensor units itself (GPS and airspeed OFF: it stops publishing what the simulator sends, so
+the bridge's HIL_GPS and HIL_SENSOR keep flowing and PX4 ignores them), and a motor OFF is
+applied by PX4's output module (the motor's output is held at its disarmed value): the plant
+then loses that rotor through its input, as a real vehicle would. Two flights, the fewest that
+are honest: the sensor faults share one (the airspeed in FW, then back in MC, GPS in the
+hover), the motor loss needs its own (the vehicle is not flyable after it).
+
+Every wait is an event with a wall-clock ceiling (see tests/test_px4_sitl.py).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_px4_sitl import (
+    _WHY,
+    BOOT_S,
+    LANDED_ON_GROUND,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_VTOL_TRANSITION,
+    MAV_CMD_NAV_TAKEOFF,
+    PARAMS,
+    PX4,
+    VTOL_FW,
+    VTOL_MC,
+    BridgeProc,
+    Gcs,
+    _free_instance,
+    _no_px4_left,
+    _read_truth,
+)
+
+pytestmark = [pytest.mark.px4, pytest.mark.network,
+              pytest.mark.skipif(PX4 is None, reason=_WHY)]
+
+MAV_CMD_INJECT_FAILURE = 420
+UNIT_GPS, UNIT_AIRSPEED, UNIT_MOTOR = 4, 8, 101
+TYPE_OK, TYPE_OFF = 0, 1
+ALT_M = 30.0
+
+
+class FaultGcs(Gcs):
+    """The ground station of tests/test_px4_sitl.py that also keeps PX4's mode changes and
+    STATUSTEXTs with the vehicle time (s) they came at."""
+
+    def __init__(self, port: int, sysid: int) -> None:
+        super().__init__(port, sysid)
+        self.modes: list[tuple[float, int, int]] = []
+        self.timed_texts: list[tuple[float, str]] = []
+
+    def pump(self, timeout_s: float = 0.2) -> None:
+        n_texts = len(self.texts)
+        hb = self.st["hb"]
+        super().pump(timeout_s)
+        t = self.st["t_ms"] * 1e-3
+        self.timed_texts += [(t, x) for x in self.texts[n_texts:]]
+        new = self.st["hb"]
+        if new is not None and new is not hb:
+            mode = ((new.custom_mode >> 16) & 0xFF, (new.custom_mode >> 24) & 0xFF)
+            if not self.modes or self.modes[-1][1:] != mode:
+                self.modes.append((t, *mode))
+
+    def texts_after(self, t_s: float) -> list[str]:
+        return [x for t, x in self.timed_texts if t >= t_s]
+
+    def modes_after(self, t_s: float) -> list[tuple[int, int]]:
+        return [(main, sub) for t, main, sub in self.modes if t >= t_s]
+
+
+def _start(tmp_path: Path) -> tuple[BridgeProc, FaultGcs, Path]:
+    k = _free_instance()
+    out = tmp_path / "run"
+    env = {"PX4_PARAM_MIS_TAKEOFF_ALT": f"{ALT_M:g}", "PX4_PARAM_SYS_FAILURE_EN": "1"}
+    bridge = BridgeProc(["sitl", "--px4", str(PX4), "--px4-params", str(PARAMS),
+                         "--speed", "max", "--listen", f"tcpin://127.0.0.1:{4560 + k}",
+                         "--out", str(out)], tmp_path, env=env)
+    gcs = FaultGcs(14540 + k, k + 1)
+    bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
+    gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+    for mid, us in ((33, 50_000), (245, 100_000)):  # GLOBAL_POSITION_INT, EXT_SYS_STATE
+        gcs.stream(mid, us)
+    gcs.wait("telemetry", lambda s: s["vtol"] is not None and s["t_ms"] > 0)
+    return bridge, gcs, out
+
+
+def _take_off(gcs: FaultGcs) -> None:
+    gcs.until_accepted("arm", MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    gcs.until_accepted("take-off", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                       math.nan, math.nan, timeout_s=30.0)
+    gcs.wait(f"{ALT_M:g} m", lambda s: s["alt_m"] > ALT_M - 1.0)
+    t = gcs.st["t_ms"]
+    gcs.wait("the climb to settle", lambda s: s["t_ms"] > t + 5000)
+
+
+def _after(gcs: FaultGcs, seconds: float, what: str) -> None:
+    t = gcs.st["t_ms"]
+    gcs.wait(what, lambda s: s["t_ms"] > t + 1000.0 * seconds)
+
+
+def _finish(bridge: BridgeProc, gcs: FaultGcs) -> None:
+    gcs.close()
+    rc = bridge.stop()
+    assert rc == 0, bridge.stderr()[-2000:]
+    _no_px4_left("hitl-bridge-px4-")
+
+
+def _mode_name(main: int, sub: int) -> str:
+    names = {(2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 2): "TAKEOFF", (4, 3): "HOLD",
+             (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (4, 10): "VTOL_TAKEOFF"}
+    return names.get((main, sub), f"{main}/{sub}")
+
+
+def _reaction(tr: dict[str, np.ndarray], t0: float, t1: float) -> dict[str, Any]:
+    """Plant truth between t0 and t1 (s): altitude lost, largest |roll|, |pitch|, and the
+    first touchdown after t0 (time, vertical speed)."""
+    t, h = tr["time_s"], -tr["d_m"]
+    w = (t >= t0) & (t <= t1)
+    h0 = float(np.interp(t0, t, h))
+    ground = tr["on_ground"] > 0.5
+    td = np.nonzero(ground & (t > t0))[0]
+    out: dict[str, Any] = {
+        "altitude_at_fault_m": h0, "altitude_lost_m": h0 - float(h[w].min()),
+        "max_roll_deg": float(np.abs(tr["roll_deg"][w]).max()),
+        "max_pitch_deg": float(np.abs(tr["pitch_deg"][w]).max()),
+        "touchdown_after_s": None, "touchdown_vd_m_s": None,
+    }
+    if len(td):
+        i = int(td[0])
+        out["touchdown_after_s"] = float(t[i] - t0)
+        out["touchdown_vd_m_s"] = float(tr["vd_m_s"][max(i - 1, 0)])
+    return out
+
+
+def test_px4_reacts_to_an_airspeed_failure_in_fw_and_a_gps_loss_in_hover(
+        tmp_path: Path) -> None:
+    """One flight: 30 m, forward transition, airspeed OFF in FW cruise (PX4's airspeed
+    selector: a failure warning, the vehicle flies on without it), back transition, GPS OFF
+    in the hover (PX4's position-loss failsafe: a mode change, a descent to the ground)."""
+    assert PX4 is not None
+    bridge, gcs, out = _start(tmp_path)
+    ev: dict[str, float] = {}
+    try:
+        _take_off(gcs)
+        gcs.until_accepted("forward transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_FW)
+        gcs.wait("fixed wing", lambda s: s["vtol"] == VTOL_FW)
+        _after(gcs, 10.0, "FW cruise")
+        ev["airspeed"] = gcs.st["t_ms"] * 1e-3
+        assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_AIRSPEED, TYPE_OFF, 0) == 0
+        _after(gcs, 20.0, "20 s of FW without airspeed")
+        ev["airspeed_end"] = gcs.st["t_ms"] * 1e-3
+        texts_air = gcs.texts_after(ev["airspeed"])
+        modes_air = gcs.modes_after(ev["airspeed"])
+        gcs.until_accepted("back transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_MC)
+        gcs.wait("multicopter", lambda s: s["vtol"] == VTOL_MC)
+        _after(gcs, 8.0, "the hover to settle")
+        ev["gps"] = gcs.st["t_ms"] * 1e-3
+        assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_GPS, TYPE_OFF, 0) == 0
+        gcs.wait("landed", lambda s: s["landed"] == LANDED_ON_GROUND, 400.0)
+        ev["landed"] = gcs.st["t_ms"] * 1e-3
+        _after(gcs, 3.0, "the disarm after landing")
+    finally:
+        texts, modes = list(gcs.timed_texts), list(gcs.modes)
+        _finish(bridge, gcs)
+    tr = _read_truth(out / "truth.csv")
+    air = _reaction(tr, ev["airspeed"], ev["airspeed_end"])
+    gps = _reaction(tr, ev["gps"], ev["landed"] + 3.0)
+    print("PX4 texts:", texts)
+    print("PX4 modes:", [(round(t, 1), _mode_name(a, b)) for t, a, b in modes])
+    print("airspeed OFF in FW:", air, "texts", texts_air, "modes", modes_air)
+    print("GPS OFF in hover:", gps, "modes", [_mode_name(*m) for m in gcs.modes_after(ev["gps"])])
+    t = tr["time_s"]
+    w = (t >= ev["airspeed"] + 5.0) & (t <= ev["airspeed_end"])
+    print("FW without airspeed: true airspeed", float(tr["airspeed_m_s"][w].min()), "-",
+          float(tr["airspeed_m_s"][w].max()))
+    # airspeed: PX4 says so and flies on in FW, above the stall, holding altitude
+    assert any("irspeed" in x for x in texts_air), texts_air
+    assert float(tr["airspeed_m_s"][w].min()) > 14.0
+    assert air["altitude_lost_m"] < 10.0
+    # GPS: PX4 leaves its mode for the failsafe's and comes down to the ground
+    after_gps = [_mode_name(*m) for m in gcs.modes_after(ev["gps"])]
+    assert after_gps and after_gps[0] != "HOLD", after_gps
+    assert gps["touchdown_after_s"] is not None
+    assert gps["touchdown_vd_m_s"] < 3.0
+
+
+def test_px4_reacts_to_a_lift_motor_failure_in_hover(tmp_path: Path) -> None:
+    """A second flight: 30 m hover, motor 1 OFF. PX4 holds that output at its disarmed value
+    (checked in the tlog's HIL_ACTUATOR_CONTROLS), so the plant loses lift_1 through its
+    input; the truth says what became of the vehicle, PX4's messages what it made of it."""
+    assert PX4 is not None
+    from pymavlink import mavutil
+
+    bridge, gcs, out = _start(tmp_path)
+    ev: dict[str, float] = {}
+    try:
+        _take_off(gcs)
+        ev["motor"] = gcs.st["t_ms"] * 1e-3
+        assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_MOTOR, TYPE_OFF, 1) == 0
+        gcs.wait("on the ground", lambda s: s["alt_m"] < 0.5 or s["landed"] == LANDED_ON_GROUND,
+                 400.0)
+        ev["down"] = gcs.st["t_ms"] * 1e-3
+        _after(gcs, 3.0, "what PX4 says after it")
+    finally:
+        texts, modes = list(gcs.timed_texts), list(gcs.modes)
+        _finish(bridge, gcs)
+    tr = _read_truth(out / "truth.csv")
+    r = _reaction(tr, ev["motor"], ev["down"] + 3.0)
+    print("PX4 texts:", texts)
+    print("PX4 modes:", [(round(t, 1), _mode_name(a, b)) for t, a, b in modes])
+    print("motor 1 OFF in hover:", r)
+    log = mavutil.mavlink_connection(str(out / "link.tlog"))
+    m1_after: list[float] = []
+    others_after: list[float] = []
+    while (m := log.recv_match(type="HIL_ACTUATOR_CONTROLS")) is not None:
+        if m.time_usec * 1e-6 > ev["motor"] + 0.5 and m.time_usec * 1e-6 < ev["down"]:
+            m1_after.append(m.controls[0])
+            others_after.append(max(m.controls[1:4]))
+    log.close()
+    print("motor 1 output after the injection: max", max(m1_after, default=None),
+          "others max", max(others_after, default=None))
+    assert m1_after and max(m1_after) <= 0.0  # PX4 holds the failed motor off
+    assert max(others_after) > 0.3  # the others still run
+    assert r["altitude_lost_m"] > 5.0  # three quad-X rotors do not hold a hover
