@@ -1,15 +1,18 @@
 """PX4's own failsafes against the plant's faults (marker ``px4``): with ``SYS_FAILURE_EN`` 1,
 MAV_CMD_INJECT_FAILURE sent to PX4 as MAVSDK's ``failure.inject`` sends it, judged on the
 plant's truth (``truth.csv``), on what PX4 sends to the simulator (``link.tlog``) and on what
-PX4 tells the ground station (HEARTBEAT custom_mode, STATUSTEXT).
+PX4 reports: HEARTBEAT custom_mode on its API link, and its messages (the texts it sends a
+ground station as STATUSTEXT; the API link, MAVLink's onboard mode, carries none of them) and
+topics from its ULog of the run.
 
 Where PX4 acts (PX4 main 752ecd3, the build in ../shared/px4-sitl): simulator_mavlink handles
-the sensor units itself (GPS and airspeed OFF: it stops publishing what the simulator sends, so
-the bridge's HIL_GPS and HIL_SENSOR keep flowing and PX4 ignores them), and a motor OFF is
-applied by PX4's output module (the motor's output is held at its disarmed value): the plant
-then loses that rotor through its input, as a real vehicle would. Two flights, the fewest that
-are honest: the sensor faults share one (the airspeed in FW, then back in MC, GPS in the
-hover), the motor loss needs its own (the vehicle is not flyable after it).
+the sensor units itself ("CMD_INJECT_FAILURE, airspeed off" / "GPS off": it stops publishing
+what the simulator sends, so the bridge's HIL_GPS and HIL_SENSOR keep flowing and PX4 ignores
+them). A motor OFF it accepts and does nothing with in this build (the vehicle held 30 m for
+165 s after it), so the motor is lost on the plant instead (``sitl --faults``, the bridge's
+scenario faults). Two flights, the fewest that are honest: the sensor faults share one (the
+airspeed in FW, then back in MC, GPS in the hover), the motor loss needs its own (the vehicle
+is not flyable after it).
 
 Every wait is an event with a wall-clock ceiling (see tests/test_px4_sitl.py).
 """
@@ -44,9 +47,11 @@ pytestmark = [pytest.mark.px4, pytest.mark.network,
               pytest.mark.skipif(PX4 is None, reason=_WHY)]
 
 MAV_CMD_INJECT_FAILURE = 420
-UNIT_GPS, UNIT_AIRSPEED, UNIT_MOTOR = 4, 8, 101
+UNIT_GPS, UNIT_AIRSPEED = 4, 8
 TYPE_OK, TYPE_OFF = 0, 1
 ALT_M = 30.0
+MOTOR_AT_S = 40.0  # PX4 reaches 30 m about 24 s after boot here
+NAV_DESCEND = 12  # vehicle_status NAVIGATION_STATE_DESCEND
 
 
 class FaultGcs(Gcs):
@@ -77,13 +82,14 @@ class FaultGcs(Gcs):
         return [(main, sub) for t, main, sub in self.modes if t >= t_s]
 
 
-def _start(tmp_path: Path) -> tuple[BridgeProc, FaultGcs, Path]:
+def _start(tmp_path: Path, extra: list[str] | None = None
+           ) -> tuple[BridgeProc, FaultGcs, Path]:
     k = _free_instance()
     out = tmp_path / "run"
     env = {"PX4_PARAM_MIS_TAKEOFF_ALT": f"{ALT_M:g}", "PX4_PARAM_SYS_FAILURE_EN": "1"}
     bridge = BridgeProc(["sitl", "--px4", str(PX4), "--px4-params", str(PARAMS),
                          "--speed", "max", "--listen", f"tcpin://127.0.0.1:{4560 + k}",
-                         "--out", str(out)], tmp_path, env=env)
+                         "--out", str(out), *(extra or [])], tmp_path, env=env)
     gcs = FaultGcs(14540 + k, k + 1)
     bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
     gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
@@ -182,52 +188,96 @@ def test_px4_reacts_to_an_airspeed_failure_in_fw_and_a_gps_loss_in_hover(
     w = (t >= ev["airspeed"] + 5.0) & (t <= ev["airspeed_end"])
     print("FW without airspeed: true airspeed", float(tr["airspeed_m_s"][w].min()), "-",
           float(tr["airspeed_m_s"][w].max()))
-    # airspeed: PX4 says so and flies on in FW, above the stall, holding altitude
-    assert any("irspeed" in x for x in texts_air), texts_air
-    assert float(tr["airspeed_m_s"][w].min()) > 14.0
+    said = _ulog_messages(out)
+    print("PX4 said (ULog) after the airspeed fault:",
+          [x for t_, x in said if t_ >= ev["airspeed"]])
+    ulog = _ulog(out, ["airspeed_validated", "vehicle_status"])
+    # airspeed: simulator_mavlink blocks the sensor, the airspeed selector declares it failed
+    # within ASPD_FS_T_STOP and drops it (airspeed_source DISABLED: the FW controller flies
+    # on pitch and throttle alone); PX4 stays in its mode, as the stand-in does
+    t_air = _first(said, "Airspeed sensor failure detected", ev["airspeed"])
+    assert t_air is not None and t_air - ev["airspeed"] < 5.0, said
+    src = ulog["airspeed_validated"]
+    after = src["timestamp"] * 1e-6 > t_air + 0.5
+    assert np.all(src["airspeed_source"][after & (src["timestamp"] * 1e-6 < ev["airspeed_end"])]
+                  == -1)
+    assert not modes_air  # no mode change
+    assert float(tr["airspeed_m_s"][w].min()) > 14.0  # far from the stall, on the truth
     assert air["altitude_lost_m"] < 10.0
-    # GPS: PX4 leaves its mode for the failsafe's and comes down to the ground
+    # GPS: the position becomes invalid after the EKF's GPS timeout, PX4's failsafe makes it
+    # Descend ("blind land", nav_state DESCEND, shown to the ground station as AUTO_LAND) and
+    # it comes down level to the ground and disarms
+    t_gps = _first(said, "Failsafe", ev["gps"])
+    assert t_gps is not None, said
+    vs = ulog["vehicle_status"]
+    nav_after = vs["nav_state"][vs["timestamp"] * 1e-6 >= t_gps - 0.5]
+    assert NAV_DESCEND in set(int(x) for x in nav_after)
     after_gps = [_mode_name(*m) for m in gcs.modes_after(ev["gps"])]
-    assert after_gps and after_gps[0] != "HOLD", after_gps
+    assert after_gps[:1] == ["LAND"], after_gps
     assert gps["touchdown_after_s"] is not None
-    assert gps["touchdown_vd_m_s"] < 3.0
+    assert gps["touchdown_vd_m_s"] < 1.5
+    assert gps["max_roll_deg"] < 10.0 and gps["max_pitch_deg"] < 10.0
+    (tmp_path / "figures.txt").write_text(repr({
+        "airspeed": {**air, "detected_after_s": t_air - ev["airspeed"]},
+        "gps": {**gps, "failsafe_after_s": t_gps - ev["gps"]}}))
+    print("figures:", (tmp_path / "figures.txt").read_text())
+
+
+def _ulog(out: Path, topics: list[str]) -> dict[str, Any]:
+    from pyulog import ULog
+
+    (path,) = sorted(out.glob("px4-*.ulg"))
+    u = ULog(str(path), topics)
+    return {d.name: d.data for d in u.data_list if d.multi_id == 0}
+
+
+def _ulog_messages(out: Path) -> list[tuple[float, str]]:
+    """PX4's log messages (the texts it sends as STATUSTEXT) with PX4's boot time, s."""
+    from pyulog import ULog
+
+    (path,) = sorted(out.glob("px4-*.ulg"))
+    u = ULog(str(path), [])
+    return [(m.timestamp * 1e-6, m.message.strip()) for m in u.logged_messages]
+
+
+def _first(said: list[tuple[float, str]], text: str, t0: float) -> float | None:
+    return next((t for t, x in said if t >= t0 and text in x), None)
 
 
 def test_px4_reacts_to_a_lift_motor_failure_in_hover(tmp_path: Path) -> None:
-    """A second flight: 30 m hover, motor 1 OFF. PX4 holds that output at its disarmed value
-    (checked in the tlog's HIL_ACTUATOR_CONTROLS), so the plant loses lift_1 through its
-    input; the truth says what became of the vehicle, PX4's messages what it made of it."""
+    """A second flight: a 30 m hover, lift_1 lost on the plant (``sitl --faults``, sim time
+    MOTOR_AT_S, when PX4 has held the hover for several seconds). PX4's own motor injection
+    (MAV_CMD_INJECT_FAILURE 101/OFF) is no help here: this build accepts it and flies on with
+    all four rotors (tried: 30 m held for 165 s after it), so the motor is lost where a real
+    one is, in the plant. The truth says what became of the vehicle; PX4's messages and
+    vehicle_status what it made of it."""
     assert PX4 is not None
-    from pymavlink import mavutil
-
-    bridge, gcs, out = _start(tmp_path)
+    faults = tmp_path / "faults.yaml"
+    faults.write_text("kind: faults\nfaults:\n"
+                      f"  - {{target: lift_1, type: lost, start_s: {MOTOR_AT_S}}}\n")
+    bridge, gcs, out = _start(tmp_path, ["--faults", str(faults)])
     ev: dict[str, float] = {}
     try:
         _take_off(gcs)
-        ev["motor"] = gcs.st["t_ms"] * 1e-3
-        assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_MOTOR, TYPE_OFF, 1) == 0
-        gcs.wait("on the ground", lambda s: s["alt_m"] < 0.5 or s["landed"] == LANDED_ON_GROUND,
-                 400.0)
+        assert gcs.st["t_ms"] * 1e-3 < MOTOR_AT_S - 3.0, "the hover came too late"
+        gcs.wait("the fault", lambda s: s["t_ms"] * 1e-3 > MOTOR_AT_S)
+        gcs.wait("on the ground or 60 s", lambda s: s["landed"] == LANDED_ON_GROUND
+                 or s["alt_m"] < 0.5 or s["t_ms"] * 1e-3 > MOTOR_AT_S + 60.0, 400.0)
         ev["down"] = gcs.st["t_ms"] * 1e-3
         _after(gcs, 3.0, "what PX4 says after it")
     finally:
-        texts, modes = list(gcs.timed_texts), list(gcs.modes)
+        modes = list(gcs.modes)
         _finish(bridge, gcs)
     tr = _read_truth(out / "truth.csv")
-    r = _reaction(tr, ev["motor"], ev["down"] + 3.0)
-    print("PX4 texts:", texts)
+    r = _reaction(tr, MOTOR_AT_S, ev["down"] + 3.0)
+    said = [(round(t, 1), x) for t, x in _ulog_messages(out) if t >= MOTOR_AT_S - 0.5]
+    vs = _ulog(out, ["vehicle_status"])["vehicle_status"]
+    nav = [int(x) for x in vs["nav_state"][vs["timestamp"] * 1e-6 >= MOTOR_AT_S]]
+    print("lift_1 lost in a PX4 hover:", r)
+    print("PX4 said:", said)
     print("PX4 modes:", [(round(t, 1), _mode_name(a, b)) for t, a, b in modes])
-    print("motor 1 OFF in hover:", r)
-    log = mavutil.mavlink_connection(str(out / "link.tlog"))
-    m1_after: list[float] = []
-    others_after: list[float] = []
-    while (m := log.recv_match(type="HIL_ACTUATOR_CONTROLS")) is not None:
-        if m.time_usec * 1e-6 > ev["motor"] + 0.5 and m.time_usec * 1e-6 < ev["down"]:
-            m1_after.append(m.controls[0])
-            others_after.append(max(m.controls[1:4]))
-    log.close()
-    print("motor 1 output after the injection: max", max(m1_after, default=None),
-          "others max", max(others_after, default=None))
-    assert m1_after and max(m1_after) <= 0.0  # PX4 holds the failed motor off
-    assert max(others_after) > 0.3  # the others still run
-    assert r["altitude_lost_m"] > 5.0  # three quad-X rotors do not hold a hover
+    print("PX4 nav_state after:", sorted(set(nav)))
+    (tmp_path / "figures.txt").write_text(repr({"motor": r, "said": said}))
+    # three quad-X rotors do not hold PX4's hover: it comes down (or falls)
+    assert r["altitude_lost_m"] > 5.0
+    assert r["max_roll_deg"] > 10.0 or r["max_pitch_deg"] > 10.0
