@@ -44,6 +44,7 @@ while True:
         s = socket.create_connection(("127.0.0.1", port), timeout=0.5); break
     except OSError:
         time.sleep(0.01)
+s.settimeout(None)  # blocking: a loaded simulator may take seconds for its first frame
 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 mav = m.MAVLink(None, 1, 1)
 s.sendall(m.MAVLink_heartbeat_message(22, 12, 0, 0, 0, 3).pack(mav))

@@ -52,6 +52,7 @@ TYPE_OK, TYPE_OFF = 0, 1
 ALT_M = 30.0
 MOTOR_AT_S = 40.0  # PX4 reaches 30 m about 24 s after boot here
 NAV_DESCEND = 12  # vehicle_status NAVIGATION_STATE_DESCEND
+NAV_LOITER = 4  # NAVIGATION_STATE_AUTO_LOITER (Hold)
 
 
 class FaultGcs(Gcs):
@@ -113,11 +114,13 @@ def _after(gcs: FaultGcs, seconds: float, what: str) -> None:
     gcs.wait(what, lambda s: s["t_ms"] > t + 1000.0 * seconds)
 
 
-def _finish(bridge: BridgeProc, gcs: FaultGcs) -> None:
+def _finish(bridge: BridgeProc, gcs: FaultGcs, tmp_path: Path) -> None:
     gcs.close()
     rc = bridge.stop()
     assert rc == 0, bridge.stderr()[-2000:]
-    _no_px4_left("hitl-bridge-px4-")
+    # our PX4 only (its working directory is under TMPDIR = tmp_path): others may share the
+    # machine
+    _no_px4_left(f"{tmp_path}/hitl-bridge-px4-")
 
 
 def _mode_name(main: int, sub: int) -> str:
@@ -176,7 +179,7 @@ def test_px4_reacts_to_an_airspeed_failure_in_fw_and_a_gps_loss_in_hover(
         _after(gcs, 3.0, "the disarm after landing")
     finally:
         texts, modes = list(gcs.timed_texts), list(gcs.modes)
-        _finish(bridge, gcs)
+        _finish(bridge, gcs, tmp_path)
     tr = _read_truth(out / "truth.csv")
     air = _reaction(tr, ev["airspeed"], ev["airspeed_end"])
     gps = _reaction(tr, ev["gps"], ev["landed"] + 3.0)
@@ -267,10 +270,10 @@ def test_px4_reacts_to_a_lift_motor_failure_in_hover(tmp_path: Path) -> None:
         _after(gcs, 3.0, "what PX4 says after it")
     finally:
         modes = list(gcs.modes)
-        _finish(bridge, gcs)
+        _finish(bridge, gcs, tmp_path)
     tr = _read_truth(out / "truth.csv")
     r = _reaction(tr, MOTOR_AT_S, ev["down"] + 3.0)
-    said = [(round(t, 1), x) for t, x in _ulog_messages(out) if t >= MOTOR_AT_S - 0.5]
+    said = [(t, x) for t, x in _ulog_messages(out) if t >= MOTOR_AT_S - 0.5]
     vs = _ulog(out, ["vehicle_status"])["vehicle_status"]
     nav = [int(x) for x in vs["nav_state"][vs["timestamp"] * 1e-6 >= MOTOR_AT_S]]
     print("lift_1 lost in a PX4 hover:", r)
@@ -278,6 +281,13 @@ def test_px4_reacts_to_a_lift_motor_failure_in_hover(tmp_path: Path) -> None:
     print("PX4 modes:", [(round(t, 1), _mode_name(a, b)) for t, a, b in modes])
     print("PX4 nav_state after:", sorted(set(nav)))
     (tmp_path / "figures.txt").write_text(repr({"motor": r, "said": said}))
-    # three quad-X rotors do not hold PX4's hover: it comes down (or falls)
-    assert r["altitude_lost_m"] > 5.0
-    assert r["max_roll_deg"] > 10.0 or r["max_pitch_deg"] > 10.0
+    # Measured: within 1 s roll 40 deg, pitch -43 deg, yaw -43 deg; the ground 4.2 s after the
+    # loss at 9.1 m/s, still armed, PX4 silent and in its mode. Without ESC telemetry PX4's
+    # failure detector has no motor check (FD_ACT_EN needs esc_status), and the attitude
+    # check (FD_FAIL_R / FD_FAIL_P, 60 deg) is not reached before the ground is.
+    assert r["altitude_lost_m"] > 20.0
+    assert r["touchdown_after_s"] is not None and r["touchdown_vd_m_s"] > 5.0
+    assert max(r["max_roll_deg"], r["max_pitch_deg"]) > 30.0
+    t_down = MOTOR_AT_S + r["touchdown_after_s"]
+    assert not [x for t, x in said if t < t_down and "ailsafe" in x], said
+    assert set(nav) == {NAV_LOITER}, nav  # no failsafe mode before or after the crash
