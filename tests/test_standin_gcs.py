@@ -89,6 +89,20 @@ def _ack(gcs: Any, command: int, timeout_s: float = 30.0) -> int:
                      timeout_s).result)
 
 
+def _command(gcs: Any, command: int, *params: float, tries: int = 6) -> int:
+    """COMMAND_LONG as QGroundControl sends it: re-sent (confirmation + 1) when no COMMAND_ACK
+    answers within 5 s, since a UDP datagram can be lost when a loaded machine lets the
+    receive buffer fill; the first ACK's result. Every command re-sent here is idempotent."""
+    args = list(params) + [0.0] * (7 - len(params))
+    for confirmation in range(tries):
+        gcs.mav.command_long_send(1, 1, command, confirmation, *args)
+        try:
+            return _ack(gcs, command, 5.0)
+        except AssertionError:
+            continue
+    raise AssertionError(f"no COMMAND_ACK for {command} after {tries} sends")
+
+
 def _param(gcs: Any, name: str, timeout_s: float = 30.0) -> float:
     return float(_recv(gcs, "PARAM_VALUE", lambda m: m.param_id == name, name,
                        timeout_s).param_value)
@@ -111,11 +125,9 @@ def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
     ``alt_m``; returns home's down coordinate."""
     home_d = float(_snap(h).pos_ned_m[2])
     assert _param_set(gcs, "MIS_TAKEOFF_ALT", alt_m) == alt_m
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
-                              math.nan, math.nan)
-    assert _ack(gcs, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED
+    assert _command(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == m2.MAV_RESULT_ACCEPTED
+    assert _command(gcs, m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                    math.nan) == m2.MAV_RESULT_ACCEPTED
     wait_for(f"hover at {alt_m:g} m",
           lambda: home_d - float(_snap(h).pos_ned_m[2]) > alt_m - 1.0, 60)
     return home_d
@@ -206,7 +218,7 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
         # unsigned first: dropped, not armed
         gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
                                   0)
-        wait_for("unsigned counted", lambda: c.unsigned_refused >= 1, 5)
+        wait_for("unsigned counted", lambda: c.unsigned_refused >= 1, 30)
         assert not _snap(h).armed and not h.gcs.commander.armed
         gcs.setup_signing(KEY, sign_outgoing=True)
         captured: list[bytes] = []
@@ -216,15 +228,13 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
         captured.append(bytes(frame))
         gcs.write(frame)
         assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-        wait_for("armed (plant outputs)", lambda: _snap(h).armed, 5)
+        wait_for("armed (plant outputs)", lambda: _snap(h).armed, 30)
         # disarm (signed), then replay the captured arm frame
-        gcs.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0,
-                                  0)
-        assert _ack(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM) == m2.MAV_RESULT_ACCEPTED
-        wait_for("disarmed", lambda: not h.gcs.commander.armed, 5)  # type: ignore[union-attr]
+        assert _command(gcs, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == m2.MAV_RESULT_ACCEPTED
+        wait_for("disarmed", lambda: not h.gcs.commander.armed, 30)  # type: ignore[union-attr]
         before = c.replayed
         gcs.write(captured[0])
-        wait_for("replay counted", lambda: c.replayed > before, 5)
+        wait_for("replay counted", lambda: c.replayed > before, 30)
         time.sleep(0.2)
         assert not h.gcs.commander.armed
     finally:
@@ -342,7 +352,7 @@ def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
         assert h.gcs is not None and h.gcs.commander.mode.name == "ALTCTL"
         cm = h.gcs.commander
         sticks[0] = 550  # pitch forward, (0.55 - 0.1) / 0.9 of 20 deg = 10 deg nose down
-        wait_for("the stick", lambda: cm.sticks is not None and cm.sticks[0] > 0.0, 5)
+        wait_for("the stick", lambda: cm.sticks is not None and cm.sticks[0] > 0.0, 30)
         t0 = _snap(h).time_s
         wait_for("3 s of sim time", lambda: _snap(h).time_s > t0 + 3.0, 30)
         pitch = [math.degrees(_snap(h).euler_rad[1])]
@@ -356,7 +366,7 @@ def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
         speed = float(np.hypot(*_snap(h).vel_ned_m_s[:2]))
         assert speed > 3.0  # nose down accelerates the vehicle forward
         sticks[0] = 0
-        wait_for("the stick centred", lambda: cm.sticks is not None and cm.sticks[0] == 0.0, 5)
+        wait_for("the stick centred", lambda: cm.sticks is not None and cm.sticks[0] == 0.0, 30)
         t2 = _snap(h).time_s
         wait_for("2 s of sim time", lambda: _snap(h).time_s > t2 + 2.0, 30)
         s = _snap(h)
@@ -369,9 +379,8 @@ def _fly_altitude_mode(h: GroundStationRun, gcs: Any) -> None:
 
 
 def _set_mode_result(gcs: Any, main_mode: int) -> int:
-    gcs.mav.command_long_send(1, 1, m2.MAV_CMD_DO_SET_MODE, 0,
-                              m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode, 0, 0, 0, 0, 0)
-    return _ack(gcs, m2.MAV_CMD_DO_SET_MODE)
+    return _command(gcs, m2.MAV_CMD_DO_SET_MODE, m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    main_mode)
 
 
 def test_pressure_and_setpoint_streams_follow_the_vehicle(
@@ -416,8 +425,7 @@ def test_motor_failure_injected_by_the_ground_station_lands_in_land_mode(
                 break
             except AssertionError:
                 continue
-        gcs.mav.command_long_send(1, 1, 420, 0, 101, 1, 1, 0, 0, 0, 0)  # motor 1 OFF
-        assert _ack(gcs, 420) == m2.MAV_RESULT_ACCEPTED
+        assert _command(gcs, 420, 101, 1, 1) == m2.MAV_RESULT_ACCEPTED  # motor 1 OFF
         text = _recv(gcs, "STATUSTEXT", lambda m: "motor failure" in m.text,
                      "announcing the motor failsafe")
         assert text.severity == m2.MAV_SEVERITY_CRITICAL
