@@ -299,7 +299,7 @@ def fly_vtol_flight(px4: Path, params: Path, tmp_path: Path,
         gcs.close()
         rc = bridge.stop()
     assert rc == 0, bridge.stderr()[-2000:]
-    _no_px4_left("hitl-bridge-px4-")
+    _no_px4_left(f"{tmp_path}/hitl-bridge-px4-")  # this run's PX4 (TMPDIR is tmp_path)
     return out, ev, flight_figures(out, ev)
 
 
@@ -520,7 +520,7 @@ def test_two_instances_side_by_side(tmp_path: Path) -> None:
             g.close()
         rc = bridge.stop()
     assert rc == 0, bridge.stderr()[-2000:]
-    _no_px4_left("hitl-bridge-px4-")
+    _no_px4_left(f"{tmp_path}/hitl-bridge-px4-")
     err = bridge.stderr()
     for i in range(2):
         d = out / f"instance-{i}"
@@ -545,7 +545,7 @@ def _bad_run(tmp_path: Path, args: list[str], env: dict[str, str] | None = None,
     errors = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert p.returncode == 2 and len(errors) == 1, p.stderr[-3000:]
     assert "Traceback" not in p.stderr
-    _no_px4_left("hitl-bridge-px4-")
+    _no_px4_left(f"{tmp_path}/hitl-bridge-px4-")
     assert not list(tmp_path.glob("hitl-bridge-px4-*")), "a PX4 working directory was left"
     return errors[0]
 
