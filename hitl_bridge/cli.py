@@ -174,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
                    help="parallel worker processes for the as-fast-as-possible runs "
                         "(default 2; real-time runs run all at once besides)")
+    p.add_argument("--no-px4", action="store_true",
+                   help="leave out PX4's row of Tables 6-7 (flown by default when a PX4 SITL "
+                        "build is found: HITL_BRIDGE_PX4, else ../shared/px4-sitl)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser(

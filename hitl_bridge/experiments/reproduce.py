@@ -32,7 +32,7 @@ import math
 import multiprocessing
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -309,10 +309,13 @@ def tables_markdown(ver: dict[str, Any],
 
 # ---------------------------------------------------------------------- driver
 def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
-              progress: bool = True) -> dict[str, Any]:
+              progress: bool = True, px4: bool = True) -> dict[str, Any]:
     """Fly the chosen tables' runs (module doc) and write the reports into ``out``. Returns
     the reproduce.json content. Raises ``ConfigError`` before anything runs if a scenario
-    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``."""
+    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``. ``px4``: with
+    Table 6 or 7 chosen, also fly PX4's row (:mod:`hitl_bridge.experiments.px4_mission`)
+    when a PX4 SITL build is found, after the stand-in's runs; one line says when it is not.
+    """
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     out = Path(out)
@@ -363,9 +366,10 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
     transitions = {(TABLES[n].scenario, c): results[(n, c)]["transitions"]
                    for n in (6, 7) for c in CONTROLLERS if (n, c) in results}
     figs = _figures(out, specs)
+    px4_row, px4_md = _px4_row(out, specs, results, px4, say)
     total = time.perf_counter() - t0
     runs.sort(key=lambda r: (r["table"], CONTROLLERS.index(r["controller"])))
-    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total))
+    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total) + px4_md)
     (out / "tables.json").write_text(json.dumps(tables_json(ver), indent=2) + "\n")
     report = {
         "wall_time_s": total,
@@ -377,10 +381,37 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
         "runs": runs,
         "figures": [str(p) for p in figs],
         "failed": [r["name"] for r in runs if "error" in r],
+        "px4": px4_row,
     }
     (out / "reproduce.json").write_text(json.dumps(jsonable(report), indent=2) + "\n")
     say(f"reproduce: {len(runs)} runs in {total:.1f} s wall; tables: {out / 'tables.md'}")
     return report
+
+
+def _px4_row(out: Path, specs: Sequence[RunSpec], results: dict[tuple[int, str], Any],
+             wanted: bool, say: Callable[[str], None]) -> tuple[dict[str, Any] | None, str]:
+    """PX4's row of Tables 6-7 (issue 9): (its figures or {"skipped": why} / {"error": ...},
+    the tables.md section); (None, "") when not asked for or neither table was flown."""
+    from hitl_bridge.experiments import px4_mission
+    from hitl_bridge.link.px4_launch import Px4LaunchError
+
+    if not wanted or not any(s.table in (6, 7) for s in specs):
+        return None, ""
+    path, why = px4_mission.find_px4()
+    if path is None:
+        say(f"reproduce: the PX4 row is left out: {why} (--no-px4 skips it)")
+        return {"skipped": why}, "\n" + px4_mission.markdown(None, results, why)
+    say(f"reproduce: PX4's row: the paper's mission flown by PX4 ({path}) in lockstep")
+    try:
+        fig = px4_mission.fly(path, out / "runs" / "px4_mission")
+    except (px4_mission.Px4MissionError, Px4LaunchError, OSError) as exc:
+        say(f"reproduce: the PX4 row FAILED: {exc}")
+        return {"error": str(exc)}, "\n" + px4_mission.markdown(None, results, f"the PX4 "
+                                                                f"run failed: {exc}")
+    m = fig["metrics"]
+    say(f"reproduce: PX4: roll RMSE {m['roll']['rmse_deg']:.3f} deg, {fig['wall_s']:.0f} s "
+        "wall")
+    return fig, "\n" + px4_mission.markdown(fig, results)
 
 
 def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
@@ -407,9 +438,11 @@ def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
 def run_reproduce_command(args: Any) -> int:
     """``hitl-bridge reproduce``: exit 0 if every run flew, 1 if one failed."""
     try:
-        report = reproduce(args.out, args.only, jobs=args.jobs)
+        report = reproduce(args.out, args.only, jobs=args.jobs,
+                           px4=not getattr(args, "no_px4", False))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"tables: {Path(args.out) / 'tables.md'} ({report['wall_time_s']:.1f} s)")
-    return 1 if report["failed"] else 0
+    px4_failed = isinstance(report.get("px4"), dict) and "error" in report["px4"]
+    return 1 if report["failed"] or px4_failed else 0
