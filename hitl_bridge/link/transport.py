@@ -123,6 +123,27 @@ def _wait_readable(sock: socket.socket | int, timeout_s: float) -> bool:
     return bool(ready)
 
 
+def _send_all(sock: socket.socket, data: bytes, timeout_s: float) -> None:
+    """``sendall`` on a non-blocking socket: what the kernel does not take at once is sent
+    as the socket becomes writable, within ``timeout_s`` in all (TimeoutError after)."""
+    try:
+        sent = sock.send(data)
+    except BlockingIOError:
+        sent = 0
+    if sent == len(data):
+        return
+    view = memoryview(data)[sent:]
+    deadline = time.monotonic() + timeout_s
+    while view:
+        left = deadline - time.monotonic()
+        if left <= 0 or not select.select([], [sock], [], left)[1]:
+            raise TimeoutError("send timed out")
+        try:
+            view = view[sock.send(view):]
+        except BlockingIOError:
+            continue
+
+
 # --------------------------------------------------------------------------- TCP server
 class TcpServerTransport(Transport):
     """``tcpin://host:port``: owns the listening socket (PX4 SITL connects to TCP 4560).
@@ -157,7 +178,9 @@ class TcpServerTransport(Transport):
         except (BlockingIOError, InterruptedError):
             return
         client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        client.settimeout(self.send_timeout_s)
+        # non-blocking, waits by our own select (recv) and _send_all (send): a socket with a
+        # timeout costs a poll() before every recv and send, two syscalls per lockstep step
+        client.setblocking(False)
         if self._client is not None:
             log.warning("%s: new client %s replaces the connected one", self.url, addr)
             self._client.close()
@@ -181,7 +204,7 @@ class TcpServerTransport(Transport):
             self.counters.dropped += 1
             return
         try:
-            self._client.sendall(data)
+            _send_all(self._client, data, self.send_timeout_s)
             self.counters.bytes_out += len(data)
         except TimeoutError:
             # The peer stopped reading; part of the frame may be out: the stream is corrupt.
