@@ -405,11 +405,19 @@ def figures(out: Path) -> dict[str, Any]:
     vstate = np.where(j >= 0, vt[np.maximum(j, 0), 1], 0).astype(int)
     trans = {"forward": metrics.transitions(t, vstate, _VTOL_TRANSITION_FW, h),
              "backward": metrics.transitions(t, vstate, _VTOL_TRANSITION_MC, h)}
+    # RMSE by PX4's VTOL state (MC, FW, either transition): where the error is made
+    by_phase: dict[str, dict[str, float]] = {}
+    for name, states in (("mc", (3,)), ("fw", (4,)), ("transition", (1, 2))):
+        sel_p = np.isin(vstate[use], states)
+        by_phase[name] = {"airborne_s": float(sel_p.sum() * dt), **{
+            a: metrics.rmse(err[sel_p, k_]) if sel_p.any() else math.nan
+            for k_, a in enumerate(AXES)}}
     summary = json.loads((out / "summary.json").read_text())
     boot = summary.get("px4", {}).get("boot_wall_s") or 0.0
     air_t = t[airborne]
     return {
         "metrics": out_m,
+        "rmse_deg_by_phase": by_phase,
         "transitions": trans,
         "sim_time_s": summary["sim_time_s"],
         "airborne_s": float(air_t[-1] - air_t[0]) if air_t.size else 0.0,
@@ -477,6 +485,11 @@ def markdown(px4: dict[str, Any] | None, standin: dict[tuple[int, str], dict[str
                       f"truth (RMS, deg): " + ", ".join(
                           f"{a} {v:.2f}" for a, v in px4["estimate_error_rms_deg"].items())
                   + "."]
+        ph = px4["rmse_deg_by_phase"]
+        lines.append("PX4's RMSE (deg) by its VTOL state: " + "; ".join(
+            f"{name} ({ph[name]['airborne_s']:.0f} s) " + ", ".join(
+                f"{a} {ph[name][a]:.2f}" for a in AXES) for name in ("mc", "transition", "fw")
+            if name in ph) + ".")
     else:
         lines += ["", f"No PX4 row: {why_not}."]
     lines.append("")
