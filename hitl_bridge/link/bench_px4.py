@@ -19,16 +19,27 @@ the step, 1e6 / steps_per_s minus that, is PX4 and the kernel). Without a PX4 bu
 the PX4 tests find it: ``HITL_BRIDGE_PX4``, else ``../shared/px4-sitl/run-px4-sitl``) it
 returns no figures and says so on stderr.
 
-Where the time goes (measured on the 2-core development machine, load average about 6 from
-other work, PX4 main 752ecd3 disarmed): the bare peer reached 3,000 steps/s (PX4's own step
-about 330 us); the bridge 650-830 steps/s (ratio 0.22-0.28), with 360-400 us of this
-process's CPU per step, of which about 55 us in ``sendall`` (the kernel's loopback delivery,
-which wakes PX4) and 45 us in ``select`` + ``recv``. The wall time of a step is about three
-times that: the sender is preempted inside ``sendall`` (about 1.9 involuntary context switches
-per step) while the woken PX4 threads run on the shared cores, and the Python code of the
-plant, sensors and codec (about 80 us per step in the in-process loopback) runs slower between
-those switches (cold caches). So on this machine the bridge's own CPU per step is the
-bottleneck, not PX4; the figures move with the machine's load by tens of percent.
+Where the time goes (issue 9 item 6; the 2-core development machine shared with four other
+engineers' work, load average 8-21, PX4 main 752ecd3 disarmed). Per locked step, medians from
+timers around the bridge's calls at load 8 (808 steps/s in that run): the plant step 52 us;
+sampling the sensors, packing HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERNION (PX4 asks for the
+last at 200 Hz) and framing 112 us; ``send`` 326 us, most of it PX4's own step: the send
+wakes PX4, which preempts the bridge on the shared cores and has usually answered by the time
+the send returns (the wait for its answer afterwards: 36 us median). The bare peer's whole step
+is PX4's step, 330-460 us (2,170-3,000 steps/s). So what the bridge adds per step is its own
+Python work, about 200 us at that load (about 60 us on a quiet machine, estimated from
+README's plant step 15 us and loopback step 73-80 us with a 22 us autopilot), and the ratio's
+ceiling is PX4's step over PX4's step plus that: about 0.6 here, 0.85 quiet
+(``scripts/profile_px4_step.py`` measures this breakdown). The 0.9 goal needs the bridge's step
+below about 11 % of PX4's (about 37 us), less than the plant and its sensors cost in
+Python. The rest of the spread (means two to three times the medians, runs from 0.14 to 0.45
+at load 16-22) is in the socket write and the wait (means 793 and 295 us against medians 438
+and 36 us), not in the bridge's code: waiting for a core at the two hand-overs of a step.
+Cut here: the simulator socket was in timeout mode, so Python ran a ``poll()`` before every
+``recv`` and ``sendall`` (strace: three wait syscalls per round trip, now one). Its
+effect is not measurable here: ``hitl-bridge bench --only px4`` before it 0.42 (load 7) and
+0.45 (load 20), after it 0.14 (load 17) and 0.17 (load 22), single runs in which the bare
+peer alone moved from 750 to 1,760 steps/s.
 """
 
 from __future__ import annotations
