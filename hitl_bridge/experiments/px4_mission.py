@@ -381,6 +381,11 @@ def figures(out: Path) -> dict[str, Any]:
     _, srows = _read_csv(out / "px4_setpoints.csv")
     tgt = np.array([[float(v) for v in r[1:6]] for r in srows if r[0] == "target"])
     att = np.array([[float(v) for v in r[1:5]] for r in srows if r[0] == "attitude"])
+    _, vrows = _read_csv(out / "px4_vtol.csv")
+    if len(tgt) == 0 or len(att) == 0 or not vrows or not airborne.any():
+        raise Px4MissionError(f"{out}: no flight to measure ({len(tgt)} ATTITUDE_TARGET, "
+                              f"{len(att)} ATTITUDE, {len(vrows)} EXTENDED_SYS_STATE received, "
+                              f"{int(airborne.sum())} airborne truth samples)")
     order = np.argsort(tgt[:, 0], kind="stable")
     tgt = tgt[order]
     t_sp, sp = tgt[:, 0], _euler_deg(tgt[:, 1:5])
@@ -399,7 +404,6 @@ def figures(out: Path) -> dict[str, Any]:
     air_a = airborne[ja]
     est_err = _wrap(est[air_a] - truth[ja][air_a])
 
-    _, vrows = _read_csv(out / "px4_vtol.csv")
     vt = np.array(vrows, dtype=float)
     j = np.searchsorted(vt[:, 0], t, side="right") - 1
     vstate = np.where(j >= 0, vt[np.maximum(j, 0), 1], 0).astype(int)

@@ -404,7 +404,9 @@ def _px4_row(out: Path, specs: Sequence[RunSpec], results: dict[tuple[int, str],
     say(f"reproduce: PX4's row: the paper's mission flown by PX4 ({path}) in lockstep")
     try:
         fig = px4_mission.fly(path, out / "runs" / "px4_mission")
-    except (px4_mission.Px4MissionError, Px4LaunchError, OSError) as exc:
+    except Exception as exc:  # the stand-in's tables are written whatever PX4 did
+        if not isinstance(exc, px4_mission.Px4MissionError | Px4LaunchError | OSError):
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
         say(f"reproduce: the PX4 row FAILED: {exc}")
         return {"error": str(exc)}, "\n" + px4_mission.markdown(None, results, f"the PX4 "
                                                                 f"run failed: {exc}")
