@@ -25,7 +25,10 @@ timers around the bridge's calls at load 8 (808 steps/s in that run): the plant 
 sampling the sensors, packing HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERNION (PX4 asks for the
 last at 200 Hz) and framing 112 us; ``send`` 326 us, most of it PX4's own step: the send
 wakes PX4, which preempts the bridge on the shared cores and has usually answered by the time
-the send returns (the wait for its answer afterwards: 36 us median). The bare peer's whole step
+the send returns (the wait for its answer afterwards: 36 us median; that run was under
+``nice -n 2``; one after the socket change, not niced, at load 24: plant 78 us, send 222 us of
+which the socket write 53 us, wait 499 us, 417 steps/s: there PX4's step shows in the wait).
+The bare peer's whole step
 is PX4's step, 330-460 us (2,170-3,000 steps/s). So what the bridge adds per step is its own
 Python work, about 200 us at that load (about 60 us on a quiet machine, estimated from
 README's plant step 15 us and loopback step 73-80 us with a 22 us autopilot), and the ratio's
