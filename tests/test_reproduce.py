@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -132,12 +134,25 @@ def test_plan_refuses_unknown_tables(tmp_path: Path) -> None:
     assert all(s.realtime for s in specs[:3]) and not any(s.realtime for s in specs[3:])
 
 
+def _run_group(cmd: list[str], timeout_s: float = 1800.0) -> subprocess.CompletedProcess[str]:
+    """``cmd`` in its own process group; on the (generous: a loaded machine) ceiling the whole
+    group is killed, so no ``reproduce`` worker is left orphaned, and the test fails."""
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise AssertionError(f"{cmd[3:]} still running after {timeout_s:g} s") from None
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
 @pytest.mark.slow
 def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "rep"
-    p = subprocess.run([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "2",
-                        "--out", str(out), "--jobs", "2"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    p = _run_group([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "2",
+                    "--out", str(out), "--jobs", "2"])
     assert p.returncode == 0, p.stderr
     progress = [ln for ln in p.stderr.splitlines() if ln.startswith("[")]
     assert len(progress) == 3 and all("s wall" in ln for ln in progress)
