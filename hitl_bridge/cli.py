@@ -191,14 +191,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first seed (default: %(default)s)")
     p.add_argument("--seed-list", type=seed, nargs="+", metavar="S",
                    help="explicit seeds instead of --seeds/--first-seed")
-    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
-                   help="parallel worker processes (default: %(default)s)")
+    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
+                   help="worker processes of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) "
+                        "instead of a local one")
     p.add_argument("--out", metavar="DIR", help="output directory (default: "
-                   "runs/campaign-SCENARIO)")
-    p.add_argument("--no-codec", action="store_true",
-                   help="call the autopilot directly instead of over MAVLink")
+                   "runs/campaign-SCENARIO); a rerun in it skips the runs already done")
+    p.add_argument("--link", choices=("loopback", "direct"), default=None,
+                   help="loopback: the MAVLink HIL codec in process (default); direct: the "
+                        "stand-in called directly, no codec (the fast path)")
+    p.add_argument("--no-codec", action="store_true", help="the same as --link direct")
     p.add_argument("--keep-logs", action="store_true",
-                   help="keep each run's log.csv and link.tlog")
+                   help="keep each run's log (log.parquet, or log.csv with --log-format "
+                        "csv) and link.tlog")
+    p.add_argument("--log-format", choices=("parquet", "csv"), default="parquet",
+                   help="format of the kept logs (default: %(default)s)")
     p.add_argument("--no-figures", action="store_true", help="skip campaign.png")
     p.set_defaults(func=_cmd_campaign)
 

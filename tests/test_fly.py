@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -39,20 +40,28 @@ def _frames(path: Path) -> list[tuple[int, bytes]]:
 def test_same_seed_same_log_and_tlog_bytes(tmp_path: Path) -> None:
     # disturbed: Dryden and coefficient draws use the seeded generators, so this checks that
     # every random draw comes from the scenario's seed. The loopback tlog is stamped with the
-    # sim clock, so the two files must be equal byte for byte (stamps and frames).
+    # wall clock of the run's start plus the sim clock: the frames must be equal byte for
+    # byte and the stamps equal but for each run's epoch.
     runs = []
+    epochs = []
+    before_us = time.time_ns() // 1000
     for k in (1, 2):
         out = tmp_path / f"r{k}"
-        fly(SCEN / "step_fw_disturbed.yaml", out, duration_s=2.0, seed=7)
+        s = fly(SCEN / "step_fw_disturbed.yaml", out, duration_s=2.0, seed=7)
         runs.append(out)
+        epochs.append(int(s["link"]["tlog_epoch_us"]))
+    after_us = time.time_ns() // 1000
     a, b = runs
     assert (a / "log.csv").read_bytes() == (b / "log.csv").read_bytes()
-    assert (a / "link.tlog").read_bytes() == (b / "link.tlog").read_bytes()
-    frames = _frames(a / "link.tlog")
-    # the stamps are the sim clock: non-decreasing, within the 2 s flown, on the 4 ms grid
-    stamps = np.array([s for s, _ in frames])
+    fa, fb = _frames(a / "link.tlog"), _frames(b / "link.tlog")
+    assert [f for _, f in fa] == [f for _, f in fb]
+    stamps = np.array([s for s, _ in fa]) - epochs[0]
+    assert np.array_equal(stamps, np.array([s for s, _ in fb]) - epochs[1])
+    # the epochs are Unix time at the runs' starts; the rest is the sim clock:
+    # non-decreasing, within the 2 s flown, on the 4 ms grid
+    assert before_us <= epochs[0] <= epochs[1] <= after_us
     assert np.all(np.diff(stamps) >= 0)
-    assert stamps[-1] <= 2_000_000
+    assert 0 <= stamps[0] and stamps[-1] <= 2_000_000
     assert np.all(stamps % 4000 == 0)
     # another seed gives another run (the disturbances are random)
     fly(SCEN / "step_fw_disturbed.yaml", tmp_path / "r3", duration_s=2.0, seed=8)

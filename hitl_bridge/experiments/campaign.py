@@ -23,10 +23,23 @@ difference, how many seeds the first was better on, and the two-sided Wilcoxon s
 p-value (scipy) when there are at least 6 seeds with a non-zero difference. Lower is better
 for every metric here.
 
+The runs are Dask tasks (:mod:`hitl_bridge.experiments.engine`): a LocalCluster of one
+worker process per core by default, an existing cluster with ``scheduler``. Each task flies
+its run, computes its metrics from the in-memory log and returns them; writing the log is
+optional (``keep_logs``: ``log.parquet`` by default, ``log.csv`` with ``log_format="csv"``,
+and ``link.tlog``). Results are stored as they arrive in ``results.jsonl``
+(:mod:`hitl_bridge.experiments.results_store`), keyed by the resolved scenario's hash, the
+controller and the seed: a rerun in the same directory skips what is done, and a killed
+campaign loses at most the runs in flight.
+
+``link``: ``loopback`` (the default: the full MAVLink HIL codec in process) or ``direct``
+(the stand-in called directly, no codec: the fast path for Monte Carlo); the report says
+which.
+
 Outputs in ``out``: ``campaign.json`` (everything), ``runs.csv`` (one row per run),
-``campaign.md`` (the tables), ``campaign.png`` (box plots of the RMSE over the seeds) and
-``runs/<controller>/seed-<n>/`` (each run's summary.json
-and config; log.csv and link.tlog only with ``keep_logs``).
+``campaign.md`` (the tables), ``campaign.png`` (box plots of the RMSE over the seeds),
+``results.jsonl`` and ``runs/<controller>/seed-<n>/`` (each run's summary.json and config;
+its log and link.tlog only with ``keep_logs``).
 """
 
 from __future__ import annotations
@@ -34,11 +47,9 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,12 +59,20 @@ from scipy import stats
 
 from hitl_bridge.experiments import metrics
 from hitl_bridge.experiments.fly import jsonable
+from hitl_bridge.experiments.results_store import (
+    ResultStore,
+    RunKey,
+    controller_id,
+    scenario_hash,
+)
 from hitl_bridge.experiments.scenario import load_scenario
 
 AXES = ("roll", "pitch", "yaw")
 #: fewest non-zero paired differences for a Wilcoxon p-value (below, the test cannot reach
 #: 5 % two-sided significance at all)
 MIN_WILCOXON_N = 6
+#: the links a campaign can fly over
+LINKS = ("loopback", "direct")
 
 
 @dataclass(frozen=True)
@@ -64,6 +83,7 @@ class CampaignRun:
     out_dir: Path
     codec: bool
     keep_logs: bool
+    log_format: str = "parquet"
 
 
 def run_metrics(d: dict[str, np.ndarray], summary: dict[str, Any],
@@ -95,26 +115,36 @@ def run_metrics(d: dict[str, np.ndarray], summary: dict[str, Any],
 
 
 def _run_one(spec: CampaignRun) -> dict[str, Any]:
-    """Worker: fly one run, compute its metrics, drop the bulky files unless kept."""
+    """Task: fly one run, compute its metrics from the in-memory log; the log and link.tlog
+    are written only if kept."""
     import logging
 
-    logging.basicConfig(level=logging.WARNING)
-    from hitl_bridge.experiments.fly import fly, read_csv
+    logging.getLogger("hitl_bridge").setLevel(logging.WARNING)
+    from hitl_bridge.experiments.fly import fly_run
 
     t0 = time.perf_counter()
     sc = load_scenario(spec.scenario, controller=spec.controller, seed=spec.seed)
-    summary = fly(sc, spec.out_dir, codec=spec.codec)
-    d = read_csv(spec.out_dir / "log.csv")
+    summary, runlog = fly_run(sc, spec.out_dir, codec=spec.codec,
+                              log_format=spec.log_format if spec.keep_logs else None,
+                              tlog=spec.keep_logs)
     step = None
     if sc.reference.type == "attitude_step" and sc.reference.step is not None:
         step = (float(sc.reference.step.t_step_s), list(sc.reference.step.after_deg))
-    m = run_metrics(d, summary, step)
-    if not spec.keep_logs:
-        for name in ("log.csv", "link.tlog"):
-            (spec.out_dir / name).unlink(missing_ok=True)
+    m = run_metrics(runlog.as_dict(), summary, step)
     return {"controller": spec.controller, "seed": spec.seed, "metrics": m,
             "wall_s": time.perf_counter() - t0,
             "realtime_factor": float(summary["realtime_factor"])}
+
+
+def _decoded(result: dict[str, Any]) -> dict[str, Any]:
+    """A stored result with its numbers back (JSON has null for NaN, "inf" for inf)."""
+    def num(v: Any) -> float:
+        return math.nan if v is None else float(v)
+
+    out = dict(result)
+    out["metrics"] = {k: num(v) for k, v in result["metrics"].items()}
+    out["realtime_factor"] = num(result.get("realtime_factor"))
+    return out
 
 
 def statistics(values: Sequence[float]) -> dict[str, float | int]:
@@ -154,55 +184,97 @@ def paired(base: Sequence[float], other: Sequence[float]) -> dict[str, Any]:
 
 
 def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str],
-             seeds: Sequence[int], jobs: int = 2, codec: bool = True, keep_logs: bool = False,
-             progress: bool = True, figures: bool = True) -> dict[str, Any]:
+             seeds: Sequence[int], jobs: int | None = None, codec: bool = True,
+             keep_logs: bool = False, progress: bool = True, figures: bool = True,
+             scheduler: str | None = None, log_format: str = "parquet",
+             link: str | None = None) -> dict[str, Any]:
     """Fly ``scenario`` for every controller and seed (module doc); returns campaign.json's
-    content. Raises ``ConfigError`` before anything runs for a bad scenario or controller,
-    ``ValueError`` for no seeds, duplicate seeds or ``jobs < 1``."""
-    if jobs < 1:
+    content. ``link`` (``loopback`` or ``direct``) overrides ``codec``; ``jobs``: worker
+    processes of the LocalCluster (default one per core; ignored with ``scheduler``).
+    Raises ``ConfigError`` before anything runs for a bad scenario or controller,
+    ``ValueError`` for no seeds, duplicate seeds or ``jobs < 1``,
+    :class:`~hitl_bridge.experiments.engine.SchedulerUnreachable` for a scheduler that does
+    not answer, ``OSError`` when the results cannot be written (e.g. a full disk): the
+    campaign then stops, and what was stored before is kept for a rerun."""
+    from hitl_bridge.experiments import engine
+    from hitl_bridge.experiments.progress import Progress
+
+    if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    if link is not None:
+        if link not in LINKS:
+            raise ValueError(f"--link: expected one of {', '.join(LINKS)}, got {link!r}")
+        codec = link == "loopback"
+    link_name = "loopback" if codec else "direct"
+    if log_format not in ("parquet", "csv"):
+        raise ValueError(f"--log-format: expected parquet or csv, got {log_format!r}")
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {list(seeds)}")
     if not controllers or len(set(controllers)) != len(controllers):
         raise ValueError(f"controllers must be distinct, got {list(controllers)}")
+    scenario = Path(scenario).resolve() if Path(scenario).exists() else scenario
     sc = load_scenario(scenario)  # checked once, before any process starts
     for c in controllers:
         load_scenario(scenario, controller=c)
     if sc.reference.type == "ground_station" or sc.link.realtime:
         raise ValueError(f"{sc.name}: a campaign needs an as-fast-as-possible scenario "
                          "(not ground_station, not link.realtime)")
-    out = Path(out)
+    out = Path(out).resolve()  # workers may run elsewhere: absolute paths
     out.mkdir(parents=True, exist_ok=True)
-    specs = [CampaignRun(str(scenario), c, s, out / "runs" / c / f"seed-{s}", codec, keep_logs)
+    s_hash = scenario_hash(sc, link_name)
+    ids = {c: controller_id(c) for c in controllers}
+    specs = [CampaignRun(str(scenario), c, s, out / "runs" / c / f"seed-{s}", codec,
+                         keep_logs, log_format)
              for c in controllers for s in seeds]
+    keys = {(sp.controller, sp.seed): RunKey(s_hash, sp.controller, ids[sp.controller],
+                                             sp.seed) for sp in specs}
+    store = ResultStore(out)
+    todo = [sp for sp in specs if keys[(sp.controller, sp.seed)].key not in store]
+    done_before = len(specs) - len(todo)
 
     def say(text: str) -> None:
         if progress:
             print(text, file=sys.stderr, flush=True)
 
-    say(f"campaign {sc.name}: {len(controllers)} controller(s) x {len(seeds)} seed(s) = "
-        f"{len(specs)} runs with {jobs} job(s) -> {out}/")
     t0 = time.perf_counter()
-    results: list[dict[str, Any]] = []
     failed: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=jobs,
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures: dict[Future[dict[str, Any]], CampaignRun] = {
-            pool.submit(_run_one, s): s for s in specs}
-        for k, fut in enumerate(as_completed(futures), start=1):
-            s = futures[fut]
-            try:
-                r = fut.result()
-            except Exception as exc:  # one failed run is reported, the campaign goes on
-                failed.append({"controller": s.controller, "seed": s.seed,
-                               "error": f"{type(exc).__name__}: {exc}"})
-                say(f"[{k}/{len(specs)}] {s.controller} seed {s.seed}: FAILED {exc}")
-                continue
-            results.append(r)
-            m = r["metrics"]
-            say(f"[{k}/{len(specs)}] {s.controller} seed {s.seed}: {r['wall_s']:.1f} s wall, "
-                f"RMSE roll/pitch/yaw {m['rmse_roll_deg']:.3f}/{m['rmse_pitch_deg']:.3f}/"
-                f"{m['rmse_yaw_deg']:.3f} deg")
+    computed = 0
+    cluster: dict[str, Any] = {}
+    bar: Progress | None = None
+    try:
+        with engine.client(scheduler, jobs) as cl:
+            cluster = engine.describe(cl)
+            say(f"campaign {sc.name}: {len(controllers)} controller(s) x {len(seeds)} "
+                f"seed(s) = {len(specs)} runs ({done_before} already done), link "
+                f"{link_name}, {cluster['workers']} Dask worker(s) at "
+                f"{cluster['scheduler']} -> {out}/")
+            bar = Progress(len(specs), "campaign", enabled=progress, initial=done_before)
+
+            def on_done(sp: CampaignRun, r: dict[str, Any] | None,
+                        exc: BaseException | None) -> None:
+                nonlocal computed
+                assert bar is not None
+                if r is None:  # one failed run is reported, the campaign goes on
+                    failed.append({"controller": sp.controller, "seed": sp.seed,
+                                   "error": f"{type(exc).__name__}: {exc}"})
+                    bar.write(f"{sp.controller} seed {sp.seed}: FAILED {exc}")
+                    bar.update(1)
+                    return
+                if store.add(keys[(sp.controller, sp.seed)], link_name, r):
+                    computed += 1
+                m = r["metrics"]
+                bar.update(1, f"{sp.controller} seed {sp.seed} roll RMSE "
+                              f"{m['rmse_roll_deg']:.3f} deg")
+
+            engine.run_tasks(cl, _run_one, todo,
+                             [f"run-{keys[(sp.controller, sp.seed)].key}" for sp in todo],
+                             on_done)
+    finally:
+        if bar is not None:
+            bar.close()
+        store.close()
+    results = [_decoded(store.get(keys[(sp.controller, sp.seed)].key)) for sp in specs
+               if keys[(sp.controller, sp.seed)].key in store]
     results.sort(key=lambda r: (controllers.index(r["controller"]), r["seed"]))
     names = sorted({k for r in results for k in r["metrics"]}, key=_metric_order)
     by: dict[str, dict[int, dict[str, float]]] = {c: {} for c in controllers}
@@ -218,7 +290,13 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
                    for c in controllers[1:]}
     report = {
         "scenario": sc.name, "controllers": list(controllers), "seeds": list(seeds),
-        "codec": codec, "jobs": jobs, "wall_time_s": time.perf_counter() - t0,
+        "codec": codec, "link": link_name, "jobs": cluster.get("workers", jobs),
+        "engine": {"kind": "dask", **cluster,
+                   "local_cluster": scheduler is None},
+        "scenario_hash": s_hash,
+        "wall_time_s": time.perf_counter() - t0,
+        "computed": computed, "resumed": done_before,
+        "complete": len(results) == len(specs),
         "statistics": table, "paired_vs": base, "comparisons": comparisons,
         "runs": results, "failed": failed,
     }
@@ -234,7 +312,8 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
         from hitl_bridge.experiments.figures import campaign_figure
 
         campaign_figure(report, out / "campaign.png")
-    say(f"campaign: {len(results)} runs ({len(failed)} failed) in "
+    say(f"campaign: {len(results)} of {len(specs)} runs ({computed} flown now, "
+        f"{done_before} from {out / 'results.jsonl'}, {len(failed)} failed) in "
         f"{report['wall_time_s']:.1f} s wall; {out / 'campaign.md'}")
     return report
 
@@ -264,7 +343,7 @@ def markdown(report: dict[str, Any]) -> str:
     lines = [f"# Campaign: {report['scenario']}", "",
              f"{len(cs)} controller(s) x {len(report['seeds'])} seed(s) "
              f"({report['seeds'][0]}..{report['seeds'][-1]}), "
-             f"{'MAVLink loopback' if report['codec'] else 'direct calls'}, "
+             f"{'MAVLink loopback' if report['codec'] else 'direct calls (link: direct)'}, "
              f"{report['wall_time_s']:.0f} s wall. Mean ±95 % CI half-width (sd); lower is "
              "better.", "",
              "| metric | " + " | ".join(cs) + " |", "|---|" + "---|" * len(cs)]
@@ -303,13 +382,32 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def run_campaign_command(args: Any) -> int:
+    from hitl_bridge.experiments.engine import SchedulerUnreachable
+
     seeds = list(args.seed_list) if args.seed_list else list(
         range(args.first_seed, args.first_seed + args.seeds))
     out = Path(args.out or f"runs/campaign-{Path(args.scenario).stem}")
+    link = getattr(args, "link", None)
+    if args.no_codec:
+        if link == "loopback":
+            print("error: --no-codec and --link loopback contradict each other",
+                  file=sys.stderr)
+            return 2
+        link = "direct"
     try:
         report = campaign(args.scenario, out, controllers=args.controllers, seeds=seeds,
-                          jobs=args.jobs, codec=not args.no_codec, keep_logs=args.keep_logs,
-                          figures=not args.no_figures)
+                          jobs=args.jobs, link=link, keep_logs=args.keep_logs,
+                          figures=not args.no_figures,
+                          scheduler=getattr(args, "scheduler", None),
+                          log_format=getattr(args, "log_format", "parquet"))
+    except SchedulerUnreachable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full or read-only disk: the stored results are kept
+        print(f"error: {out}: cannot write the campaign's results ({exc.strerror or exc}); "
+              f"the runs stored before are kept in {out / 'results.jsonl'} and a rerun "
+              "resumes from them", file=sys.stderr)
+        return 2
     except ValueError as exc:  # ConfigError (a ValueError too) is the CLI's, one line
         from hitl_bridge.config import ConfigError
 

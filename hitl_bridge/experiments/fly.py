@@ -165,8 +165,30 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
         seed: int | None = None, duration_s: float | None = None,
         codec: bool = True, progress: bool = False,
         stop: Callable[[], bool] | None = None, stopped_by: Callable[[], str] | None = None,
+        log_format: str | None = "csv", tlog: bool = True,
         ) -> dict[str, Any]:
-    """Fly a scenario and write its run directory; returns the summary.
+    """Fly a scenario and write its run directory; returns the summary (:func:`fly_run`
+    returns the in-memory log too)."""
+    return fly_run(scenario, out_dir, controller=controller, seed=seed, duration_s=duration_s,
+                   codec=codec, progress=progress, stop=stop, stopped_by=stopped_by,
+                   log_format=log_format, tlog=tlog)[0]
+
+
+def fly_run(scenario: str | Path | Scenario, out_dir: str | Path, *,
+            controller: str | None = None, seed: int | None = None,
+            duration_s: float | None = None, codec: bool = True, progress: bool = False,
+            stop: Callable[[], bool] | None = None,
+            stopped_by: Callable[[], str] | None = None,
+            log_format: str | None = "csv", tlog: bool = True,
+            ) -> tuple[dict[str, Any], RunLog]:
+    """Fly a scenario and write its run directory; returns the summary and the in-memory
+    log (metrics are computed from it, not from a file).
+
+    ``log_format``: ``"csv"`` streams log.csv while the run flies (below), ``"parquet"``
+    writes log.parquet at the end (:mod:`~hitl_bridge.experiments.runlog_io`), None writes
+    no log (summary.json and config/ only). ``tlog``: write link.tlog (loopback and TCP
+    links), stamped with the wall-clock time of the run's start plus the sim time
+    (``tlog_epoch_us`` in the summary's ``link``).
 
     ``codec``: the bridge and the stand-in autopilot exchange real MAVLink frames (logged to
     link.tlog): over an in-process pipe (the loopback, ``link.mode: inprocess``) or over real
@@ -181,6 +203,8 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     ``"complete": false`` and ``"stopped_by": stopped_by()`` (default ``"stop"``); a run that
     flew its duration has ``"complete": true, "stopped_by": "duration"``.
     """
+    if log_format is not None and log_format not in ("csv", "parquet"):
+        raise ValueError(f"log format: expected csv or parquet, got {log_format!r}")
     if isinstance(scenario, Scenario):
         sc = scenario
         if controller is not None:
@@ -196,8 +220,9 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
         from hitl_bridge.link.standin_gcs import fly_ground_station
 
         Path(out_dir).mkdir(parents=True, exist_ok=True)
-        return fly_ground_station(sc, Path(out_dir),
-                                  speed_factor=1.0 if sc.link.realtime else None)
+        gs = fly_ground_station(sc, Path(out_dir),
+                                speed_factor=1.0 if sc.link.realtime else None)
+        return gs, RunLog.allocate(0)
     if codec and sc.link.realtime and sc.link.mode != "tcp":
         raise ConfigError(sc.name, "link.realtime", "false for an in-process link (real time "
                           "needs link.mode: tcp)", True)
@@ -214,22 +239,26 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
         runlog, link = fly_tcp(run, out, out / "config" / "scenario.json", progress=progress,
                                stop=stop)
         wall = time.perf_counter() - t0
-        write_csv(runlog, out / "log.csv")
+        if log_format is not None:
+            from hitl_bridge.experiments.runlog_io import write_log
+
+            write_log(runlog, out, log_format, _log_metadata(sc))
         summary = summarize(sc, run, runlog, wall, link)
         summary["complete"] = not link.get("stopped_early", False)
         summary["stopped_by"] = ("duration" if summary["complete"] else
                                  stopped_by() if stopped_by is not None else "stop")
         (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2,
                                                      sort_keys=True) + "\n")
-        return summary
+        return summary, runlog
     n = int(round(sc.duration_s * run.sim.physics_rate_hz))
     runlog = RunLog.allocate(n)
     link = {"mode": "loopback" if codec else "direct"}
     journal = RunJournal(out, runlog, lambda lg, w: summarize(sc, run, lg, w, link),
-                         stop=stop)
+                         stop=stop, log_csv=log_format == "csv")
     try:
         if codec:
-            link = _fly_loopback(run, out / "link.tlog", runlog, journal, ticker)
+            link = _fly_loopback(run, out / "link.tlog" if tlog else None, runlog, journal,
+                                 ticker)
         else:
             def on_tick(r: Run, t: Any, u: Any) -> None:
                 journal.tick()
@@ -244,8 +273,20 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     summary["complete"] = runlog.n >= n
     summary["stopped_by"] = ("duration" if summary["complete"] else
                              stopped_by() if stopped_by is not None else "stop")
+    if log_format == "parquet":
+        from hitl_bridge.experiments.runlog_io import write_log
+
+        tw = time.perf_counter()
+        write_log(runlog, out, log_format, _log_metadata(sc))
+        journal.write_s += time.perf_counter() - tw
     journal.finish(summary)
-    return summary
+    return summary, runlog
+
+
+def _log_metadata(sc: Scenario) -> dict[str, str]:
+    """What a Parquet log says about its run (schema metadata)."""
+    return {"scenario": sc.name, "controller": sc.controller, "seed": str(sc.seed),
+            "hitl_bridge_version": __version__}
 
 
 class _Progress:
@@ -276,7 +317,7 @@ class _Progress:
               f"  battery {100 * plant.battery.remaining:5.1f} %", file=sys.stderr, flush=True)
 
 
-def _fly_loopback(run: Run, tlog: Path, runlog: RunLog, journal: RunJournal,
+def _fly_loopback(run: Run, tlog: Path | None, runlog: RunLog, journal: RunJournal,
                   ticker: _Progress | None = None) -> dict[str, Any]:
     """The loopback through the HIL codec (:func:`hitl_bridge.link.loopback.run_loopback`),
     recording into ``runlog``; returns the link summary."""
@@ -303,13 +344,19 @@ def _fly_loopback(run: Run, tlog: Path, runlog: RunLog, journal: RunJournal,
 
     from hitl_bridge.link.mav import TlogWriter
 
-    # sim-clock stamps: a deterministic run writes a deterministic file
-    writer = TlogWriter(tlog, clock_us=lambda: plant.time_us)
+    # stamps: the wall clock at the run's start plus the sim clock, so that a ground station
+    # replays the run on a real date at its own pace, and two runs with the same seed differ
+    # only by a constant (their epochs)
+    epoch_us = time.time_ns() // 1000
+    writer = (TlogWriter(tlog, clock_us=lambda: epoch_us + plant.time_us)
+              if tlog is not None else None)
     result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=writer,
                           on_tick=on_tick, reset=_first(reset, pending),
                           autopilot_reset=run.autopilot_reset, stop=journal.stop_requested)
     summary = dict(result.summary)
     summary["mode"] = "loopback"
+    if writer is not None:
+        summary["tlog_epoch_us"] = epoch_us
     return summary
 
 

@@ -55,7 +55,8 @@ class RunJournal:
 
     def __init__(self, out: Path, runlog: RunLog,
                  summarize: Callable[[RunLog, float], dict[str, Any]], *,
-                 every_s: float = 1.0, stop: Callable[[], bool] | None = None) -> None:
+                 every_s: float = 1.0, stop: Callable[[], bool] | None = None,
+                 log_csv: bool = True) -> None:
         self.out = out
         self.runlog = runlog
         self.summarize = summarize
@@ -67,10 +68,15 @@ class RunJournal:
         self._next = self.t0 + every_s
         self._ticks = 0
         self._stop_seen = False
-        self._fh = (out / "log.csv").open("w", newline="")
-        self._csv = csv.writer(self._fh)
-        self._csv.writerow(COLUMNS)
-        self._fh.flush()
+        # without log_csv only the summary is streamed (the log is written at the end in
+        # another format, or not at all: a campaign's metrics come from memory)
+        self._fh: Any = None
+        self._csv: Any = None
+        if log_csv:
+            self._fh = (out / "log.csv").open("w", newline="")
+            self._csv = csv.writer(self._fh)
+            self._csv.writerow(COLUMNS)
+            self._fh.flush()
 
     @property
     def wall_s(self) -> float:
@@ -98,10 +104,11 @@ class RunJournal:
 
         t = time.perf_counter()
         n = self.runlog.n
-        if n > self.written:
-            write_csv_rows(self._csv, self.runlog.data[self.written:n])
-            self.written = n
-        self._fh.flush()
+        if self._fh is not None:
+            if n > self.written:
+                write_csv_rows(self._csv, self.runlog.data[self.written:n])
+                self.written = n
+            self._fh.flush()
         if partial:
             s = self.summarize(self.runlog, self.wall_s)
             s["complete"] = False
@@ -116,12 +123,13 @@ class RunJournal:
         from hitl_bridge.experiments.fly import jsonable
 
         self.flush(partial=False)
-        self._fh.close()
+        if self._fh is not None:
+            self._fh.close()
         summary["log_write_s"] = self.write_s
         write_json_atomic(self.out / "summary.json", jsonable(summary))
 
     def close(self) -> None:
         """Flush the rows recorded so far and close log.csv (after a failure)."""
-        if not self._fh.closed:
+        if self._fh is not None and not self._fh.closed:
             self.flush(partial=False)
             self._fh.close()
