@@ -159,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "scenario's; at most what the in-memory log leaves room for)")
     p.add_argument("--no-codec", action="store_true",
                    help="call the autopilot directly instead of over MAVLink (no link.tlog)")
+    p.add_argument("--log-format", choices=("csv", "parquet"), default="csv",
+                   help="run log: log.csv, streamed while it flies (default), or "
+                        "log.parquet, written at the end (units in its column metadata)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_fly)
 

@@ -274,9 +274,36 @@ def _undecodable_key(raw: bytes) -> str:
     return ""
 
 
+#: parsed files by (path, mtime_ns, size), when :func:`cache_parsed_files` turned it on
+_PARSED: dict[tuple[str, int, int], Mapping[str, Any]] | None = None
+
+
+def cache_parsed_files() -> None:
+    """Parse each config file once in this process (a campaign worker flies hundreds of runs
+    from the same files: parsing them was 40 % of a 10-s run's CPU). A file that changes
+    (mtime or size) is parsed again; the dataclasses are still built, and checked, anew."""
+    global _PARSED
+    if _PARSED is None:
+        _PARSED = {}
+
+
 def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
     """Read a YAML mapping; errors become :class:`ConfigError`."""
     file = str(path)
+    if _PARSED is not None:
+        try:
+            st = Path(path).stat()
+        except OSError:
+            pass  # _read_text says what is wrong
+        else:
+            ck = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
+            if ck not in _PARSED:
+                _PARSED[ck] = _parse_yaml(path, file)
+            return file, _PARSED[ck]
+    return file, _parse_yaml(path, file)
+
+
+def _parse_yaml(path: str | Path, file: str) -> Mapping[str, Any]:
     text = _read_text(path, file)
     try:
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
@@ -292,7 +319,7 @@ def read_yaml(path: str | Path) -> tuple[str, Mapping[str, Any]]:
                                                     else "")) from None
     if not isinstance(data, Mapping):
         raise ConfigError(file, "", "a mapping of keys to values", data)
-    return file, data
+    return data
 
 
 def load(path: str | Path, cls: type[T] | None = None) -> T:

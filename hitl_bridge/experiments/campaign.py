@@ -45,6 +45,7 @@ its log and link.tlog only with ``keep_logs``).
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import math
 import sys
@@ -73,6 +74,13 @@ AXES = ("roll", "pitch", "yaw")
 MIN_WILCOXON_N = 6
 #: the links a campaign can fly over
 LINKS = ("loopback", "direct")
+#: a run failing with one of these stops the campaign (the disk is full or read-only)
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+
+class CampaignAborted(RuntimeError):
+    """The campaign cannot go on (e.g. its directory's disk is full); nothing is reported as
+    complete, and the results stored so far are kept for a rerun."""
 
 
 @dataclass(frozen=True)
@@ -120,9 +128,13 @@ def _run_one(spec: CampaignRun) -> dict[str, Any]:
     import logging
 
     logging.getLogger("hitl_bridge").setLevel(logging.WARNING)
+    from hitl_bridge import config
     from hitl_bridge.experiments.fly import fly_run
 
+    config.cache_parsed_files()
+
     t0 = time.perf_counter()
+    c0 = time.process_time()
     sc = load_scenario(spec.scenario, controller=spec.controller, seed=spec.seed)
     summary, runlog = fly_run(sc, spec.out_dir, codec=spec.codec,
                               log_format=spec.log_format if spec.keep_logs else None,
@@ -133,6 +145,8 @@ def _run_one(spec: CampaignRun) -> dict[str, Any]:
     m = run_metrics(runlog.as_dict(), summary, step)
     return {"controller": spec.controller, "seed": spec.seed, "metrics": m,
             "wall_s": time.perf_counter() - t0,
+            # the task's CPU time: on a shared machine the wall time says more of the others
+            "cpu_s": time.process_time() - c0,
             "realtime_factor": float(summary["realtime_factor"])}
 
 
@@ -254,6 +268,12 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
                         exc: BaseException | None) -> None:
                 nonlocal computed
                 assert bar is not None
+                if isinstance(exc, OSError) and exc.errno in DISK_ERRNOS:
+                    # every other run would fail the same way: stop, keep what is stored
+                    raise CampaignAborted(
+                        f"{sp.out_dir}: {exc.strerror} while {sp.controller} seed {sp.seed} "
+                        f"wrote its run directory; {len(store.results)} run(s) stored in "
+                        f"{store.path} are kept, a rerun resumes from them") from None
                 if r is None:  # one failed run is reported, the campaign goes on
                     failed.append({"controller": sp.controller, "seed": sp.seed,
                                    "error": f"{type(exc).__name__}: {exc}"})
@@ -272,7 +292,11 @@ def campaign(scenario: str | Path, out: str | Path, *, controllers: Sequence[str
     finally:
         if bar is not None:
             bar.close()
-        store.close()
+        try:
+            store.close()
+        except OSError as exc:  # full disk: the lines flushed before are on it
+            raise CampaignAborted(f"{store.path}: {exc.strerror}; the results flushed "
+                                  "before are kept, a rerun resumes from them") from None
     results = [_decoded(store.get(keys[(sp.controller, sp.seed)].key)) for sp in specs
                if keys[(sp.controller, sp.seed)].key in store]
     results.sort(key=lambda r: (controllers.index(r["controller"]), r["seed"]))
@@ -400,7 +424,7 @@ def run_campaign_command(args: Any) -> int:
                           figures=not args.no_figures,
                           scheduler=getattr(args, "scheduler", None),
                           log_format=getattr(args, "log_format", "parquet"))
-    except SchedulerUnreachable as exc:
+    except (SchedulerUnreachable, CampaignAborted) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full or read-only disk: the stored results are kept

@@ -59,6 +59,8 @@ def client(scheduler: str | None = None, jobs: int | None = None, *,
     # thread only costs CPU here
     dask.config.set({"distributed.worker.profile.enabled": False,
                      "distributed.admin.tick.limit": "60s"})
+    if not log.isEnabledFor(logging.DEBUG):  # the scheduler's INFO lines are not ours
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler is not None:
         try:
             c = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)

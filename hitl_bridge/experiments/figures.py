@@ -35,9 +35,9 @@ MODE_COLORS = {
 
 
 def _read(run_dir: Path) -> dict[str, F64]:
-    from hitl_bridge.experiments.fly import read_csv
+    from hitl_bridge.experiments.runlog_io import read_log
 
-    return read_csv(run_dir / "log.csv")
+    return read_log(run_dir)  # log.parquet or log.csv
 
 
 def shade_modes(ax: Any, t: F64, vtol: F64) -> None:

@@ -387,7 +387,8 @@ def run_fly_command(args: Any) -> int:
     else:
         with _signals_stop() as (stop, stopped_by):
             summary = fly(sc, out, codec=not args.no_codec, progress=True, stop=stop,
-                          stopped_by=stopped_by)
+                          stopped_by=stopped_by,
+                          log_format=getattr(args, "log_format", "csv"))
         if not summary.get("complete", True):
             print(f"{sc.name}: stopped by {summary['stopped_by']} at sim "
                   f"{summary['sim_time_s']:.1f} s of {sc.duration_s:g} s; the log and the "

@@ -111,8 +111,15 @@ class ResultStore:
             self._fh = self.path.open("a")
             if torn:
                 self._fh.write("\n")
-        self._fh.write(json.dumps(rec) + "\n")
-        self._fh.flush()
+        line = json.dumps(rec) + "\n"
+        try:
+            self._fh.write(line)
+            self._fh.flush()
+        except OSError:
+            # the disk is full: what did not reach it must not pass for stored; the next
+            # load skips a torn line
+            self._fh = None
+            raise
         self.results[rk.key] = rec
         return True
 
