@@ -224,11 +224,16 @@ def test_direct_and_loopback_agree_on_one_seed(tmp_path: Path) -> None:
     assert "direct calls (link: direct)" in (tmp_path / "direct/campaign.md").read_text()
 
 
-def _one_line(p: subprocess.CompletedProcess[str]) -> str:
+def _one_line(p: subprocess.CompletedProcess[str], after_progress: bool = False) -> str:
+    """The one ``error:`` line, exit 2, no traceback; ``after_progress``: the campaign's
+    progress lines may come before it (a failure mid-campaign), else it is all of stderr."""
     lines = p.stderr.strip().splitlines()
-    assert p.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), p.stderr
+    errors = [x for x in lines if x.startswith("error: ")]
+    assert p.returncode == 2 and len(errors) == 1 and lines[-1] == errors[0], p.stderr
+    assert after_progress or len(lines) == 1, p.stderr
+    assert all(x.startswith("campaign") for x in lines[:-1]), p.stderr
     assert "Traceback" not in p.stderr + p.stdout
-    return lines[0]
+    return errors[0]
 
 
 def _cli(*argv: str, timeout: float = CAMPAIGN_S) -> subprocess.CompletedProcess[str]:
@@ -274,7 +279,7 @@ def test_full_disk_stops_the_campaign_with_one_line(full_disk: Path) -> None:
     p = _cli("campaign", str(STEP), "--controllers", "fxtdo-fxtismc", "--seeds", "6",
              "--link", "direct", "--keep-logs", "--jobs", "1", "--out", str(out),
              "--no-figures")
-    line = _one_line(p)
+    line = _one_line(p, after_progress=True)
     assert "No space left on device" in line and "a rerun resumes" in line
     assert not (out / "campaign.json").exists()  # nothing reported as complete
     stored = _lines(out / "results.jsonl")

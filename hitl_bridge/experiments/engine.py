@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -59,8 +60,9 @@ def client(scheduler: str | None = None, jobs: int | None = None, *,
     # thread only costs CPU here
     dask.config.set({"distributed.worker.profile.enabled": False,
                      "distributed.admin.tick.limit": "60s"})
-    if not log.isEnabledFor(logging.DEBUG):  # the scheduler's INFO lines are not ours
-        logging.getLogger("distributed").setLevel(logging.WARNING)
+    quiet = not log.isEnabledFor(logging.DEBUG)
+    if quiet:  # a failed run is reported by the campaign, once: not by Dask's loggers too
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
     if scheduler is not None:
         try:
             c = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
@@ -74,9 +76,13 @@ def client(scheduler: str | None = None, jobs: int | None = None, *,
             c.close()
         return
     n = jobs if jobs is not None else default_jobs()
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster, set_as_default=False) as c:
+    with warnings.catch_warnings():
+        # the scheduler's HTTP endpoint moving off a busy 8787 is not the user's concern
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None,
+                               silence_logs=logging.CRITICAL if quiet else logging.INFO)
+    with cluster, Client(cluster, set_as_default=False) as c:
         yield c
 
 
