@@ -89,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="extra busy-wait per plant step, in µs (default 0)")
     ap.add_argument("--runs", type=int, default=3, metavar="R")
     ap.add_argument("--json", metavar="PATH", help="write the runs' results here")
+    ap.add_argument("--log-dir", metavar="DIR",
+                    help="keep each run's whole pytest output here (run-N.txt), so that a "
+                         "failure under load can be read afterwards")
     ap.add_argument("pytest_args", nargs="*", help="after --: passed to pytest")
     args = ap.parse_args(argv)
     if args.hogs < 0 or args.runs < 1 or not args.slow_plant_us >= 0:
@@ -113,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
                                 *args.pytest_args], cwd=ROOT, env=env, capture_output=True,
                                text=True)
             wall = time.monotonic() - t0
+            if args.log_dir:
+                Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+                Path(args.log_dir, f"run-{i + 1}.txt").write_text(p.stdout + p.stderr)
             lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
             last = lines[-1] if lines else "(no output)"
             failed = [ln for ln in lines if ln.startswith(("FAILED", "ERROR"))]
