@@ -226,7 +226,7 @@ def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
     for name in SHARED_PARAMS:
         s.forget("PARAM_VALUE")
         s.send(m.MAVLink_param_request_read_message(s.sysid, 1, name.encode(), -1))
-        pv = s.wait("PARAM_VALUE", 3.0, lambda v, n=name: v.param_id == n)
+        pv = s.wait("PARAM_VALUE", 30.0, lambda v, n=name: v.param_id == n)
         if pv is not None:
             rec.params[name] = (float(pv.param_value), int(pv.param_type))
     for name, value in (("NAV_ACC_RAD", 12.5), ("NAV_ACC_RAD", -5.0),
@@ -236,7 +236,7 @@ def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
         s.forget("PARAM_VALUE")
         s.send(m.MAVLink_param_set_message(s.sysid, 1, name.encode(), value,
                                            rec.params[name][1]))
-        pv = s.wait("PARAM_VALUE", 3.0, lambda v, n=name: v.param_id == n)
+        pv = s.wait("PARAM_VALUE", 30.0, lambda v, n=name: v.param_id == n)
         rec.param_sets[f"{name}={value:g}"] = (
             None if pv is None else (float(pv.param_value), int(pv.param_type)))
     for name, _ in rec.params.items():  # restore

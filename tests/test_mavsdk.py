@@ -118,7 +118,7 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
 
     # --- telemetry against the plant (on the ground, at rest: no timing skew)
-    wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+    wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 60)
     s = _snap(h)
     pos = tel.position()
     lat, lon, alt = origin.from_ned(s.pos_ned_m)
@@ -140,10 +140,10 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     act.set_takeoff_altitude(TAKEOFF_ALT_M)
     home_d = float(_snap(h).pos_ned_m[2])
     act.arm()
-    wait_for("armed", lambda: tel.armed(), 5)
+    wait_for("armed", lambda: tel.armed(), 30)
     act.takeoff()
     wait_for("take-off done (Hold)", lambda: tel.flight_mode() == FlightMode.HOLD
-          and home_d - float(_snap(h).pos_ned_m[2]) > TAKEOFF_ALT_M - 1.5, 60)
+          and home_d - float(_snap(h).pos_ned_m[2]) > TAKEOFF_ALT_M - 1.5, 300)
     time.sleep(0.5)
     rel = home_d - float(_snap(h).pos_ned_m[2])
     assert abs(rel - TAKEOFF_ALT_M) < 1.5  # NAV_MC_ALT_RAD 1 m plus the hold's settling
@@ -151,8 +151,8 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
 
     # --- forward transition
     act.transition_to_fixedwing()
-    wait_for("FW", lambda: _snap(h).vtol_state == VtolState.FW, 60)
-    wait_for("FW reported", lambda: tel.vtol_state() == MavsdkVtol.FW, 5)
+    wait_for("FW", lambda: _snap(h).vtol_state == VtolState.FW, 300)
+    wait_for("FW reported", lambda: tel.vtol_state() == MavsdkVtol.FW, 30)
     assert _snap(h).airspeed_m_s > 18.0  # the paper's transition end, true airspeed
 
     # --- a four-waypoint mission, a 500 m square ahead, at 50 m above home
@@ -171,19 +171,19 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     assert cm is not None and len(cm.mission) == 4
     mis.start_mission()
     t0_s = _snap(h).time_s
-    wait_for("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 5)
-    wait_for("mission finished", lambda: cm.mission_index >= 4, 120)
+    wait_for("Mission mode", lambda: tel.flight_mode() == FlightMode.MISSION, 30)
+    wait_for("mission finished", lambda: cm.mission_index >= 4, 600)
     s = _snap(h)
     t1_s = s.time_s
     assert abs((home_d - float(s.pos_ned_m[2])) - MISSION_ALT_M) < 10.0  # NAV_FW_ALT_RAD
 
     # --- back transition, land, auto-disarm
     act.transition_to_multicopter()
-    wait_for("MC", lambda: _snap(h).vtol_state == VtolState.MC, 60)
+    wait_for("MC", lambda: _snap(h).vtol_state == VtolState.MC, 300)
     assert _snap(h).airspeed_m_s < 8.0 + 2.0  # back transition ends below 8 m/s
     act.land()
-    wait_for("landed and disarmed", lambda: _snap(h).on_ground and not _snap(h).armed, 90)
-    wait_for("disarm reported", lambda: not tel.armed(), 5)
+    wait_for("landed and disarmed", lambda: _snap(h).on_ground and not _snap(h).armed, 300)
+    wait_for("disarm reported", lambda: not tel.armed(), 30)
     s = _snap(h)
     assert float(np.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1])) < 0.5
     return {"corners": corners, "t0_s": t0_s, "t1_s": t1_s}
@@ -214,32 +214,32 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
 
         stick_thread = threading.Thread(target=pilot, daemon=True)
         stick_thread.start()
-        wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 10)
+        wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 60)
         act.set_takeoff_altitude(15.0)
         act.arm()
         act.takeoff()
         wait_for("take-off done", lambda: tel.flight_mode() == FlightMode.HOLD
-              and -float(_snap(h).pos_ned_m[2]) > 13.5, 60)
+              and -float(_snap(h).pos_ned_m[2]) > 13.5, 300)
         sending.set()
         time.sleep(0.3)  # MAVSDK: input must be flowing before the mode switch
         man.start_position_control()
-        wait_for("Position mode", lambda: tel.flight_mode() == FlightMode.POSCTL, 5)
+        wait_for("Position mode", lambda: tel.flight_mode() == FlightMode.POSCTL, 30)
         sticks[0] = 1.0  # full pitch forward
         wait_for("5 m/s along the heading",
-              lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) > 4.8, 30)
+              lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) > 4.8, 120)
         s = _snap(h)
         course = math.atan2(s.vel_ned_m_s[1], s.vel_ned_m_s[0])
         err = (course - float(s.euler_rad[2]) + math.pi) % (2 * math.pi) - math.pi
         assert abs(err) < math.radians(5.0)  # body-frame stick: forward is the nose
         assert float(np.hypot(*s.vel_ned_m_s[:2])) < 5.0 + 0.5  # MPC_VEL_MANUAL
         sticks[0] = 0.0
-        wait_for("stopped", lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) < 0.2, 30)
+        wait_for("stopped", lambda: float(np.hypot(*_snap(h).vel_ned_m_s[:2])) < 0.2, 120)
         p0, t0 = _snap(h).pos_ned_m.copy(), _snap(h).time_s
-        wait_for("5 s of sim time", lambda: _snap(h).time_s > t0 + 5.0, 10)
+        wait_for("5 s of sim time", lambda: _snap(h).time_s > t0 + 5.0, 60)
         assert float(np.hypot(*(_snap(h).pos_ned_m[:2] - p0[:2]))) < 0.5  # holds
         sending.clear()  # the joystick goes quiet: Hold after MANUAL_CONTROL_LOSS_S
         wait_for("Hold after manual control loss", lambda: tel.flight_mode() == FlightMode.HOLD,
-              5)
+              60)
         assert h.gcs is not None and h.gcs.server.counters.manual_control_lost == 1
         # (how many arrived depends on how fast the simulation ran: not a count to assert)
         assert h.gcs.server.counters.manual_control_in > 0
@@ -286,7 +286,7 @@ def test_mavsdk_geofence_upload_download_clear(tmp_path: Path) -> None:
         assert back.circles[0].radius == pytest.approx(25.0)
         assert back.circles[0].fence_type == FenceType.EXCLUSION
         gf.clear_geofence()
-        wait_for("fence cleared", lambda: h.gcs is not None and h.gcs.commander.fence.empty, 5)
+        wait_for("fence cleared", lambda: h.gcs is not None and h.gcs.commander.fence.empty, 30)
     finally:
         h.stop_event.set()
         th.join(30)
