@@ -14,7 +14,7 @@ except PackageNotFoundError:  # running from a source tree that was not installe
 def _numba_cache_dir() -> Path:
     """Where numba keeps this source tree's compiled kernels: a directory keyed by a hash of
     every module of the package. Numba's own cache checks only the file that defines a
-    kernel, not the constants it imports (hitl_bridge.sim.layout's indices are compiled in):
+    kernel, not the constants it imports (hitl_bridge.model.layout's indices are compiled in):
     a changed layout with unchanged kernel files would reuse stale machine code, and an
     upgrade that leaves old cache files next to the sources likewise. A new tree compiles
     once (about a minute on 2 cores), then loads from here."""

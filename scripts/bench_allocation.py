@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from hitl_bridge.control.bench_allocation import run
+from hitl_bridge.bench.allocation import run
 
 if __name__ == "__main__":
     print(json.dumps(run(), sort_keys=True))

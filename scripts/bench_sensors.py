@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hitl_bridge.sim.bench_sim_io import bench_sensors, bench_wind
+from hitl_bridge.bench.sim_io import bench_sensors, bench_wind
 
 if __name__ == "__main__":
     for key, value in {**bench_sensors(), **bench_wind()}.items():

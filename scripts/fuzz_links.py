@@ -14,7 +14,7 @@ Links, each a subprocess of this script:
   flight controller.
 
 The frames: 3 in 4 are CRC-valid frames of every message id the link's handlers act on, packed
-by pymavlink, with extreme values (:mod:`hitl_bridge.link.fuzz`: each field in turn, then all
+by pymavlink, with extreme values (:mod:`hitl_bridge.experiments.fuzz`: each field in turn, then all
 at once, cycled); 1 in 4 is garbage (random bytes, a mutated or truncated valid frame, a
 huge length field). Printed per link: frames sent, wall time, the process still serving after
 the fuzz (a normal exchange) and its exit code at SIGTERM, the link's framing rejections (bad
@@ -47,8 +47,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link import fuzz
-from hitl_bridge.link.mav import Framer, RawFrame
+from hitl_bridge.experiments import fuzz
+from hitl_bridge.mavlink.mav import Framer, RawFrame
 
 M = mavlink2
 PY = sys.executable

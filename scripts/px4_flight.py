@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from test_px4_sitl import PARAMS, PX4, fly_vtol_flight  # noqa: E402
 
-from hitl_bridge.link.px4_params import (  # noqa: E402
+from hitl_bridge.bridge.px4_params import (  # noqa: E402
     ParamType,
     Px4Param,
     format_param_file,

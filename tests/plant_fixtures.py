@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hitl_bridge import config
-from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.core import config
+from hitl_bridge.core.params import SimParams, VehicleParams
 from hitl_bridge.sim.plant import NoSensors, Plant, StillAir
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.control.guidance import NavCommand, VtolState
+from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 
 F64 = NDArray[np.float64]
 G = 9.80665

@@ -13,8 +13,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import lsq_linear
 
-from hitl_bridge.config import ConfigError, from_dict, load
-from hitl_bridge.control.allocation import (
+from hitl_bridge.autopilot.allocation import (
     AllocationMode,
     AllocatorParams,
     WlsAllocator,
@@ -22,7 +21,8 @@ from hitl_bridge.control.allocation import (
     throttle_to_thrust,
     thrust_to_throttle,
 )
-from hitl_bridge.sim.params import VehicleParams
+from hitl_bridge.core.config import ConfigError, from_dict, load
+from hitl_bridge.core.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[1]
 G_M_S2 = 9.80665

@@ -9,20 +9,20 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from hitl_bridge import config
-from hitl_bridge.config import ConfigError
-from hitl_bridge.control.attitude import (
+from hitl_bridge.autopilot.attitude.controller import (
     AttitudeInput,
     AttitudeInputError,
     ControllerConfig,
     make_controller,
 )
-from hitl_bridge.control.bench_attitude import (
+from hitl_bridge.bench.attitude import (
     CONTROLLER_FILES,
     J_VEHICLE,
     step_metrics,
     step_response,
 )
+from hitl_bridge.core import config
+from hitl_bridge.core.config import ConfigError
 
 DT = 0.001
 

@@ -9,11 +9,11 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import quad
 
-from hitl_bridge.control.attitude import euler_rates, moment_from_euler_accel
-from hitl_bridge.control.differentiator import TrackingDifferentiator
-from hitl_bridge.control.fixed_time import sig, sig_scalar
-from hitl_bridge.control.fxtismc import FxtismcGains, FxTISMCLaw, reaching_time_bound_s
-from hitl_bridge.control.observer import (
+from hitl_bridge.autopilot.attitude.controller import euler_rates, moment_from_euler_accel
+from hitl_bridge.autopilot.attitude.differentiator import TrackingDifferentiator
+from hitl_bridge.autopilot.attitude.fixed_time import sig, sig_scalar
+from hitl_bridge.autopilot.attitude.fxtismc import FxtismcGains, FxTISMCLaw, reaching_time_bound_s
+from hitl_bridge.autopilot.attitude.observer import (
     OBS_Z2_HAT,
     FxTDO,
     FxtdoGains,

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from hitl_bridge import config
-from hitl_bridge.config import ConfigError
-from hitl_bridge.link import px4_params
+from hitl_bridge.bridge import px4_params
+from hitl_bridge.core import config
+from hitl_bridge.core.config import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -386,7 +386,7 @@ def test_hitl_without_duration_starts_and_stops_on_sigterm(tmp_path: Path) -> No
 
 
 def test_output_dir_probe_leaves_no_trace(tmp_path: Path) -> None:
-    from hitl_bridge.cli_args import output_dir
+    from hitl_bridge.core.cli_args import output_dir
 
     out = tmp_path / "a" / "b" / "c"
     output_dir(out, "--out", keep=False)
@@ -397,7 +397,7 @@ def test_output_dir_probe_leaves_no_trace(tmp_path: Path) -> None:
 
 def test_signing_key_from_a_device_is_refused_without_reading_it_whole() -> None:
     """``autopilot --signing-key /dev/zero`` read forever (Path.read_bytes of a device)."""
-    from hitl_bridge.link.gcs import load_signing_key
+    from hitl_bridge.standin.gcs import load_signing_key
 
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match="more than 1024 bytes"):

@@ -5,14 +5,14 @@ import math
 import numpy as np
 from numpy.testing import assert_allclose
 
-from hitl_bridge import config
+from hitl_bridge.core import config
+from hitl_bridge.core.params import VehicleParams
 from hitl_bridge.sim.battery import (
     _LIPO_OCV_V,
     Battery,
     motor_electrical_power_w,
     open_circuit_voltage,
 )
-from hitl_bridge.sim.params import VehicleParams
 
 VEHICLE = config.load("configs/vehicles/dual_system_hybrid.yaml", VehicleParams)
 
@@ -59,7 +59,7 @@ def test_hover_drain_sag_and_coulomb_count() -> None:
 
 
 def test_plant_drains_the_battery_with_its_rotors() -> None:
-    from hitl_bridge.sim.params import SimParams
+    from hitl_bridge.core.params import SimParams
     from hitl_bridge.sim.plant import NoSensors, Plant, StillAir
     from hitl_bridge.sim.trim import hover_trim
 
@@ -68,7 +68,7 @@ def test_plant_drains_the_battery_with_its_rotors() -> None:
                   sensor_suite=NoSensors())
     tp = hover_trim(plant.p, altitude_m=20.0)
     plant.reset(pos_ned_m=(0.0, 0.0, -20.0), rotor_rad_s=tp.x[13:18])
-    from hitl_bridge.sim.measurements import ActuatorInputs
+    from hitl_bridge.core.measurements import ActuatorInputs
 
     for _ in range(250 * 10):
         plant.step(ActuatorInputs(tp.inputs.copy()))
@@ -92,8 +92,8 @@ def test_optional_voltage_limit_scales_the_rotor_top_speed() -> None:
 
     from plant_fixtures import sim, vehicle
 
-    from hitl_bridge.sim.layout import X_ROTOR
-    from hitl_bridge.sim.measurements import ActuatorInputs
+    from hitl_bridge.core.measurements import ActuatorInputs
+    from hitl_bridge.model.layout import X_ROTOR
     from hitl_bridge.sim.plant import Plant
 
     v = vehicle()

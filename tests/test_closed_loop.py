@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from hitl_bridge.control.guidance import VtolState
-from hitl_bridge.control.mission import MissionPhase
+from hitl_bridge.autopilot.commander.mission import MissionPhase
+from hitl_bridge.autopilot.guidance import VtolState
 from hitl_bridge.experiments import metrics as m
-from hitl_bridge.experiments.runner import COL, RunLog, build, run_direct
+from hitl_bridge.experiments.columns import COL
+from hitl_bridge.experiments.runner import RunLog, build, run_direct
 from hitl_bridge.experiments.scenario import load_scenario
 
 CONTROLLERS = ("fxtdo-fxtismc", "ndi", "ftdo-ntsmc")

@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 from point_mass_double import PointMassVehicleDouble
 
-from hitl_bridge.control.commander import (
+from hitl_bridge.autopilot.commander.commander import (
     Commander,
     CommanderParams,
     FlightMode,
@@ -20,7 +20,7 @@ from hitl_bridge.control.commander import (
     MissionItem,
     MissionItemError,
 )
-from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.autopilot.guidance import VtolState
 
 ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
 
@@ -305,7 +305,7 @@ def test_altitude_mode_needs_sticks_and_falls_back_to_hold() -> None:
 def test_battery_failsafe_levels_and_actions() -> None:
     """PX4's levels (BAT_LOW_THR 15 %, BAT_CRIT_THR 7 %, BAT_EMERGEN_THR 5 %): each announced
     once; COM_LOW_BAT_ACT 3 returns at critical and lands at emergency; 0 only warns."""
-    from hitl_bridge.config import Invalid
+    from hitl_bridge.core.config import Invalid
 
     r = Rig(low_bat_action=3)
     r.cmdr.arm()

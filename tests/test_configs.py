@@ -12,8 +12,8 @@ from typing import Any
 import pytest
 import yaml
 
-from hitl_bridge import config
-from hitl_bridge.config import ConfigError
+from hitl_bridge.core import config
+from hitl_bridge.core.config import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "configs").glob("**/*.yaml"))
@@ -90,7 +90,7 @@ def test_cli_check_config_prints_one_line_and_exits_2(tmp_path: Path) -> None:
 
 def test_numba_cache_is_keyed_by_the_source_tree(tmp_path: Path) -> None:
     """Compiled kernels live in a directory named after a hash of the package's sources, so
-    a changed constant module (hitl_bridge.sim.layout) can never meet stale machine code."""
+    a changed constant module (hitl_bridge.model.layout) can never meet stale machine code."""
     import os
 
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.config import num
-from hitl_bridge.control.attitude import AttitudeInput, register_controller
+from hitl_bridge.autopilot.attitude import AttitudeInput, register_controller
+from hitl_bridge.core.config import num
 from hitl_bridge.experiments import metrics
 from hitl_bridge.experiments.runner import build, run_direct
 from hitl_bridge.experiments.scenario import load_scenario

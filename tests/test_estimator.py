@@ -18,15 +18,15 @@ from numpy.testing import assert_allclose
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from hitl_bridge import config
-from hitl_bridge.control.estimator import (
+from hitl_bridge.autopilot.estimation.estimator import (
     Estimator,
     EstimatorParams,
     IdealEstimator,
     StateEstimate,
 )
-from hitl_bridge.sim.atmosphere import isa
-from hitl_bridge.sim.measurements import (
+from hitl_bridge.core import config
+from hitl_bridge.core.atmosphere import isa
+from hitl_bridge.core.measurements import (
     AirspeedSample,
     BaroSample,
     GpsSample,
@@ -35,7 +35,7 @@ from hitl_bridge.sim.measurements import (
     MagSample,
     SensorFrame,
 )
-from hitl_bridge.sim.params import SimParams
+from hitl_bridge.core.params import SimParams
 
 F64 = NDArray[np.float64]
 G = 9.80665

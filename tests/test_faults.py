@@ -16,20 +16,20 @@ import pytest
 from numpy.testing import assert_allclose
 from plant_fixtures import ROOT, plant, sim, vehicle
 
-from hitl_bridge import config
-from hitl_bridge.config import ConfigError
-from hitl_bridge.control.failsafe import Failsafe
-from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.autopilot.commander.failsafe import Failsafe
+from hitl_bridge.autopilot.guidance import VtolState
+from hitl_bridge.core import config
+from hitl_bridge.core.config import ConfigError
+from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.experiments.fault_report import fault_section
 from hitl_bridge.experiments.runner import Run, RunLog, build, run_direct
 from hitl_bridge.experiments.scenario import Scenario, load_scenario
-from hitl_bridge.link.failure_injection import FailureInjection, FailureType, FailureUnit
-from hitl_bridge.link.hil import HilSensorEncoder
+from hitl_bridge.mavlink.hil import HilSensorEncoder
+from hitl_bridge.model.layout import N_ROTORS
 from hitl_bridge.sim.faults import FaultSpec, FaultTarget, FaultType
-from hitl_bridge.sim.layout import N_ROTORS
-from hitl_bridge.sim.measurements import ActuatorInputs
 from hitl_bridge.sim.plant import Plant, StillAir
 from hitl_bridge.sim.trim import hover_trim
+from hitl_bridge.standin.failure_injection import FailureInjection, FailureType, FailureUnit
 
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
 
@@ -165,7 +165,7 @@ def test_drift_grows_at_the_stated_rate() -> None:
                             expect_dp, atol=1e-12)
             checked["air"] += 1
         if a.gps is not None and b.gps is not None and a.gps.time_us * 1e-6 >= 0.2:
-            from hitl_bridge.sim.geodesy import geodetic_to_ned
+            from hitl_bridge.core.geodesy import geodetic_to_ned
 
             h = nominal.sim.home
             na = np.array(geodetic_to_ned(a.gps.lat_deg, a.gps.lon_deg, a.gps.alt_msl_m,
@@ -334,10 +334,10 @@ def test_inject_failure_needs_sys_failure_en_and_acts_on_the_plant() -> None:
 def test_inject_failure_over_mavlink_through_the_ground_station_server() -> None:
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from hitl_bridge.control.commander import Commander, CommanderParams
-    from hitl_bridge.link.gcs import GcsServer, VehicleView
-    from hitl_bridge.link.param_store import ParamStore
-    from hitl_bridge.link.transport import open_transport
+    from hitl_bridge.autopilot.commander.commander import Commander, CommanderParams
+    from hitl_bridge.mavlink.param_store import ParamStore
+    from hitl_bridge.mavlink.transport import open_transport
+    from hitl_bridge.standin.gcs import GcsServer, VehicleView
 
     p, _ = _hover_plant()
     store = ParamStore()
@@ -519,8 +519,8 @@ class _Clock:
 
 
 def _faulty_pair(**kw: Any) -> tuple[Any, Any, _Clock]:
-    from hitl_bridge.link.link_faults import FaultyTransport, LinkFaultParams
-    from hitl_bridge.link.transport import memory_pair
+    from hitl_bridge.bridge.link_faults import FaultyTransport, LinkFaultParams
+    from hitl_bridge.mavlink.transport import memory_pair
 
     a, b = memory_pair(f"lf-{id(kw)}")
     clock = _Clock()
@@ -570,7 +570,7 @@ def test_link_faults_only_in_their_window() -> None:
 def test_sitl_faults_file_refuses_link_faults(tmp_path: Path) -> None:
     import argparse
 
-    from hitl_bridge.link.commands import UsageError, _fault_file
+    from hitl_bridge.experiments.commands import UsageError, _fault_file
 
     path = tmp_path / "f.yaml"
     path.write_text("kind: faults\nfaults:\n  - {target: pusher, type: lost, start_s: 3}\n"
@@ -617,9 +617,9 @@ def _monitor_est(airspeed: float = 21.0) -> Any:
 
 @pytest.mark.parametrize("case", ["stuck", "missing"])
 def test_airspeed_check_detects_a_frozen_or_missing_pitot_in_fw(case: str) -> None:
-    from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
-    from hitl_bridge.control.guidance import NavCommand
-    from hitl_bridge.sim.measurements import AirspeedSample, SensorFrame
+    from hitl_bridge.autopilot.commander.failsafe import FailsafeMonitor, FailsafeParams
+    from hitl_bridge.autopilot.guidance import NavCommand
+    from hitl_bridge.core.measurements import AirspeedSample, SensorFrame
 
     dt = 0.004
     mon = FailsafeMonitor(FailsafeParams(), dt)
@@ -647,9 +647,9 @@ def test_airspeed_check_detects_a_frozen_or_missing_pitot_in_fw(case: str) -> No
 
 
 def test_airspeed_check_is_quiet_in_mc_and_on_a_good_sensor() -> None:
-    from hitl_bridge.control.failsafe import FailsafeMonitor, FailsafeParams
-    from hitl_bridge.control.guidance import NavCommand
-    from hitl_bridge.sim.measurements import SensorFrame
+    from hitl_bridge.autopilot.commander.failsafe import FailsafeMonitor, FailsafeParams
+    from hitl_bridge.autopilot.guidance import NavCommand
+    from hitl_bridge.core.measurements import SensorFrame
 
     mon = FailsafeMonitor(FailsafeParams(), 0.004)
     cmd = NavCommand()

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from hitl_bridge.experiments.fly import fly, read_csv
+from hitl_bridge.core.paths import CONFIG_DIR
+from hitl_bridge.experiments.columns import COLUMNS
+from hitl_bridge.experiments.fly import fly
 from hitl_bridge.experiments.remote import AUTOPILOT_COLUMNS, read_autopilot_log
-from hitl_bridge.experiments.runner import COLUMNS
-from hitl_bridge.paths import CONFIG_DIR
+from hitl_bridge.experiments.runfiles import read_csv
 
 ROOT = CONFIG_DIR.parent
 SCEN = CONFIG_DIR / "scenarios"

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hitl_bridge.core.paths import CONFIG_DIR
+from hitl_bridge.experiments.columns import COLUMNS
 from hitl_bridge.experiments.journal import CHECK_EVERY_TICKS
-from hitl_bridge.experiments.runner import COLUMNS
-from hitl_bridge.paths import CONFIG_DIR
 
 ROOT = CONFIG_DIR.parent
 CONTROL_HZ = 250  # log rows per sim second (the physics and control rate)

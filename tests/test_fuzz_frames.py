@@ -26,17 +26,17 @@ import pytest
 from net_helpers import read_port, wait_for
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link import fuzz
-from hitl_bridge.link.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
-from hitl_bridge.link.gcs import COMMAND_RULES, signing_timestamp
-from hitl_bridge.link.hil import HIL_ACTUATOR_CONTROLS, HIL_SENSOR
-from hitl_bridge.link.lockstep import SimBridge
-from hitl_bridge.link.loopback import build_autopilot
-from hitl_bridge.link.mav import MavEndpoint
-from hitl_bridge.link.realtime import RealtimeBridge
-from hitl_bridge.link.standin_gcs import StandInGcs
-from hitl_bridge.link.transport import memory_pair
-from hitl_bridge.link.validate import BadField
+from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.bridge.realtime import RealtimeBridge
+from hitl_bridge.experiments import fuzz
+from hitl_bridge.experiments.loopback import build_autopilot
+from hitl_bridge.mavlink.hil import HIL_ACTUATOR_CONTROLS, HIL_SENSOR
+from hitl_bridge.mavlink.mav import MavEndpoint
+from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.mavlink.validate import BadField
+from hitl_bridge.standin.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
+from hitl_bridge.standin.gcs import COMMAND_RULES, signing_timestamp
+from hitl_bridge.standin.standin_gcs import StandInGcs
 
 PY = sys.executable
 ROOT = Path(__file__).resolve().parents[1]
@@ -480,7 +480,7 @@ def test_telemetry_of_a_state_far_off_its_wire_fields_is_saturated_not_raised() 
     """Found by scripts/fuzz_links.py: the stand-in's estimate, driven 2000 km up by a HIL_GPS
     at int32 max mm, ended `hitl-bridge autopilot` in GLOBAL_POSITION_INT's pack (struct.error:
     argument out of range). Every telemetry message now packs for any view (NaN, +-1e30)."""
-    from hitl_bridge.link.gcs import VehicleView
+    from hitl_bridge.standin.gcs import VehicleView
 
     client = GcsClient()
     server = client.gcs.server
@@ -508,7 +508,7 @@ def test_refusals_are_all_counted_but_logged_at_most_once_per_interval(
     LOG_INTERVAL_S, saying how many were refused since; every refusal counted."""
     import logging
 
-    from hitl_bridge.link.validate import InputGuard, finite
+    from hitl_bridge.mavlink.validate import InputGuard, finite
 
     now = [0.0]
     guard = InputGuard("test", log_interval_s=10.0, clock=lambda: now[0])

@@ -22,7 +22,7 @@ from numpy.testing import assert_allclose
 from point_mass_double import PointMassVehicleDouble
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.control.commander import (
+from hitl_bridge.autopilot.commander.commander import (
     Commander,
     CommanderParams,
     FlightMode,
@@ -30,8 +30,9 @@ from hitl_bridge.control.commander import (
     MavCmd,
     MavFrame,
 )
-from hitl_bridge.control.guidance import GuidanceParams
-from hitl_bridge.link.gcs import (
+from hitl_bridge.autopilot.guidance import GuidanceParams
+from hitl_bridge.mavlink.param_store import ParamStore, ParamType
+from hitl_bridge.standin.gcs import (
     CAPABILITIES,
     MAV_TYPE_VTOL_FIXEDROTOR,
     GcsServer,
@@ -39,7 +40,6 @@ from hitl_bridge.link.gcs import (
     signing_timestamp,
     view_from_state,
 )
-from hitl_bridge.link.param_store import ParamStore, ParamType
 
 pytestmark = pytest.mark.network
 
@@ -694,7 +694,7 @@ def test_px4_streams_setpoints_estimator_pressure_vibration(bench: Bench) -> Non
     es = gcs.wait("ESTIMATOR_STATUS", timeout_s=5.0)
     assert es.flags == 0
     # the onboard profile: PX4's API link rates
-    from hitl_bridge.link.gcs import LINK_RATES_HZ
+    from hitl_bridge.standin.gcs import LINK_RATES_HZ
 
     assert LINK_RATES_HZ["onboard"][M.MAVLINK_MSG_ID_ATTITUDE] == 100.0
     assert LINK_RATES_HZ["normal"][M.MAVLINK_MSG_ID_ATTITUDE] == 10.0

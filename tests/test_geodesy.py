@@ -9,7 +9,7 @@ import pymap3d
 import pytest
 from numpy.testing import assert_allclose
 
-from hitl_bridge.sim.geodesy import (
+from hitl_bridge.core.geodesy import (
     ecef_to_geodetic,
     geodetic_to_ecef,
     geodetic_to_ned,

@@ -10,11 +10,7 @@ import pytest
 from numpy.testing import assert_allclose
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link import hil
-from hitl_bridge.link.hil import HilSensorEncoder, HilSensorFields
-from hitl_bridge.link.mav import Framer, MavEndpoint, RawFrame, frame_length
-from hitl_bridge.link.transport import memory_pair
-from hitl_bridge.sim.measurements import (
+from hitl_bridge.core.measurements import (
     AirspeedSample,
     BaroSample,
     GpsSample,
@@ -23,6 +19,10 @@ from hitl_bridge.sim.measurements import (
     MagSample,
     SensorFrame,
 )
+from hitl_bridge.mavlink import hil
+from hitl_bridge.mavlink.hil import HilSensorEncoder, HilSensorFields
+from hitl_bridge.mavlink.mav import Framer, MavEndpoint, RawFrame, frame_length
+from hitl_bridge.mavlink.transport import memory_pair
 
 # float32 on the wire: relative resolution 2^-24 ~ 6e-8; 1e-6 leaves margin for rounding.
 F32_RTOL = 1e-6
@@ -319,8 +319,8 @@ def test_state_packer_from_the_plant_snapshot_is_byte_identical() -> None:
     """The simulator's per-tick HIL_STATE_QUATERNION (one compiled call on the plant's truth
     snapshot) gives exactly the bytes of the field-by-field encoder, over random states that
     include saturated velocities (int16 cm/s) and accelerations (int16 mG), and refuses NaN."""
-    from hitl_bridge.link.loopback import build_plant
-    from hitl_bridge.sim.measurements import ActuatorInputs
+    from hitl_bridge.core.measurements import ActuatorInputs
+    from hitl_bridge.experiments.loopback import build_plant
 
     plant = build_plant(seed=0)
     packer = hil.HilStatePacker()

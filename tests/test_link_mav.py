@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link import hil
-from hitl_bridge.link.mav import Framer, MavEndpoint, TlogWriter
-from hitl_bridge.link.transport import memory_pair
+from hitl_bridge.mavlink import hil
+from hitl_bridge.mavlink.mav import Framer, MavEndpoint, TlogWriter
+from hitl_bridge.mavlink.transport import memory_pair
 
 _MAV = mavlink2.MAVLink(None, 1, 1)
 

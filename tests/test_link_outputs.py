@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from hitl_bridge import config
-from hitl_bridge.link.outputs import ChannelMap, OutputMapConfig
-from hitl_bridge.sim.measurements import ActuatorInputs
-from hitl_bridge.sim.params import VehicleParams
+from hitl_bridge.core import config
+from hitl_bridge.core.measurements import ActuatorInputs
+from hitl_bridge.core.outputs import ChannelMap, OutputMapConfig
+from hitl_bridge.core.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP_FILE = ROOT / "configs/outputs/standard_vtol.yaml"

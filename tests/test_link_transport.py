@@ -10,7 +10,7 @@ import tty
 
 import pytest
 
-from hitl_bridge.link.transport import (
+from hitl_bridge.mavlink.transport import (
     SerialTransport,
     TcpClientTransport,
     TcpServerTransport,

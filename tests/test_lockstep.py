@@ -14,18 +14,18 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link.autopilot_peer import AutopilotPeer
-from hitl_bridge.link.forward import NEVER_FORWARDED
-from hitl_bridge.link.hil import (
+from hitl_bridge.bridge.forward import NEVER_FORWARDED
+from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.experiments.loopback import build_autopilot, build_plant, run_loopback
+from hitl_bridge.mavlink.hil import (
     HIL_ACTUATOR_CONTROLS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
     hil_actuator_controls_payload,
 )
-from hitl_bridge.link.lockstep import SimBridge
-from hitl_bridge.link.loopback import build_autopilot, build_plant, run_loopback
-from hitl_bridge.link.mav import MavEndpoint
-from hitl_bridge.link.transport import memory_pair
+from hitl_bridge.mavlink.mav import MavEndpoint
+from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.standin.autopilot_peer import AutopilotPeer
 
 DT_US = 4000
 
@@ -141,7 +141,7 @@ def test_timeout_pauses_the_plant_and_does_not_resend(caplog: pytest.LogCaptureF
     plant, bridge, peer = bridge_and_peer(timeout_s=0.05)
     lock(bridge, peer)
     assert sensors(peer) == [DT_US]
-    caplog.set_level(logging.WARNING, "hitl_bridge.link.lockstep")
+    caplog.set_level(logging.WARNING, "hitl_bridge.bridge.lockstep")
     t_end = time.monotonic() + 0.3
     while time.monotonic() < t_end:
         bridge.service(0.02)
@@ -157,7 +157,7 @@ def test_nan_and_out_of_range_actuators_are_held_or_clamped_and_reported_once(
         caplog: pytest.LogCaptureFixture) -> None:
     plant, bridge, peer = bridge_and_peer()
     lock(bridge, peer)
-    caplog.set_level(logging.WARNING, "hitl_bridge.link.outputs")
+    caplog.set_level(logging.WARNING, "hitl_bridge.core.outputs")
     good = np.zeros(16)
     good[:4] = 0.3
     t = sensors(peer)[0]
@@ -308,8 +308,7 @@ def test_in_process_loopback_is_deterministic_and_hovers() -> None:
 def test_fast_framer_equals_the_general_framer_on_clean_and_noisy_streams() -> None:
     """The lockstep fast path must give the same frames and counters as Framer, chunk by
     chunk, whatever the chunking and the noise."""
-    from hitl_bridge.link.lockstep import FastFramer
-    from hitl_bridge.link.mav import Framer
+    from hitl_bridge.mavlink.mav import FastFramer, Framer
 
     rng = np.random.default_rng(11)
     ep = MavEndpoint(memory_pair("ff")[0], 1, 1)
@@ -337,9 +336,9 @@ def test_fast_framer_equals_the_general_framer_on_clean_and_noisy_streams() -> N
 def test_truth_from_state_undoes_the_wire_units() -> None:
     """HIL_STATE_QUATERNION -> GroundTruth: quaternion and rates float32-exact, position
     within the 1e-7 deg (1.1 cm) lat/lon and 1 mm alt quantisation, velocity within 1 cm/s."""
-    from hitl_bridge.link.autopilot_peer import truth_from_state
-    from hitl_bridge.link.hil import hil_state_quaternion_payload
-    from hitl_bridge.link.mav import Framer
+    from hitl_bridge.mavlink.hil import hil_state_quaternion_payload
+    from hitl_bridge.mavlink.mav import Framer
+    from hitl_bridge.standin.autopilot_peer import truth_from_state
 
     plant = plant_fixtures.plant()
     plant.reset(pos_ned_m=(120.0, -45.0, -150.0), euler_rad=(0.1, -0.2, 2.0),
@@ -362,9 +361,9 @@ def test_truth_decoder_reuses_one_object_with_the_same_bits() -> None:
     :func:`truth_from_state` (bit for bit: the closed loop must not change), frame after frame."""
     import dataclasses
 
-    from hitl_bridge.link.autopilot_peer import TruthDecoder, truth_from_state
-    from hitl_bridge.link.hil import hil_state_quaternion_payload
-    from hitl_bridge.link.mav import Framer
+    from hitl_bridge.mavlink.hil import hil_state_quaternion_payload
+    from hitl_bridge.mavlink.mav import Framer
+    from hitl_bridge.standin.autopilot_peer import TruthDecoder, truth_from_state
 
     plant = plant_fixtures.plant()
     home = plant.sim.home

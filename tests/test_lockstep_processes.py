@@ -16,8 +16,8 @@ import plant_fixtures
 import pytest
 from net_helpers import read_port
 
-from hitl_bridge.link.lockstep import SimBridge
-from hitl_bridge.link.loopback import (
+from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.experiments.loopback import (
     build_autopilot,
     build_plant,
     run_loopback,
@@ -190,7 +190,7 @@ def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path)
 
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from hitl_bridge.link.mav import Framer
+    from hitl_bridge.mavlink.mav import Framer
 
     api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     api.bind(("127.0.0.1", 0))

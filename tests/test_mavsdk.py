@@ -27,11 +27,11 @@ from mavsdk.plugins.mission_raw import MissionItem, MissionRaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 from mavsdk.plugins.telemetry import VtolState as MavsdkVtol  # noqa: E402
 
-from hitl_bridge.control.commander import GeoPoint  # noqa: E402
-from hitl_bridge.control.guidance import VtolState  # noqa: E402
-from hitl_bridge.experiments.fly import read_csv  # noqa: E402
+from hitl_bridge.autopilot.commander.commander import GeoPoint  # noqa: E402
+from hitl_bridge.autopilot.guidance import VtolState  # noqa: E402
+from hitl_bridge.experiments.ground_station import GroundStationRun, Snapshot, fly_ground_station  # noqa: E402
+from hitl_bridge.experiments.runfiles import read_csv  # noqa: E402
 from hitl_bridge.experiments.scenario import load_scenario  # noqa: E402
-from hitl_bridge.link.standin_gcs import GroundStationRun, Snapshot, fly_ground_station  # noqa: E402
 
 pytestmark = pytest.mark.network
 

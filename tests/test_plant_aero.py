@@ -6,8 +6,9 @@ import numpy as np
 from numpy.testing import assert_allclose
 from plant_fixtures import sim, vehicle
 
-from hitl_bridge.sim.aerodynamics import aero_forces, atail_mix, atail_unmix, stall_sigma
-from hitl_bridge.sim.layout import (
+from hitl_bridge.core.rotations import euler_to_quat, quat_to_rotmat
+from hitl_bridge.model.aerodynamics import aero_forces, atail_mix, atail_unmix, stall_sigma
+from hitl_bridge.model.layout import (
     N_OUT,
     O_ALPHA,
     O_BETA,
@@ -18,9 +19,8 @@ from hitl_bridge.sim.layout import (
     W_SCALE,
     W_TURB,
     pack_params,
+    zero_wind,
 )
-from hitl_bridge.sim.plant import zero_wind
-from hitl_bridge.sim.rotations import euler_to_quat, quat_to_rotmat
 
 P = pack_params(vehicle(), sim(), 0.004)
 RHO = 1.15

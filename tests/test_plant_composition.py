@@ -4,9 +4,9 @@ import numpy as np
 from numpy.testing import assert_allclose
 from plant_fixtures import sim, vehicle
 
-from hitl_bridge import config
-from hitl_bridge.sim.layout import G_M_S2, N_OUT, N_STATE, P_J, W_MOMENT, X_OMEGA, X_ROTOR
-from hitl_bridge.sim.measurements import ActuatorInputs
+from hitl_bridge.core import config
+from hitl_bridge.core.measurements import ActuatorInputs
+from hitl_bridge.model.layout import G_M_S2, N_OUT, N_STATE, P_J, W_MOMENT, X_OMEGA, X_ROTOR
 from hitl_bridge.sim.plant import Plant, air_density, derivatives
 from hitl_bridge.sim.trim import hover_trim
 

@@ -5,7 +5,9 @@ import pytest
 from numpy.testing import assert_allclose
 from plant_fixtures import plant
 
-from hitl_bridge.sim.layout import (
+from hitl_bridge.core.measurements import ActuatorInputError, ActuatorInputs
+from hitl_bridge.core.rotations import quat_to_rotmat
+from hitl_bridge.model.layout import (
     G_M_S2,
     N_OUT,
     N_STATE,
@@ -17,11 +19,10 @@ from hitl_bridge.sim.layout import (
     X_POS,
     X_Q,
     X_VEL,
+    zero_wind,
 )
-from hitl_bridge.sim.measurements import ActuatorInputError, ActuatorInputs
-from hitl_bridge.sim.plant import air_density, derivatives, zero_wind
+from hitl_bridge.sim.plant import air_density, derivatives
 from hitl_bridge.sim.rigid_body import mechanical_energy_j
-from hitl_bridge.sim.rotations import quat_to_rotmat
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
 
 

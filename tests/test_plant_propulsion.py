@@ -6,7 +6,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from plant_fixtures import sim, vehicle
 
-from hitl_bridge.sim.layout import P_ROTOR, R_CM, R_CT, R_STRIDE, X_ROTOR, pack_params
+from hitl_bridge.model.layout import P_ROTOR, R_CM, R_CT, R_STRIDE, X_ROTOR, pack_params
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 
 
@@ -73,7 +73,7 @@ def test_optional_inflow_model_follows_the_propeller_curve() -> None:
 
     import pytest
 
-    from hitl_bridge.config import Invalid
+    from hitl_bridge.core.config import Invalid
 
     v = vehicle()
     prop = v.propulsion

@@ -4,7 +4,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation
 
-from hitl_bridge.sim.rotations import (
+from hitl_bridge.core.rotations import (
     euler_rate_matrix,
     euler_to_quat,
     q_wxyz_from_scipy_xyzw,

@@ -26,8 +26,8 @@ from typing import Any
 import pytest
 from gcs_session import GcsSession, SessionRecord, run_session
 
+from hitl_bridge.experiments.ground_station import GroundStationRun, fly_ground_station
 from hitl_bridge.experiments.scenario import load_scenario
-from hitl_bridge.link.standin_gcs import GroundStationRun, fly_ground_station
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.px4, pytest.mark.network]
@@ -44,7 +44,7 @@ def px4_path() -> Path | None:
 def _free_instance() -> int:
     """A PX4 instance whose simulator, GCS and API ports are all free here (other PX4s may
     run on the machine)."""
-    from hitl_bridge.link.px4_launch import free_px4_instance
+    from hitl_bridge.bridge.px4_launch import free_px4_instance
 
     k = free_px4_instance()
     if k is None:
@@ -58,7 +58,7 @@ class Px4Run:
     still steps its lockstep clock, then the bridge."""
 
     def __init__(self, path: Path, instance: int, workdir: Path) -> None:
-        from hitl_bridge.link.px4_launch import Px4Process, find_px4
+        from hitl_bridge.bridge.px4_launch import Px4Process, find_px4
 
         self.instance = instance
         self.sysid = instance + 1
@@ -288,7 +288,7 @@ def test_refusal_texts_have_px4_severities(px4_record: SessionRecord,
 def test_streams_and_rates(px4_record: SessionRecord, standin_record: SessionRecord) -> None:
     from pymavlink.dialects.v20 import common as m
 
-    from hitl_bridge.link.gcs import LINK_RATES_HZ
+    from hitl_bridge.standin.gcs import LINK_RATES_HZ
 
     pa, sa = px4_record.rates_hz, standin_record.rates_hz
     # streams slower than 0.3 Hz may not show in a few seconds: those must be in the

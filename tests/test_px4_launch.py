@@ -1,4 +1,4 @@
-"""hitl_bridge.link.px4_launch and the sitl speed rule without PX4: what ``--px4`` accepts,
+"""hitl_bridge.bridge.px4_launch and the sitl speed rule without PX4: what ``--px4`` accepts,
 the environment PX4 gets, and stopping a child (a fake launcher) cleanly or by the grace."""
 
 from __future__ import annotations
@@ -12,8 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hitl_bridge.link.commands import UsageError, sitl_speed
-from hitl_bridge.link.px4_launch import (
+from hitl_bridge.bridge.px4_launch import (
     MAX_SPEED_NOMINAL,
     Px4LaunchError,
     Px4Process,
@@ -22,7 +21,8 @@ from hitl_bridge.link.px4_launch import (
     param_env,
     speed_env,
 )
-from hitl_bridge.link.px4_params import ParamType, Px4Param
+from hitl_bridge.bridge.px4_params import ParamType, Px4Param
+from hitl_bridge.experiments.commands import UsageError, sitl_speed
 
 
 def test_speed_is_real_time_by_default_max_or_a_factor() -> None:

@@ -1,4 +1,4 @@
-"""PX4 parameter file and PARAM_SET/PARAM_VALUE exchange (hitl_bridge.link.px4_params).
+"""PX4 parameter file and PARAM_SET/PARAM_VALUE exchange (hitl_bridge.bridge.px4_params).
 
 Facts asserted: the shipped files parse, names fit MAVLink's 16-char param_id, types are
 PX4's 6/9; the geometry and surface torques agree with the vehicle and the plant's sign
@@ -22,8 +22,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge import config
-from hitl_bridge.link.px4_params import (
+from hitl_bridge.bridge.px4_params import (
     ParamFileError,
     ParamType,
     Px4Param,
@@ -34,7 +33,8 @@ from hitl_bridge.link.px4_params import (
     param_set_frame,
     read_param_file,
 )
-from hitl_bridge.sim.params import VehicleParams
+from hitl_bridge.core import config
+from hitl_bridge.core.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid.params"
@@ -147,7 +147,7 @@ def test_output_functions_follow_channel_map() -> None:
 def test_surface_torque_signs_match_plant() -> None:
     """+1 on each PX4 servo, through the output map and the plant's aero coefficients, must
     produce torques with the signs PX4's CA_SV_CSn_TRQ_* promise (roll, pitch, yaw)."""
-    from hitl_bridge.link.outputs import ChannelMap
+    from hitl_bridge.core.outputs import ChannelMap
 
     v = config.load(VEHICLE)
     cmap = ChannelMap(config.load(OUTPUTS), v)
@@ -313,7 +313,7 @@ class FakePx4:
 
 @pytest.mark.network
 def test_apply_params_against_fake_px4() -> None:
-    from hitl_bridge.link.transport import open_transport
+    from hitl_bridge.mavlink.transport import open_transport
 
     i32 = int(ParamType.INT32)
     f32 = int(ParamType.REAL32)

@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hitl_bridge.link.px4_launch import Px4Process, find_px4, param_env
-from hitl_bridge.link.px4_params import read_param_file
+from hitl_bridge.bridge.px4_launch import Px4Process, find_px4, param_env
+from hitl_bridge.bridge.px4_params import read_param_file
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -79,7 +79,7 @@ def _bindable(kind: int, port: int) -> bool:
 
 def _free_instance(n: int = 1) -> int:
     """The first k with PX4 instances k..k+n-1's ports free (simulator, API, GCS local)."""
-    from hitl_bridge.link.px4_launch import free_px4_instance
+    from hitl_bridge.bridge.px4_launch import free_px4_instance
 
     k = free_px4_instance(n)
     if k is None:
@@ -596,7 +596,7 @@ def test_unknown_parameter_name(tmp_path: Path) -> None:
 def test_bench_reports_lockstep_speed_against_px4_and_a_bare_peer() -> None:
     """``hitl-bridge bench --only px4``'s keys, with short windows: both phases lock and step
     PX4 (the figures themselves depend on the machine's load; README has the measured ones)."""
-    from hitl_bridge.link import bench_px4
+    from hitl_bridge.bench import px4 as bench_px4
 
     got = bench_px4.run(settle_s=2.0, window_s=4.0)
     assert set(got) == {"px4_lockstep_steps_per_s", "px4_lockstep_bare_steps_per_s",

@@ -16,14 +16,14 @@ import plant_fixtures
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.link.hil import (
+from hitl_bridge.bridge.realtime import LatenessHistogram, RealtimeBridge
+from hitl_bridge.mavlink.hil import (
     HIL_ACTUATOR_CONTROLS,
     HIL_SENSOR,
     hil_actuator_controls_payload,
 )
-from hitl_bridge.link.mav import Framer, MavEndpoint
-from hitl_bridge.link.realtime import LatenessHistogram, RealtimeBridge
-from hitl_bridge.link.transport import memory_pair
+from hitl_bridge.mavlink.mav import Framer, MavEndpoint
+from hitl_bridge.mavlink.transport import memory_pair
 
 DT_US = 4000
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import reproduce as rp
 from hitl_bridge.experiments.paper_tables import CONTROLLERS, TABLES
-from hitl_bridge.paths import CONFIG_DIR
 
 ROOT = CONFIG_DIR.parent
 DT = 0.004

@@ -13,10 +13,10 @@ import pytest
 from numpy.testing import assert_allclose
 from numpy.typing import NDArray
 
-from hitl_bridge.config import load
-from hitl_bridge.sim.geodesy import geodetic_to_ned
-from hitl_bridge.sim.measurements import GroundTruth, SensorFrame
-from hitl_bridge.sim.params import SimParams
+from hitl_bridge.core.config import load
+from hitl_bridge.core.geodesy import geodetic_to_ned
+from hitl_bridge.core.measurements import GroundTruth, SensorFrame
+from hitl_bridge.core.params import SimParams
 from hitl_bridge.sim.sensors import SensorError, SensorSuite
 
 G = 9.80665

@@ -22,11 +22,11 @@ from net_helpers import free_udp_port, wait_for
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m2
 
-from hitl_bridge.control.fxtismc import Q_MU
+from hitl_bridge.autopilot.attitude.fxtismc import Q_MU
+from hitl_bridge.experiments.ground_station import GroundStationRun, Snapshot, fly_ground_station
 from hitl_bridge.experiments.scenario import load_scenario
-from hitl_bridge.link.battery_link import battery_status_payload, decode_battery_status
-from hitl_bridge.link.mav import RawFrame
-from hitl_bridge.link.standin_gcs import GroundStationRun, Snapshot, fly_ground_station
+from hitl_bridge.mavlink.battery_link import battery_status_payload, decode_battery_status
+from hitl_bridge.mavlink.mav import RawFrame
 
 pytestmark = pytest.mark.network
 
@@ -276,9 +276,10 @@ def test_streaming_log_is_the_whole_log_in_constant_memory(tmp_path: Path) -> No
     """A ground-station session's log: chunks of a fixed size go to disk as they fill (what a
     killed session leaves is every whole chunk), and the result equals write_csv of the whole
     log, byte for byte, with the whole log mapped back for the summary."""
-    from hitl_bridge.experiments.fly import write_csv
-    from hitl_bridge.experiments.runner import COLUMNS, RunLog
-    from hitl_bridge.link.standin_gcs import _StreamingLog
+    from hitl_bridge.experiments.columns import COLUMNS
+    from hitl_bridge.experiments.ground_station import _StreamingLog
+    from hitl_bridge.experiments.runfiles import write_csv
+    from hitl_bridge.experiments.runner import RunLog
 
     rng = np.random.default_rng(2)
     rows = rng.normal(scale=100.0, size=(30, len(COLUMNS)))
@@ -377,7 +378,7 @@ def test_pressure_and_setpoint_streams_follow_the_vehicle(
     """SCALED_PRESSURE is the ISA static pressure at the estimate's altitude; ATTITUDE_TARGET
     is the identity with zero thrust while disarmed and the attitude loop's (level) setpoint in
     the hover; POSITION_TARGET_LOCAL_NED holds the take-off height."""
-    from hitl_bridge.sim.atmosphere import isa
+    from hitl_bridge.core.atmosphere import isa
 
     h, gcs = standin
     gp = _recv(gcs, "GLOBAL_POSITION_INT", lambda m: True, "position")

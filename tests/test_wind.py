@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from scipy.integrate import quad
 from scipy.signal import welch
 
-from hitl_bridge.sim.params import (
+from hitl_bridge.core.params import (
     CoefficientUncertainty,
     DisturbanceMoment,
     Dryden,

@@ -47,7 +47,7 @@ import numpy as np
 from scipy import stats
 
 from hitl_bridge.experiments import metrics
-from hitl_bridge.experiments.fly import jsonable
+from hitl_bridge.experiments.runfiles import jsonable
 from hitl_bridge.experiments.scenario import load_scenario
 
 AXES = ("roll", "pitch", "yaw")
@@ -99,7 +99,8 @@ def _run_one(spec: CampaignRun) -> dict[str, Any]:
     import logging
 
     logging.basicConfig(level=logging.WARNING)
-    from hitl_bridge.experiments.fly import fly, read_csv
+    from hitl_bridge.experiments.fly import fly
+    from hitl_bridge.experiments.runfiles import read_csv
 
     t0 = time.perf_counter()
     sc = load_scenario(spec.scenario, controller=spec.controller, seed=spec.seed)
@@ -311,7 +312,7 @@ def run_campaign_command(args: Any) -> int:
                           jobs=args.jobs, codec=not args.no_codec, keep_logs=args.keep_logs,
                           figures=not args.no_figures)
     except ValueError as exc:  # ConfigError (a ValueError too) is the CLI's, one line
-        from hitl_bridge.config import ConfigError
+        from hitl_bridge.core.config import ConfigError
 
         if isinstance(exc, ConfigError):
             raise

@@ -22,8 +22,8 @@ from matplotlib.axes import Axes  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from hitl_bridge.experiments.figures import shade_modes  # noqa: E402
-from hitl_bridge.experiments.fly import read_csv  # noqa: E402
 from hitl_bridge.experiments.paper_tables import CONTROLLER_LABELS  # noqa: E402
+from hitl_bridge.experiments.runfiles import read_csv  # noqa: E402
 
 F64 = NDArray[np.float64]
 COLORS = {"ndi": "#1f77b4", "ftdo-ntsmc": "#ff7f0e", "fxtdo-fxtismc": "#d62728"}

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from hitl_bridge.control.guidance import VtolState
+from hitl_bridge.autopilot.guidance import VtolState
 
 
 def _state_name(v: float) -> str:

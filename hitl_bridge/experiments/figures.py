@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from hitl_bridge.control.guidance import VtolState  # noqa: E402
+from hitl_bridge.autopilot.guidance import VtolState  # noqa: E402
 from hitl_bridge.experiments.metrics import segments  # noqa: E402
 
 F64 = NDArray[np.float64]
@@ -35,7 +35,7 @@ MODE_COLORS = {
 
 
 def _read(run_dir: Path) -> dict[str, F64]:
-    from hitl_bridge.experiments.fly import read_csv
+    from hitl_bridge.experiments.runfiles import read_csv
 
     return read_csv(run_dir / "log.csv")
 

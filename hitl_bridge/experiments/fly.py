@@ -20,146 +20,22 @@ A run directory holds:
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
-import enum
 import json
 import logging
-import math
-import platform
-import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from hitl_bridge import __version__
-from hitl_bridge.config import ConfigError
-from hitl_bridge.control.guidance import VtolState
-from hitl_bridge.experiments import metrics
+from hitl_bridge.core.config import ConfigError
 from hitl_bridge.experiments.journal import RunJournal
-from hitl_bridge.experiments.runner import COLUMNS, Run, RunLog, build, record, run_direct
+from hitl_bridge.experiments.runfiles import jsonable, write_csv
+from hitl_bridge.experiments.runner import Run, RunLog, build, record, run_direct
 from hitl_bridge.experiments.scenario import Scenario, check_scenario, load_scenario
-from hitl_bridge.paths import controller_config, resolve_config
+from hitl_bridge.experiments.summary import summarize, write_config
 
 log = logging.getLogger(__name__)
-
-AXES = ("roll", "pitch", "yaw")
-
-
-def write_csv(runlog: RunLog, path: Path) -> None:
-    """The log as CSV with a header row; floats with 9 significant digits (float32-exact for
-    wire values, and byte-identical for identical runs)."""
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(COLUMNS)
-        write_csv_rows(w, runlog.data[: runlog.n])
-
-
-def write_csv_rows(writer: Any, rows: np.ndarray) -> None:
-    """Rows (n, len(COLUMNS)) in :func:`write_csv`'s format, to a ``csv.writer``."""
-    for row in rows:
-        writer.writerow([f"{v:.9g}" for v in row])
-
-
-def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a run's ``log.csv`` as float arrays."""
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    return {name: np.asarray(data[name], dtype=np.float64) for name in data.dtype.names or ()}
-
-
-def summarize(sc: Scenario, run: Run, runlog: RunLog, wall_s: float,
-              link: dict[str, Any]) -> dict[str, Any]:
-    """The summary.json content (see module doc)."""
-    t = runlog.column("t_s")
-    sim_s = runlog.n * run.plant.dt_s
-    dt = run.plant.dt_s
-    rmse: dict[str, float] = {}
-    ise: dict[str, float] = {}
-    # tracking is measured while airborne (on the ground the attitude is the ground's), the
-    # rule of hitl_bridge.experiments.reproduce's tables
-    airborne = runlog.column("on_ground") < 0.5
-    for ax in AXES:
-        e = runlog.column(f"{ax}_deg") - runlog.column(f"{ax}_ref_deg")
-        e = (e + 180.0) % 360.0 - 180.0
-        e = e[np.isfinite(e) & airborne]
-        rmse[ax] = metrics.rmse(e) if e.size else math.nan
-        ise[ax] = metrics.ise(e, dt) if e.size else math.nan
-    state = runlog.column("vtol_state")
-    alt = runlog.column("altitude_m")
-    transitions = {
-        "forward": metrics.transitions(t, state, int(VtolState.TRANSITION_FW), alt),
-        "backward": metrics.transitions(t, state, int(VtolState.TRANSITION_MC), alt),
-    }
-    mission = getattr(run.commander, "mission", None)
-    out = {
-        "scenario": sc.name,
-        "controller": sc.controller,
-        "estimator": sc.estimator,
-        "seed": sc.seed,
-        "sim_time_s": sim_s,
-        "wall_time_s": wall_s,
-        "realtime_factor": sim_s / wall_s if wall_s > 0 else math.inf,
-        "attitude_rmse_deg": rmse,
-        "attitude_ise_deg2_s": ise,
-        "attitude_metrics_window": "airborne",
-        "transitions": transitions,
-        "allocator_saturation_time_s": metrics.saturation_time_s(
-            runlog.column("allocator_saturated") > 0.5, dt),
-        "allocator_iteration_limit_hits": run.autopilot.allocator.iteration_limit_hits,
-        "autopilot_invalid_steps": run.autopilot.invalid_steps,
-        "mission_phase": mission.phase.value if mission is not None else None,
-        "landed": bool(run.autopilot.landed),
-        "link": link,
-        "version": __version__,
-        "python": platform.python_version(),
-    }
-    from hitl_bridge.experiments.fault_report import fault_section
-
-    faults = fault_section(run.plant, run.autopilot, runlog.as_dict())
-    if faults is not None:  # only in runs with a fault or a failsafe
-        out["faults"] = faults
-    return out
-
-
-def jsonable(obj: Any) -> Any:
-    """A JSON-ready copy: dataclasses and dicts as objects, enums as values, numpy scalars as
-    numbers, NaN as null and an infinity as "inf" or "-inf"."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, enum.Enum):
-        return obj.value
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
-    if isinstance(obj, np.floating | np.integer):
-        return jsonable(obj.item())
-    return obj
-
-
-def write_config(sc: Scenario, run: Run, out: Path) -> None:
-    cdir = out / "config"
-    cdir.mkdir(parents=True, exist_ok=True)
-    for name, path in (("vehicle.yaml", sc.vehicle), ("sim.yaml", sc.sim),
-                       ("autopilot.yaml", sc.autopilot)):
-        shutil.copyfile(resolve_config(path), cdir / name)
-    shutil.copyfile(controller_config(sc.controller), cdir / "controller.yaml")
-    resolved = {
-        "scenario": jsonable(sc),
-        "sim_as_flown": jsonable(run.sim),
-        "autopilot_as_flown": jsonable(run.autopilot_params),
-        "controller_as_flown": jsonable(run.autopilot.controller_config),
-    }
-    (cdir / "resolved.json").write_text(json.dumps(resolved, indent=2, sort_keys=True) + "\n")
-    # the scenario as flown (overrides applied), loadable as a scenario file (JSON is YAML)
-    (cdir / "scenario.json").write_text(json.dumps({"kind": "scenario", **jsonable(sc)},
-                                                   indent=2) + "\n")
-
 
 def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str | None = None,
         seed: int | None = None, duration_s: float | None = None,
@@ -193,7 +69,7 @@ def fly(scenario: str | Path | Scenario, out_dir: str | Path, *, controller: str
     else:
         sc = load_scenario(scenario, controller=controller, seed=seed, duration_s=duration_s)
     if sc.reference.type == "ground_station":  # interactive, paced in process: until SIGINT
-        from hitl_bridge.link.standin_gcs import fly_ground_station
+        from hitl_bridge.experiments.ground_station import fly_ground_station
 
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         return fly_ground_station(sc, Path(out_dir),
@@ -278,9 +154,9 @@ class _Progress:
 
 def _fly_loopback(run: Run, tlog: Path, runlog: RunLog, journal: RunJournal,
                   ticker: _Progress | None = None) -> dict[str, Any]:
-    """The loopback through the HIL codec (:func:`hitl_bridge.link.loopback.run_loopback`),
+    """The loopback through the HIL codec (:func:`hitl_bridge.experiments.loopback.run_loopback`),
     recording into ``runlog``; returns the link summary."""
-    from hitl_bridge.link.loopback import run_loopback
+    from hitl_bridge.experiments.loopback import run_loopback
 
     sc = run.scenario
     n = runlog.data.shape[0]
@@ -301,7 +177,7 @@ def _fly_loopback(run: Run, tlog: Path, runlog: RunLog, journal: RunJournal,
         if ticker is not None:
             ticker(p)
 
-    from hitl_bridge.link.mav import TlogWriter
+    from hitl_bridge.mavlink.mav import TlogWriter
 
     # sim-clock stamps: a deterministic run writes a deterministic file
     writer = TlogWriter(tlog, clock_us=lambda: plant.time_us)
@@ -330,7 +206,7 @@ def run_fly_command(args: Any) -> int:
     sc = load_scenario(args.scenario, controller=args.controller, seed=args.seed,
                        duration_s=args.duration)
     out = Path(args.out) if args.out else Path("runs") / sc.name
-    from hitl_bridge.cli_args import output_dir
+    from hitl_bridge.core.cli_args import output_dir
 
     output_dir(out, "--out" if args.out else "the run directory")  # before flying, not after
     print(f"flying {sc.name} ({sc.description}) with {sc.controller}, seed {sc.seed}, "

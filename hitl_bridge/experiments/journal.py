@@ -31,7 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hitl_bridge.experiments.runner import COLUMNS, RunLog
+from hitl_bridge.experiments.columns import COLUMNS
+from hitl_bridge.experiments.runner import RunLog
 
 #: ticks between two looks at the wall clock
 CHECK_EVERY_TICKS = 50
@@ -94,7 +95,7 @@ class RunJournal:
     def flush(self, *, partial: bool) -> None:
         """Append the new rows to log.csv; with ``partial`` also replace summary.json by the
         summary so far (``"complete": false``)."""
-        from hitl_bridge.experiments.fly import jsonable, write_csv_rows
+        from hitl_bridge.experiments.runfiles import jsonable, write_csv_rows
 
         t = time.perf_counter()
         n = self.runlog.n
@@ -113,7 +114,7 @@ class RunJournal:
 
     def finish(self, summary: dict[str, Any]) -> None:
         """Write the remaining rows, close log.csv and write the final ``summary``."""
-        from hitl_bridge.experiments.fly import jsonable
+        from hitl_bridge.experiments.runfiles import jsonable
 
         self.flush(partial=False)
         self._fh.close()

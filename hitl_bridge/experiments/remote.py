@@ -1,6 +1,6 @@
 """A scenario flown over real TCP between two processes (``link: {mode: tcp}``).
 
-This process holds the plant and a :class:`~hitl_bridge.link.lockstep.SimBridge` listening on
+This process holds the plant and a :class:`~hitl_bridge.bridge.lockstep.SimBridge` listening on
 ``tcpin://127.0.0.1:0``; a subprocess runs ``hitl-bridge autopilot --connect ... --scenario
 FILE --log PATH`` (the stand-in autopilot and its commander built from the same scenario by
 :func:`hitl_bridge.experiments.runner.build`). Each side logs what only it knows, both keyed by
@@ -37,12 +37,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.experiments.runner import COL, COLUMNS, Run, RunLog, record
-from hitl_bridge.link.autopilot_peer import AutopilotPeer
-from hitl_bridge.link.lockstep import SimBridge
-from hitl_bridge.link.mav import RawFrame
-from hitl_bridge.link.transport import Transport
-from hitl_bridge.sim.measurements import ActuatorInputs, GroundTruth
+from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth
+from hitl_bridge.core.paths import REPO_ROOT
+from hitl_bridge.experiments.columns import COL, COLUMNS
+from hitl_bridge.experiments.runner import Run, RunLog, record
+from hitl_bridge.mavlink.mav import RawFrame
+from hitl_bridge.mavlink.transport import Transport
+from hitl_bridge.standin.autopilot_peer import AutopilotPeer
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +64,6 @@ AUTOPILOT_COLUMNS: tuple[str, ...] = (
 BRIDGE_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c not in AUTOPILOT_COLUMNS)
 _AP_IDX = np.array([COL[c] for c in AUTOPILOT_COLUMNS])
 _BR_IDX = np.array([COL[c] for c in BRIDGE_COLUMNS])
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 class _Rows:
@@ -151,13 +152,13 @@ def run_autopilot(args: Any) -> int:
     """``hitl-bridge autopilot --scenario FILE [--log PATH]``: the scenario's autopilot and
     commander (the same :func:`build` as an in-process run) as the SITL peer, until SIGTERM;
     the log is written at the end."""
+    from hitl_bridge.core.cli_args import open_or_usage_error, stop_on_signals
     from hitl_bridge.experiments.runner import build
     from hitl_bridge.experiments.scenario import load_scenario
-    from hitl_bridge.link.autopilot_peer import warm_up
-    from hitl_bridge.link.commands import _open, _stop_on_signals
-    from hitl_bridge.link.transport import open_transport
+    from hitl_bridge.mavlink.transport import open_transport
+    from hitl_bridge.standin.autopilot_peer import warm_up
 
-    transport = _open("autopilot", lambda: open_transport(args.connect))
+    transport = open_or_usage_error("autopilot", lambda: open_transport(args.connect))
     assert isinstance(transport, Transport)
     try:
         sc = load_scenario(args.scenario, controller=args.controller, seed=args.seed)
@@ -171,7 +172,7 @@ def run_autopilot(args: Any) -> int:
     print(f"autopilot: {sc.name} with {sc.controller} (estimator {sc.estimator}), "
           f"connecting to {args.connect}", flush=True)
     try:
-        with _stop_on_signals() as stopped:
+        with stop_on_signals() as stopped:
             counters = peer.run(stop=stopped)
     finally:
         peer.close()

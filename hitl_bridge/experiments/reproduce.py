@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import metrics
-from hitl_bridge.experiments.fly import jsonable
 from hitl_bridge.experiments.paper_tables import (
     CONTROLLER_LABELS,
     CONTROLLERS,
@@ -51,7 +51,7 @@ from hitl_bridge.experiments.paper_tables import (
     STATE_LABELS,
     TABLES,
 )
-from hitl_bridge.paths import CONFIG_DIR
+from hitl_bridge.experiments.runfiles import jsonable
 
 F64 = NDArray[np.float64]
 AXES = ("roll", "pitch", "yaw")
@@ -137,7 +137,8 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
 
     logging.basicConfig(level=logging.WARNING)
     from hitl_bridge.experiments.figures import run_figures
-    from hitl_bridge.experiments.fly import fly, read_csv
+    from hitl_bridge.experiments.fly import fly
+    from hitl_bridge.experiments.runfiles import read_csv
 
     t0 = time.perf_counter()
     summary = fly(scenario_path(spec.scenario), spec.out_dir, controller=spec.controller)

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
-from hitl_bridge import config
-from hitl_bridge.config import ConfigError, Invalid, num, register_kind
-from hitl_bridge.control.mission import PaperMissionParams
-from hitl_bridge.paths import controller_config, resolve_config
+from hitl_bridge.autopilot.commander.mission import PaperMissionParams
+from hitl_bridge.core import config, paths
+from hitl_bridge.core.config import ConfigError, Invalid, num, register_kind
+from hitl_bridge.core.paths import controller_config, resolve_config
+from hitl_bridge.experiments.columns import COLUMNS
 from hitl_bridge.sim.faults import FaultSpec
 
 Vec3 = tuple[float, float, float]
@@ -80,9 +81,9 @@ class Link:
 class Scenario:
     name: str
     description: str = ""
-    vehicle: str = "configs/vehicles/dual_system_hybrid.yaml"
-    sim: str = "configs/sim/default.yaml"
-    autopilot: str = "configs/autopilot/default.yaml"
+    vehicle: str = paths.DEFAULT_VEHICLE
+    sim: str = paths.DEFAULT_SIM
+    autopilot: str = paths.DEFAULT_AUTOPILOT
     controller: str = "fxtdo-fxtismc"
     estimator: Literal["sensors", "ideal"] = "ideal"
     #: bounded by the memory its log takes (:func:`log_memory_error`), not by a constant
@@ -110,9 +111,9 @@ class Scenario:
     def config_references(self) -> list[config.Reference]:
         """The vehicle, sim, autopilot and controller files (and, through the autopilot's,
         the output map): checked by :func:`scenario_errors` and ``check-config``."""
-        from hitl_bridge.control.attitude import ControllerConfig, known_controllers
-        from hitl_bridge.control.autopilot import AutopilotParams
-        from hitl_bridge.sim.params import SimParams, VehicleParams
+        from hitl_bridge.autopilot.attitude.controller import ControllerConfig, known_controllers
+        from hitl_bridge.autopilot.autopilot import AutopilotParams
+        from hitl_bridge.core.params import SimParams, VehicleParams
 
         names = ", ".join(sorted(known_controllers()))
         return [config.Reference("vehicle", resolve_config(self.vehicle), VehicleParams),
@@ -160,7 +161,7 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
     (each error names the bad file and key, and this file's key that referenced it), the
     duration is a whole number of physics steps and its log fits in memory. ``keys`` renames
     a key in the errors (a command-line flag that overrode it)."""
-    from hitl_bridge.sim.params import SimParams, VehicleParams
+    from hitl_bridge.core.params import SimParams, VehicleParams
 
     keys = keys or {}
     errors = config.check_references(sc, file)
@@ -218,8 +219,6 @@ def log_memory_error(duration_s: float, physics_rate_hz: float, file: str,
     """The run's log (:class:`hitl_bridge.experiments.runner.RunLog`) is allocated whole
     before the run, one row of float64 per physics tick: a duration whose log does not fit in
     the memory available now would fail at once (MemoryError) or get the process killed."""
-    from hitl_bridge.experiments.runner import COLUMNS
-
     per_s = physics_rate_hz * len(COLUMNS) * 8
     need = duration_s * per_s
     avail = available_memory_bytes()

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.params import BatteryParams, Powertrain
+from hitl_bridge.core.params import BatteryParams, Powertrain
 
 F64 = NDArray[np.float64]
 

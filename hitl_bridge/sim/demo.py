@@ -16,16 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hitl_bridge import config
-from hitl_bridge.sim.layout import G_M_S2, P_AERO_ON, X_POS, X_ROTOR, X_SURF, X_VEL
-from hitl_bridge.sim.measurements import ActuatorInputs
-from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.core import config, paths
+from hitl_bridge.core.measurements import ActuatorInputs
+from hitl_bridge.core.params import SimParams, VehicleParams
+from hitl_bridge.core.paths import resolve_config
+from hitl_bridge.model.layout import G_M_S2, P_AERO_ON, X_POS, X_ROTOR, X_SURF, X_VEL
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_VEHICLE = ROOT / "configs/vehicles/dual_system_hybrid.yaml"
-DEFAULT_SIM = ROOT / "configs/sim/default.yaml"
+DEFAULT_VEHICLE = resolve_config(paths.DEFAULT_VEHICLE)
+DEFAULT_SIM = resolve_config(paths.DEFAULT_SIM)
 
 
 def _drop(plant: Plant) -> list[str]:

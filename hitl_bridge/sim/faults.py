@@ -57,10 +57,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.config import Invalid, num
-from hitl_bridge.sim.atmosphere import pressure_altitude_m
-from hitl_bridge.sim.geodesy import geodetic_to_ned, ned_to_geodetic
-from hitl_bridge.sim.layout import (
+from hitl_bridge.core.atmosphere import pressure_altitude_m
+from hitl_bridge.core.config import Invalid, num
+from hitl_bridge.core.geodesy import geodetic_to_ned, ned_to_geodetic
+from hitl_bridge.core.measurements import SensorFrame
+from hitl_bridge.model.layout import (
     N_ROTORS,
     P_ROTOR,
     P_SURF_MAX,
@@ -71,7 +72,6 @@ from hitl_bridge.sim.layout import (
     R_STRIDE,
     X_SURF,
 )
-from hitl_bridge.sim.measurements import SensorFrame
 
 if TYPE_CHECKING:
     from hitl_bridge.sim.plant import Plant

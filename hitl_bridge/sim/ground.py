@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.layout import O_MAX_PEN, O_N_CONTACT, P_GC, P_GCT, P_GK, P_GMU, P_GN, P_GPTS
+from hitl_bridge.model.layout import O_MAX_PEN, O_N_CONTACT, P_GC, P_GCT, P_GK, P_GMU, P_GN, P_GPTS
 
 F64 = NDArray[np.float64]
 

@@ -6,7 +6,7 @@ rigid-body equations (MODEL.md eq. 1); :func:`step_kernel` advances one physics 
 advances rotor speeds (exact first-order lag) and surfaces (rate and position limited) once, holds
 them and the wind vector over the step, integrates x[0:13] with RK4 over ``n_sub`` sub-steps,
 renormalizes the quaternion, and evaluates the outputs (forces, specific force, air data) at
-the new state.  State, parameter and output layouts: :mod:`hitl_bridge.sim.layout`.
+the new state.  State, parameter and output layouts: :mod:`hitl_bridge.model.layout`.
 
 Shell: :class:`Plant`.  Integer time, ``time_us = tick * dt_us``.
 """
@@ -22,12 +22,19 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from hitl_bridge.sim.aerodynamics import aero_forces
-from hitl_bridge.sim.atmosphere import isa
-from hitl_bridge.sim.battery import Battery
-from hitl_bridge.sim.geodesy import ned_to_geodetic
-from hitl_bridge.sim.ground import ground_forces
-from hitl_bridge.sim.layout import (
+from hitl_bridge.core.atmosphere import isa
+from hitl_bridge.core.geodesy import ned_to_geodetic
+from hitl_bridge.core.measurements import (
+    N_ACTUATORS,
+    ActuatorInputError,
+    ActuatorInputs,
+    GroundTruth,
+    SensorFrame,
+)
+from hitl_bridge.core.params import SimParams, VehicleParams
+from hitl_bridge.core.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
+from hitl_bridge.model.aerodynamics import aero_forces
+from hitl_bridge.model.layout import (
     N_OUT,
     N_RIGID,
     N_ROTORS,
@@ -75,18 +82,12 @@ from hitl_bridge.sim.layout import (
     X_SURF,
     X_VEL,
     pack_params,
+    zero_wind,
 )
-from hitl_bridge.sim.measurements import (
-    N_ACTUATORS,
-    ActuatorInputError,
-    ActuatorInputs,
-    GroundTruth,
-    SensorFrame,
-)
-from hitl_bridge.sim.params import SimParams, VehicleParams
+from hitl_bridge.sim.battery import Battery
+from hitl_bridge.sim.ground import ground_forces
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 from hitl_bridge.sim.rigid_body import rigid_body_derivatives
-from hitl_bridge.sim.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
 from hitl_bridge.sim.wind import WindModel
 
 if TYPE_CHECKING:
@@ -264,7 +265,7 @@ class Plant:
     ``SensorSuite`` (tests inject :class:`StillAir` and :class:`NoSensors`).
 
     Attributes for logging (float64 views, updated in place every step; copy to keep):
-    :attr:`x` the state (layout in :mod:`hitl_bridge.sim.layout`), :attr:`outputs` (forces,
+    :attr:`x` the state (layout in :mod:`hitl_bridge.model.layout`), :attr:`outputs` (forces,
     moments, thrusts, air data).
     """
 
@@ -529,13 +530,6 @@ def _make_sensors(sim: SimParams, rng: np.random.Generator) -> Any:
         log.warning("hitl_bridge.sim.sensors not available: no sensor samples")
         return NoSensors()
     return SensorSuite(sim, rng)
-
-
-def zero_wind() -> F64:
-    """Calm-air wind vector (13,): no wind, turbulence or disturbance, coefficient scale 1."""
-    w = np.zeros(N_WIND)
-    w[W_SCALE] = 1.0
-    return w
 
 
 __all__: Sequence[str] = (

@@ -3,8 +3,8 @@
 T_i = c_T ϖ_i², Q_i = c_M ϖ_i², commanded speed ϖ_cmd = k_m δ + k_b, first-order motor lag
 (τ_up / τ_down) discretized exactly over one physics step.  Forces and moments come from each
 rotor's position and thrust axis (r × F) plus its reaction torque, whose direction
-:func:`hitl_bridge.sim.layout.pack_params` derives from the spin (CCW-from-above lift rotor ->
-+z_b, PX4's positive KM).  Parameter and state indices: :mod:`hitl_bridge.sim.layout`.
+:func:`hitl_bridge.model.layout.pack_params` derives from the spin (CCW-from-above lift rotor ->
++z_b, PX4's positive KM).  Parameter and state indices: :mod:`hitl_bridge.model.layout`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.layout import (
+from hitl_bridge.model.layout import (
     N_ROTORS,
     P_ROTOR,
     R_AXIS,

@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.layout import P_G, P_J, P_JINV, P_MASS, X_OMEGA, X_POS, X_Q, X_VEL
+from hitl_bridge.model.layout import P_G, P_J, P_JINV, P_MASS, X_OMEGA, X_POS, X_Q, X_VEL
 
 F64 = NDArray[np.float64]
 
@@ -19,7 +19,7 @@ def rigid_body_derivatives(x: F64, r_ned_frd: F64, force_frd_n: F64, moment_frd_
                            p: F64, xdot: F64) -> None:
     """Write d/dt of x[0:13] into ``xdot[0:13]``.
 
-    x: state (see :mod:`hitl_bridge.sim.layout`); r_ned_frd (3, 3) = R1(q) of ``x``;
+    x: state (see :mod:`hitl_bridge.model.layout`); r_ned_frd (3, 3) = R1(q) of ``x``;
     force_frd_n (3,) = F_a + F_p + F_ground (+ F_d), N, body FRD, gravity excluded;
     moment_frd_nm (3,) = M_a + M_δ + M_p + M_d + M_ground about the centre of mass, FRD.
     """

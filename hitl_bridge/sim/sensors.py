@@ -14,7 +14,7 @@ a sensor stale when its value repeats, so noise is never optional in practice.
 * airspeed: differential pressure hPa = 0.5 rho max(u_x, 0)^2 with u_x the x component of
   ``truth.air_vel_frd_m_s`` (choice: a pitot tube along body x; reverse flow reads 0, then
   noise and bias are added, as a real differential sensor near zero does);
-* GPS: lat/lon/alt from ``truth.pos_ned_m`` through :mod:`hitl_bridge.sim.geodesy` (WGS-84; the
+* GPS: lat/lon/alt from ``truth.pos_ned_m`` through :mod:`hitl_bridge.core.geodesy` (WGS-84; the
   noise is added in NED metres *before* the conversion, which converts metres to degrees
   exactly), NED velocity + noise; eph/epv/fix/satellites from the config. White noise only (no
   Gauss-Markov wander yet). The fix is delayed by ``delay_s``: at an output tick T the fix of
@@ -35,9 +35,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.atmosphere import isa, pressure_altitude_m
-from hitl_bridge.sim.geodesy import ned_to_geodetic
-from hitl_bridge.sim.measurements import (
+from hitl_bridge.core.atmosphere import isa, pressure_altitude_m
+from hitl_bridge.core.geodesy import ned_to_geodetic
+from hitl_bridge.core.measurements import (
     AirspeedSample,
     BaroSample,
     GpsSample,
@@ -46,7 +46,7 @@ from hitl_bridge.sim.measurements import (
     MagSample,
     SensorFrame,
 )
-from hitl_bridge.sim.params import SimParams
+from hitl_bridge.core.params import SimParams
 
 F64 = NDArray[np.float64]
 log = logging.getLogger(__name__)

@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from hitl_bridge.sim.layout import (
+from hitl_bridge.core.rotations import euler_to_quat
+from hitl_bridge.model.layout import (
     N_OUT,
     N_ROTORS,
     N_STATE,
@@ -31,9 +32,9 @@ from hitl_bridge.sim.layout import (
     X_ROTOR,
     X_SURF,
     X_VEL,
+    zero_wind,
 )
-from hitl_bridge.sim.plant import air_density, derivatives, zero_wind
-from hitl_bridge.sim.rotations import euler_to_quat
+from hitl_bridge.sim.plant import air_density, derivatives
 
 F64 = NDArray[np.float64]
 

@@ -58,7 +58,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.params import Wind
+from hitl_bridge.core.params import Wind
 
 F64 = NDArray[np.float64]
 

@@ -1,0 +1,1 @@
+"""Flight modes, arming, landing detection, missions, geofence, failsafes."""

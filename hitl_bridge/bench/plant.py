@@ -1,0 +1,55 @@
+"""Benchmark ``plant_step_us``: median wall time of one full 250 Hz physics step — wind model
+(Dryden on), RK4 of rigid body + propulsion + aerodynamics + ground, ground truth and sensor
+sampling — in a hover at trim."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from hitl_bridge.core import config
+from hitl_bridge.core.measurements import ActuatorInputs
+from hitl_bridge.core.params import SimParams, VehicleParams
+from hitl_bridge.model.layout import X_ROTOR
+from hitl_bridge.sim.demo import DEFAULT_SIM, DEFAULT_VEHICLE
+from hitl_bridge.sim.plant import Plant
+from hitl_bridge.sim.trim import hover_trim
+
+
+def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int]:
+    """Figures: plant_step_us (median over batches of the mean per step), plant_step_us_min,
+    plant_kernel_us (plant.step alone, no sensors)."""
+    vehicle = config.load(DEFAULT_VEHICLE, VehicleParams)
+    sim = config.replace_path(config.load(DEFAULT_SIM, SimParams), "wind.dryden.enabled", True)
+    plant = Plant(vehicle, sim, np.random.default_rng(0))
+    trim = hover_trim(plant.p, altitude_m=20.0)
+    u = ActuatorInputs(trim.inputs.copy())
+
+    def reset() -> None:
+        plant.reset(pos_ned_m=trim.x[:3], rotor_rad_s=trim.x[X_ROTOR:X_ROTOR + 5])
+
+    reset()
+    for _ in range(200):  # warm up (JIT caches, block noise buffers)
+        plant.sample_sensors()  # Figure 2 order: sample this tick, then step
+        plant.step(u)
+    full = []
+    for _ in range(batches):
+        reset()
+        t0 = time.perf_counter()
+        for _ in range(steps_per_batch):
+            plant.sample_sensors()
+            plant.step(u)
+        full.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
+    kernel = []
+    for _ in range(batches):
+        reset()
+        t0 = time.perf_counter()
+        for _ in range(steps_per_batch):
+            plant.step(u)
+        kernel.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
+    return {
+        "plant_step_us": float(np.median(full)),
+        "plant_step_us_min": float(np.min(full)),
+        "plant_kernel_us": float(np.median(kernel)),
+    }

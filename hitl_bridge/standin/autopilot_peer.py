@@ -1,0 +1,434 @@
+"""The stand-in autopilot as a MAVLink peer, speaking PX4 SITL's side of simulator_mavlink.
+
+On every new connection: one HEARTBEAT (compid 1, MAV_AUTOPILOT_PX4, MAV_TYPE_VTOL_FIXEDROTOR)
+and COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, interval), in one write,
+and the autopilot reset (a connection is a boot). Then: HIL_GPS and HIL_STATE_QUATERNION are
+kept as the latest of their kind; each HIL_SENSOR with ``id == 0`` (the clock) runs
+:meth:`StandInAutopilot.step` once at ``time_usec`` and is answered with one
+HIL_ACTUATOR_CONTROLS (``flags = LOCKSTEP``, ``mode`` = 128 while armed, all controls and mode 0
+while disarmed), stamped with that ``time_usec``.
+
+The autopilot sees only what came over the wire (float32 sensor fields, degE7, cm/s, mG), in
+the in-process loopback as over TCP, which is what makes the two bit-for-bit equal. In ideal
+estimator mode the :class:`GroundTruth` is rebuilt from the latest HIL_STATE_QUATERNION
+(position from lat/lon/alt through :func:`hitl_bridge.core.geodesy.geodetic_to_ned` about the
+sim's home); it asks for the truth every physics tick, sensor mode at PX4's 5000 us.
+
+BATTERY_STATUS from the simulator (the plant's pack) is kept in :attr:`battery`.
+
+Policies: a HIL_SENSOR with another id is counted and ignored; in ideal mode, before any truth
+arrived, the answer is disarmed zeros (counted in ``no_truth``); every other frame is counted
+and kept in :attr:`received` (the last 256) for whoever serves the ground station.
+
+Field checks (:mod:`.validate`; each refusal counted in :attr:`AutopilotPeer.guard` and logged,
+rate-limited): a clock HIL_SENSOR whose ``time_usec`` runs backwards or jumps more than
+:data:`MAX_SENSOR_GAP_US` is answered with the last command and does not step the controllers;
+one with a non-finite value is counted and stepped (the estimator refuses the bad samples,
+the good ones of the frame are used); a HIL_GPS with latitude/longitude or altitude
+(:data:`MAX_ALT_MM`) out of range, a HIL_STATE_QUATERNION with a non-finite or non-unit
+attitude, non-finite rates or position out of range, and a BATTERY_STATUS with a remaining
+charge outside -1..100 % are ignored (the previous one stays in use).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.autopilot.autopilot import FixedCommander, StandInAutopilot
+from hitl_bridge.autopilot.guidance import NavCommand
+from hitl_bridge.core.geodesy import geodetic_to_ned
+from hitl_bridge.core.measurements import (
+    F64,
+    GpsSample,
+    GroundTruth,
+    ImuSample,
+    MagSample,
+    SensorFrame,
+)
+from hitl_bridge.mavlink.battery_link import (
+    ID_BATTERY_STATUS,
+    BatteryReading,
+    decode_battery_status,
+)
+from hitl_bridge.mavlink.hil import (
+    G0_M_S2,
+    HIL_ACTUATOR_CONTROLS,
+    HIL_GPS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
+    MODE_FLAG_SAFETY_ARMED,
+    HilSensorDecoder,
+    decode_hil_gps,
+)
+from hitl_bridge.mavlink.mav import RawFrame, TlogWriter, endpoint
+from hitl_bridge.mavlink.transport import Transport, open_transport
+from hitl_bridge.mavlink.validate import BadField, InputGuard, finite, in_range, int_in
+
+log = logging.getLogger(__name__)
+
+PX4_STATE_INTERVAL_US = 5000  #: what PX4 SITL asks for on connect (PROTOCOL.md)
+#: the largest step of the clock between two HIL_SENSOR (id 0) a simulator makes (it sends
+#: every physics tick, 4 ms); the first one of a connection counts from time 0
+MAX_SENSOR_GAP_US = 1_000_000
+#: the altitudes (mm) a HIL_GPS or HIL_STATE_QUATERNION may report: the Dead Sea shore to the
+#: top of the standard atmosphere the plant models (beyond, the estimate and the telemetry
+#: built from it would leave their wire fields)
+MIN_ALT_MM, MAX_ALT_MM = -1_000_000, 86_000_000
+
+_ID_SENSOR = int(HIL_SENSOR.id)
+_ID_GPS = int(HIL_GPS.id)
+_ID_STATE = int(HIL_STATE_QUATERNION.id)
+_ACT_PACK = HIL_ACTUATOR_CONTROLS.unpacker.pack
+_ZEROS16 = (0.0,) * 16
+#: MAV_TYPE_VTOL_FIXEDROTOR (22; pymavlink 2.4's common.xml still calls it VTOL_RESERVED2),
+#: what PX4 reports for a standard VTOL
+MAV_TYPE_VTOL_FIXEDROTOR = int(getattr(mavlink2, "MAV_TYPE_VTOL_FIXEDROTOR", 22))
+
+
+@dataclass(slots=True)
+class PeerCounters:
+    connections: int = 0
+    sensors_in: int = 0  #: HIL_SENSOR id 0 (each one a control step)
+    other_sensor_ids: int = 0
+    gps_in: int = 0
+    state_in: int = 0
+    actuators_out: int = 0
+    no_truth: int = 0
+    battery_in: int = 0  #: BATTERY_STATUS from the simulator (the plant's pack)
+    other_in: int = 0  #: non-HIL frames (commands, heartbeats, acks)
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+_STATE_UNPACK = HIL_STATE_QUATERNION.unpacker.unpack
+_SENSOR_UNPACK = HIL_SENSOR.unpacker.unpack
+_GPS_UNPACK = HIL_GPS.unpacker.unpack
+_BATTERY_UNPACK = mavlink2.MAVLink_battery_status_message.unpacker.unpack
+#: (field, index in the unpacked payload) of the floats the stand-in reads
+_SENSOR_FLOATS = tuple((n, i + 1) for i, n in enumerate(
+    ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag", "abs_pressure",
+     "diff_pressure", "pressure_alt", "temperature")))
+_STATE_FLOATS = (("attitude_quaternion", 1), ("attitude_quaternion", 2),
+                 ("attitude_quaternion", 3), ("attitude_quaternion", 4), ("rollspeed", 5),
+                 ("pitchspeed", 6), ("yawspeed", 7))
+_MG_TO_M_S2 = G0_M_S2 * 1e-3
+
+
+def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) -> GroundTruth:
+    """GroundTruth as far as HIL_STATE_QUATERNION carries it (``home`` = lat deg, lon deg,
+    alt m of the NED origin), the wire units undone as in
+    :func:`~hitl_bridge.mavlink.hil.decode_hil_state_quaternion` (one unpack, no intermediate
+    object: this runs every tick in ideal mode). Fields the message lacks: air velocity = the
+    true airspeed along body x, alpha = beta = 0, ``on_ground`` False."""
+    (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
+     az) = _STATE_UNPACK(state_frame.payload)
+    lat_deg, lon_deg, alt_m = lat * 1e-7, lon * 1e-7, alt * 1e-3
+    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, home[0], home[1], home[2])
+    g = _MG_TO_M_S2
+    tas_m_s = tas * 0.01
+    return GroundTruth(
+        time_us=t, pos_ned_m=np.array((n, e, d)),
+        vel_ned_m_s=np.array((vx * 0.01, vy * 0.01, vz * 0.01)),
+        q_wxyz=np.array((qw, qx, qy, qz)), omega_frd_rad_s=np.array((p, q, r)),
+        accel_frd_m_s2=np.array((ax * g, ay * g, az * g)),
+        lat_deg=lat_deg, lon_deg=lon_deg, alt_msl_m=alt_m,
+        air_vel_frd_m_s=np.array((tas_m_s, 0.0, 0.0)), airspeed_m_s=tas_m_s,
+        indicated_airspeed_m_s=ias * 0.01, alpha_rad=0.0, beta_rad=0.0, on_ground=False,
+    )
+
+
+#: slices of :class:`TruthDecoder`'s flat buffer, one per GroundTruth array
+_T_POS, _T_VEL, _T_Q, _T_OMEGA, _T_ACCEL, _T_AIR = (slice(0, 3), slice(3, 6), slice(6, 10),
+                                                    slice(10, 13), slice(13, 16), slice(16, 19))
+
+
+class TruthDecoder:
+    """:func:`truth_from_state` into one reused :class:`GroundTruth` (the per-tick fast path of
+    the ideal estimator): its arrays are views of one flat float64 buffer (19,), filled by one
+    assignment per frame. Same values bit for bit as :func:`truth_from_state`. Each
+    :meth:`decode` overwrites the previous result, so a consumer must copy what it keeps (the
+    ideal estimator copies every field it reads)."""
+
+    def __init__(self, home: tuple[float, float, float]) -> None:
+        self.home = home
+        self._buf = np.zeros(19)
+        b = self._buf
+        self.truth = GroundTruth(
+            time_us=0, pos_ned_m=b[_T_POS], vel_ned_m_s=b[_T_VEL], q_wxyz=b[_T_Q],
+            omega_frd_rad_s=b[_T_OMEGA], accel_frd_m_s2=b[_T_ACCEL], lat_deg=0.0, lon_deg=0.0,
+            alt_msl_m=0.0, air_vel_frd_m_s=b[_T_AIR], airspeed_m_s=0.0,
+            indicated_airspeed_m_s=0.0, alpha_rad=0.0, beta_rad=0.0, on_ground=False)
+
+    def decode(self, state_frame: RawFrame) -> GroundTruth:
+        """The frame's truth in :attr:`truth` (returned), the previous one overwritten."""
+        home = self.home
+        t, lat_deg, lon_deg, alt_m, tas_m_s, ias_m_s = _truth_kernel(
+            np.frombuffer(state_frame.payload, dtype=np.uint8), home[0], home[1], home[2],
+            self._buf)
+        tr = self.truth
+        tr.time_us = t
+        tr.lat_deg = lat_deg
+        tr.lon_deg = lon_deg
+        tr.alt_msl_m = alt_m
+        tr.airspeed_m_s = tas_m_s
+        tr.indicated_airspeed_m_s = ias_m_s
+        return tr
+
+
+@njit(cache=True)
+def _truth_kernel(payload: NDArray[np.uint8], lat0_deg: float, lon0_deg: float,
+                  alt0_m: float, buf: F64) -> tuple[int, float, float, float, float, float]:
+    """HIL_STATE_QUATERNION's payload (64 bytes, ``<Q4f3f3i3h2H3h``) into ``buf`` (the
+    :data:`_T_POS` ... slices) in SI; returns (time us, lat deg, lon deg, alt m, true and
+    indicated airspeed m/s). The arithmetic of the wire units is :func:`truth_from_state`'s."""
+    t = payload[0:8].view(np.uint64)[0]
+    f32 = payload[8:36].view(np.float32)
+    i32 = payload[36:48].view(np.int32)
+    v16 = payload[48:54].view(np.int16)
+    u16 = payload[54:58].view(np.uint16)
+    a16 = payload[58:64].view(np.int16)
+    lat_deg, lon_deg, alt_m = i32[0] * 1e-7, i32[1] * 1e-7, i32[2] * 1e-3
+    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, lat0_deg, lon0_deg, alt0_m)
+    buf[0], buf[1], buf[2] = n, e, d
+    for i in range(3):
+        buf[3 + i] = v16[i] * 0.01
+        buf[10 + i] = f32[4 + i]
+        buf[13 + i] = a16[i] * _MG_TO_M_S2
+    for i in range(4):
+        buf[6 + i] = f32[i]
+    tas_m_s = u16[1] * 0.01
+    buf[16] = tas_m_s
+    buf[17] = 0.0
+    buf[18] = 0.0
+    return int(t), lat_deg, lon_deg, alt_m, tas_m_s, u16[0] * 0.01
+
+
+class AutopilotPeer:
+    """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
+
+    ``link``: ``tcp://127.0.0.1:4560`` (client, retries like PX4), ``memory://name`` or an open
+    :class:`Transport` (owned from then on). ``state_interval_us``: what to ask
+    HIL_STATE_QUATERNION at (default: every tick in ideal mode, PX4's 5000 us otherwise).
+    ``reset_kwargs``: passed to ``autopilot.reset`` on each connection.
+    """
+
+    def __init__(self, autopilot: StandInAutopilot, link: str | Transport, *,
+                 src_system: int = 1, state_interval_us: int | None = None,
+                 tlog: str | Path | TlogWriter | None = None,
+                 reset_kwargs: dict[str, object] | None = None) -> None:
+        self.autopilot = autopilot
+        self.transport = open_transport(link) if isinstance(link, str) else link
+        writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
+        self.ep = endpoint(self.transport, src_system, 1, writer)
+        self.ideal = autopilot.params.estimator == "ideal"
+        if state_interval_us is None:
+            state_interval_us = autopilot.sim.dt_us if self.ideal else PX4_STATE_INTERVAL_US
+        self.state_interval_us = state_interval_us
+        home = autopilot.sim.home
+        self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
+        self._truth_decoder = TruthDecoder(self.home)
+        self._sensor_decoder = HilSensorDecoder()
+        self.reset_kwargs = reset_kwargs or {}
+        self.counters = PeerCounters()
+        self.guard = InputGuard(f"autopilot {self.transport.url}")
+        #: what the peer acts on, by message id (everything else goes to :attr:`received`):
+        #: the fuzz test sends extreme values of every field of each of these
+        self.handlers: dict[int, Callable[[RawFrame], int]] = {
+            _ID_SENSOR: self._sensor, _ID_GPS: self._gps_frame, _ID_STATE: self._state_frame,
+            ID_BATTERY_STATUS: self._battery_frame}
+        self._last_sensor_us = 0
+        self._last_controls: Sequence[float] = _ZEROS16
+        self._last_armed = False
+        self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
+        self._seen_epoch = 0
+        self._gps: GpsSample | None = None
+        self._state: RawFrame | None = None
+        self._truth: GroundTruth | None = None
+        #: the plant's battery as the simulator last reported it (None before the first)
+        self.battery: BatteryReading | None = None
+
+    # ------------------------------------------------------------------ connection
+    def _on_connect(self) -> None:
+        self.counters.connections += 1
+        self.autopilot.reset(**self.reset_kwargs)  # type: ignore[arg-type]
+        self._gps = None
+        self._state = None
+        self._truth = None
+        self.battery = None
+        self._last_sensor_us = 0
+        self._last_controls, self._last_armed = _ZEROS16, False
+        mav = self.ep.mav
+        hb = mavlink2.MAVLink_heartbeat_message(
+            MAV_TYPE_VTOL_FIXEDROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
+            mavlink2.MAV_STATE_BOOT, 3)
+        cmd = mavlink2.MAVLink_command_long_message(
+            0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(_ID_STATE),
+            float(self.state_interval_us), 0, 0, 0, 0, 0)
+        frames = []
+        for msg in (hb, cmd):
+            frames.append(msg.pack(mav))
+            mav.seq = (mav.seq + 1) & 0xFF
+        self.transport.send(b"".join(frames))  # one write: the bridge sees both at once
+        self.ep.counters.frames_out += 2
+        if self.ep.tlog is not None:
+            for fr in frames:
+                self.ep.tlog.write(fr)
+        log.info("autopilot: connected to %s (connection %d)", self.transport.url,
+                 self.counters.connections)
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        """Retry connecting for up to ``timeout_s`` (client transports; others: connected)."""
+        waiter = getattr(self.transport, "wait_connected", None)
+        if waiter is not None:
+            return bool(waiter(timeout_s))
+        return self.transport.connected
+
+    # ------------------------------------------------------------------ the loop
+    def service(self, timeout_s: float) -> int:
+        """Read what arrived within ``timeout_s`` and answer every clock HIL_SENSOR. Returns
+        the number of control steps run."""
+        frames = self.ep.recv_frames(timeout_s)
+        if self.transport.epoch != self._seen_epoch:
+            self._seen_epoch = self.transport.epoch
+            self._on_connect()
+        steps = 0
+        handlers = self.handlers
+        for f in frames:
+            handler = handlers.get(f.msg_id)
+            if handler is not None:
+                try:
+                    steps += handler(f)
+                except BadField as exc:  # the frame is ignored (module doc)
+                    self.guard.refuse(exc)
+            else:
+                self.counters.other_in += 1
+                self.received.append(f)
+        return steps
+
+    def _gps_frame(self, f: RawFrame) -> int:
+        self.counters.gps_in += 1
+        w = _GPS_UNPACK(f.payload)  # time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, ...
+        int_in("HIL_GPS", "lat", w[1], -900_000_000, 900_000_000)
+        int_in("HIL_GPS", "lon", w[2], -1_800_000_000, 1_800_000_000)
+        int_in("HIL_GPS", "alt", w[3], MIN_ALT_MM, MAX_ALT_MM)
+        self._gps = decode_hil_gps(f)
+        return 0
+
+    def _state_frame(self, f: RawFrame) -> int:
+        self.counters.state_in += 1
+        w = _STATE_UNPACK(f.payload)  # time_usec, q[4], rates[3], lat, lon, alt, ...
+        for name, i in _STATE_FLOATS:
+            finite("HIL_STATE_QUATERNION", name, w[i])
+        if not 0.5 <= math.sqrt(w[1] ** 2 + w[2] ** 2 + w[3] ** 2 + w[4] ** 2) <= 1.5:
+            raise BadField("HIL_STATE_QUATERNION", "attitude_quaternion", w[1:5],
+                           "not a unit quaternion")
+        int_in("HIL_STATE_QUATERNION", "lat", w[8], -900_000_000, 900_000_000)
+        int_in("HIL_STATE_QUATERNION", "lon", w[9], -1_800_000_000, 1_800_000_000)
+        int_in("HIL_STATE_QUATERNION", "alt", w[10], MIN_ALT_MM, MAX_ALT_MM)
+        self._state = f
+        self._truth = None
+        return 0
+
+    def _battery_frame(self, f: RawFrame) -> int:
+        self.counters.battery_in += 1
+        w = _BATTERY_UNPACK(f.payload)
+        in_range("BATTERY_STATUS", "battery_remaining", w[17], -1, 100)  # -1: unknown
+        self.battery = decode_battery_status(f)
+        return 0
+
+    def _sensor(self, f: RawFrame) -> int:
+        c = self.counters
+        if f.payload[-1] != 0:  # the id field is the payload's last byte (uint8)
+            c.other_sensor_ids += 1
+            return 0
+        c.sensors_in += 1
+        frame = self._sensor_decoder.decode(f)
+        t = frame.time_us
+        if not self._last_sensor_us <= t <= self._last_sensor_us + MAX_SENSOR_GAP_US:
+            # the lockstep clock never runs backwards nor skips a second: answer (the
+            # simulator waits for it) with the last command, but do not run the controllers
+            # back in time or a day ahead (one such frame would lock out every later one)
+            self.guard.refuse(BadField("HIL_SENSOR", "time_usec", t,
+                                       f"not within 0..{MAX_SENSOR_GAP_US} us after the last"))
+            self._answer(t, self._last_controls, self._last_armed)
+            return 1
+        self._last_sensor_us = t
+        w = _SENSOR_UNPACK(f.payload)
+        if not math.isfinite(sum(w[1:14])):
+            # counted here; the estimator refuses the non-finite samples (and counts them)
+            name, v = next((n, w[i]) for n, i in _SENSOR_FLOATS if not math.isfinite(w[i]))
+            self.guard.refuse(BadField("HIL_SENSOR", name, v, "not finite"))
+        if self._gps is not None:
+            frame.gps = self._gps
+            self._gps = None
+        ap = self.autopilot
+        truth = None
+        if self.ideal:
+            if self._state is not None and self._truth is None:
+                self._truth = self._truth_decoder.decode(self._state)
+            truth = self._truth
+        if self.ideal and truth is None:
+            c.no_truth += 1
+            controls: Sequence[float] = _ZEROS16
+            armed = False
+        else:
+            ap.step(t, frame, truth)
+            armed = ap.armed
+            controls = ap.controls().tolist() if armed else _ZEROS16
+        self._answer(t, controls, armed)
+        return 1
+
+    def _answer(self, t: int, controls: Sequence[float], armed: bool) -> None:
+        payload = _ACT_PACK(t, 1, *controls, MODE_FLAG_SAFETY_ARMED if armed else 0)
+        self.ep.send_payload(HIL_ACTUATOR_CONTROLS, payload)
+        self.counters.actuators_out += 1
+        self._last_controls, self._last_armed = controls, armed
+
+    def run(self, *, stop: object = None, poll_s: float = 0.05,
+            max_steps: int | None = None) -> dict[str, int]:
+        """Serve until ``stop()`` (a callable) is true or ``max_steps`` control steps ran."""
+        n = 0
+        while not (callable(stop) and stop()):
+            n += self.service(poll_s)
+            if max_steps is not None and n >= max_steps:
+                break
+        return self.counters.as_dict()
+
+    def close(self) -> None:
+        self.ep.close()
+
+
+def warm_up(autopilot: StandInAutopilot) -> None:
+    """Run one step of a throwaway copy of ``autopilot`` so that numba's compiled kernels are
+    loaded before the link comes up (the first call otherwise takes most of a second, during
+    which PX4's bridge would keep pacing real time). ``autopilot`` itself is untouched."""
+    spare = StandInAutopilot(autopilot.vehicle, autopilot.sim, autopilot.params,
+                             autopilot.controller_config,
+                             commander=FixedCommander(NavCommand(pos_ned_m=np.zeros(3))))
+    g = 9.80665
+    frame = SensorFrame(time_us=0, imu=ImuSample(0, np.array([0.0, 0.0, -g]), np.zeros(3)),
+                        mag=MagSample(0, np.array([0.2, 0.0, 0.4])))
+    truth = GroundTruth(
+        time_us=0, pos_ned_m=np.zeros(3), vel_ned_m_s=np.zeros(3),
+        q_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), omega_frd_rad_s=np.zeros(3),
+        accel_frd_m_s2=np.array([0.0, 0.0, -g]), lat_deg=autopilot.sim.home.lat_deg,
+        lon_deg=autopilot.sim.home.lon_deg, alt_msl_m=autopilot.sim.home.alt_msl_m,
+        air_vel_frd_m_s=np.zeros(3), airspeed_m_s=0.0, indicated_airspeed_m_s=0.0,
+        alpha_rad=0.0, beta_rad=0.0, on_ground=True)
+    for k in range(3):
+        spare.step(k * autopilot.sim.dt_us, frame, truth)
+    spare.controls()
+    geodetic_to_ned(truth.lat_deg, truth.lon_deg, truth.alt_msl_m, truth.lat_deg,
+                    truth.lon_deg, truth.alt_msl_m)
+    assert math.isfinite(float(spare.last_inputs.values.sum()))
