@@ -31,10 +31,10 @@ from hitl_bridge.autopilot.commander.commander import (
     MavFrame,
 )
 from hitl_bridge.autopilot.guidance import GuidanceParams
+from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
 from hitl_bridge.standin.gcs import (
     CAPABILITIES,
-    MAV_TYPE_VTOL_FIXEDROTOR,
     GcsServer,
     commander_params,
     signing_timestamp,

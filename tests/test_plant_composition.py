@@ -5,8 +5,9 @@ from numpy.testing import assert_allclose
 from plant_fixtures import sim, vehicle
 
 from hitl_bridge.core import config
+from hitl_bridge.core.constants import G0_M_S2 as G_M_S2
 from hitl_bridge.core.measurements import ActuatorInputs
-from hitl_bridge.model.layout import G_M_S2, N_OUT, N_STATE, P_J, W_MOMENT, X_OMEGA, X_ROTOR
+from hitl_bridge.model.layout import N_OUT, N_STATE, P_J, W_MOMENT, X_OMEGA, X_ROTOR
 from hitl_bridge.sim.plant import Plant, air_density, derivatives
 from hitl_bridge.sim.trim import hover_trim
 

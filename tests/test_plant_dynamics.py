@@ -5,10 +5,10 @@ import pytest
 from numpy.testing import assert_allclose
 from plant_fixtures import plant
 
+from hitl_bridge.core.constants import G0_M_S2 as G_M_S2
 from hitl_bridge.core.measurements import ActuatorInputError, ActuatorInputs
 from hitl_bridge.core.rotations import quat_to_rotmat
 from hitl_bridge.model.layout import (
-    G_M_S2,
     N_OUT,
     N_STATE,
     P_AERO_ON,

@@ -4,8 +4,9 @@ import numpy as np
 from numpy.testing import assert_allclose
 from plant_fixtures import plant
 
+from hitl_bridge.core.constants import G0_M_S2 as G_M_S2
 from hitl_bridge.core.measurements import ActuatorInputs
-from hitl_bridge.model.layout import G_M_S2, P_AERO_ON, X_POS, X_VEL
+from hitl_bridge.model.layout import P_AERO_ON, X_POS, X_VEL
 
 
 def _static(pl: object) -> float:

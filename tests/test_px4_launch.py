@@ -21,8 +21,9 @@ from hitl_bridge.bridge.px4_launch import (
     param_env,
     speed_env,
 )
-from hitl_bridge.bridge.px4_params import ParamType, Px4Param
+from hitl_bridge.bridge.px4_params import Px4Param
 from hitl_bridge.experiments.commands import UsageError, sitl_speed
+from hitl_bridge.mavlink.param_store import ParamType
 
 
 def test_speed_is_real_time_by_default_max_or_a_factor() -> None:

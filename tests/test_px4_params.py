@@ -24,7 +24,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.px4_params import (
     ParamFileError,
-    ParamType,
     Px4Param,
     apply_params,
     decode_param_value,
@@ -35,6 +34,7 @@ from hitl_bridge.bridge.px4_params import (
 )
 from hitl_bridge.core import config
 from hitl_bridge.core.params import VehicleParams
+from hitl_bridge.mavlink.param_store import ParamType
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid.params"

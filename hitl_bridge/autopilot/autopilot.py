@@ -61,6 +61,7 @@ from hitl_bridge.autopilot.guidance import (
 from hitl_bridge.core import config
 from hitl_bridge.core.atmosphere import isa
 from hitl_bridge.core.config import num, register_kind
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth, SensorFrame
 from hitl_bridge.core.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.core.params import SimParams, VehicleParams
@@ -380,7 +381,7 @@ class StandInAutopilot:
     def _update_landed(self, est: StateEstimate, sp: Setpoint) -> None:
         p = self.params.land_detector
         height = -float(est.pos_ned_m[2])
-        weight = self.vehicle.mass_kg * 9.80665
+        weight = self.vehicle.mass_kg * G0_M_S2
         if self.landed:
             if height > p.takeoff_height_m:
                 self.landed = False

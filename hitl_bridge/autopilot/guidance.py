@@ -32,9 +32,10 @@ from numpy.typing import NDArray
 
 from hitl_bridge.autopilot.allocation import AllocationMode
 from hitl_bridge.core.config import num
+from hitl_bridge.core.constants import G0_M_S2
+from hitl_bridge.core.rotations import wrap_pi
 
 F64 = NDArray[np.float64]
-G_M_S2 = 9.80665
 
 
 class VtolState(enum.IntEnum):
@@ -133,10 +134,6 @@ class Setpoint:
     alloc_mode: AllocationMode
 
 
-def wrap_pi(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 @njit(cache=True)
 def _hypot(x: float, y: float) -> float:
     """libm's hypot, the one ``np.hypot`` calls, at a tenth of its cost on scalars
@@ -163,7 +160,7 @@ def _pack_mc(p: GuidanceParams) -> F64:
     pv[_PV_VZ_P] = p.vz_p_1_s
     pv[_PV_VZ_I] = p.vz_i_1_s2
     pv[_PV_MAX_ACC] = p.max_accel_m_s2
-    pv[_PV_A_MAX] = min(G_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
+    pv[_PV_A_MAX] = min(G0_M_S2 * math.tan(math.radians(p.max_tilt_deg)),
                         p.max_horizontal_accel_m_s2)
     return pv
 
@@ -231,7 +228,7 @@ def _mc_kernel(pos: F64, vel: F64, euler: F64, cmd_pos: F64, cmd_vel: F64, use_v
     c, s = math.cos(psi), math.sin(psi)
     ax_h = c * ax + s * ay
     ay_h = -s * ax + c * ay
-    g_eff = G_M_S2 - az
+    g_eff = G0_M_S2 - az
     theta_d = math.atan2(-ax_h, g_eff)
     phi_d = math.atan2(ay_h * math.cos(theta_d), g_eff)
     # the vertical share of the lift depends on the actual tilt, not the commanded one
@@ -361,7 +358,7 @@ class Guidance:
             0.0 if alt_sp_m is None else alt_sp_m, 0.0 if vz_sp is None else vz_sp,
             vz_sp is None, float(pos_ned_m[2]), float(vel_ned_m_s[2]), self.vz_int, self._pv,
             self.dt_s)
-        return az, self.mass_kg * (G_M_S2 - az)
+        return az, self.mass_kg * (G0_M_S2 - az)
 
     def _mc(self, pos: F64, vel: F64, euler: F64, cmd: NavCommand, on_ground: bool) -> Setpoint:
         psi = self.hold_yaw_rad
@@ -434,7 +431,7 @@ class Guidance:
             phi_d = min(max(p.course_to_roll_p * wrap_pi(chi_d - chi), -roll_lim), roll_lim)
         # yaw reference from the coordinated turn
         v_turn = max(airspeed, p.turn_min_airspeed_m_s)
-        self.psi_d_rad = wrap_pi(self.psi_d_rad + G_M_S2 * math.tan(phi_d) / v_turn * dt)
+        self.psi_d_rad = wrap_pi(self.psi_d_rad + G0_M_S2 * math.tan(phi_d) / v_turn * dt)
         since = self.time_s - self.state_since_s
         authority = 0.0 if p.fw_blend_s <= 0 else max(0.0, 1.0 - since / p.fw_blend_s)
         thrust_rw = 0.0

@@ -21,13 +21,13 @@ from hitl_bridge.autopilot.allocation import (
     wls_allocate,
 )
 from hitl_bridge.core.config import load
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.params import VehicleParams
 from hitl_bridge.core.paths import DEFAULT_VEHICLE, resolve_config
 
 log = logging.getLogger(__name__)
 
 _VEHICLE = resolve_config(DEFAULT_VEHICLE)
-G_M_S2 = 9.80665
 
 
 def mission_problems(
@@ -57,7 +57,7 @@ def run(n: int = 20_000, dt_s: float = 0.004, seed: int = 1) -> dict[str, float 
     """Figures: median/p99 us per solve (shell and kernel alone), iterations, limit hits."""
     vehicle = load(_VEHICLE, VehicleParams)
     rng = np.random.default_rng(seed)
-    v, q_bar, modes = mission_problems(n, dt_s, vehicle.mass_kg * G_M_S2, rng)
+    v, q_bar, modes = mission_problems(n, dt_s, vehicle.mass_kg * G0_M_S2, rng)
     alloc = WlsAllocator(vehicle, AllocatorParams(), dt_s)
     alloc.solve(v[0], float(q_bar[0]), modes[0])  # compile / load the numba cache
     alloc.reset()

@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import (
     AirspeedSample,
     BaroSample,
@@ -55,7 +56,7 @@ def _samples() -> tuple[SensorFrame, GpsSample, GroundTruth]:
     truth = GroundTruth(
         time_us=t, pos_ned_m=np.zeros(3), vel_ned_m_s=np.array([1.0, 2.0, 0.1]),
         q_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), omega_frd_rad_s=np.array([0.01, 0.02, 0.03]),
-        accel_frd_m_s2=np.array([0.0, 0.0, -9.80665]), lat_deg=47.39, lon_deg=8.54,
+        accel_frd_m_s2=np.array([0.0, 0.0, -G0_M_S2]), lat_deg=47.39, lon_deg=8.54,
         alt_msl_m=488.0, air_vel_frd_m_s=np.array([2.0, 0.0, 0.0]), airspeed_m_s=2.0,
         indicated_airspeed_m_s=2.0, alpha_rad=0.0, beta_rad=0.0, on_ground=False,
     )

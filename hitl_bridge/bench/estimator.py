@@ -8,6 +8,7 @@ import numpy as np
 
 from hitl_bridge.autopilot.estimation.estimator import Estimator, IdealEstimator
 from hitl_bridge.core import config
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import (
     AirspeedSample,
     BaroSample,
@@ -27,7 +28,7 @@ def _frames(sim: SimParams, n: int) -> list[SensorFrame]:
     """Level vehicle at rest with noise; IMU every tick, mag 125 Hz, baro 50 Hz, GPS 10 Hz."""
     rng = np.random.default_rng(0)
     dt_us = sim.dt_us
-    acc = np.array([0.0, 0.0, -9.80665]) + 0.035 * rng.standard_normal((n, 3))
+    acc = np.array([0.0, 0.0, -G0_M_S2]) + 0.035 * rng.standard_normal((n, 3))
     gyro = 0.0025 * rng.standard_normal((n, 3))
     mag = np.array([0.21, 0.01, 0.43]) + 0.002 * rng.standard_normal((n, 3))
     frames = []
@@ -73,7 +74,7 @@ def run() -> dict[str, float | int]:
             est.update(fr)
     z3 = np.zeros(3)
     truth = GroundTruth(0, z3.copy(), z3.copy(), np.array([1.0, 0.0, 0.0, 0.0]), z3.copy(),
-                        np.array([0.0, 0.0, -9.80665]), 0.0, 0.0, 0.0, z3.copy(), 0.0, 0.0, 0.0,
+                        np.array([0.0, 0.0, -G0_M_S2]), 0.0, 0.0, 0.0, z3.copy(), 0.0, 0.0, 0.0,
                         0.0, True)
     ideal = IdealEstimator(sim)
     ideal.update_truth(truth)

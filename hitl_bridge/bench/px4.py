@@ -49,6 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.px4_launch import Px4Process, find_px4, free_px4_instance, param_env
 from hitl_bridge.bridge.px4_params import read_param_file
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
@@ -80,7 +81,7 @@ def prepared_frames(n_ticks: int, seed: int = 0) -> list[bytes]:
     noise on every value (PX4 marks a repeating sensor stale)."""
     rng = np.random.default_rng(seed)
     mav = mavlink2.MAVLink(None, 1, 51)
-    g = 9.80665
+    g = G0_M_S2
     acc = rng.normal(0.0, 0.02, (n_ticks, 3)) + [0.0, 0.0, -g]
     gyro = rng.normal(0.0, 0.002, (n_ticks, 3))
     mag = rng.normal(0.0, 0.002, (n_ticks, 3)) + [0.21, 0.0, 0.42]

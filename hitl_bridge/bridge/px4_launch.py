@@ -50,7 +50,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from hitl_bridge.bridge.px4_params import ParamType, Px4Param
+from hitl_bridge.bridge.px4_params import Px4Param
+from hitl_bridge.mavlink.param_store import ParamType
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,6 @@ timeout" is how an unknown parameter shows up.
 
 from __future__ import annotations
 
-import enum
 import logging
 import math
 import struct
@@ -36,20 +35,11 @@ from typing import Any, Protocol
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.core.config import short
+from hitl_bridge.mavlink.param_store import MAX_NAME_LEN, ParamType
 
 log = logging.getLogger(__name__)
 
-#: MAVLink's param_id is char[16], NUL-terminated only when shorter.
-MAX_NAME_LEN = 16
-
 _PARAM_SET_STRUCT = struct.Struct("<4sBB16sB")  # same layout as PARAM_SET's '<fBB16sB'
-
-
-class ParamType(enum.IntEnum):
-    """MAV_PARAM_TYPE values PX4 uses (PX4 params are int32 or float32, nothing else)."""
-
-    INT32 = mavlink2.MAV_PARAM_TYPE_INT32  # 6
-    REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32  # 9
 
 
 class ParamFileError(ValueError):

@@ -9,7 +9,8 @@ import math
 
 from numba import njit
 
-G0_M_S2 = 9.80665
+from hitl_bridge.core.constants import G0_M_S2
+
 R_AIR_J_KG_K = 287.05287
 T0_K = 288.15
 P0_PA = 101325.0

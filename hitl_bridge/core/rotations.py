@@ -17,6 +17,15 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi) rad."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+#: :func:`wrap_pi` compiled, for numba kernels (the same formula, the same results)
+wrap_pi_nb = njit(cache=True)(wrap_pi)
+
 @njit(cache=True)
 def quat_to_rotmat(q_wxyz: F64) -> F64:
     """R_ned_frd (3, 3) of a unit quaternion (4,) (w, x, y, z): v_ned = R v_frd."""

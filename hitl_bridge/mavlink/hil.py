@@ -29,6 +29,7 @@ from numba import njit
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import (
     F64,
     AirspeedSample,
@@ -48,7 +49,6 @@ HIL_STATE_QUATERNION = mavlink2.MAVLink_hil_state_quaternion_message
 HIL_ACTUATOR_CONTROLS = mavlink2.MAVLink_hil_actuator_controls_message
 
 #: standard gravity used for mG (PX4's CONSTANTS_ONE_G)
-G0_M_S2 = 9.80665
 #: HIL_GPS.cog / eph / epv / vel "unknown"
 UINT16_UNKNOWN = 65535
 #: choice: below this ground speed the course over ground is noise; send it as unknown

@@ -57,6 +57,9 @@ STX_V2 = 0xFD
 HEADER_LEN_V1 = 6
 HEADER_LEN_V2 = 10
 SIGNATURE_LEN = 13
+#: MAV_TYPE_VTOL_FIXEDROTOR (22; pymavlink 2.4's common.xml still calls it VTOL_RESERVED2):
+#: the quadplane type PX4's standard VTOL reports, and both of the stand-in's links
+MAV_TYPE_VTOL_FIXEDROTOR = int(getattr(mavlink2, "MAV_TYPE_VTOL_FIXEDROTOR", 22))
 IFLAG_SIGNED = 0x01
 
 #: ``pymavlink.dialects.v20.common.MAVLink_message`` (pymavlink ships no type stubs)

@@ -20,14 +20,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mavlink2
+
+#: MAVLink's param_id is char[16], NUL-terminated only when shorter.
 MAX_NAME_LEN = 16
 
 
 class ParamType(enum.IntEnum):
-    """MAV_PARAM_TYPE values the store uses."""
+    """MAV_PARAM_TYPE values PX4 and the store use (PX4 params are int32 or float32, nothing
+    else)."""
 
-    INT32 = 6
-    REAL32 = 9
+    INT32 = mavlink2.MAV_PARAM_TYPE_INT32  # 6
+    REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32  # 9
 
 
 @dataclass(frozen=True, slots=True)

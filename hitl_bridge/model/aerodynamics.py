@@ -114,8 +114,8 @@ def stall_sigma(alpha_rad: float, m: float, alpha0_rad: float) -> float:
 
 @njit(cache=True)
 def aero_forces(x_vel: F64, x_omega: F64, r_ned_frd: F64, surf_rad: F64, wind: F64, rho: float,
-                p: F64, force_frd_n: F64, moment_frd_nm: F64, out: F64) -> None:
-    """F_a and M_a + M_δ (eqs. 6-9), body FRD, into ``force_frd_n`` / ``moment_frd_nm``.
+                p: F64, force_frd_n: F64, moment_frd_n_m: F64, out: F64) -> None:
+    """F_a and M_a + M_δ (eqs. 6-9), body FRD, into ``force_frd_n`` / ``moment_frd_n_m``.
 
     x_vel (3,) v_b m/s FRD; x_omega (3,) ω rad/s FRD; r_ned_frd (3, 3) R1; surf_rad (3,) aileron,
     right, left ruddervator rad; wind (13,) the wind model's vector (layout W_*); rho kg/m³.
@@ -179,6 +179,6 @@ def aero_forces(x_vel: F64, x_omega: F64, r_ned_frd: F64, surf_rad: F64, wind: F
     force_frd_n[1] = sb * fd + cb * fy
     force_frd_n[2] = sa * cb * fd - sa * sb * fy + ca * fl
     # eqs. 7 and 9: M_a + M_delta
-    moment_frd_nm[0] = qs * b * c_ell
-    moment_frd_nm[1] = qs * c * c_m
-    moment_frd_nm[2] = qs * b * c_n
+    moment_frd_n_m[0] = qs * b * c_ell
+    moment_frd_n_m[1] = qs * c * c_m
+    moment_frd_n_m[2] = qs * b * c_n

@@ -29,11 +29,10 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.params import SimParams, VehicleParams
 
 F64 = NDArray[np.float64]
-
-G_M_S2: Final = 9.80665
 
 # --------------------------------------------------------------------------- state
 X_POS: Final = 0
@@ -179,7 +178,7 @@ def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
     j = vehicle.inertia.matrix()
     p[P_J:P_J + 9] = j.ravel()
     p[P_JINV:P_JINV + 9] = np.linalg.inv(j).ravel()
-    p[P_G] = G_M_S2
+    p[P_G] = G0_M_S2
     p[P_AERO_ON] = p[P_PROP_ON] = p[P_GROUND_ON] = 1.0
     p[P_HOME_ALT] = sim.home.alt_msl_m
     p[P_ISA_DT] = sim.isa_temperature_offset_k

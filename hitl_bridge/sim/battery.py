@@ -32,12 +32,12 @@ _LIPO_OCV_V = np.array(
 
 
 @njit(cache=True)
-def motor_electrical_power_w(omega_rad_s: float, torque_nm: float, kv_rad_s_per_v: float,
+def motor_electrical_power_w(omega_rad_s: float, torque_n_m: float, kv_rad_s_per_v: float,
                              r_ohm: float, i0_a: float) -> float:
     """Electrical input power of one motor at shaft speed ``omega`` and load ``torque``."""
     if omega_rad_s <= 0.0:
         return 0.0
-    current = abs(torque_nm) * kv_rad_s_per_v + i0_a
+    current = abs(torque_n_m) * kv_rad_s_per_v + i0_a
     voltage = omega_rad_s / kv_rad_s_per_v + current * r_ohm
     return voltage * current
 
@@ -168,12 +168,12 @@ class Battery:
     def cell_voltage_v(self) -> float:
         return self.voltage_v / self.p.cells
 
-    def step(self, omega_rad_s: F64, torque_nm: F64, dt_s: float) -> None:
+    def step(self, omega_rad_s: F64, torque_n_m: F64, dt_s: float) -> None:
         """Draw the power of the motors (shape (n,) speeds rad/s and shaft torques N m)."""
         pt = self.pt
         power = 0.0
         for i in range(omega_rad_s.shape[0]):
-            power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_nm[i]),
+            power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_n_m[i]),
                                               self._kv, pt.motor_resistance_ohm,
                                               pt.motor_no_load_current_a)
         _draw(power / pt.esc_efficiency, dt_s, self._pb, self._st, _LIPO_OCV_V)

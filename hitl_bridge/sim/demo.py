@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from hitl_bridge.core import config, paths
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.core.params import SimParams, VehicleParams
 from hitl_bridge.core.paths import resolve_config
-from hitl_bridge.model.layout import G_M_S2, P_AERO_ON, X_POS, X_ROTOR, X_SURF, X_VEL
+from hitl_bridge.model.layout import P_AERO_ON, X_POS, X_ROTOR, X_SURF, X_VEL
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
 
@@ -49,14 +50,14 @@ def _drop(plant: Plant) -> list[str]:
             peak_a = max(peak_a, float(np.linalg.norm(plant.specific_force_frd_m_s2)))
             peak_pen = max(peak_pen, plant.ground_penetration_m)
     plant.p[P_AERO_ON] = 1.0
-    static = v.mass_kg * G_M_S2 / (len(v.ground.contact_points_frd_m)
+    static = v.mass_kg * G0_M_S2 / (len(v.ground.contact_points_frd_m)
                                     * v.ground.stiffness_n_per_m)
     acc = plant.specific_force_frd_m_s2
     return [
         "1. drop from 20 m, unpowered (aerodynamics off: gear-first)",
         f"   impact at t = {impact_t:.3f} s, {impact_v:.2f} m/s down "
-        f"(vacuum: {math.sqrt(2 * G_M_S2 * 20.0):.2f} m/s)",
-        f"   peak specific force {peak_a:.0f} m/s^2 ({peak_a / G_M_S2:.0f} g), "
+        f"(vacuum: {math.sqrt(2 * G0_M_S2 * 20.0):.2f} m/s)",
+        f"   peak specific force {peak_a:.0f} m/s^2 ({peak_a / G0_M_S2:.0f} g), "
         f"peak gear compression {peak_pen * 1000:.0f} mm (gear length {gear_z * 1000:.0f} mm)",
         f"   at rest after {5.0 - impact_t:.1f} s: compression "
         f"{plant.ground_penetration_m * 1000:.3f} mm (m g / (n k) = {static * 1000:.3f} mm), speed "
@@ -74,7 +75,7 @@ def _hover(plant: Plant) -> list[str]:
         plant.sample_sensors()  # Figure 2 order: sample this tick, then step
         plant.step(u)
         max_speed = max(max_speed, float(np.linalg.norm(plant.x[X_VEL:X_VEL + 3])))
-        err = plant.specific_force_frd_m_s2 - np.array([0.0, 0.0, -G_M_S2])
+        err = plant.specific_force_frd_m_s2 - np.array([0.0, 0.0, -G0_M_S2])
         max_acc_err = max(max_acc_err, float(np.linalg.norm(err)))
     return [
         f"2. hover trim for 5 s at 10 m: throttle {trim.inputs[0]:.4f} on each lift rotor "

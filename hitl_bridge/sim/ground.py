@@ -22,7 +22,7 @@ F64 = NDArray[np.float64]
 
 @njit(cache=True)
 def ground_forces(pos_ned_m: F64, vel_frd_m_s: F64, omega_frd_rad_s: F64, r_ned_frd: F64,
-                  p: F64, force_frd_n: F64, moment_frd_nm: F64, out: F64) -> None:
+                  p: F64, force_frd_n: F64, moment_frd_n_m: F64, out: F64) -> None:
     """Contact force and moment about the centre of mass, body FRD.
 
     pos_ned_m (3,), vel_frd_m_s (3,), omega_frd_rad_s (3,), r_ned_frd (3, 3). ``out`` receives
@@ -31,7 +31,7 @@ def ground_forces(pos_ned_m: F64, vel_frd_m_s: F64, omega_frd_rad_s: F64, r_ned_
     """
     for k in range(3):
         force_frd_n[k] = 0.0
-        moment_frd_nm[k] = 0.0
+        moment_frd_n_m[k] = 0.0
     n_pts = int(p[P_GN])
     kk, cc, mu, ct = p[P_GK], p[P_GC], p[P_GMU], p[P_GCT]
     n_touch = 0
@@ -67,8 +67,8 @@ def ground_forces(pos_ned_m: F64, vel_frd_m_s: F64, omega_frd_rad_s: F64, r_ned_
         force_frd_n[0] += fx
         force_frd_n[1] += fy
         force_frd_n[2] += fz
-        moment_frd_nm[0] += ry * fz - rz * fy
-        moment_frd_nm[1] += rz * fx - rx * fz
-        moment_frd_nm[2] += rx * fy - ry * fx
+        moment_frd_n_m[0] += ry * fz - rz * fy
+        moment_frd_n_m[1] += rz * fx - rx * fz
+        moment_frd_n_m[2] += rx * fy - ry * fx
     out[O_N_CONTACT] = n_touch
     out[O_MAX_PEN] = max_pen

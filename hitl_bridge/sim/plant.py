@@ -425,9 +425,9 @@ class Plant:
             "aero_force_n": o[O_F_AERO:O_F_AERO + 3].copy(),
             "prop_force_n": o[O_F_PROP:O_F_PROP + 3].copy(),
             "ground_force_n": o[O_F_GROUND:O_F_GROUND + 3].copy(),
-            "aero_moment_nm": o[O_M_AERO:O_M_AERO + 3].copy(),
-            "prop_moment_nm": o[O_M_PROP:O_M_PROP + 3].copy(),
-            "ground_moment_nm": o[O_M_GROUND:O_M_GROUND + 3].copy(),
+            "aero_moment_n_m": o[O_M_AERO:O_M_AERO + 3].copy(),
+            "prop_moment_n_m": o[O_M_PROP:O_M_PROP + 3].copy(),
+            "ground_moment_n_m": o[O_M_GROUND:O_M_GROUND + 3].copy(),
         }
 
     @property

@@ -51,7 +51,7 @@ def motor_update(x: F64, throttle: F64, p: F64, voltage_scale: float = 1.0) -> N
 
 
 @njit(cache=True)
-def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_nm: F64,
+def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_n_m: F64,
                       thrust_n: F64, air_vel_frd_m_s: F64) -> None:
     """F_p and M_p of the five rotors, body FRD, written into the output arrays.
 
@@ -60,7 +60,7 @@ def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_nm:
     """
     for k in range(3):
         force_frd_n[k] = 0.0
-        moment_frd_nm[k] = 0.0
+        moment_frd_n_m[k] = 0.0
     for i in range(N_ROTORS):
         base = P_ROTOR + i * R_STRIDE
         w2 = rotor_rad_s[i] * rotor_rad_s[i]
@@ -83,6 +83,6 @@ def propulsion_forces(rotor_rad_s: F64, p: F64, force_frd_n: F64, moment_frd_nm:
         force_frd_n[1] += fy
         force_frd_n[2] += fz
         # eq. 4-5 generalised: r x F + reaction torque Q along the spin's reaction axis
-        moment_frd_nm[0] += ry * fz - rz * fy + q * p[base + R_REACT]
-        moment_frd_nm[1] += rz * fx - rx * fz + q * p[base + R_REACT + 1]
-        moment_frd_nm[2] += rx * fy - ry * fx + q * p[base + R_REACT + 2]
+        moment_frd_n_m[0] += ry * fz - rz * fy + q * p[base + R_REACT]
+        moment_frd_n_m[1] += rz * fx - rx * fz + q * p[base + R_REACT + 1]
+        moment_frd_n_m[2] += rx * fy - ry * fx + q * p[base + R_REACT + 2]

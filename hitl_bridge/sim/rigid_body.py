@@ -15,13 +15,13 @@ F64 = NDArray[np.float64]
 
 
 @njit(cache=True)
-def rigid_body_derivatives(x: F64, r_ned_frd: F64, force_frd_n: F64, moment_frd_nm: F64,
+def rigid_body_derivatives(x: F64, r_ned_frd: F64, force_frd_n: F64, moment_frd_n_m: F64,
                            p: F64, xdot: F64) -> None:
     """Write d/dt of x[0:13] into ``xdot[0:13]``.
 
     x: state (see :mod:`hitl_bridge.model.layout`); r_ned_frd (3, 3) = R1(q) of ``x``;
     force_frd_n (3,) = F_a + F_p + F_ground (+ F_d), N, body FRD, gravity excluded;
-    moment_frd_nm (3,) = M_a + M_δ + M_p + M_d + M_ground about the centre of mass, FRD.
+    moment_frd_n_m (3,) = M_a + M_δ + M_p + M_d + M_ground about the centre of mass, FRD.
     """
     m = p[P_MASS]
     g = p[P_G]
@@ -44,9 +44,9 @@ def rigid_body_derivatives(x: F64, r_ned_frd: F64, force_frd_n: F64, moment_frd_
     jw0 = p[P_J] * pp + p[P_J + 1] * qq + p[P_J + 2] * rr
     jw1 = p[P_J + 3] * pp + p[P_J + 4] * qq + p[P_J + 5] * rr
     jw2 = p[P_J + 6] * pp + p[P_J + 7] * qq + p[P_J + 8] * rr
-    t0 = moment_frd_nm[0] - (qq * jw2 - rr * jw1)
-    t1 = moment_frd_nm[1] - (rr * jw0 - pp * jw2)
-    t2 = moment_frd_nm[2] - (pp * jw1 - qq * jw0)
+    t0 = moment_frd_n_m[0] - (qq * jw2 - rr * jw1)
+    t1 = moment_frd_n_m[1] - (rr * jw0 - pp * jw2)
+    t2 = moment_frd_n_m[2] - (pp * jw1 - qq * jw0)
     for i in range(3):
         xdot[X_OMEGA + i] = (p[P_JINV + 3 * i] * t0 + p[P_JINV + 3 * i + 1] * t1
                              + p[P_JINV + 3 * i + 2] * t2)

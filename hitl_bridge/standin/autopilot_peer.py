@@ -46,6 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.autopilot.autopilot import FixedCommander, StandInAutopilot
 from hitl_bridge.autopilot.guidance import NavCommand
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.geodesy import geodetic_to_ned
 from hitl_bridge.core.measurements import (
     F64,
@@ -61,7 +62,6 @@ from hitl_bridge.mavlink.battery_link import (
     decode_battery_status,
 )
 from hitl_bridge.mavlink.hil import (
-    G0_M_S2,
     HIL_ACTUATOR_CONTROLS,
     HIL_GPS,
     HIL_SENSOR,
@@ -70,7 +70,7 @@ from hitl_bridge.mavlink.hil import (
     HilSensorDecoder,
     decode_hil_gps,
 )
-from hitl_bridge.mavlink.mav import RawFrame, TlogWriter, endpoint
+from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR, RawFrame, TlogWriter, endpoint
 from hitl_bridge.mavlink.transport import Transport, open_transport
 from hitl_bridge.mavlink.validate import BadField, InputGuard, finite, in_range, int_in
 
@@ -90,9 +90,6 @@ _ID_GPS = int(HIL_GPS.id)
 _ID_STATE = int(HIL_STATE_QUATERNION.id)
 _ACT_PACK = HIL_ACTUATOR_CONTROLS.unpacker.pack
 _ZEROS16 = (0.0,) * 16
-#: MAV_TYPE_VTOL_FIXEDROTOR (22; pymavlink 2.4's common.xml still calls it VTOL_RESERVED2),
-#: what PX4 reports for a standard VTOL
-MAV_TYPE_VTOL_FIXEDROTOR = int(getattr(mavlink2, "MAV_TYPE_VTOL_FIXEDROTOR", 22))
 
 
 @dataclass(slots=True)
@@ -416,7 +413,7 @@ def warm_up(autopilot: StandInAutopilot) -> None:
     spare = StandInAutopilot(autopilot.vehicle, autopilot.sim, autopilot.params,
                              autopilot.controller_config,
                              commander=FixedCommander(NavCommand(pos_ned_m=np.zeros(3))))
-    g = 9.80665
+    g = G0_M_S2
     frame = SensorFrame(time_us=0, imu=ImuSample(0, np.array([0.0, 0.0, -g]), np.zeros(3)),
                         mag=MagSample(0, np.array([0.2, 0.0, 0.4])))
     truth = GroundTruth(

@@ -72,7 +72,14 @@ from hitl_bridge.autopilot.commander.geofence import (
     fence_from_items,
 )
 from hitl_bridge.autopilot.guidance import VtolState
-from hitl_bridge.mavlink.mav import IFLAG_SIGNED, STX_V1, MavEndpoint, MAVLinkMessage, RawFrame
+from hitl_bridge.mavlink.mav import (
+    IFLAG_SIGNED,
+    MAV_TYPE_VTOL_FIXEDROTOR,
+    STX_V1,
+    MavEndpoint,
+    MAVLinkMessage,
+    RawFrame,
+)
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
 from hitl_bridge.mavlink.transport import LinkCounters, open_transport
 from hitl_bridge.mavlink.validate import (
@@ -88,9 +95,6 @@ log = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
 
-#: MAV_TYPE_VTOL_FIXEDROTOR (22; "VTOL_RESERVED2" in older dialects, pymavlink's included):
-#: the quadplane type PX4's standard VTOL reports
-MAV_TYPE_VTOL_FIXEDROTOR = 22
 #: PX4 v1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL (major << 24 | minor << 16 | patch << 8 | type)
 PX4_FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
 #: seconds between 1970-01-01 and 2015-01-01 (the MAVLink signing epoch)

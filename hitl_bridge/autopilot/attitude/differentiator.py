@@ -23,13 +23,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from hitl_bridge.core.rotations import wrap_pi_nb
+
 TD_X1, TD_X2, TD_ACC = 0, 1, 2
-
-
-@njit(cache=True)
-def wrap_pi(x: float) -> float:
-    """Angle wrapped to [-pi, pi) rad."""
-    return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @njit(cache=True)
@@ -78,11 +74,11 @@ def td_step(
     for i in range(3):
         err = state[TD_X1, i] - v[i]
         if wrap_yaw and i == 2:
-            err = wrap_pi(err)
+            err = wrap_pi_nb(err)
         acc = fhan(err, state[TD_X2, i], r_yaw if (i == 2 and r_yaw > 0.0) else r, h0)
         x1 = state[TD_X1, i] + h * state[TD_X2, i]
         if wrap_yaw and i == 2:
-            x1 = wrap_pi(x1)
+            x1 = wrap_pi_nb(x1)
         state[TD_X1, i] = x1
         state[TD_X2, i] = state[TD_X2, i] + h * acc
         state[TD_ACC, i] = acc

@@ -45,7 +45,6 @@ from hitl_bridge.autopilot.attitude.differentiator import (
     check_td_params,
     td_reset,
     td_step,
-    wrap_pi,
 )
 from hitl_bridge.autopilot.attitude.fixed_time import fxt_g, sig_scalar
 from hitl_bridge.autopilot.attitude.observer import (
@@ -59,6 +58,7 @@ from hitl_bridge.autopilot.attitude.observer import (
     fxtdo_update,
 )
 from hitl_bridge.core.config import num
+from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
 
@@ -169,7 +169,7 @@ def fxtdo_fxtismc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float,
     e2 = np.empty(3)
     for i in range(3):
         d1 = theta[i] - ref[TD_X1, i]
-        e1[i] = wrap_pi(d1) if i == 2 else d1
+        e1[i] = wrap_pi_nb(d1) if i == 2 else d1
         e2[i] = thd[i] - ref[TD_X2, i]
     if first:
         for i in range(3):

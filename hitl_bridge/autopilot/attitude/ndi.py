@@ -34,10 +34,10 @@ from hitl_bridge.autopilot.attitude.differentiator import (
     check_td_params,
     td_reset,
     td_step,
-    wrap_pi,
 )
 from hitl_bridge.autopilot.attitude.observer import TdGains
 from hitl_bridge.core.config import num
+from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
 
@@ -73,7 +73,7 @@ def ndi_step(st: F64, theta: F64, omega: F64, theta_d: F64, m_a_hat: F64, dt: fl
     u = st[R_U]
     for i in range(3):
         d1 = theta[i] - ref[TD_X1, i]
-        e1 = wrap_pi(d1) if i == 2 else d1
+        e1 = wrap_pi_nb(d1) if i == 2 else d1
         e2 = thd[i] - ref[TD_X2, i]
         u[i] = ref[TD_ACC, i] - kd * e2 - kp * e1
     moment_from_euler_accel(theta, thd, omega, u, J, True, out)

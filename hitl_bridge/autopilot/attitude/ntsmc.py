@@ -38,7 +38,6 @@ from hitl_bridge.autopilot.attitude.differentiator import (
     check_td_params,
     td_reset,
     td_step,
-    wrap_pi,
 )
 from hitl_bridge.autopilot.attitude.fixed_time import sig_scalar
 from hitl_bridge.autopilot.attitude.observer import (
@@ -49,6 +48,7 @@ from hitl_bridge.autopilot.attitude.observer import (
     levant_step,
 )
 from hitl_bridge.core.config import Invalid, num
+from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
 
@@ -100,7 +100,7 @@ def ntsmc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float, P: F64,
     u = st[R_U]
     for i in range(3):
         d1 = theta[i] - ref[TD_X1, i]
-        e1 = wrap_pi(d1) if i == 2 else d1
+        e1 = wrap_pi_nb(d1) if i == 2 else d1
         e2 = thd[i] - ref[TD_X2, i]
         s = e1 + sig_scalar(e2, pq) / beta
         v = -P[Q_KS] * s - P[Q_KP] * sig_scalar(s, P[Q_RHO])

@@ -31,10 +31,10 @@ from hitl_bridge.autopilot.attitude.differentiator import (
     check_td_params,
     td_reset,
     td_step,
-    wrap_pi,
 )
 from hitl_bridge.autopilot.attitude.fixed_time import fxt_g, sig_scalar
 from hitl_bridge.core.config import num
+from hitl_bridge.core.rotations import wrap_pi, wrap_pi_nb
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -125,7 +125,7 @@ def fxtdo_update(st: NDArray[np.float64], theta: NDArray[np.float64],
     for i in range(3):
         d1 = theta[i] - st[OBS_TH_A, i]
         if i == 2:
-            d1 = wrap_pi(d1)  # yaw is reported wrapped, Theta_a is not
+            d1 = wrap_pi_nb(d1)  # yaw is reported wrapped, Theta_a is not
         z1[i] = d1  # eq. 35
         z2[i] = theta_dot[i] - st[OBS_THD_A, i]
         y[i] = l2 * z2[i]  # eq. 34
@@ -147,7 +147,7 @@ def fxtdo_update(st: NDArray[np.float64], theta: NDArray[np.float64],
         # zeta_hat1 enters only through zeta1 - zeta_hat1 and Theta_a only through zeta1, so
         # moving zeta_hat1 into Theta_a is exact and keeps both bounded over a long flight.
         th_a = st[OBS_TH_A, i] + z1h
-        st[OBS_TH_A, i] = wrap_pi(th_a) if i == 2 else th_a
+        st[OBS_TH_A, i] = wrap_pi_nb(th_a) if i == 2 else th_a
         st[OBS_Z1_HAT, i] = 0.0
 
 
@@ -197,7 +197,7 @@ class FxTDO:
                                                                 NDArray[np.float64]]:
         """(zeta_tilde1, zeta_tilde2) (3,) each: the observer's estimation errors now."""
         z1 = np.asarray(theta_rad, float) - self.state[OBS_TH_A] - self.state[OBS_Z1_HAT]
-        z1[2] = (z1[2] + math.pi) % (2 * math.pi) - math.pi
+        z1[2] = wrap_pi(z1[2])
         z2 = np.asarray(theta_dot_rad_s, float) - self.state[OBS_THD_A] - self.state[OBS_Z2_HAT]
         return z1, z2
 

@@ -49,10 +49,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.autopilot.commander.geofence import Geofence
-from hitl_bridge.autopilot.guidance import NavCommand, VtolState, wrap_pi
+from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core.config import Invalid, num
 from hitl_bridge.core.geodesy import geodetic_to_ned as _geodetic_to_ned
 from hitl_bridge.core.geodesy import ned_to_geodetic as _ned_to_geodetic
+from hitl_bridge.core.rotations import wrap_pi
 
 log = logging.getLogger(__name__)
 

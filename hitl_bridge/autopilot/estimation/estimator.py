@@ -72,12 +72,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.core.atmosphere import G0_M_S2, R_AIR_J_KG_K, isa
+from hitl_bridge.core.atmosphere import R_AIR_J_KG_K, isa
 from hitl_bridge.core.config import num
+from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.geodesy import geodetic_to_ecef
 from hitl_bridge.core.measurements import GroundTruth, SensorFrame
 from hitl_bridge.core.params import SimParams
-from hitl_bridge.core.rotations import quat_to_rotmat_into
+from hitl_bridge.core.rotations import quat_to_rotmat_into, wrap_pi_nb
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -252,11 +253,6 @@ def _q_to_euler(q: F64, e: F64) -> None:
 
 
 @njit(cache=True)
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@njit(cache=True)
 def _heading_error(s: F64, p: F64, r: F64) -> float:
     """Declination minus the heading of the horizontal magnetometer field in NED, rad."""
     mx, my, mz = s[S_MAG], s[S_MAG + 1], s[S_MAG + 2]
@@ -264,7 +260,7 @@ def _heading_error(s: F64, p: F64, r: F64) -> float:
     me = r[1, 0] * mx + r[1, 1] * my + r[1, 2] * mz
     if mn * mn + me * me < 1e-12:
         return 0.0
-    return _wrap_pi(p[P_DECL] - math.atan2(me, mn))
+    return wrap_pi_nb(p[P_DECL] - math.atan2(me, mn))
 
 
 @njit(cache=True)
