@@ -33,6 +33,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from hitl_bridge.core.config import Invalid, num
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.params import Motor, VehicleParams
 
 N_U = 7  #: allocated actuators
@@ -44,29 +45,51 @@ DELTA_A, DELTA_TR, DELTA_TL, T1, T2, T3, T4 = range(N_U)
 #: indices into v_c
 MX, MY, MZ, T_RW = range(N_V)
 
-# Layout of the flat parameter array (see _pack_params).
-_P_B0 = 0  # B at q_bar = 0 (rotor columns), 4x7 row-major
-_P_BQ = _P_B0 + N_V * N_U  # dB/dq_bar (surface columns), 1/Pa, 4x7 row-major
-_P_UMIN = _P_BQ + N_V * N_U  # position limits
-_P_UMAX = _P_UMIN + N_U
-_P_RATE_UP = _P_UMAX + N_U  # rate limits, unit/s
-_P_RATE_DOWN = _P_RATE_UP + N_U
-_P_WU = _P_RATE_DOWN + N_U  # W_u diagonal, 1/unit
-_P_SQRT_GAMMA = _P_WU + N_U
-_P_DT = _P_SQRT_GAMMA + 1
-_P_LEN = _P_DT + 1
+#: the flat parameter array (see _pack_params)
+PARAMS = PackedLayout("allocator parameters", [
+    ("b0", N_V * N_U, "B at q_bar = 0 (rotor columns), 4x7 row-major"),
+    ("bq", N_V * N_U, "dB/dq_bar (surface columns), 1/Pa, 4x7 row-major"),
+    ("umin", N_U, "position limits, lower"),
+    ("umax", N_U, "position limits, upper"),
+    ("rate_up", N_U, "rate limits, unit/s"),
+    ("rate_down", N_U, "rate limits, unit/s"),
+    ("wu", N_U, "W_u diagonal, 1/unit"),
+    ("sqrt_gamma", 1, "sqrt of the weight gamma"),
+    ("dt", 1, "control step, s"),
+])
+_P_B0 = PARAMS.offset("b0")
+_P_BQ = PARAMS.offset("bq")
+_P_UMIN = PARAMS.offset("umin")
+_P_UMAX = PARAMS.offset("umax")
+_P_RATE_UP = PARAMS.offset("rate_up")
+_P_RATE_DOWN = PARAMS.offset("rate_down")
+_P_WU = PARAMS.offset("wu")
+_P_SQRT_GAMMA = PARAMS.offset("sqrt_gamma")
+_P_DT = PARAMS.offset("dt")
+_P_LEN = PARAMS.size
 
-# Layout of the flat work array: bounds of the last solve, then scratch.
-_W_LO = 0
-_W_HI = _W_LO + N_U
-_W_A = _W_HI + N_U  # stacked A, N_ROWS x N_U row-major
-_W_B = _W_A + N_ROWS * N_U  # stacked b
-_W_D = _W_B + N_ROWS  # residual d = b - A u
-_W_Q = _W_D + N_ROWS  # QR scratch of the free columns, N_ROWS x N_U row-major
-_W_R = _W_Q + N_ROWS * N_U  # right-hand side being reduced by the reflections
-_W_P = _W_R + N_ROWS  # step p
-_W_COLN = _W_P + N_U  # column norms of A (optimality tolerance)
-_W_LEN = _W_COLN + N_U
+#: the flat work array: bounds of the last solve, then scratch
+WORK = PackedLayout("allocator work", [
+    ("lo", N_U, "lower bounds of the last solve"),
+    ("hi", N_U, "upper bounds of the last solve"),
+    ("a", N_ROWS * N_U, "stacked A, N_ROWS x N_U row-major"),
+    ("b", N_ROWS, "stacked b"),
+    ("d", N_ROWS, "residual d = b - A u"),
+    ("q", N_ROWS * N_U, "QR scratch of the free columns, N_ROWS x N_U row-major"),
+    ("r", N_ROWS, "right-hand side being reduced by the reflections"),
+    ("p", N_U, "step p"),
+    ("coln", N_U, "column norms of A (optimality tolerance)"),
+])
+_W_LO = WORK.offset("lo")
+_W_HI = WORK.offset("hi")
+_W_A = WORK.offset("a")
+_W_B = WORK.offset("b")
+_W_D = WORK.offset("d")
+_W_Q = WORK.offset("q")
+_W_R = WORK.offset("r")
+_W_P = WORK.offset("p")
+_W_COLN = WORK.offset("coln")
+_W_LEN = WORK.size
 
 #: kernel status codes
 STATUS_OK = 0
@@ -637,3 +660,6 @@ class WlsAllocator:
         """Throttles (4,) in [0, 1] of the lift rotors for a solution u (7,)."""
         motor = self.vehicle.propulsion.lift_motor
         return np.array([thrust_to_throttle(float(t), motor) for t in u[T1:T1 + 4]])
+
+
+__doc__ = f"{__doc__}\n{PARAMS.table()}\n\n{WORK.table()}\n"

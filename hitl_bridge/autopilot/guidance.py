@@ -25,6 +25,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 from numba import njit
@@ -33,6 +34,7 @@ from numpy.typing import NDArray
 from hitl_bridge.autopilot.allocation import AllocationMode
 from hitl_bridge.core.config import num
 from hitl_bridge.core.constants import G0_M_S2
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.rotations import wrap_pi
 
 F64 = NDArray[np.float64]
@@ -142,8 +144,35 @@ def _hypot(x: float, y: float) -> float:
 
 
 #: layout of :func:`_mc_kernel`'s parameter vector (packed from GuidanceParams)
-(_PV_POS_P, _PV_VEL_P, _PV_VEL_I, _PV_MAX_VH, _PV_MAX_CLIMB, _PV_MAX_DESCENT, _PV_LAND_RATE,
- _PV_LAND_SLOW_H, _PV_ALT_P, _PV_VZ_P, _PV_VZ_I, _PV_MAX_ACC, _PV_A_MAX, _PV_N) = range(14)
+_PV = PackedLayout("MC guidance parameters", [
+    ("pos_p", 1, "pos_p_1_s"),
+    ("vel_p", 1, "vel_p_1_s"),
+    ("vel_i", 1, "vel_i_1_s2"),
+    ("max_vh", 1, "max_horizontal_speed_m_s"),
+    ("max_climb", 1, "max_climb_rate_m_s"),
+    ("max_descent", 1, "max_descent_rate_m_s"),
+    ("land_rate", 1, "landing_descent_rate_m_s"),
+    ("land_slow_h", 1, "landing_slow_height_m"),
+    ("alt_p", 1, "alt_p_1_s"),
+    ("vz_p", 1, "vz_p_1_s"),
+    ("vz_i", 1, "vz_i_1_s2"),
+    ("max_acc", 1, "max_accel_m_s2"),
+    ("a_max", 1, "horizontal acceleration limit (tilt and max_horizontal_accel_m_s2), m/s^2"),
+])
+_PV_POS_P: Final = _PV.offset("pos_p")
+_PV_VEL_P: Final = _PV.offset("vel_p")
+_PV_VEL_I: Final = _PV.offset("vel_i")
+_PV_MAX_VH: Final = _PV.offset("max_vh")
+_PV_MAX_CLIMB: Final = _PV.offset("max_climb")
+_PV_MAX_DESCENT: Final = _PV.offset("max_descent")
+_PV_LAND_RATE: Final = _PV.offset("land_rate")
+_PV_LAND_SLOW_H: Final = _PV.offset("land_slow_h")
+_PV_ALT_P: Final = _PV.offset("alt_p")
+_PV_VZ_P: Final = _PV.offset("vz_p")
+_PV_VZ_I: Final = _PV.offset("vz_i")
+_PV_MAX_ACC: Final = _PV.offset("max_acc")
+_PV_A_MAX: Final = _PV.offset("a_max")
+_PV_N: Final = _PV.size
 
 
 def _pack_mc(p: GuidanceParams) -> F64:

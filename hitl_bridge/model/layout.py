@@ -4,18 +4,8 @@ The numba kernels read these module-level integers as compile-time constants. Th
 array is packed once from the frozen dataclasses by :func:`pack_params`; kernels never see a
 dataclass.
 
-State ``x`` (float64, shape (N_STATE,) = (21,)):
-
-=========  =======================================================  ==========
-slice      quantity                                                 frame/unit
-=========  =======================================================  ==========
-0:3        position of the centre of mass from home                  NED, m
-3:6        velocity                                                  body FRD, m/s
-6:10       attitude quaternion (w, x, y, z), body FRD -> NED         unit
-10:13      angular velocity                                          FRD, rad/s
-13:18      rotor speeds: lift 1-4 (PX4 quad-X order), pusher         rad/s
-18:21      surface positions: aileron, right, left ruddervator       rad
-=========  =======================================================  ==========
+The layouts are declared below with :class:`~hitl_bridge.core.packed.PackedLayout`; their
+tables follow.
 
 Only 0:13 are integrated by RK4; rotor speeds and surfaces are advanced once per physics step
 (exact first-order lag, rate limit) and held within it.
@@ -30,123 +20,231 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.core.constants import G0_M_S2
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.params import SimParams, VehicleParams
 
 F64 = NDArray[np.float64]
 
 # --------------------------------------------------------------------------- state
-X_POS: Final = 0
-X_VEL: Final = 3
-X_Q: Final = 6
-X_OMEGA: Final = 10
-X_ROTOR: Final = 13
-X_SURF: Final = 18
-N_RIGID: Final = 13
-N_ROTORS: Final = 5
-N_STATE: Final = 21
+#: the plant's state ``x``; only 0:N_RIGID are integrated by RK4
+STATE = PackedLayout("state x", [
+    ("pos", 3, "position of the centre of mass from home, NED m"),
+    ("vel", 3, "velocity, body FRD m/s"),
+    ("q", 4, "attitude quaternion (w, x, y, z), body FRD -> NED"),
+    ("omega", 3, "angular velocity, FRD rad/s"),
+    ("rotor", 5, "rotor speeds: lift 1-4 (PX4 quad-X order), pusher, rad/s"),
+    ("surf", 3, "surface positions: aileron, right, left ruddervator, rad"),
+])
+X_POS: Final = STATE.offset("pos")
+X_VEL: Final = STATE.offset("vel")
+X_Q: Final = STATE.offset("q")
+X_OMEGA: Final = STATE.offset("omega")
+X_ROTOR: Final = STATE.offset("rotor")
+X_SURF: Final = STATE.offset("surf")
+N_RIGID: Final = STATE.offset("rotor")
+N_ROTORS: Final = STATE.size_of("rotor")
+N_STATE: Final = STATE.size
 
-# --------------------------------------------------------------------------- wind vector (13,)
-W_NED: Final = 0  # steady + gust wind, NED m/s
-W_TURB: Final = 3  # Dryden linear turbulence, FRD m/s
-W_TURB_RATE: Final = 6  # Dryden angular turbulence, FRD rad/s
-W_MOMENT: Final = 9  # disturbance moment M_d, FRD N m
-W_SCALE: Final = 12  # aerodynamic coefficient scale
-N_WIND: Final = 13
+# --------------------------------------------------------------------------- wind vector
+#: the wind and disturbance vector the wind model writes and the kernels read
+WIND = PackedLayout("wind vector", [
+    ("ned", 3, "steady + gust wind, NED m/s"),
+    ("turb", 3, "Dryden linear turbulence, FRD m/s"),
+    ("turb_rate", 3, "Dryden angular turbulence, FRD rad/s"),
+    ("moment", 3, "disturbance moment M_d, FRD N m"),
+    ("scale", 1, "aerodynamic coefficient scale"),
+])
+W_NED: Final = WIND.offset("ned")
+W_TURB: Final = WIND.offset("turb")
+W_TURB_RATE: Final = WIND.offset("turb_rate")
+W_MOMENT: Final = WIND.offset("moment")
+W_SCALE: Final = WIND.offset("scale")
+N_WIND: Final = WIND.size
 
 # --------------------------------------------------------------------------- parameters
-P_MASS: Final = 0
-P_J: Final = 1  # 9 entries, row major, J = [[Jxx,0,-Jxz],[0,Jyy,0],[-Jxz,0,Jzz]]
-P_JINV: Final = 10  # 9 entries
-P_G: Final = 19
-P_AERO_ON: Final = 20  # 1.0 / 0.0 switches, for tests and trim
-P_PROP_ON: Final = 21
-P_GROUND_ON: Final = 22
-P_HOME_ALT: Final = 23
-P_ISA_DT: Final = 24
-# aerodynamics
-P_S: Final = 25
-P_B: Final = 26
-P_C: Final = 27
-P_STALL_M: Final = 28
-P_STALL_A0: Final = 29
-P_VRATE_MIN: Final = 30
-P_CL0: Final = 31
-P_CLA: Final = 32
-P_CLQ: Final = 33
-P_CLDE: Final = 34
-P_CD0: Final = 35
-P_CDA: Final = 36
-P_CDA2: Final = 37
-P_CDQ: Final = 38
-P_CDDE: Final = 39
-P_CM0: Final = 40
-P_CMA: Final = 41
-P_CMQ: Final = 42
-P_CMDE: Final = 43
-P_CY0: Final = 44
-P_CYB: Final = 45
-P_CYP: Final = 46
-P_CYR: Final = 47
-P_CYDA: Final = 48
-P_CYDR: Final = 49
-P_CL_0: Final = 50  # rolling moment C_ell
-P_CL_B: Final = 51
-P_CL_P: Final = 52
-P_CL_R: Final = 53
-P_CL_DA: Final = 54
-P_CL_DR: Final = 55
-P_CN0: Final = 56
-P_CNB: Final = 57
-P_CNP: Final = 58
-P_CNR: Final = 59
-P_CNDA: Final = 60
-P_CNDR: Final = 61
-# propulsion: per rotor i (0..4) a block of R_STRIDE entries from P_ROTOR + i * R_STRIDE
-P_ROTOR: Final = 62
-R_CT: Final = 0  # N/(rad/s)^2
-R_CM: Final = 1  # N m/(rad/s)^2
-R_KM: Final = 2  # rad/s per unit throttle
-R_KB: Final = 3  # rad/s
-R_LAG_UP: Final = 4  # 1 - exp(-dt / tau_up), per physics step
-R_LAG_DOWN: Final = 5
-R_POS: Final = 6  # 3 entries, FRD m
-R_AXIS: Final = 9  # 3 entries, unit thrust direction, FRD
-R_REACT: Final = 12  # 3 entries, unit direction of the body's reaction torque, FRD
-R_KV1: Final = 15  # N per (rad/s x m/s): the inflow model's J term, 0 = static model
-R_KV2: Final = 16  # N per (m/s)^2: its J^2 term
-R_STRIDE: Final = 17
-# surfaces
-P_SURF_MAX: Final = P_ROTOR + N_ROTORS * R_STRIDE  # 3 entries, rad
-P_SURF_RATE: Final = P_SURF_MAX + 3  # 3 entries, rad/s
-# ground
-P_GK: Final = P_SURF_RATE + 3
-P_GC: Final = P_GK + 1
-P_GMU: Final = P_GK + 2
-P_GCT: Final = P_GK + 3
-P_GN: Final = P_GK + 4  # number of contact points
-P_GPTS: Final = P_GK + 5  # 3 * n entries, FRD m
-N_PARAM_FIXED: Final = P_GPTS
+#: one rotor's block of the parameter array, from P_ROTOR + i * R_STRIDE (i = 0..4)
+ROTOR = PackedLayout("rotor block", [
+    ("ct", 1, "thrust coefficient, N/(rad/s)^2"),
+    ("cm", 1, "torque coefficient, N m/(rad/s)^2"),
+    ("km", 1, "rad/s per unit throttle"),
+    ("kb", 1, "rad/s at zero throttle"),
+    ("lag_up", 1, "1 - exp(-dt / tau_up), per physics step"),
+    ("lag_down", 1, "1 - exp(-dt / tau_down)"),
+    ("pos", 3, "rotor position, FRD m"),
+    ("axis", 3, "unit thrust direction, FRD"),
+    ("react", 3, "unit direction of the body's reaction torque, FRD"),
+    ("kv1", 1, "inflow model's J term, N per (rad/s x m/s); 0 = static model"),
+    ("kv2", 1, "inflow model's J^2 term, N per (m/s)^2"),
+])
+R_CT: Final = ROTOR.offset("ct")
+R_CM: Final = ROTOR.offset("cm")
+R_KM: Final = ROTOR.offset("km")
+R_KB: Final = ROTOR.offset("kb")
+R_LAG_UP: Final = ROTOR.offset("lag_up")
+R_LAG_DOWN: Final = ROTOR.offset("lag_down")
+R_POS: Final = ROTOR.offset("pos")
+R_AXIS: Final = ROTOR.offset("axis")
+R_REACT: Final = ROTOR.offset("react")
+R_KV1: Final = ROTOR.offset("kv1")
+R_KV2: Final = ROTOR.offset("kv2")
+R_STRIDE: Final = ROTOR.size
+
+#: the parameter array ``p`` (its last field, the contact points, has 3 entries per point)
+PARAMS = PackedLayout("parameters p", [
+    ("mass", 1, "mass, kg"),
+    ("J", 9, "inertia, row major, J = [[Jxx,0,-Jxz],[0,Jyy,0],[-Jxz,0,Jzz]], kg m^2"),
+    ("Jinv", 9, "inverse inertia, row major"),
+    ("g", 1, "gravity, m/s^2"),
+    ("aero_on", 1, "aerodynamics on (1) / off (0), for tests and trim"),
+    ("prop_on", 1, "propulsion on / off"),
+    ("ground_on", 1, "ground contact on / off"),
+    ("home_alt", 1, "home altitude, m MSL"),
+    ("isa_dt", 1, "ISA temperature offset, K"),
+    ("wing_area", 1, "wing area S, m^2"),
+    ("span", 1, "span b, m"),
+    ("chord", 1, "mean chord c, m"),
+    ("stall_m", 1, "stall blend sharpness M"),
+    ("stall_a0", 1, "stall angle alpha_0, rad"),
+    ("vrate_min", 1, "airspeed below which rate terms are dropped, m/s"),
+    ("C_L_0", 1, "aerodynamic coefficient C_L_0"),
+    ("C_L_alpha", 1, "aerodynamic coefficient C_L_alpha"),
+    ("C_L_q", 1, "aerodynamic coefficient C_L_q"),
+    ("C_L_delta_e", 1, "aerodynamic coefficient C_L_delta_e"),
+    ("C_D_0", 1, "aerodynamic coefficient C_D_0"),
+    ("C_D_alpha", 1, "aerodynamic coefficient C_D_alpha"),
+    ("C_D_alpha2", 1, "aerodynamic coefficient C_D_alpha2"),
+    ("C_D_q", 1, "aerodynamic coefficient C_D_q"),
+    ("C_D_delta_e", 1, "aerodynamic coefficient C_D_delta_e"),
+    ("C_m_0", 1, "aerodynamic coefficient C_m_0"),
+    ("C_m_alpha", 1, "aerodynamic coefficient C_m_alpha"),
+    ("C_m_q", 1, "aerodynamic coefficient C_m_q"),
+    ("C_m_delta_e", 1, "aerodynamic coefficient C_m_delta_e"),
+    ("C_Y_0", 1, "aerodynamic coefficient C_Y_0"),
+    ("C_Y_beta", 1, "aerodynamic coefficient C_Y_beta"),
+    ("C_Y_p", 1, "aerodynamic coefficient C_Y_p"),
+    ("C_Y_r", 1, "aerodynamic coefficient C_Y_r"),
+    ("C_Y_delta_a", 1, "aerodynamic coefficient C_Y_delta_a"),
+    ("C_Y_delta_r", 1, "aerodynamic coefficient C_Y_delta_r"),
+    ("C_ell_0", 1, "aerodynamic coefficient C_ell_0"),
+    ("C_ell_beta", 1, "aerodynamic coefficient C_ell_beta"),
+    ("C_ell_p", 1, "aerodynamic coefficient C_ell_p"),
+    ("C_ell_r", 1, "aerodynamic coefficient C_ell_r"),
+    ("C_ell_delta_a", 1, "aerodynamic coefficient C_ell_delta_a"),
+    ("C_ell_delta_r", 1, "aerodynamic coefficient C_ell_delta_r"),
+    ("C_n_0", 1, "aerodynamic coefficient C_n_0"),
+    ("C_n_beta", 1, "aerodynamic coefficient C_n_beta"),
+    ("C_n_p", 1, "aerodynamic coefficient C_n_p"),
+    ("C_n_r", 1, "aerodynamic coefficient C_n_r"),
+    ("C_n_delta_a", 1, "aerodynamic coefficient C_n_delta_a"),
+    ("C_n_delta_r", 1, "aerodynamic coefficient C_n_delta_r"),
+    ("rotors", 5 * ROTOR.size, "lift rotors 1-4 and the pusher, one rotor block each"),
+    ("surf_max", 3, "surface deflection limits, rad"),
+    ("surf_rate", 3, "surface rate limits, rad/s"),
+    ("gk", 1, "ground stiffness, N/m"),
+    ("gc", 1, "ground damping, N s/m"),
+    ("gmu", 1, "ground friction coefficient"),
+    ("gct", 1, "ground tangential damping, N s/m"),
+    ("gn", 1, "number of contact points"),
+    ("gpts", 0, "contact points, 3 per point, FRD m (sized when packed)"),
+])
+P_MASS: Final = PARAMS.offset("mass")
+P_J: Final = PARAMS.offset("J")
+P_JINV: Final = PARAMS.offset("Jinv")
+P_G: Final = PARAMS.offset("g")
+P_AERO_ON: Final = PARAMS.offset("aero_on")
+P_PROP_ON: Final = PARAMS.offset("prop_on")
+P_GROUND_ON: Final = PARAMS.offset("ground_on")
+P_HOME_ALT: Final = PARAMS.offset("home_alt")
+P_ISA_DT: Final = PARAMS.offset("isa_dt")
+P_S: Final = PARAMS.offset("wing_area")
+P_B: Final = PARAMS.offset("span")
+P_C: Final = PARAMS.offset("chord")
+P_STALL_M: Final = PARAMS.offset("stall_m")
+P_STALL_A0: Final = PARAMS.offset("stall_a0")
+P_VRATE_MIN: Final = PARAMS.offset("vrate_min")
+P_CL0: Final = PARAMS.offset("C_L_0")
+P_CLA: Final = PARAMS.offset("C_L_alpha")
+P_CLQ: Final = PARAMS.offset("C_L_q")
+P_CLDE: Final = PARAMS.offset("C_L_delta_e")
+P_CD0: Final = PARAMS.offset("C_D_0")
+P_CDA: Final = PARAMS.offset("C_D_alpha")
+P_CDA2: Final = PARAMS.offset("C_D_alpha2")
+P_CDQ: Final = PARAMS.offset("C_D_q")
+P_CDDE: Final = PARAMS.offset("C_D_delta_e")
+P_CM0: Final = PARAMS.offset("C_m_0")
+P_CMA: Final = PARAMS.offset("C_m_alpha")
+P_CMQ: Final = PARAMS.offset("C_m_q")
+P_CMDE: Final = PARAMS.offset("C_m_delta_e")
+P_CY0: Final = PARAMS.offset("C_Y_0")
+P_CYB: Final = PARAMS.offset("C_Y_beta")
+P_CYP: Final = PARAMS.offset("C_Y_p")
+P_CYR: Final = PARAMS.offset("C_Y_r")
+P_CYDA: Final = PARAMS.offset("C_Y_delta_a")
+P_CYDR: Final = PARAMS.offset("C_Y_delta_r")
+P_CL_0: Final = PARAMS.offset("C_ell_0")
+P_CL_B: Final = PARAMS.offset("C_ell_beta")
+P_CL_P: Final = PARAMS.offset("C_ell_p")
+P_CL_R: Final = PARAMS.offset("C_ell_r")
+P_CL_DA: Final = PARAMS.offset("C_ell_delta_a")
+P_CL_DR: Final = PARAMS.offset("C_ell_delta_r")
+P_CN0: Final = PARAMS.offset("C_n_0")
+P_CNB: Final = PARAMS.offset("C_n_beta")
+P_CNP: Final = PARAMS.offset("C_n_p")
+P_CNR: Final = PARAMS.offset("C_n_r")
+P_CNDA: Final = PARAMS.offset("C_n_delta_a")
+P_CNDR: Final = PARAMS.offset("C_n_delta_r")
+P_ROTOR: Final = PARAMS.offset("rotors")
+P_SURF_MAX: Final = PARAMS.offset("surf_max")
+P_SURF_RATE: Final = PARAMS.offset("surf_rate")
+P_GK: Final = PARAMS.offset("gk")
+P_GC: Final = PARAMS.offset("gc")
+P_GMU: Final = PARAMS.offset("gmu")
+P_GCT: Final = PARAMS.offset("gct")
+P_GN: Final = PARAMS.offset("gn")
+P_GPTS: Final = PARAMS.offset("gpts")
+N_PARAM_FIXED: Final = PARAMS.size
 
 # --------------------------------------------------------------------------- outputs
-O_SPECIFIC: Final = 0  # (F_aero + F_prop + F_ground) / m, FRD m/s^2
-O_F_AERO: Final = 3
-O_F_PROP: Final = 6
-O_F_GROUND: Final = 9
-O_M_AERO: Final = 12  # M_a + M_delta
-O_M_PROP: Final = 15
-O_M_GROUND: Final = 18
-O_THRUST: Final = 21  # 5 entries, N
-O_AIR_VEL: Final = 26  # velocity relative to the air, FRD m/s
-O_VA: Final = 29
-O_ALPHA: Final = 30
-O_BETA: Final = 31
-O_RHO: Final = 32
-O_N_CONTACT: Final = 33  # number of contact points touching
-O_MAX_PEN: Final = 34  # deepest penetration, m (<= 0 when airborne)
-O_VEL_NED: Final = 35
-O_TEMP_K: Final = 38
-O_PRESS_PA: Final = 39
-N_OUT: Final = 40
+#: the kernel's outputs ``out`` of the last step
+OUTPUTS = PackedLayout("outputs out", [
+    ("specific", 3, "(F_aero + F_prop + F_ground) / m, FRD m/s^2"),
+    ("f_aero", 3, "aerodynamic force, FRD N"),
+    ("f_prop", 3, "propulsion force, FRD N"),
+    ("f_ground", 3, "ground force, FRD N"),
+    ("m_aero", 3, "aerodynamic moment M_a + M_delta, FRD N m"),
+    ("m_prop", 3, "propulsion moment, FRD N m"),
+    ("m_ground", 3, "ground moment, FRD N m"),
+    ("thrust", 5, "rotor thrusts, N"),
+    ("air_vel", 3, "velocity relative to the air, FRD m/s"),
+    ("va", 1, "airspeed, m/s"),
+    ("alpha", 1, "angle of attack, rad"),
+    ("beta", 1, "sideslip, rad"),
+    ("rho", 1, "air density, kg/m^3"),
+    ("n_contact", 1, "number of contact points touching"),
+    ("max_pen", 1, "deepest penetration, m (<= 0 when airborne)"),
+    ("vel_ned", 3, "velocity, NED m/s"),
+    ("temp_k", 1, "air temperature, K"),
+    ("press_pa", 1, "static pressure, Pa"),
+])
+O_SPECIFIC: Final = OUTPUTS.offset("specific")
+O_F_AERO: Final = OUTPUTS.offset("f_aero")
+O_F_PROP: Final = OUTPUTS.offset("f_prop")
+O_F_GROUND: Final = OUTPUTS.offset("f_ground")
+O_M_AERO: Final = OUTPUTS.offset("m_aero")
+O_M_PROP: Final = OUTPUTS.offset("m_prop")
+O_M_GROUND: Final = OUTPUTS.offset("m_ground")
+O_THRUST: Final = OUTPUTS.offset("thrust")
+O_AIR_VEL: Final = OUTPUTS.offset("air_vel")
+O_VA: Final = OUTPUTS.offset("va")
+O_ALPHA: Final = OUTPUTS.offset("alpha")
+O_BETA: Final = OUTPUTS.offset("beta")
+O_RHO: Final = OUTPUTS.offset("rho")
+O_N_CONTACT: Final = OUTPUTS.offset("n_contact")
+O_MAX_PEN: Final = OUTPUTS.offset("max_pen")
+O_VEL_NED: Final = OUTPUTS.offset("vel_ned")
+O_TEMP_K: Final = OUTPUTS.offset("temp_k")
+O_PRESS_PA: Final = OUTPUTS.offset("press_pa")
+N_OUT: Final = OUTPUTS.size
 
 
 def zero_wind() -> F64:
@@ -229,3 +327,7 @@ def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
     p[P_GN] = len(gpts)
     p[P_GPTS:] = np.asarray(gpts, dtype=np.float64).ravel()
     return p
+
+
+__doc__ = "\n\n".join([__doc__ or "", *(lay.table() for lay in (STATE, WIND, PARAMS, ROTOR,
+                                                                OUTPUTS))]) + "\n"

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.params import BatteryParams, Powertrain
 
 F64 = NDArray[np.float64]
@@ -63,8 +64,29 @@ def open_circuit_voltage(soc: float, table: F64) -> float:
 
 
 #: layout of :class:`Battery`'s parameter vector and state vector (one compiled call a tick)
-_B_KV, _B_R, _B_I0, _B_EFF, _B_BASE, _B_CELLS, _B_CAPACITY, _B_RINT, _B_N = range(9)
-_S_V, _S_I, _S_P, _S_MAH, _S_N = range(5)
+_PARAMS = PackedLayout("battery parameters", [
+    ("kv", 1, "motor K_v"), ("r", 1, "motor resistance, ohm"), ("i0", 1, "no-load current, A"),
+    ("eff", 1, "ESC efficiency"), ("base", 1, "base load, W"), ("cells", 1, "cells in series"),
+    ("capacity", 1, "capacity, mAh"), ("rint", 1, "internal resistance, ohm"),
+])
+_B_KV = _PARAMS.offset("kv")
+_B_R = _PARAMS.offset("r")
+_B_I0 = _PARAMS.offset("i0")
+_B_EFF = _PARAMS.offset("eff")
+_B_BASE = _PARAMS.offset("base")
+_B_CELLS = _PARAMS.offset("cells")
+_B_CAPACITY = _PARAMS.offset("capacity")
+_B_RINT = _PARAMS.offset("rint")
+_B_N = _PARAMS.size
+_STATE = PackedLayout("battery state", [
+    ("v", 1, "terminal voltage, V"), ("i", 1, "current, A"), ("p", 1, "power, W"),
+    ("mah", 1, "charge drawn, mAh"),
+])
+_S_V = _STATE.offset("v")
+_S_I = _STATE.offset("i")
+_S_P = _STATE.offset("p")
+_S_MAH = _STATE.offset("mah")
+_S_N = _STATE.size
 
 
 @njit(cache=True)

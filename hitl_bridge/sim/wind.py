@@ -53,30 +53,93 @@ A_i after, where x is the distance flown since ``start_s``, x = integral of max(
 from __future__ import annotations
 
 import math
+from typing import Final
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.params import Wind
+from hitl_bridge.model.layout import N_WIND, W_MOMENT, W_NED, W_SCALE, W_TURB, W_TURB_RATE
 
 F64 = NDArray[np.float64]
 
 FT_M = 0.3048
-N_OUT = 13
 NOISE_BLOCK = 1024
 N_NOISE = 6  # u: 1, v: 2, w: 2, p: 1
 
-# --- flat parameter array layout
-(P_TS, P_W20, P_SPAN, P_VMIN, P_DRY_ON, P_STEADY, P_GUST_ON, P_GUST_START, P_GUST_LEN,
- P_GUST_AMP, P_GUST_VMIN, P_MD_ON, P_MD_BIAS, P_MD_AMP, P_MD_FREQ, P_CU_ON, P_CU_AMP,
- P_CU_FREQ) = (0, 1, 2, 3, 4, 5, 8, 9, 10, 13, 16, 17, 18, 21, 24, 27, 28, 29)
-N_PARAMS = 30
+#: the parameter array of :func:`wind_step`, packed by :func:`wind_param_array`
+PARAMS = PackedLayout("wind parameters", [
+    ("ts", 1, "physics step T_s, s"),
+    ("w20", 1, "Dryden: wind speed at 6 m (20 ft), m/s"),
+    ("span", 1, "Dryden: wing span b, m"),
+    ("vmin", 1, "Dryden: airspeed floor of the scales, m/s"),
+    ("dryden_on", 1, "Dryden turbulence on (1) / off (0)"),
+    ("steady", 3, "steady wind, NED m/s"),
+    ("gust_on", 1, "discrete gust on / off"),
+    ("gust_start", 1, "gust start, s"),
+    ("gust_len", 3, "gust lengths d_i, m"),
+    ("gust_amp", 3, "gust amplitudes A_i, NED m/s"),
+    ("gust_vmin", 1, "floor of the speed the gust distance integrates, m/s"),
+    ("md_on", 1, "disturbance moment M_d(t) on / off"),
+    ("md_bias", 3, "M_d bias, FRD N m"),
+    ("md_amp", 3, "M_d amplitude, FRD N m"),
+    ("md_freq", 3, "M_d frequency, Hz"),
+    ("cu_on", 1, "coefficient uncertainty on / off"),
+    ("cu_amp", 1, "coefficient uncertainty amplitude (scale 1 +- amp)"),
+    ("cu_freq", 1, "coefficient uncertainty frequency, Hz"),
+])
+P_TS: Final = PARAMS.offset("ts")
+P_W20: Final = PARAMS.offset("w20")
+P_SPAN: Final = PARAMS.offset("span")
+P_VMIN: Final = PARAMS.offset("vmin")
+P_DRY_ON: Final = PARAMS.offset("dryden_on")
+P_STEADY: Final = PARAMS.offset("steady")
+P_GUST_ON: Final = PARAMS.offset("gust_on")
+P_GUST_START: Final = PARAMS.offset("gust_start")
+P_GUST_LEN: Final = PARAMS.offset("gust_len")
+P_GUST_AMP: Final = PARAMS.offset("gust_amp")
+P_GUST_VMIN: Final = PARAMS.offset("gust_vmin")
+P_MD_ON: Final = PARAMS.offset("md_on")
+P_MD_BIAS: Final = PARAMS.offset("md_bias")
+P_MD_AMP: Final = PARAMS.offset("md_amp")
+P_MD_FREQ: Final = PARAMS.offset("md_freq")
+P_CU_ON: Final = PARAMS.offset("cu_on")
+P_CU_AMP: Final = PARAMS.offset("cu_amp")
+P_CU_FREQ: Final = PARAMS.offset("cu_freq")
+N_PARAMS: Final = PARAMS.size
 
-# --- state array layout
-(S_U, S_V1, S_V2, S_W1, S_W2, S_P, S_WPREV, S_QPREV, S_VPREV, S_RPREV, S_GUST_X, S_T_LAST,
- S_STARTED) = range(13)
-N_STATE = 13
+#: the filter state :func:`wind_step` carries from step to step
+STATE = PackedLayout("wind state", [
+    ("u", 1, "Dryden u: unit-variance AR(1) state"),
+    ("v1", 1, "Dryden v: second-order state 1"),
+    ("v2", 1, "Dryden v: second-order state 2"),
+    ("w1", 1, "Dryden w: second-order state 1"),
+    ("w2", 1, "Dryden w: second-order state 2"),
+    ("p", 1, "Dryden p: unit-variance AR(1) state"),
+    ("w_prev", 1, "previous w gust (the q filter's input), m/s"),
+    ("q_prev", 1, "previous q filter output"),
+    ("v_prev", 1, "previous v gust (the r filter's input), m/s"),
+    ("r_prev", 1, "previous r filter output"),
+    ("gust_x", 1, "distance flown since the gust started, m"),
+    ("t_last", 1, "time of the last step, s"),
+    ("started", 1, "1 after the first step"),
+])
+S_U: Final = STATE.offset("u")
+S_V1: Final = STATE.offset("v1")
+S_V2: Final = STATE.offset("v2")
+S_W1: Final = STATE.offset("w1")
+S_W2: Final = STATE.offset("w2")
+S_P: Final = STATE.offset("p")
+S_WPREV: Final = STATE.offset("w_prev")
+S_QPREV: Final = STATE.offset("q_prev")
+S_VPREV: Final = STATE.offset("v_prev")
+S_RPREV: Final = STATE.offset("r_prev")
+S_GUST_X: Final = STATE.offset("gust_x")
+S_T_LAST: Final = STATE.offset("t_last")
+S_STARTED: Final = STATE.offset("started")
+N_WIND_STATE: Final = STATE.size
 
 #: status codes of the kernel
 OK, BAD_INPUT, TIME_BACKWARDS = 0, 1, 2
@@ -136,8 +199,9 @@ def _lateral_step(z: F64, i1: int, i2: int, delta: float, n1: float, n2: float) 
 @njit(cache=True)
 def wind_step(state: F64, p: F64, noise: F64, k: int, time_us: int, airspeed_m_s: float,
               height_agl_m: float, ground_speed_m_s: float, out: F64) -> int:
-    """One physics step. Pure function of (state, p, noise row k, inputs); writes ``out`` (13,)
-    and updates ``state`` (N_STATE,) in place. Returns OK, BAD_INPUT or TIME_BACKWARDS."""
+    """One physics step. Pure function of (state, p, noise row k, inputs); writes ``out``
+    (N_WIND,), the wind vector of :mod:`hitl_bridge.model.layout`, and updates ``state``
+    (N_WIND_STATE,) in place. Returns OK, BAD_INPUT or TIME_BACKWARDS."""
     if not (math.isfinite(airspeed_m_s) and math.isfinite(height_agl_m)
             and math.isfinite(ground_speed_m_s)):
         return BAD_INPUT
@@ -149,7 +213,7 @@ def wind_step(state: F64, p: F64, noise: F64, k: int, time_us: int, airspeed_m_s
 
     # ---- discrete (1 - cos) gust over the distance flown
     for i in range(3):
-        out[i] = p[P_STEADY + i]
+        out[W_NED + i] = p[P_STEADY + i]
     if p[P_GUST_ON] != 0.0:
         start = p[P_GUST_START]
         if t_s >= start:
@@ -159,7 +223,7 @@ def wind_step(state: F64, p: F64, noise: F64, k: int, time_us: int, airspeed_m_s
             for i in range(3):
                 d = p[P_GUST_LEN + i]
                 a = p[P_GUST_AMP + i]
-                out[i] += a if x > d else 0.5 * a * (1.0 - math.cos(math.pi * x / d))
+                out[W_NED + i] += a if x > d else 0.5 * a * (1.0 - math.cos(math.pi * x / d))
 
     # ---- Dryden
     if p[P_DRY_ON] != 0.0:
@@ -195,28 +259,28 @@ def wind_step(state: F64, p: F64, noise: F64, k: int, time_us: int, airspeed_m_s
         state[S_VPREV] = v_g
         state[S_QPREV] = yq
         state[S_RPREV] = yr
-        out[3] = u_g
-        out[4] = v_g
-        out[5] = w_g
-        out[6] = p_g
-        out[7] = -yq / v
-        out[8] = yr / v
+        out[W_TURB] = u_g
+        out[W_TURB + 1] = v_g
+        out[W_TURB + 2] = w_g
+        out[W_TURB_RATE] = p_g
+        out[W_TURB_RATE + 1] = -yq / v
+        out[W_TURB_RATE + 2] = yr / v
     else:
-        for i in range(3, 9):
+        for i in range(W_TURB, W_TURB_RATE + 3):
             out[i] = 0.0
 
     # ---- paper's disturbance moment and coefficient uncertainty (Section 4.1)
     if p[P_MD_ON] != 0.0:
         for i in range(3):
-            out[9 + i] = p[P_MD_BIAS + i] + p[P_MD_AMP + i] * math.cos(
+            out[W_MOMENT + i] = p[P_MD_BIAS + i] + p[P_MD_AMP + i] * math.cos(
                 2.0 * math.pi * p[P_MD_FREQ + i] * t_s)
     else:
         for i in range(3):
-            out[9 + i] = 0.0
+            out[W_MOMENT + i] = 0.0
     if p[P_CU_ON] != 0.0:
-        out[12] = 1.0 + p[P_CU_AMP] * math.sin(2.0 * math.pi * p[P_CU_FREQ] * t_s)
+        out[W_SCALE] = 1.0 + p[P_CU_AMP] * math.sin(2.0 * math.pi * p[P_CU_FREQ] * t_s)
     else:
-        out[12] = 1.0
+        out[W_SCALE] = 1.0
 
     state[S_T_LAST] = t_s
     state[S_STARTED] = 1.0
@@ -267,8 +331,8 @@ class WindModel:
         self.physics_rate_hz = physics_rate_hz
         self._p = wind_param_array(params, physics_rate_hz)
         self._rng = rng
-        self._state = np.zeros(N_STATE)
-        self._out = np.zeros(N_OUT)
+        self._state = np.zeros(N_WIND_STATE)
+        self._out = np.zeros(N_WIND)
         self._noise = np.zeros((NOISE_BLOCK, N_NOISE))
         self._k = NOISE_BLOCK
         self.reset()
@@ -311,3 +375,6 @@ class WindModel:
                              f"(last {self._state[S_T_LAST]:.6f} s); call reset() first")
         self._k += 1
         return self._out
+
+
+__doc__ = f"{__doc__}\n{PARAMS.table()}\n\n{STATE.table()}\n"

@@ -50,6 +50,7 @@ from hitl_bridge.autopilot.attitude.fixed_time import fxt_g, sig_scalar
 from hitl_bridge.autopilot.attitude.observer import (
     OBS_D_HAT,
     OBS_NPAR,
+    OBS_ROWS,
     FxtdoGains,
     TdGains,
     fxtdo_advance,
@@ -58,6 +59,7 @@ from hitl_bridge.autopilot.attitude.observer import (
     fxtdo_update,
 )
 from hitl_bridge.core.config import num
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
@@ -135,11 +137,38 @@ class FxTISMCLaw:
 
 
 # ---- controller state rows and flat parameters
-R_REF, R_OBS, R_INT, R_UPREV, R_FLAG, R_S = 0, 3, 11, 12, 13, 14
-N_ROWS = 15
-Q_K1, Q_K2, Q_MU, Q_SIG, Q_UPS, Q_RREF, Q_H0REF, Q_COMP, Q_RYAW = (OBS_NPAR + i
-                                                                   for i in range(9))
-N_PAR = OBS_NPAR + 9
+ROWS = PackedLayout("FxTISMC state rows", [
+    ("ref", 3, "reference tracking differentiator (x1, x2, acc)"),
+    ("obs", OBS_ROWS, "the FxTDO's rows"),
+    ("int", 1, "integral of the sliding variable's power term"),
+    ("uprev", 1, "previous command u, rad/s^2"),
+    ("flag", 1, "flags"),
+    ("s", 1, "sliding variable s, rad/s"),
+])
+R_REF = ROWS.offset("ref")
+R_OBS = ROWS.offset("obs")
+R_INT = ROWS.offset("int")
+R_UPREV = ROWS.offset("uprev")
+R_FLAG = ROWS.offset("flag")
+R_S = ROWS.offset("s")
+N_ROWS = ROWS.size
+#: the law's parameters, after the observer's
+PARAMS = PackedLayout("FxTISMC parameters", [
+    ("k1", 1, "gain k_1"), ("k2", 1, "gain k_2"), ("mu", 1, "gain mu"), ("sig", 1, "power sigma"),
+    ("ups", 1, "power upsilon"), ("rref", 1, "reference differentiator r"),
+    ("h0ref", 1, "reference differentiator h_0"), ("comp", 1, "shortfall compensation on / off"),
+    ("ryaw", 1, "yaw reference differentiator r"),
+], start=OBS_NPAR)
+Q_K1 = PARAMS.offset("k1")
+Q_K2 = PARAMS.offset("k2")
+Q_MU = PARAMS.offset("mu")
+Q_SIG = PARAMS.offset("sig")
+Q_UPS = PARAMS.offset("ups")
+Q_RREF = PARAMS.offset("rref")
+Q_H0REF = PARAMS.offset("h0ref")
+Q_COMP = PARAMS.offset("comp")
+Q_RYAW = PARAMS.offset("ryaw")
+N_PAR = PARAMS.end
 
 
 @njit(cache=True)

@@ -37,6 +37,7 @@ from hitl_bridge.autopilot.attitude.differentiator import (
 )
 from hitl_bridge.autopilot.attitude.observer import TdGains
 from hitl_bridge.core.config import num
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
@@ -51,8 +52,15 @@ class NdiGains:
     reference_td: TdGains
 
 
-R_REF, R_FLAG, R_U = 0, 3, 4
-N_ROWS = 5
+ROWS = PackedLayout("NDI state rows", [
+    ("ref", 3, "reference tracking differentiator (x1, x2, acc)"),
+    ("flag", 1, "flags"),
+    ("u", 1, "last command u, rad/s^2"),
+])
+R_REF = ROWS.offset("ref")
+R_FLAG = ROWS.offset("flag")
+R_U = ROWS.offset("u")
+N_ROWS = ROWS.size
 
 
 @njit(cache=True)

@@ -48,6 +48,7 @@ from hitl_bridge.autopilot.attitude.observer import (
     levant_step,
 )
 from hitl_bridge.core.config import Invalid, num
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.rotations import wrap_pi_nb
 
 F64 = NDArray[np.float64]
@@ -72,10 +73,37 @@ class NtsmcGains:
             raise Invalid("p", "p and q with 1 < p/q < 2", f"p/q = {self.p}/{self.q}")
 
 
-R_REF, R_LEV, R_FLAG, R_U, R_S = 0, 3, 6, 7, 8
-N_ROWS = 9
-(Q_BETA, Q_PQ, Q_KS, Q_KP, Q_RHO, Q_L, Q_LAM0, Q_LAM1, Q_RREF, Q_H0REF,
- Q_COMP, Q_RYAW) = range(12)
+ROWS = PackedLayout("FTDO-NTSMC state rows", [
+    ("ref", 3, "reference tracking differentiator (x1, x2, acc)"),
+    ("lev", 3, "Levant differentiator (z0, z1, v)"),
+    ("flag", 1, "flags"),
+    ("u", 1, "last command u, rad/s^2"),
+    ("s", 1, "sliding variable s"),
+])
+R_REF = ROWS.offset("ref")
+R_LEV = ROWS.offset("lev")
+R_FLAG = ROWS.offset("flag")
+R_U = ROWS.offset("u")
+R_S = ROWS.offset("s")
+N_ROWS = ROWS.size
+PARAMS = PackedLayout("FTDO-NTSMC parameters", [
+    ("beta", 1, "beta"), ("pq", 1, "p / q"), ("ks", 1, "k_s"), ("kp", 1, "k_p"), ("rho", 1, "rho"),
+    ("l", 1, "Lipschitz constant L"), ("lam0", 1, "lambda_0"), ("lam1", 1, "lambda_1"),
+    ("rref", 1, "reference differentiator r"), ("h0ref", 1, "reference differentiator h_0"),
+    ("comp", 1, "shortfall compensation on / off"), ("ryaw", 1, "yaw reference differentiator r"),
+])
+Q_BETA = PARAMS.offset("beta")
+Q_PQ = PARAMS.offset("pq")
+Q_KS = PARAMS.offset("ks")
+Q_KP = PARAMS.offset("kp")
+Q_RHO = PARAMS.offset("rho")
+Q_L = PARAMS.offset("l")
+Q_LAM0 = PARAMS.offset("lam0")
+Q_LAM1 = PARAMS.offset("lam1")
+Q_RREF = PARAMS.offset("rref")
+Q_H0REF = PARAMS.offset("h0ref")
+Q_COMP = PARAMS.offset("comp")
+Q_RYAW = PARAMS.offset("ryaw")
 
 
 @njit(cache=True)

@@ -34,6 +34,7 @@ from hitl_bridge.autopilot.attitude.differentiator import (
 )
 from hitl_bridge.autopilot.attitude.fixed_time import fxt_g, sig_scalar
 from hitl_bridge.core.config import num
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.rotations import wrap_pi, wrap_pi_nb
 
 
@@ -70,10 +71,34 @@ class LevantGains:
 
 
 # ---- FxTDO state: an (8, 3) array, rows below; params: flat [l1, l2, k1, k2, upsilon, r, h0]
-OBS_TH_A, OBS_THD_A, OBS_Z1_HAT, OBS_Z2_HAT, OBS_TD_Y, OBS_D_HAT = 0, 1, 2, 3, 4, 7
-OBS_ROWS = 8
-P_L1, P_L2, P_K1, P_K2, P_UPS, P_TDR, P_TDH0 = 0, 1, 2, 3, 4, 5, 6
-OBS_NPAR = 7
+OBS_STATE = PackedLayout("FxTDO state rows", [
+    ("th_a", 1, "auxiliary system Theta_a, rad"),
+    ("thd_a", 1, "Theta_a-dot, rad/s"),
+    ("z1_hat", 1, "estimate of zeta_1"),
+    ("z2_hat", 1, "estimate of zeta_2"),
+    ("td_y", 3, "tracking differentiator of the input (x1, x2, acc)"),
+    ("d_hat", 1, "disturbance estimate, rad/s^2"),
+])
+OBS_TH_A = OBS_STATE.offset("th_a")
+OBS_THD_A = OBS_STATE.offset("thd_a")
+OBS_Z1_HAT = OBS_STATE.offset("z1_hat")
+OBS_Z2_HAT = OBS_STATE.offset("z2_hat")
+OBS_TD_Y = OBS_STATE.offset("td_y")
+OBS_D_HAT = OBS_STATE.offset("d_hat")
+OBS_ROWS = OBS_STATE.size
+OBS_PARAMS = PackedLayout("FxTDO parameters", [
+    ("l1", 1, "gain l_1"), ("l2", 1, "gain l_2"), ("k1", 1, "gain k_1"), ("k2", 1, "gain k_2"),
+    ("ups", 1, "power upsilon"), ("tdr", 1, "differentiator r, rad/s^2"),
+    ("tdh0", 1, "differentiator h_0, s"),
+])
+P_L1 = OBS_PARAMS.offset("l1")
+P_L2 = OBS_PARAMS.offset("l2")
+P_K1 = OBS_PARAMS.offset("k1")
+P_K2 = OBS_PARAMS.offset("k2")
+P_UPS = OBS_PARAMS.offset("ups")
+P_TDR = OBS_PARAMS.offset("tdr")
+P_TDH0 = OBS_PARAMS.offset("tdh0")
+OBS_NPAR = OBS_PARAMS.size
 
 
 def fxtdo_params(g: FxtdoGains, td_y: TdGains) -> NDArray[np.float64]:

@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 from numba import njit
@@ -77,6 +78,7 @@ from hitl_bridge.core.config import num
 from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.geodesy import geodetic_to_ecef
 from hitl_bridge.core.measurements import GroundTruth, SensorFrame
+from hitl_bridge.core.packed import PackedLayout
 from hitl_bridge.core.params import SimParams
 from hitl_bridge.core.rotations import quat_to_rotmat_into, wrap_pi_nb
 
@@ -145,51 +147,173 @@ class EstimatorParams:
 
 
 # --------------------------------------------------------------------------- flat layouts
-# Parameter vector p
-(P_KP, P_KI, P_KP_INIT, P_INIT_S, P_KP_MAG, P_KI_MAG, P_NORM_TOL, P_BIAS_MAX, P_COMP_ON,
- P_COMP_TAU, P_MAG_TIMEOUT, P_GPS_TIMEOUT, P_Q_ACC, P_Q_BIAS, P_GPS_POS, P_GPS_VEL, P_GPS_ALT,
- P_BARO, P_MAX_DT, P_DT_NOM, P_DECL, P_HOME_ALT, P_G, P_STD_POS, P_STD_VEL, P_STD_BIAS,
- P_RHO0, P_BIAS_FREEZE) = range(28)
-P_HOME_ECEF = 28  # 3
-P_R_NED_ECEF = 31  # 9, row-major
-N_P = 40
+#: the parameter vector ``p`` (packed by :func:`_param_vector`)
+PARAMS = PackedLayout("estimator parameters p", [
+    ("kp", 1, "attitude filter k_P"),
+    ("ki", 1, "attitude filter k_I"),
+    ("kp_init", 1, "k_P during the initial phase"),
+    ("init_s", 1, "initial phase length, s"),
+    ("kp_mag", 1, "heading k_P"),
+    ("ki_mag", 1, "heading k_I"),
+    ("norm_tol", 1, "accelerometer norm tolerance"),
+    ("bias_max", 1, "gyro bias limit, rad/s"),
+    ("comp_on", 1, "centripetal compensation on / off"),
+    ("comp_tau", 1, "compensation low-pass, s"),
+    ("mag_timeout", 1, "magnetometer timeout, s"),
+    ("gps_timeout", 1, "GPS timeout, s"),
+    ("q_acc", 1, "accelerometer noise, m/s^2/sqrt(Hz)"),
+    ("q_bias", 1, "accelerometer bias random walk"),
+    ("gps_pos", 1, "GPS position noise floor, m"),
+    ("gps_vel", 1, "GPS velocity noise, m/s"),
+    ("gps_alt", 1, "GPS altitude noise floor, m"),
+    ("baro", 1, "baro noise, m"),
+    ("max_dt", 1, "longest IMU gap integrated, s"),
+    ("dt_nom", 1, "nominal IMU period, s"),
+    ("decl", 1, "magnetic declination, rad"),
+    ("home_alt", 1, "home altitude, m MSL"),
+    ("g", 1, "gravity, m/s^2"),
+    ("std_pos", 1, "initial position sd, m"),
+    ("std_vel", 1, "initial velocity sd, m/s"),
+    ("std_bias", 1, "initial accelerometer bias sd, m/s^2"),
+    ("rho0", 1, "air density at home, kg/m^3"),
+    ("bias_freeze", 1, "gyro bias freeze error, rad"),
+    ("home_ecef", 3, "home in ECEF, m"),
+    ("r_ned_ecef", 9, "rotation ECEF -> NED at home, row-major"),
+])
+P_KP: Final = PARAMS.offset("kp")
+P_KI: Final = PARAMS.offset("ki")
+P_KP_INIT: Final = PARAMS.offset("kp_init")
+P_INIT_S: Final = PARAMS.offset("init_s")
+P_KP_MAG: Final = PARAMS.offset("kp_mag")
+P_KI_MAG: Final = PARAMS.offset("ki_mag")
+P_NORM_TOL: Final = PARAMS.offset("norm_tol")
+P_BIAS_MAX: Final = PARAMS.offset("bias_max")
+P_COMP_ON: Final = PARAMS.offset("comp_on")
+P_COMP_TAU: Final = PARAMS.offset("comp_tau")
+P_MAG_TIMEOUT: Final = PARAMS.offset("mag_timeout")
+P_GPS_TIMEOUT: Final = PARAMS.offset("gps_timeout")
+P_Q_ACC: Final = PARAMS.offset("q_acc")
+P_Q_BIAS: Final = PARAMS.offset("q_bias")
+P_GPS_POS: Final = PARAMS.offset("gps_pos")
+P_GPS_VEL: Final = PARAMS.offset("gps_vel")
+P_GPS_ALT: Final = PARAMS.offset("gps_alt")
+P_BARO: Final = PARAMS.offset("baro")
+P_MAX_DT: Final = PARAMS.offset("max_dt")
+P_DT_NOM: Final = PARAMS.offset("dt_nom")
+P_DECL: Final = PARAMS.offset("decl")
+P_HOME_ALT: Final = PARAMS.offset("home_alt")
+P_G: Final = PARAMS.offset("g")
+P_STD_POS: Final = PARAMS.offset("std_pos")
+P_STD_VEL: Final = PARAMS.offset("std_vel")
+P_STD_BIAS: Final = PARAMS.offset("std_bias")
+P_RHO0: Final = PARAMS.offset("rho0")
+P_BIAS_FREEZE: Final = PARAMS.offset("bias_freeze")
+P_HOME_ECEF: Final = PARAMS.offset("home_ecef")
+P_R_NED_ECEF: Final = PARAMS.offset("r_ned_ecef")
+N_P: Final = PARAMS.size
 
-# State vector s (attitude, bookkeeping)
-S_Q = 0  # 4
-S_BIAS = 4  # 3
-S_MAG = 7  # 3, latest magnetometer sample, body FRD, gauss
-S_T_MAG = 10
-S_T_IMU = 11
-S_ALIGNED = 12
-S_HEADING_ALIGNED = 13
-S_T_ALIGN = 14
-S_ACOMP = 15  # 3, GPS-derived remainder (acceleration minus omega x v), NED
-S_GPS_VEL_PREV = 18  # 3
-S_T_GPS_PREV = 21
-S_T_GPS_FUSED = 22
-S_BARO_REF = 23
-S_BARO_REF_SET = 24
-S_AIRSPEED = 25
-S_HEAD = 26
-S_COUNT = 27
-S_OMEGA = 28  # 3
-S_ACC_NED = 31  # 3
-S_KF_ON = 34
-S_RHO = 35
-S_ACC_WEIGHT = 36
-S_HAVE_GPS_PREV = 37
-S_T_GPS_RX = 38  # time the last fused fix arrived (for the timeout)
-S_YAW_RATE = 39  # rotation rate about NED down, rad/s
-S_INIT_POS = 40  # 3, the filter's initial position (NED from home; 0 on the ground at home)
-S_INIT_VEL = 43  # 3, its initial velocity
-S_CENT_INT = 46  # 3, running integral of the centripetal term omega_ned x v_ned, NED, m/s
-S_CENT_INT_PREV = 49  # 3, that integral at the previous GPS fix's validity time, m/s
-N_S = 52
+#: the state vector ``s`` (attitude, bookkeeping)
+STATE = PackedLayout("estimator state s", [
+    ("q", 4, "attitude quaternion (w, x, y, z), FRD -> NED"),
+    ("bias", 3, "gyro bias, FRD rad/s"),
+    ("mag", 3, "latest magnetometer sample, body FRD, gauss"),
+    ("t_mag", 1, "its time, us"),
+    ("t_imu", 1, "last IMU time, us"),
+    ("aligned", 1, "tilt aligned"),
+    ("heading_aligned", 1, "heading aligned"),
+    ("t_align", 1, "time of alignment, us"),
+    ("acomp", 3, "GPS-derived remainder (acceleration minus omega x v), NED m/s^2"),
+    ("gps_vel_prev", 3, "previous GPS velocity, NED m/s"),
+    ("t_gps_prev", 1, "previous fix time, us"),
+    ("t_gps_fused", 1, "last fused fix time, us"),
+    ("baro_ref", 1, "baro reference, m"),
+    ("baro_ref_set", 1, "baro reference set"),
+    ("airspeed", 1, "airspeed, m/s"),
+    ("head", 1, "ring head index"),
+    ("count", 1, "ring entries"),
+    ("omega", 3, "bias-corrected rates, FRD rad/s"),
+    ("acc_ned", 3, "acceleration, NED m/s^2"),
+    ("kf_on", 1, "Kalman filter started"),
+    ("rho", 1, "air density, kg/m^3"),
+    ("acc_weight", 1, "accelerometer weight"),
+    ("have_gps_prev", 1, "a previous fix exists"),
+    ("t_gps_rx", 1, "time the last fused fix arrived (for the timeout), us"),
+    ("yaw_rate", 1, "rotation rate about NED down, rad/s"),
+    ("init_pos", 3, "the filter's initial position, NED m from home"),
+    ("init_vel", 3, "its initial velocity, NED m/s"),
+    ("cent_int", 3, "running integral of omega_ned x v_ned, NED m/s"),
+    ("cent_int_prev", 3, "that integral at the previous fix's validity time, m/s"),
+])
+S_Q: Final = STATE.offset("q")
+S_BIAS: Final = STATE.offset("bias")
+S_MAG: Final = STATE.offset("mag")
+S_T_MAG: Final = STATE.offset("t_mag")
+S_T_IMU: Final = STATE.offset("t_imu")
+S_ALIGNED: Final = STATE.offset("aligned")
+S_HEADING_ALIGNED: Final = STATE.offset("heading_aligned")
+S_T_ALIGN: Final = STATE.offset("t_align")
+S_ACOMP: Final = STATE.offset("acomp")
+S_GPS_VEL_PREV: Final = STATE.offset("gps_vel_prev")
+S_T_GPS_PREV: Final = STATE.offset("t_gps_prev")
+S_T_GPS_FUSED: Final = STATE.offset("t_gps_fused")
+S_BARO_REF: Final = STATE.offset("baro_ref")
+S_BARO_REF_SET: Final = STATE.offset("baro_ref_set")
+S_AIRSPEED: Final = STATE.offset("airspeed")
+S_HEAD: Final = STATE.offset("head")
+S_COUNT: Final = STATE.offset("count")
+S_OMEGA: Final = STATE.offset("omega")
+S_ACC_NED: Final = STATE.offset("acc_ned")
+S_KF_ON: Final = STATE.offset("kf_on")
+S_RHO: Final = STATE.offset("rho")
+S_ACC_WEIGHT: Final = STATE.offset("acc_weight")
+S_HAVE_GPS_PREV: Final = STATE.offset("have_gps_prev")
+S_T_GPS_RX: Final = STATE.offset("t_gps_rx")
+S_YAW_RATE: Final = STATE.offset("yaw_rate")
+S_INIT_POS: Final = STATE.offset("init_pos")
+S_INIT_VEL: Final = STATE.offset("init_vel")
+S_CENT_INT: Final = STATE.offset("cent_int")
+S_CENT_INT_PREV: Final = STATE.offset("cent_int_prev")
+N_S: Final = STATE.size
 
-# Output vector o (views of it are the StateEstimate arrays)
-O_Q, O_EULER, O_OMEGA, O_POS, O_VEL, O_ACC = 0, 4, 7, 10, 13, 16
-O_AIRSPEED, O_ALT, O_ATT_OK, O_HEAD_OK, O_POS_OK = 19, 20, 21, 22, 23
-N_O = 24
+#: the output vector ``o`` (views of it are the StateEstimate arrays)
+OUTPUTS = PackedLayout("estimator outputs o", [
+    ("q", 4, "attitude quaternion (w, x, y, z)"),
+    ("euler", 3, "roll, pitch, yaw, rad"),
+    ("omega", 3, "rates, FRD rad/s"),
+    ("pos", 3, "position, NED m from home"),
+    ("vel", 3, "velocity, NED m/s"),
+    ("acc", 3, "acceleration, NED m/s^2"),
+    ("airspeed", 1, "airspeed, m/s"),
+    ("alt", 1, "altitude, m"),
+    ("att_ok", 1, "attitude valid"),
+    ("head_ok", 1, "heading valid"),
+    ("pos_ok", 1, "position valid"),
+])
+O_Q: Final = OUTPUTS.offset("q")
+O_EULER: Final = OUTPUTS.offset("euler")
+O_OMEGA: Final = OUTPUTS.offset("omega")
+O_POS: Final = OUTPUTS.offset("pos")
+O_VEL: Final = OUTPUTS.offset("vel")
+O_ACC: Final = OUTPUTS.offset("acc")
+O_AIRSPEED: Final = OUTPUTS.offset("airspeed")
+O_ALT: Final = OUTPUTS.offset("alt")
+O_ATT_OK: Final = OUTPUTS.offset("att_ok")
+O_HEAD_OK: Final = OUTPUTS.offset("head_ok")
+O_POS_OK: Final = OUTPUTS.offset("pos_ok")
+N_O: Final = OUTPUTS.size
+
+#: the kernels' scratch buffer
+WORK = PackedLayout("estimator work buffer", [
+    ("spare", 20, "unused"),
+    ("r", 9, "rotation matrix FRD -> NED, row-major"),
+    ("a_ned", 3, "acceleration, NED m/s^2"),
+    ("ned", 3, "a GPS fix, NED m from home"),
+    ("spare_end", 5, "unused"),
+])
+W_R: Final = WORK.offset("r")
+W_A_NED: Final = WORK.offset("a_ned")
+W_NED: Final = WORK.offset("ned")
+N_WORK: Final = WORK.size
 
 #: Index of each counter in :attr:`Estimator.counters`.
 COUNTER_NAMES = (
@@ -434,8 +558,8 @@ def _geodetic_to_ned(p: F64, lat_deg: float, lon_deg: float, alt_m: float, out: 
 @njit(cache=True)
 def _imu_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64, counts: I64,
               work: F64, t_us: float, f: F64, gyro: F64) -> None:
-    r = work[20:29].reshape(3, 3)
-    a_ned = work[29:32]
+    r = work[W_R:W_R + 9].reshape(3, 3)
+    a_ned = work[W_A_NED:W_A_NED + 3]
     g = p[P_G]
     if s[S_ALIGNED] == 0.0:
         have_mag = s[S_T_MAG] >= 0.0 and (t_us - s[S_T_MAG]) * 1e-6 <= p[P_MAG_TIMEOUT]
@@ -580,7 +704,7 @@ def _gps_step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64
         counts[C_GPS_OLD] += 1
         return
     tau = (t_fix_us - ring_t[k]) * 1e-6
-    ned = work[32:35]
+    ned = work[W_NED:W_NED + 3]
     _geodetic_to_ned(p, lat_deg, lon_deg, alt_m, ned)
     r_pos = max(p[P_GPS_POS], eph_m) ** 2
     r_vel = p[P_GPS_VEL] ** 2
@@ -641,7 +765,7 @@ def _step(s: F64, p: F64, ring_t: F64, ring_x: F64, ring_p: F64, ring_u: F64, co
                 s[S_MAG + i] = mag[i]
             s[S_T_MAG] = t_us
             if s[S_ALIGNED] != 0.0 and s[S_HEADING_ALIGNED] == 0.0:
-                r = work[20:29].reshape(3, 3)
+                r = work[W_R:W_R + 9].reshape(3, 3)
                 quat_to_rotmat_into(s[S_Q:S_Q + 4], r)
                 e = _heading_error(s, p, r)
                 _qmul_left(math.cos(0.5 * e), 0.0, 0.0, math.sin(0.5 * e), s[S_Q:S_Q + 4])
@@ -834,7 +958,7 @@ class Estimator:
         self._ring_p = np.zeros((n_ring, 3, 3, 3))
         # a_ned (3), dt, baro flag, baro down position, centripetal integral (3)
         self._ring_u = np.zeros((n_ring, 9))
-        self._work = np.zeros(40)
+        self._work = np.zeros(N_WORK)
         self._o = np.zeros(N_O)
         self._baro = np.zeros(4)
         self._air = np.zeros(2)
@@ -986,3 +1110,7 @@ class IdealEstimator:
         est.heading_aligned = True
         est.position_valid = True
         return est
+
+
+__doc__ = "\n\n".join([__doc__ or "", *(lay.table() for lay in (PARAMS, STATE, OUTPUTS,
+                                                                WORK))]) + "\n"
