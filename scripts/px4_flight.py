@@ -6,7 +6,7 @@ NAME=VALUE pairs are PX4 parameters that replace or extend the .params file's (a
 merged, ``params.params`` of --out, is what PX4 gets: the bridge gives PX4 the file's values as
 ``PX4_PARAM_<NAME>`` over any set in its environment), so a tuning can be tried before it is
 written into the file. A new name is REAL32 unless its value is written as an integer. The flight
-and the figures are those of tests/test_px4_sitl.py (``fly_vtol_flight``); the run directory
+and the figures are those of tests/bridge/test_px4_sitl.py (``fly_vtol_flight``); the run directory
 (truth.csv, px4-1.ulg) is kept under --out.
 """
 
@@ -18,16 +18,16 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "bridge")]
 
 from test_px4_sitl import PARAMS, PX4, fly_vtol_flight  # noqa: E402
 
 from hitl_bridge.bridge.px4_params import (  # noqa: E402
-    ParamType,
     Px4Param,
     format_param_file,
     read_param_file,
 )
+from hitl_bridge.mavlink.param_store import ParamType  # noqa: E402
 
 
 def merged(params: list[Px4Param], overrides: list[str]) -> list[Px4Param]:

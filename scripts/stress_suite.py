@@ -16,7 +16,7 @@ a final verdict. Exit code 0 only if every run passed.
 
     .venv/bin/python scripts/stress_suite.py --hogs 2 --runs 3
     .venv/bin/python scripts/stress_suite.py --hogs 0 --slow-plant-us 150 --runs 3
-    .venv/bin/python scripts/stress_suite.py --runs 1 -- tests/test_lockstep_processes.py
+    .venv/bin/python scripts/stress_suite.py --runs 1 -- tests/bridge/test_lockstep_processes.py
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Why hand-written: ``pymap3d.ned2geodetic`` costs about 130 µs a call here (Pyth
 ellipsoid objects and argument checks), and ground truth and GPS fixes are needed at
 200-250 Hz inside the physics loop. These numba kernels are exact closed forms (no
 linearisation, no flat-earth approximation) and take well under a microsecond; pymap3d is their
-reference in ``tests/test_geodesy.py`` (agreement to 1e-9 deg and 1 mm).
+reference in ``tests/core/test_geodesy.py`` (agreement to 1e-9 deg and 1 mm).
 
 * geodetic -> ECEF: the standard closed form with the prime-vertical radius N(lat).
 * ECEF -> geodetic: Heikkinen's closed form (Zhu 1993 / Heikkinen 1982, as written in

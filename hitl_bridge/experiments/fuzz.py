@@ -1,5 +1,5 @@
 """CRC-valid MAVLink frames with extreme field values, for the fuzz test
-(tests/test_fuzz_frames.py) and scripts/fuzz_links.py.
+(tests/standin/test_fuzz_frames.py) and scripts/fuzz_links.py.
 
 For a message class and a valid baseline (the values a handler would act on), :func:`cases`
 yields each field in turn set to each extreme of its wire type (floats: NaN, +inf, -inf, 0,

@@ -37,7 +37,7 @@ scaled by sqrt(tau) so that its stationary covariance does not depend on tau = L
 sampled output has variance sigma^2 exactly, whatever T_s/tau (no Tustin warping bias; the
 state covariance is independent of V and h, so V and h may change every step). The derivative
 filters of q and r act on the sampled w_g and v_g sequences and are discretised by Tustin; their
-warping bias is O(T_s / tau_q) (tests/test_wind.py quantifies it). The filters start in their
+warping bias is O(T_s / tau_q) (tests/sim/test_wind.py quantifies it). The filters start in their
 stationary distribution.
 
 Choices: V is floored at ``min_airspeed_m_s`` (hover); h is clamped to [10 ft, 1000 ft] (below

@@ -34,7 +34,7 @@ import pytest
 from hitl_bridge.bridge.px4_launch import Px4Process, find_px4, param_env
 from hitl_bridge.bridge.px4_params import read_param_file
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 PARAMS = ROOT / "configs/px4/dual_system_hybrid.params"
 DEFAULT_PX4 = ROOT.parent / "shared/px4-sitl/run-px4-sitl"

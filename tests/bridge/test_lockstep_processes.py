@@ -27,7 +27,7 @@ from hitl_bridge.experiments.loopback import (
 pytestmark = pytest.mark.network
 
 PY = sys.executable
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _fds() -> int:

@@ -15,7 +15,7 @@ from scipy import stats
 from hitl_bridge.cli import main
 from hitl_bridge.experiments.campaign import campaign, paired, statistics
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_statistics_by_hand() -> None:

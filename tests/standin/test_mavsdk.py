@@ -35,7 +35,7 @@ from hitl_bridge.experiments.scenario import load_scenario  # noqa: E402
 
 pytestmark = pytest.mark.network
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TAKEOFF_ALT_M = 30.0
 MISSION_ALT_M = 50.0
 ACCEPTANCE_M = 40.0  # NAV_ACC_RAD, the commander's FW acceptance radius

@@ -21,16 +21,11 @@ from hitl_bridge.autopilot.allocation import (
     throttle_to_thrust,
     thrust_to_throttle,
 )
-from hitl_bridge.core.config import ConfigError, from_dict, load
+from hitl_bridge.core.config import ConfigError, from_dict
 from hitl_bridge.core.params import VehicleParams
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 G_M_S2 = 9.80665
-
-
-@pytest.fixture(scope="module")
-def vehicle() -> VehicleParams:
-    return load(ROOT / "configs/vehicles/dual_system_hybrid.yaml", VehicleParams)
 
 
 def _static_limits(vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray]:

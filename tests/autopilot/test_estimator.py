@@ -24,7 +24,6 @@ from hitl_bridge.autopilot.estimation.estimator import (
     IdealEstimator,
     StateEstimate,
 )
-from hitl_bridge.core import config
 from hitl_bridge.core.atmosphere import isa
 from hitl_bridge.core.measurements import (
     AirspeedSample,
@@ -39,13 +38,8 @@ from hitl_bridge.core.params import SimParams
 
 F64 = NDArray[np.float64]
 G = 9.80665
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DT_US = 4000  # 250 Hz physics = IMU rate
-
-
-@pytest.fixture(scope="module")
-def sim() -> SimParams:
-    return config.load(ROOT / "configs/sim/default.yaml", SimParams)
 
 
 # --------------------------------------------------------------------------- trajectories

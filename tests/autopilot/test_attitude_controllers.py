@@ -40,7 +40,8 @@ def steps() -> dict[str, tuple[np.ndarray, np.ndarray]]:
 def test_unshaped_step_follows_the_sliding_manifold(
         steps: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
     # A step at reset (no reference TD) shows each law's own error dynamics. The fair tuning of
-    # the baselines is made on the full plant (tests/test_closed_loop.py, the YAML comments).
+    # the baselines is made on the full plant (tests/experiments/test_closed_loop.py, the YAML
+    # comments).
     for name, (settle, over) in steps.items():
         print(f"{name:14s} 3 deg step (2 % band) settling {settle.round(3)} s, "
               f"overshoot {over.round(3)} %")

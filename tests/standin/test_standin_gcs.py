@@ -30,7 +30,7 @@ from hitl_bridge.mavlink.mav import RawFrame
 
 pytestmark = pytest.mark.network
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
 
 

@@ -39,7 +39,7 @@ from hitl_bridge.standin.gcs import COMMAND_RULES, signing_timestamp
 from hitl_bridge.standin.standin_gcs import StandInGcs
 
 PY = sys.executable
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # A PX4-like peer that opens with the reported frames: SET_MESSAGE_INTERVAL with param1 NaN,
 # +inf, -inf and param2 +inf (then a valid one), answers every clock HIL_SENSOR, and prints

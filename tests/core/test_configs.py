@@ -15,7 +15,7 @@ import yaml
 from hitl_bridge.core import config
 from hitl_bridge.core.config import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((ROOT / "configs").glob("**/*.yaml"))
 VEHICLE = ROOT / "configs/vehicles/dual_system_hybrid.yaml"
 SIM = ROOT / "configs/sim/default.yaml"

@@ -18,7 +18,7 @@ from hitl_bridge.bridge import px4_params
 from hitl_bridge.core import config
 from hitl_bridge.core.config import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 VEHICLE = ROOT / "configs/vehicles/dual_system_hybrid.yaml"
 SCENARIO = ROOT / "configs/scenarios/step_rw_clean.yaml"

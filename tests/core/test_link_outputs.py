@@ -15,7 +15,7 @@ from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.core.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.core.params import VehicleParams
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MAP_FILE = ROOT / "configs/outputs/standard_vtol.yaml"
 VEHICLE = config.load(ROOT / "configs/vehicles/dual_system_hybrid.yaml", VehicleParams)
 MAX_DEF_RAD = math.radians(VEHICLE.surfaces.aileron.max_deflection_deg)  # all surfaces alike

@@ -29,7 +29,7 @@ from gcs_session import GcsSession, SessionRecord, run_session
 from hitl_bridge.experiments.ground_station import GroundStationRun, fly_ground_station
 from hitl_bridge.experiments.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.px4, pytest.mark.network]
 
 

@@ -36,7 +36,7 @@ from hitl_bridge.core import config
 from hitl_bridge.core.params import VehicleParams
 from hitl_bridge.mavlink.param_store import ParamType
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid.params"
 HITL_PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid_hitl.params"
 VEHICLE = ROOT / "configs" / "vehicles" / "dual_system_hybrid.yaml"
