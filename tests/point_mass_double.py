@@ -34,7 +34,7 @@ class PointMassVehicleDouble:
 
     @property
     def landed(self) -> bool:
-        return self.pos_ned_m[2] >= -0.02 and abs(self.vel_ned_m_s[2]) < 0.2
+        return bool(self.pos_ned_m[2] >= -0.02 and abs(self.vel_ned_m_s[2]) < 0.2)
 
     @property
     def speed(self) -> float:

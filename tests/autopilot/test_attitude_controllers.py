@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -121,7 +122,7 @@ def test_bad_input_refused_and_state_kept(name: str) -> None:
 
 def test_configs_load_and_gains_are_strict(tmp_path: Path) -> None:
     for path in CONTROLLER_FILES.values():
-        cfg = config.load(path)
+        cfg: ControllerConfig = config.load(path, ControllerConfig)
         assert isinstance(cfg, ControllerConfig)
         assert type(cfg.gains).__name__.endswith("Gains")
     text = Path(CONTROLLER_FILES["fxtdo_fxtismc"]).read_text()
@@ -149,9 +150,9 @@ def test_anti_windup_freezes_the_integral() -> None:
     ctrl.reset(z, z)
     th_d = np.full(3, 0.05)
     ctrl.step(AttitudeInput(z, z, th_d, DT))
-    integ = ctrl._st[11].copy()  # noqa: SLF001 - white-box check of the frozen integral
+    integ = cast(Any, ctrl)._st[11].copy()  # noqa: SLF001 - white-box check of the frozen integral
     for _ in range(50):
         ctrl.step(AttitudeInput(z, z, th_d, DT, saturated=True))
-    assert np.array_equal(ctrl._st[11], integ)
+    assert np.array_equal(cast(Any, ctrl)._st[11], integ)
     ctrl.step(AttitudeInput(z, z, th_d, DT))
-    assert not np.array_equal(ctrl._st[11], integ)
+    assert not np.array_equal(cast(Any, ctrl)._st[11], integ)

@@ -16,7 +16,7 @@ from hitl_bridge.experiments.scenario import load_scenario
 
 def _hover(estimator: str):  # type: ignore[no-untyped-def]
     sc = load_scenario("configs/scenarios/step_rw_clean.yaml")
-    return build(dataclasses.replace(sc, estimator=estimator))
+    return build(dataclasses.replace(sc, estimator=estimator))  # type: ignore[arg-type]
 
 
 def test_nan_sensor_samples_are_rejected_and_the_vehicle_keeps_hovering() -> None:

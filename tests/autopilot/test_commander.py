@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -50,7 +51,7 @@ class Rig:
             self.tick()
 
 
-def geo_item(cmd: int, n_m: float, e_m: float, rel_alt_m: float, **kw: float) -> MissionItem:
+def geo_item(cmd: int, n_m: float, e_m: float, rel_alt_m: float, **kw: Any) -> MissionItem:
     lat, lon, _ = ORIGIN.from_ned(np.array([n_m, e_m, 0.0]))
     return MissionItem(command=cmd, frame=MavFrame.GLOBAL_RELATIVE_ALT_INT,
                        x=round(lat * 1e7), y=round(lon * 1e7), z=rel_alt_m, **kw)
@@ -93,7 +94,7 @@ def test_takeoff_hold_land_and_auto_disarm() -> None:
     assert_allclose(r.veh.pos_ned_m, [0, 0, -20], atol=0.3)  # Hold holds (double settles)
     assert r.cmdr.land()[0]
     r.run_until(lambda: not r.cmdr.armed, 60.0)
-    assert r.cmdr.landed_state == LandedState.ON_GROUND
+    assert r.cmdr.landed_state == LandedState.ON_GROUND  # type: ignore[comparison-overlap]  # changed by the calls above
     assert r.veh.pos_ned_m[2] == 0.0
     assert any("Disarmed after landing" in t for _, t in r.cmdr.pop_events())
 
@@ -258,7 +259,7 @@ def test_position_mode_sticks_fly_body_velocity_yaw_and_climb() -> None:
     assert np.hypot(*(r.veh.pos_ned_m[:2] - stop[:2])) < 0.2
     # the sticks stop coming: Hold, with a warning for the ground station
     r.cmdr.manual_control_lost()
-    assert r.cmdr.mode == FlightMode.HOLD and not r.cmdr.has_manual_control
+    assert r.cmdr.mode == FlightMode.HOLD and not r.cmdr.has_manual_control  # type: ignore[comparison-overlap]  # changed by the calls above
     assert any("Manual control lost" in t for _, t in r.cmdr.pop_events())
 
 
@@ -299,7 +300,7 @@ def test_altitude_mode_needs_sticks_and_falls_back_to_hold() -> None:
     # PX4's custom mode of ALTCTL: main 2, sub 0
     assert cm.mode.custom_mode == 2 << 16
     cm.manual_control_lost()
-    assert cm.mode == FlightMode.HOLD
+    assert cm.mode == FlightMode.HOLD  # type: ignore[comparison-overlap]  # changed by the calls above
 
 
 def test_battery_failsafe_levels_and_actions() -> None:
@@ -325,7 +326,7 @@ def test_battery_failsafe_levels_and_actions() -> None:
     assert r.cmdr.pop_events() == []  # once
     r.cmdr.battery_remaining = 0.07
     r.run(1.0)
-    assert r.cmdr.mode == FlightMode.RTL
+    assert r.cmdr.mode == FlightMode.RTL  # type: ignore[comparison-overlap]  # changed by the calls above
     assert any("Critical battery: 7%, returning" in t for _, t in r.cmdr.pop_events())
     r.run(5.0)
     r.cmdr.battery_remaining = 0.049

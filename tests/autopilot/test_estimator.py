@@ -55,7 +55,7 @@ class Trajectory:
 
     @property
     def n(self) -> int:
-        return self.euler.shape[0]
+        return int(self.euler.shape[0])
 
     def rot(self) -> Rotation:
         return Rotation.from_euler("ZYX", self.euler[:, ::-1])
@@ -66,7 +66,7 @@ class Trajectory:
 
 
 def _times(duration_s: float) -> F64:
-    return np.arange(int(round(duration_s * 1e6 / DT_US))) * DT_US * 1e-6
+    return np.arange(int(round(duration_s * 1e6 / DT_US)), dtype=np.float64) * DT_US * 1e-6
 
 
 def static(duration_s: float, euler: tuple[float, float, float]) -> Trajectory:
@@ -195,7 +195,7 @@ class Run:
 def run(est: Estimator, frames: list[SensorFrame]) -> Run:
     n = len(frames)
     out = Run(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4)),
-              np.zeros(n), np.arange(n) * DT_US * 1e-6)
+              np.zeros(n), np.arange(n, dtype=np.float64) * DT_US * 1e-6)
     for k, fr in enumerate(frames):
         e = est.update(fr)
         out.euler[k] = e.euler_rad
@@ -212,7 +212,7 @@ def tilt_error_deg(est_q: F64, tr: Trajectory) -> F64:
     z_est = r_est.apply([0.0, 0.0, 1.0])
     z_true = tr.rot().apply([0.0, 0.0, 1.0])
     c = np.clip(np.sum(z_est * z_true, axis=1), -1, 1)
-    return np.degrees(np.arccos(c))
+    return np.asarray(np.degrees(np.arccos(c)), dtype=np.float64)
 
 
 def heading_error_deg(euler: F64, tr: Trajectory) -> F64:

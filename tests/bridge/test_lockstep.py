@@ -7,6 +7,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from typing import Any
 
 import numpy as np
 import plant_fixtures
@@ -25,12 +26,13 @@ from hitl_bridge.mavlink.hil import (
 )
 from hitl_bridge.mavlink.mav import MavEndpoint
 from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.sim.plant import Plant
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
 
 DT_US = 4000
 
 
-def bridge_and_peer(plant=None, **kw):  # type: ignore[no-untyped-def]
+def bridge_and_peer(plant: Plant | None = None, **kw: Any) -> Any:
     plant = plant if plant is not None else plant_fixtures.plant()
     a, b = memory_pair("t", max_bytes=1 << 24)
     bridge = SimBridge(plant, a, status_interval_s=1e9, **kw)

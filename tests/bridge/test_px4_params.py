@@ -33,6 +33,7 @@ from hitl_bridge.bridge.px4_params import (
     read_param_file,
 )
 from hitl_bridge.core import config
+from hitl_bridge.core.outputs import OutputMapConfig
 from hitl_bridge.core.params import VehicleParams
 from hitl_bridge.mavlink.param_store import ParamType
 
@@ -61,7 +62,7 @@ def test_shipped_files_parse(path: Path) -> None:
 
 
 def test_geometry_matches_vehicle_config() -> None:
-    v = config.load(VEHICLE)
+    v = config.load(VEHICLE, VehicleParams)
     p = _by_name(PARAMS)
     assert p["CA_ROTOR_COUNT"] == 5
     prop = v.propulsion
@@ -80,7 +81,7 @@ def test_geometry_matches_vehicle_config() -> None:
 
 
 def test_hover_thrust_is_weight_over_full_thrust() -> None:
-    v = config.load(VEHICLE)
+    v = config.load(VEHICLE, VehicleParams)
     lm = v.propulsion.lift_motor
     t_max_n = lm.c_t_n_per_rad_s2 * lm.k_m_rad_s**2  # 84.5 N per rotor at full command
     frac = v.mass_kg * 9.80665 / (4.0 * t_max_n)
@@ -91,7 +92,7 @@ def test_hover_thrust_is_weight_over_full_thrust() -> None:
 
 
 def test_airspeeds_ordered_and_above_stall() -> None:
-    v = config.load(VEHICLE)
+    v = config.load(VEHICLE, VehicleParams)
     p = _by_name(PARAMS)
     assert p["FW_AIRSPD_STALL"] < p["FW_AIRSPD_MIN"] <= p["VT_ARSP_TRANS"] \
         < p["FW_AIRSPD_TRIM"] < p["FW_AIRSPD_MAX"]
@@ -118,7 +119,7 @@ def test_fixed_wing_trim_matches_plant() -> None:
     """FW_PSP_OFF is the level-flight pitch (= alpha) and TRIM_PITCH the elevator PX4 needs
     at FW_AIRSPD_TRIM; TRIM_PITCH + FW_DTRIM_P_VMAX the elevator at FW_AIRSPD_MAX. PX4's pitch
     torque +1 is full trailing edge up (the output map reverses the ruddervators)."""
-    v = config.load(VEHICLE)
+    v = config.load(VEHICLE, VehicleParams)
     p = _by_name(PARAMS)
     full_rad = math.radians(v.surfaces.ruddervator_right.max_deflection_deg)
     alpha_trim, de_trim = _level_trim(v, p["FW_AIRSPD_TRIM"])
@@ -133,7 +134,7 @@ def test_fixed_wing_trim_matches_plant() -> None:
 def test_output_functions_follow_channel_map() -> None:
     p = _by_name(PARAMS)
     h = _by_name(HITL_PARAMS)
-    out = config.load(OUTPUTS)
+    out = config.load(OUTPUTS, OutputMapConfig)
     order = {ch.control: ch.actuator for ch in out.channels}
     expect = {"lift_1": 101, "lift_2": 102, "lift_3": 103, "lift_4": 104, "pusher": 105,
               "aileron": 201, "ruddervator_right": 202, "ruddervator_left": 203}
@@ -149,12 +150,12 @@ def test_surface_torque_signs_match_plant() -> None:
     produce torques with the signs PX4's CA_SV_CSn_TRQ_* promise (roll, pitch, yaw)."""
     from hitl_bridge.core.outputs import ChannelMap
 
-    v = config.load(VEHICLE)
-    cmap = ChannelMap(config.load(OUTPUTS), v)
+    v = config.load(VEHICLE, VehicleParams)
+    cmap = ChannelMap(config.load(OUTPUTS, OutputMapConfig), v)
     p = _by_name(PARAMS)
     a = v.aero
     servo_of = {"aileron": 0, "ruddervator_right": 1, "ruddervator_left": 2}
-    for ch in config.load(OUTPUTS).channels:
+    for ch in config.load(OUTPUTS, OutputMapConfig).channels:
         if ch.actuator not in servo_of:
             continue
         cs = servo_of[ch.actuator]

@@ -509,8 +509,10 @@ def test_two_instances_side_by_side(tmp_path: Path) -> None:
     gcs = [Gcs(14540 + k + i, k + 1 + i) for i in range(2)]
     try:
         for i in range(2):
-            bridge.wait_line(lambda ln, i=i: f"instance {i}: PX4" in ln and "booted" in ln,
-                             f"PX4 {i} to boot", BOOT_S)
+            def booted(ln: str, i: int = i) -> bool:
+                return f"instance {i}: PX4" in ln and "booted" in ln
+
+            bridge.wait_line(booted, f"PX4 {i} to boot", BOOT_S)
         for g in gcs:
             g.wait(f"sysid {g.sysid}'s heartbeat", lambda s: s["hb"] is not None)
             assert g.st["hb"].autopilot == MAV_AUTOPILOT_PX4

@@ -4,6 +4,7 @@ payload path is byte-identical to pymavlink's packing; pymavlink decodes what we
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -55,7 +56,7 @@ def truth() -> GroundTruth:
     )
 
 
-def roundtrip(msg_cls: type, payload: bytes) -> tuple[RawFrame, object, bytes]:
+def roundtrip(msg_cls: type, payload: bytes) -> tuple[RawFrame, Any, bytes]:
     """Frame a payload on one endpoint, receive it on another: (raw frame, pymavlink msg, bytes)."""
     a, b = memory_pair()
     tx, rx = MavEndpoint(a, 1, 1), MavEndpoint(b, 2, 1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from hypothesis import example, given, settings
@@ -11,6 +12,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from hitl_bridge.core.measurements import SensorFrame
 from hitl_bridge.mavlink import hil
 from hitl_bridge.mavlink.mav import Framer, MavEndpoint, TlogWriter
 from hitl_bridge.mavlink.transport import memory_pair
@@ -138,7 +140,7 @@ def test_endpoint_round_trip_seq_and_decode() -> None:
     sim, ap = MavEndpoint(a, 1, 1), MavEndpoint(b, 1, 1)
     sim.send(_MAV.heartbeat_encode(6, 8, 0, 0, 4))
     enc = hil.HilSensorEncoder(0)
-    frame = hil.SensorFrame(time_us=4000)
+    frame = SensorFrame(time_us=4000)
     sim.send_payload(hil.HIL_SENSOR, enc.payload(frame))
     msgs = ap.recv_messages(0.1)
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HIL_SENSOR"]
@@ -157,7 +159,7 @@ def test_tlog_is_readable_by_mavutil(tmp_path: Path) -> None:
     ap = MavEndpoint(b, 1, 1)
     enc = hil.HilSensorEncoder(0)
     for tick in range(5):
-        sim.send_payload(hil.HIL_SENSOR, enc.payload(hil.SensorFrame(time_us=tick * 4000)))
+        sim.send_payload(hil.HIL_SENSOR, enc.payload(SensorFrame(time_us=tick * 4000)))
         ap.send(hil.encode_hil_actuator_controls(tick * 4000, np.full(16, 0.5), True))
         sim.recv_frames(0.1)  # received frames are logged too
     sim.close()
@@ -172,7 +174,7 @@ def test_tlog_is_readable_by_mavutil(tmp_path: Path) -> None:
     assert path.stat().st_size == sum(8 + len(m.get_msgbuf()) for m in log_msgs(path))
 
 
-def log_msgs(path: Path) -> list[object]:
+def log_msgs(path: Path) -> list[Any]:
     log = mavutil.mavlink_connection(str(path))
     out = []
     while (m := log.recv_msg()) is not None:

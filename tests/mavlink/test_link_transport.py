@@ -71,7 +71,7 @@ def test_memory_pair_threaded_and_single_thread_agree(threaded: bool) -> None:
     # same bounded-queue drop policy as the threaded one.
     a, b = memory_pair("st", max_bytes=8, threaded=threaded)
     a.send(b"abc")
-    a.send(bytearray(b"def"))
+    a.send(bytearray(b"def"))  # type: ignore[arg-type]  # a bytes-like object is accepted
     a.send(b"xyz")  # 9 > 8 bytes queued: dropped
     assert b.recv(0.0) == b"abcdef" and b.recv(0.0) == b""
     b.send(b"12")

@@ -82,7 +82,7 @@ def test_energy_conserved_and_quaternion_unit_while_tumbling() -> None:
     worst_norm = 0.0
     for _ in range(2500):  # 10 s
         pl.step(u)
-        worst_norm = max(worst_norm, abs(np.linalg.norm(pl.x[X_Q:X_Q + 4]) - 1.0))
+        worst_norm = max(worst_norm, abs(float(np.linalg.norm(pl.x[X_Q:X_Q + 4])) - 1.0))
     # RK4 at 4 ms with |omega| ~ 4 rad/s: local error ~ (omega dt)^5 ~ 1e-11 per step
     assert_allclose(mechanical_energy_j(pl.x, pl.p), e0, rtol=1e-6)
     assert worst_norm < 1e-12
@@ -92,7 +92,7 @@ def test_energy_conserved_and_quaternion_unit_while_tumbling() -> None:
 
 def _angular_momentum_ned(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     j = p[P_J:P_J + 9].reshape(3, 3)
-    return quat_to_rotmat(x[X_Q:X_Q + 4]) @ j @ x[X_OMEGA:X_OMEGA + 3]
+    return np.asarray(quat_to_rotmat(x[X_Q:X_Q + 4]) @ j @ x[X_OMEGA:X_OMEGA + 3])
 
 
 def test_cruise_trim_holds_level_flight_open_loop() -> None:

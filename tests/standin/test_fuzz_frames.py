@@ -352,13 +352,14 @@ class GcsClient:
     def _heartbeats(self) -> int:
         return sum(m.get_type() == "HEARTBEAT" for m in self.got)
 
-    def pump(self) -> None:
+    def pump(self) -> bool:
+        """Serve and receive what arrived; False (so ``pump() or condition`` waits on it)."""
         self.gcs.update()
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
             except BlockingIOError:
-                return
+                return False
             self.addr = addr
             self.got += [m for m in self.parser.parse_buffer(data) or []
                          if m.get_type() != "BAD_DATA"]

@@ -215,7 +215,7 @@ def test_qgc_connect_sequence_within_2_s(bench: Bench) -> None:
     for mtype in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE,
                   M.MAV_MISSION_TYPE_RALLY):
         gcs.send(M.MAVLink_mission_request_list_message(1, 1, mtype))
-        cnt = gcs.wait("MISSION_COUNT", lambda m, t=mtype: m.mission_type == t)
+        cnt = gcs.wait("MISSION_COUNT", lambda m, t=mtype: bool(m.mission_type == t))  # type: ignore[misc]
         assert cnt is not None and cnt.count == 0
         gcs.send(M.MAVLink_mission_ack_message(1, 1, M.MAV_MISSION_ACCEPTED, mtype))
     elapsed = time.monotonic() - t0
@@ -415,7 +415,7 @@ def download(gcs: GroundStation, mtype: int = 0) -> list[Any]:
     out = []
     for seq in range(cnt.count):
         gcs.send(M.MAVLink_mission_request_int_message(1, 1, seq, mtype))
-        out.append(gcs.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s))
+        out.append(gcs.wait("MISSION_ITEM_INT", lambda m, s=seq: bool(m.seq == s)))  # type: ignore[misc]
     gcs.send(M.MAVLink_mission_ack_message(1, 1, M.MAV_MISSION_ACCEPTED, mtype))
     return out
 
@@ -475,7 +475,7 @@ def test_mission_flown_through_mavlink(bench: Bench) -> None:
     custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert gcs.command(M.MAV_CMD_DO_SET_MODE, custom, 4, 4).result == M.MAV_RESULT_ACCEPTED
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-    reached = []
+    reached: list[int] = []
     for _ in range(3):
         m = gcs.wait("MISSION_ITEM_REACHED", timeout_s=15.0)
         assert m is not None, reached
