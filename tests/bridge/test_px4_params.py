@@ -164,7 +164,7 @@ def test_surface_torque_signs_match_plant() -> None:
             torque = np.array([a.C_ell_delta_a * d, 0.0, a.C_n_delta_a * d])
         else:
             right = ch.actuator == "ruddervator_right"
-            de, dr = 0.5 * d, (0.5 * d if right else -0.5 * d)  # sim.aerodynamics.atail_mix
+            de, dr = 0.5 * d, (0.5 * d if right else -0.5 * d)  # model.aerodynamics.atail_mix
             torque = np.array([a.C_ell_delta_r * dr, a.C_m_delta_e * de, a.C_n_delta_r * dr])
         trq = np.array([p[f"CA_SV_CS{cs}_TRQ_R"], p[f"CA_SV_CS{cs}_TRQ_P"],
                         p[f"CA_SV_CS{cs}_TRQ_Y"]])
