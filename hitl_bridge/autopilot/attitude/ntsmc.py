@@ -10,7 +10,8 @@ so that s-dot = (p / (q beta)) |e2|^(p/q - 1) (v + d - d_hat). The exponent 2 - 
 no negative power of e2 appears (the "nonsingular" part). d_hat comes from a first-order Levant
 (super-twisting) finite-time observer of Theta-ddot = u + d
 (:class:`~hitl_bridge.autopilot.attitude.observer.LevantObserver`). The reference triple comes
-from the same Han TD as the other controllers; M_c from u as in the FxTISMC (same ``compensate_kinematics`` choice).
+from the same Han TD as the other controllers; M_c from u as in the FxTISMC (same
+``compensate_kinematics`` choice).
 """
 
 from __future__ import annotations
