@@ -20,7 +20,7 @@ from hitl_bridge.core.params import SimParams
 from hitl_bridge.sim.sensors import SensorError, SensorSuite
 
 G = 9.80665
-SIM: SimParams = load(Path(__file__).parents[1] / "configs/sim/default.yaml", SimParams)
+SIM: SimParams = load(Path(__file__).parents[2] / "configs/sim/default.yaml", SimParams)
 
 
 def _replace_sensor(sim: SimParams, **changes: dict[str, Any]) -> SimParams:
