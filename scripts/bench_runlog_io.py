@@ -23,10 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hitl_bridge.experiments.fly import fly_run, write_csv
+from hitl_bridge.core.paths import CONFIG_DIR
+from hitl_bridge.experiments.columns import COL, COLUMNS
+from hitl_bridge.experiments.fly import fly_run
+from hitl_bridge.experiments.runfiles import write_csv
 from hitl_bridge.experiments.runlog_io import read_log, write_parquet
-from hitl_bridge.experiments.runner import COL, COLUMNS, RunLog
-from hitl_bridge.paths import CONFIG_DIR
+from hitl_bridge.experiments.runner import RunLog
 
 ROWS = 75_001
 

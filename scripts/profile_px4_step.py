@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/profile_px4_step.py [--settle S] [--window S]
 
-Runs :func:`hitl_bridge.link.bench_px4.bridge_phase` (a fresh PX4, on the ground, disarmed,
+Runs :func:`hitl_bridge.bench.px4.bridge_phase` (a fresh PX4, on the ground, disarmed,
 ``--speed max``) with wall-clock timers around the plant step, the send of a tick (sensor
 sampling, packing, framing and the socket write) and the socket write alone, and the wait
 for PX4's answer; prints steps/s and the median, mean and p90 of each per step (the first
@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from hitl_bridge.link import bench_px4, lockstep, transport
+from hitl_bridge.bench import px4 as bench_px4
+from hitl_bridge.bridge import lockstep
+from hitl_bridge.mavlink import transport
 
 
 def _timed(cls: Any, name: str, into: list[float]) -> None:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.control.guidance import NavCommand, VtolState
+from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 
 F64 = NDArray[np.float64]
 G = 9.80665
@@ -34,7 +34,7 @@ class PointMassVehicleDouble:
 
     @property
     def landed(self) -> bool:
-        return self.pos_ned_m[2] >= -0.02 and abs(self.vel_ned_m_s[2]) < 0.2
+        return bool(self.pos_ned_m[2] >= -0.02 and abs(self.vel_ned_m_s[2]) < 0.2)
 
     @property
     def speed(self) -> float:

@@ -59,13 +59,13 @@ import numpy as np
 from scipy import stats
 
 from hitl_bridge.experiments import metrics
-from hitl_bridge.experiments.fly import jsonable
 from hitl_bridge.experiments.results_store import (
     ResultStore,
     RunKey,
     controller_id,
     scenario_hash,
 )
+from hitl_bridge.experiments.runfiles import jsonable
 from hitl_bridge.experiments.scenario import load_scenario
 
 AXES = ("roll", "pitch", "yaw")
@@ -128,7 +128,7 @@ def _run_one(spec: CampaignRun) -> dict[str, Any]:
     import logging
 
     logging.getLogger("hitl_bridge").setLevel(logging.WARNING)
-    from hitl_bridge import config
+    from hitl_bridge.core import config
     from hitl_bridge.experiments.fly import fly_run
 
     config.cache_parsed_files()
@@ -433,7 +433,7 @@ def run_campaign_command(args: Any) -> int:
               "resumes from them", file=sys.stderr)
         return 2
     except ValueError as exc:  # ConfigError (a ValueError too) is the CLI's, one line
-        from hitl_bridge.config import ConfigError
+        from hitl_bridge.core.config import ConfigError
 
         if isinstance(exc, ConfigError):
             raise

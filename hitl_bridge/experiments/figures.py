@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from hitl_bridge.control.guidance import VtolState  # noqa: E402
+from hitl_bridge.autopilot.guidance import VtolState  # noqa: E402
 from hitl_bridge.experiments.metrics import segments  # noqa: E402
 
 F64 = NDArray[np.float64]

@@ -1,8 +1,8 @@
 """PX4's stock controllers on the paper's mission: the PX4 row of Tables 6-7 (issue 9 item 4).
 
-The paper's mission profile (:mod:`hitl_bridge.control.mission`: take-off to 150 m, forward
-transition, fixed-wing cruise at 21 m/s, back transition, landing) as a PX4 mission uploaded
-over MAVLink and flown by a stock PX4 SITL through ``hitl-bridge sitl --px4`` (a child
+The paper's mission profile (:mod:`hitl_bridge.autopilot.commander.mission`: take-off to 150 m,
+forward transition, fixed-wing cruise at 21 m/s, back transition, landing) as a PX4 mission
+uploaded over MAVLink and flown by a stock PX4 SITL through ``hitl-bridge sitl --px4`` (a child
 process, lockstep, ``--speed max`` by default), with ``configs/px4/dual_system_hybrid.params``:
 
 * ``NAV_VTOL_TAKEOFF`` to the mission altitude (PX4 climbs as a multicopter at the take-off
@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import metrics
-from hitl_bridge.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
@@ -92,7 +92,7 @@ def find_px4() -> tuple[Path | None, str]:
 
 def _ne_to_lat_lon_e7(lat0_deg: float, lon0_deg: float, n_m: float, e_m: float
                       ) -> tuple[int, int]:
-    from hitl_bridge.sim.geodesy import ned_to_geodetic
+    from hitl_bridge.core.geodesy import ned_to_geodetic
 
     lat, lon, _ = ned_to_geodetic(n_m, e_m, 0.0, lat0_deg, lon0_deg, 0.0)
     return round(lat * 1e7), round(lon * 1e7)
@@ -288,7 +288,7 @@ def fly(px4: Path, out: str | Path, *, params: Path = PARAMS, speed: str = "max"
         altitude_m: float = ALTITUDE_M) -> dict[str, Any]:
     """Fly the mission (module doc) with the PX4 at ``px4`` into run directory ``out``; return
     the figures (also ``out/px4_mission.json``). Raises :class:`Px4MissionError`."""
-    from hitl_bridge.link.px4_launch import free_px4_instance
+    from hitl_bridge.bridge.px4_launch import free_px4_instance
 
     out = Path(out)
     k = free_px4_instance()

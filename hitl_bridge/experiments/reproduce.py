@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import metrics
-from hitl_bridge.experiments.fly import jsonable
 from hitl_bridge.experiments.paper_tables import (
     CONTROLLER_LABELS,
     CONTROLLERS,
@@ -51,7 +51,7 @@ from hitl_bridge.experiments.paper_tables import (
     STATE_LABELS,
     TABLES,
 )
-from hitl_bridge.paths import CONFIG_DIR
+from hitl_bridge.experiments.runfiles import jsonable
 
 F64 = NDArray[np.float64]
 AXES = ("roll", "pitch", "yaw")
@@ -137,7 +137,8 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
 
     logging.basicConfig(level=logging.WARNING)
     from hitl_bridge.experiments.figures import run_figures
-    from hitl_bridge.experiments.fly import fly, read_csv
+    from hitl_bridge.experiments.fly import fly
+    from hitl_bridge.experiments.runfiles import read_csv
 
     t0 = time.perf_counter()
     summary = fly(scenario_path(spec.scenario), spec.out_dir, controller=spec.controller)
@@ -392,8 +393,8 @@ def _px4_row(out: Path, specs: Sequence[RunSpec], results: dict[tuple[int, str],
              wanted: bool, say: Callable[[str], None]) -> tuple[dict[str, Any] | None, str]:
     """PX4's row of Tables 6-7 (issue 9): (its figures or {"skipped": why} / {"error": ...},
     the tables.md section); (None, "") when not asked for or neither table was flown."""
+    from hitl_bridge.bridge.px4_launch import Px4LaunchError
     from hitl_bridge.experiments import px4_mission
-    from hitl_bridge.link.px4_launch import Px4LaunchError
 
     if not wanted or not any(s.table in (6, 7) for s in specs):
         return None, ""

@@ -28,8 +28,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from hitl_bridge.core.paths import controller_config, resolve_config
 from hitl_bridge.experiments.scenario import Scenario
-from hitl_bridge.paths import controller_config, resolve_config
 
 RESULTS_NAME = "results.jsonl"
 
@@ -40,7 +40,7 @@ def _file_sha(path: str | Path) -> str:
 
 def scenario_hash(sc: Scenario, link: str) -> str:
     """The hash (16 hex digits) of a scenario as resolved, without controller and seed."""
-    from hitl_bridge.experiments.fly import jsonable
+    from hitl_bridge.experiments.runfiles import jsonable
 
     body = jsonable(replace(sc, controller="", seed=0))
     files = {k: _file_sha(resolve_config(getattr(sc, k)))
@@ -99,7 +99,7 @@ class ResultStore:
         """Store a result (flushed to the OS before returning); False if the key was there."""
         if rk.key in self.results:
             return False
-        from hitl_bridge.experiments.fly import jsonable
+        from hitl_bridge.experiments.runfiles import jsonable
 
         rec = {"key": rk.key, "scenario_hash": rk.scenario_hash, "controller": rk.controller,
                "controller_id": rk.controller_id, "seed": rk.seed, "link": link,

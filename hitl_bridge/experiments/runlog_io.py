@@ -11,7 +11,7 @@ number, ``bool`` for a flag) and the right type for it: the flags (``armed``, ``
 ``mission_phase``: -1 without a mission) ``int8``, everything else ``float64``. pandas
 (``pandas.read_parquet``), PlotJuggler and DuckDB read it.
 
-``log.csv``: the CSV of :func:`hitl_bridge.experiments.fly.write_csv` (floats with 9
+``log.csv``: the CSV of :func:`hitl_bridge.experiments.runfiles.write_csv` (floats with 9
 significant digits, byte-identical for identical runs).
 """
 
@@ -23,7 +23,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.experiments.runner import COLUMNS, RunLog
+from hitl_bridge.experiments.columns import COLUMNS
+from hitl_bridge.experiments.runner import RunLog
 
 F64 = NDArray[np.float64]
 LogFormat = Literal["parquet", "csv"]
@@ -92,7 +93,7 @@ def write_log(runlog: RunLog, out_dir: str | Path, fmt: str,
     if fmt == "parquet":
         write_parquet(runlog, path, metadata)
     else:
-        from hitl_bridge.experiments.fly import write_csv
+        from hitl_bridge.experiments.runfiles import write_csv
 
         write_csv(runlog, path)
     return path
@@ -111,7 +112,7 @@ def read_log(path: str | Path) -> dict[str, F64]:
         table = pq.read_table(str(p))
         return {name: np.asarray(table.column(name).to_numpy(), dtype=np.float64)
                 for name in table.column_names}
-    from hitl_bridge.experiments.fly import read_csv
+    from hitl_bridge.experiments.runfiles import read_csv
 
     return read_csv(p)
 

@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from hitl_bridge.sim.params import BatteryParams, Powertrain
+from hitl_bridge.core.packed import PackedLayout
+from hitl_bridge.core.params import BatteryParams, Powertrain
 
 F64 = NDArray[np.float64]
 
@@ -32,12 +33,12 @@ _LIPO_OCV_V = np.array(
 
 
 @njit(cache=True)
-def motor_electrical_power_w(omega_rad_s: float, torque_nm: float, kv_rad_s_per_v: float,
+def motor_electrical_power_w(omega_rad_s: float, torque_n_m: float, kv_rad_s_per_v: float,
                              r_ohm: float, i0_a: float) -> float:
     """Electrical input power of one motor at shaft speed ``omega`` and load ``torque``."""
     if omega_rad_s <= 0.0:
         return 0.0
-    current = abs(torque_nm) * kv_rad_s_per_v + i0_a
+    current = abs(torque_n_m) * kv_rad_s_per_v + i0_a
     voltage = omega_rad_s / kv_rad_s_per_v + current * r_ohm
     return voltage * current
 
@@ -63,8 +64,29 @@ def open_circuit_voltage(soc: float, table: F64) -> float:
 
 
 #: layout of :class:`Battery`'s parameter vector and state vector (one compiled call a tick)
-_B_KV, _B_R, _B_I0, _B_EFF, _B_BASE, _B_CELLS, _B_CAPACITY, _B_RINT, _B_N = range(9)
-_S_V, _S_I, _S_P, _S_MAH, _S_N = range(5)
+_PARAMS = PackedLayout("battery parameters", [
+    ("kv", 1, "motor K_v"), ("r", 1, "motor resistance, ohm"), ("i0", 1, "no-load current, A"),
+    ("eff", 1, "ESC efficiency"), ("base", 1, "base load, W"), ("cells", 1, "cells in series"),
+    ("capacity", 1, "capacity, mAh"), ("rint", 1, "internal resistance, ohm"),
+])
+_B_KV = _PARAMS.offset("kv")
+_B_R = _PARAMS.offset("r")
+_B_I0 = _PARAMS.offset("i0")
+_B_EFF = _PARAMS.offset("eff")
+_B_BASE = _PARAMS.offset("base")
+_B_CELLS = _PARAMS.offset("cells")
+_B_CAPACITY = _PARAMS.offset("capacity")
+_B_RINT = _PARAMS.offset("rint")
+_B_N = _PARAMS.size
+_STATE = PackedLayout("battery state", [
+    ("v", 1, "terminal voltage, V"), ("i", 1, "current, A"), ("p", 1, "power, W"),
+    ("mah", 1, "charge drawn, mAh"),
+])
+_S_V = _STATE.offset("v")
+_S_I = _STATE.offset("i")
+_S_P = _STATE.offset("p")
+_S_MAH = _STATE.offset("mah")
+_S_N = _STATE.size
 
 
 @njit(cache=True)
@@ -168,12 +190,12 @@ class Battery:
     def cell_voltage_v(self) -> float:
         return self.voltage_v / self.p.cells
 
-    def step(self, omega_rad_s: F64, torque_nm: F64, dt_s: float) -> None:
+    def step(self, omega_rad_s: F64, torque_n_m: F64, dt_s: float) -> None:
         """Draw the power of the motors (shape (n,) speeds rad/s and shaft torques N m)."""
         pt = self.pt
         power = 0.0
         for i in range(omega_rad_s.shape[0]):
-            power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_nm[i]),
+            power += motor_electrical_power_w(float(omega_rad_s[i]), float(torque_n_m[i]),
                                               self._kv, pt.motor_resistance_ohm,
                                               pt.motor_no_load_current_a)
         _draw(power / pt.esc_efficiency, dt_s, self._pb, self._st, _LIPO_OCV_V)
