@@ -4,6 +4,7 @@ README itself (its "Add your own attitude controller" section) and flown here.""
 from __future__ import annotations
 
 import re
+import sys
 import types
 from pathlib import Path
 
@@ -28,6 +29,7 @@ def _readme_example() -> tuple[str, str]:
 def test_the_readme_controller_flies_the_rw_step(tmp_path: Path) -> None:
     code, yaml_text = _readme_example()
     module = types.ModuleType("readme_pd_example")
+    sys.modules[module.__name__] = module  # dataclasses look the module up by name
     exec(compile(code, "README.md", "exec"), module.__dict__)  # registers "pd-example"
     yaml_file = tmp_path / "my_pd.yaml"
     yaml_file.write_text(yaml_text)
