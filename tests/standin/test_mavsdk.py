@@ -118,7 +118,11 @@ def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
     origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
 
     # --- telemetry against the plant (on the ground, at rest: no timing skew)
-    wait_for("battery telemetry", lambda: math.isfinite(tel.battery().voltage_v), 60)
+    # each telemetry stream arrives on its own (MAVSDK reports NaN until it has)
+    wait_for("battery, position and attitude telemetry",
+             lambda: math.isfinite(tel.battery().voltage_v)
+             and math.isfinite(tel.position().latitude_deg)
+             and math.isfinite(tel.attitude_euler().roll_deg), 60)
     s = _snap(h)
     pos = tel.position()
     lat, lon, alt = origin.from_ned(s.pos_ned_m)
