@@ -23,6 +23,7 @@ simplest scheme that leaves the unsaturated law (and its fixed-time proof) untou
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -83,6 +84,10 @@ class FxtdoFxtismcGains:
     reference_td: TdGains
     y_td: TdGains
     compensate_kinematics: bool = True
+    #: what e1 is taken against: "shaped" (the default), the tracking differentiator's
+    #: smoothed Theta_d; "step", Theta_d as commanded, the paper's e1 = Theta - Theta_d (the
+    #: differentiator then supplies Theta_d-dot and Theta_d-ddot only, paper Remark 3)
+    reference: Literal["shaped", "step"] = "shaped"
 
 
 def reaching_time_bound_s(mu: float, sigma: float) -> float:
@@ -137,9 +142,9 @@ class FxTISMCLaw:
 # ---- controller state rows and flat parameters
 R_REF, R_OBS, R_INT, R_UPREV, R_FLAG, R_S = 0, 3, 11, 12, 13, 14
 N_ROWS = 15
-Q_K1, Q_K2, Q_MU, Q_SIG, Q_UPS, Q_RREF, Q_H0REF, Q_COMP, Q_RYAW = (OBS_NPAR + i
-                                                                   for i in range(9))
-N_PAR = OBS_NPAR + 9
+Q_K1, Q_K2, Q_MU, Q_SIG, Q_UPS, Q_RREF, Q_H0REF, Q_COMP, Q_RYAW, Q_STEP = (
+    OBS_NPAR + i for i in range(10))
+N_PAR = OBS_NPAR + 10
 
 
 @njit(cache=True)
@@ -167,8 +172,9 @@ def fxtdo_fxtismc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float,
     fxtdo_update(obs, theta, thd, dt, pobs, thd, True)
     e1 = np.empty(3)
     e2 = np.empty(3)
+    raw = P[Q_STEP] != 0.0
     for i in range(3):
-        d1 = theta[i] - ref[TD_X1, i]
+        d1 = theta[i] - (theta_d[i] if raw else ref[TD_X1, i])
         e1[i] = wrap_pi(d1) if i == 2 else d1
         e2[i] = thd[i] - ref[TD_X2, i]
     if first:
@@ -210,7 +216,7 @@ class FxtdoFxtismc:
             fxtdo_params(gains.observer, gains.y_td),
             [c.k1, c.k2, c.mu, c.sigma, c.upsilon, gains.reference_td.r,
              gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0,
-             gains.reference_td.r_yaw or -1.0],
+             gains.reference_td.r_yaw or -1.0, 1.0 if gains.reference == "step" else 0.0],
         ])
 
     def set_gains(self, gains: FxtdoFxtismcGains) -> None:

@@ -16,6 +16,7 @@ controllers; M_c from u as in the FxTISMC (same ``compensate_kinematics`` choice
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -60,6 +61,10 @@ class NtsmcGains:
     observer: LevantGains
     reference_td: TdGains
     compensate_kinematics: bool = True
+    #: what e1 is taken against: "shaped" (the default), the tracking differentiator's
+    #: smoothed Theta_d; "step", Theta_d as commanded, the paper's e1 = Theta - Theta_d (the
+    #: differentiator then supplies Theta_d-dot and Theta_d-ddot only, paper Remark 3)
+    reference: Literal["shaped", "step"] = "shaped"
 
     def validate(self) -> None:
         if not 1.0 < self.p / self.q < 2.0:
@@ -69,7 +74,7 @@ class NtsmcGains:
 R_REF, R_LEV, R_FLAG, R_U, R_S = 0, 3, 6, 7, 8
 N_ROWS = 9
 (Q_BETA, Q_PQ, Q_KS, Q_KP, Q_RHO, Q_L, Q_LAM0, Q_LAM1, Q_RREF, Q_H0REF,
- Q_COMP, Q_RYAW) = range(12)
+ Q_COMP, Q_RYAW, Q_STEP) = range(13)
 
 
 @njit(cache=True)
@@ -92,8 +97,9 @@ def ntsmc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float, P: F64,
     td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True, P[Q_RYAW])
     beta, pq = P[Q_BETA], P[Q_PQ]
     u = st[R_U]
+    raw = P[Q_STEP] != 0.0
     for i in range(3):
-        d1 = theta[i] - ref[TD_X1, i]
+        d1 = theta[i] - (theta_d[i] if raw else ref[TD_X1, i])
         e1 = wrap_pi(d1) if i == 2 else d1
         e2 = thd[i] - ref[TD_X2, i]
         s = e1 + sig_scalar(e2, pq) / beta
@@ -125,7 +131,7 @@ class FtdoNtsmc:
         g, o, td = gains, gains.observer, gains.reference_td
         return np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
                          o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0,
-                         td.r_yaw or -1.0])
+                         td.r_yaw or -1.0, 1.0 if g.reference == "step" else 0.0])
 
     def set_gains(self, gains: NtsmcGains) -> None:
         """Use ``gains`` from the next step on (in flight: the state is kept; the flat
