@@ -2,7 +2,9 @@
 
 Each entry is ``(name, "module:function")``; the function takes no arguments and returns a
 dict of figures (float or int) whose keys are stable contracts for other tools. Add yours to
-:data:`BENCHMARKS`. Imports are lazy so that one broken benchmark names itself.
+:data:`BENCHMARKS`. Imports are lazy so that one broken benchmark names itself. After the
+benchmarks, :func:`derived` adds the ratios of :data:`RATIOS` (and ``machine_ref_us``) and the
+text output lists every ratio with its goal.
 """
 
 from __future__ import annotations
@@ -27,6 +29,56 @@ BENCHMARKS: list[tuple[str, str]] = [
 ]
 
 
+#: (ratio key, numerator key, denominator key, goal, what it says): computed after the
+#: benchmarks when both figures were measured in this run, so that a reader on any machine
+#: judges the ratio, not an absolute time from somebody else's machine
+RATIOS: list[tuple[str, str, str, str, str]] = [
+    ("loopback_codec_ratio", "loopback_realtime_factor", "loopback_realtime_factor_nocodec",
+     ">= 0.8", "closed loop with the MAVLink codec / without (ideal estimator)"),
+    ("loopback_codec_ratio_sensor_estimator", "loopback_realtime_factor_sensor_estimator",
+     "loopback_realtime_factor_nocodec_sensor_estimator", ">= 0.8",
+     "the same with the sensor estimator"),
+    ("codec_pack_hil_sensor_ratio_to_pymavlink", "codec_pack_hil_sensor_us",
+     "codec_pack_hil_sensor_pymavlink_us", "< 1", "our HIL_SENSOR pack+frame / pymavlink's"),
+    ("loopback_step_in_machine_ref", "loopback_us_per_step", "machine_ref_us", "",
+     "one loopback step in units of the machine reference"),
+    ("autopilot_step_in_machine_ref", "autopilot_step_us", "machine_ref_us", "",
+     "one autopilot step in units of the machine reference"),
+    ("plant_step_in_machine_ref", "plant_step_us", "machine_ref_us", "",
+     "one plant step with sensors in units of the machine reference"),
+]
+#: ratios a benchmark reports itself: (key, goal, what it says)
+OWN_RATIOS: list[tuple[str, str, str]] = [
+    ("plant_wrapper_ratio", "<= 1.5", "Plant.step / its compiled physics kernel"),
+    ("autopilot_wrapper_ratio", "<= 1.5", "autopilot tick / the time inside its stages"),
+    ("px4_lockstep_ratio_to_bare", ">= 0.9", "the bridge against PX4 / a bare peer"),
+]
+
+
+def derived(figures: dict[str, float | int]) -> dict[str, float]:
+    """The ratios of :data:`RATIOS` whose two figures are in ``figures``, and
+    ``machine_ref_us``: pymavlink's own HIL_SENSOR pack time on this machine, the yardstick
+    the README's absolute figures are quoted against."""
+    out: dict[str, float] = {}
+    ref = figures.get("codec_pack_hil_sensor_pymavlink_us")
+    if ref is not None:
+        out["machine_ref_us"] = float(ref)
+    both = {**figures, **out}
+    for key, num, den, _, _ in RATIOS:
+        if num in both and den in both and both[den] > 0:
+            out[key] = float(both[num]) / float(both[den])
+    return out
+
+
+def _goal_met(value: float, goal: str) -> str:
+    if not goal:
+        return ""
+    op, limit = goal.split()
+    ok = {">=": value >= float(limit), "<=": value <= float(limit),
+          "<": value < float(limit)}[op]
+    return f"goal {goal}: {'met' if ok else 'NOT met'}"
+
+
 def run(selected: list[str] | None = None, as_json: bool = False) -> int:
     figures: dict[str, float | int] = {}
     for name, target in BENCHMARKS:
@@ -44,6 +96,17 @@ def run(selected: list[str] | None = None, as_json: bool = False) -> int:
             for key, value in result.items():
                 text = f"{value:.4g}" if isinstance(value, float) else str(value)
                 print(f"{key:40s} {text}")
+    extra = derived(figures)
+    figures.update(extra)
     if as_json:
         print(json.dumps(figures, sort_keys=True))
+        return 0
+    if "machine_ref_us" in figures:
+        print(f"\n[ratios] machine reference: pymavlink packs a HIL_SENSOR in "
+              f"{figures['machine_ref_us']:.3g} us here")
+    rows = [(k, g, w) for k, _, _, g, w in RATIOS] + OWN_RATIOS
+    for key, goal, what in rows:
+        if key in figures:
+            value = float(figures[key])
+            print(f"{key:40s} {value:<8.3g} {_goal_met(value, goal):22s} {what}")
     return 0

@@ -13,7 +13,9 @@ instrumented pass (a timing wrapper costs ~0.1 us per call, so the stages' sum e
 uninstrumented step a little): ``estimator``, ``guidance``, ``attitude``, ``allocation``,
 ``model`` (ISA density and the aerodynamic-moment estimate NDI uses), ``output`` (the
 allocator's shortfall B u - M_c, throttle conversion and the channel map), ``other`` (the
-rest: commander, land detector, AttitudeInput, finiteness check).
+rest: commander, land detector, failsafe checks, AttitudeInput, finiteness check).
+``autopilot_wrapper_ratio``: the median instrumented tick over the median time inside the
+named stages: what the autopilot's own glue costs on top of its stages (1.0: none).
 """
 
 from __future__ import annotations
@@ -154,4 +156,8 @@ def run(repeats: int = 2) -> dict[str, float | int]:
             setattr(autopilot_module, name, fn)
     for s in STAGES:
         figures[f"autopilot_stage_us_{s}"] = _median_us(stages[s])
+    # the whole instrumented tick over the part spent inside the named stages
+    total = [sum(stages[s][i] for s in STAGES) for i in range(len(stages["other"]))]
+    staged = [t - o for t, o in zip(total, stages["other"], strict=True)]
+    figures["autopilot_wrapper_ratio"] = _median_us(total) / _median_us(staged)
     return figures

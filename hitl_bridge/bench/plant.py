@@ -1,6 +1,14 @@
 """Benchmark ``plant_step_us``: median wall time of one full 250 Hz physics step — wind model
 (Dryden on), RK4 of rigid body + propulsion + aerodynamics + ground, ground truth and sensor
-sampling — in a hover at trim."""
+sampling — in a hover at trim.
+
+``plant_kernel_us`` is :meth:`Plant.step` alone (wind, physics, battery; no sensors),
+``plant_physics_kernel_us`` the compiled physics kernel :func:`step_kernel` alone, called
+with the plant's own arrays (its dispatch included), ``plant_wrapper_ratio`` the first over
+the second: what the Python shell around the compiled physics costs. ``plant_sensors_us``:
+``plant_step_us`` - ``plant_kernel_us``, what :meth:`Plant.sample_sensors` adds per tick (truth
+snapshot, IMU, magnetometer, barometer, airspeed, GPS at their rates).
+"""
 
 from __future__ import annotations
 
@@ -13,13 +21,14 @@ from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.core.params import SimParams, VehicleParams
 from hitl_bridge.model.layout import X_ROTOR
 from hitl_bridge.sim.demo import DEFAULT_SIM, DEFAULT_VEHICLE
-from hitl_bridge.sim.plant import Plant
+from hitl_bridge.sim.plant import Plant, step_kernel
 from hitl_bridge.sim.trim import hover_trim
 
 
 def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int]:
     """Figures: plant_step_us (median over batches of the mean per step), plant_step_us_min,
-    plant_kernel_us (plant.step alone, no sensors)."""
+    plant_kernel_us (plant.step alone, no sensors), plant_physics_kernel_us,
+    plant_wrapper_ratio, plant_sensors_us (see the module doc)."""
     vehicle = config.load(DEFAULT_VEHICLE, VehicleParams)
     sim = config.replace_path(config.load(DEFAULT_SIM, SimParams), "wind.dryden.enabled", True)
     plant = Plant(vehicle, sim, np.random.default_rng(0))
@@ -48,8 +57,22 @@ def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int
         for _ in range(steps_per_batch):
             plant.step(u)
         kernel.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
+    physics = []
+    for _ in range(batches):
+        reset()
+        x, vals, wind, p = plant.x, u.values, plant.wind_vector.copy(), plant.p
+        ws, out, dt_s, n_sub = plant._ws, plant.outputs, plant.dt_s, plant.substeps
+        t0 = time.perf_counter()
+        for _ in range(steps_per_batch):
+            step_kernel(x, vals, wind, p, dt_s, n_sub, ws, out, 1.0)
+        physics.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
+    step_us = float(np.median(kernel))
+    physics_us = float(np.median(physics))
     return {
         "plant_step_us": float(np.median(full)),
         "plant_step_us_min": float(np.min(full)),
-        "plant_kernel_us": float(np.median(kernel)),
+        "plant_kernel_us": step_us,
+        "plant_physics_kernel_us": physics_us,
+        "plant_wrapper_ratio": step_us / physics_us,
+        "plant_sensors_us": float(np.median(full)) - step_us,
     }

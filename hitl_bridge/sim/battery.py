@@ -115,6 +115,14 @@ def _step_rotors(omega_rad_s: F64, c_m: F64, dt_s: float, pb: F64, st: F64,
     _draw(power / pb[_B_EFF], dt_s, pb, st, table)
 
 
+#: for a caller that fuses the pack into its own compiled step (the plant's):
+#: ``step_rotors_kernel(omega, c_m, dt_s, pb, st, LIPO_OCV_V)`` on :meth:`Battery.arrays`,
+#: the terminal voltage at ``st[S_VOLTAGE]``
+step_rotors_kernel = _step_rotors
+S_VOLTAGE = _S_V
+LIPO_OCV_V = _LIPO_OCV_V
+
+
 class Battery:
     """Stateful pack. ``step`` once per physics tick with the rotor speeds and torques.
     ``voltage_v`` (terminal), ``current_a``, ``power_w`` (drawn from the pack) and
@@ -160,6 +168,11 @@ class Battery:
         st[_S_I] = self.p.base_load_a
         st[_S_P] = 0.0
         st[_S_V] = _terminal_voltage(st[_S_MAH], st[_S_I], self._pb, _LIPO_OCV_V)
+
+    def arrays(self) -> tuple[F64, F64]:
+        """The packed parameters and state (updated in place, never replaced) for
+        :data:`step_rotors_kernel`."""
+        return self._pb, self._st
 
     @property
     def voltage_v(self) -> float:

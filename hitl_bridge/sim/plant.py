@@ -84,11 +84,12 @@ from hitl_bridge.model.layout import (
     pack_params,
     zero_wind,
 )
-from hitl_bridge.sim.battery import Battery
+from hitl_bridge.sim.battery import LIPO_OCV_V, S_VOLTAGE, Battery, step_rotors_kernel
 from hitl_bridge.sim.ground import ground_forces
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 from hitl_bridge.sim.rigid_body import rigid_body_derivatives
-from hitl_bridge.sim.wind import WindModel
+from hitl_bridge.sim.wind import OK as WIND_OK
+from hitl_bridge.sim.wind import WindModel, wind_step
 
 if TYPE_CHECKING:
     from hitl_bridge.sim.faults import FaultInjector, FaultSpec
@@ -215,6 +216,42 @@ def step_kernel(x: F64, u: F64, wind: F64, p: F64, dt_s: float, n_sub: int, ws: 
     return -1
 
 
+#: :func:`plant_tick`'s return value for a wind-model error: this plus the wind's status
+WIND_ERROR = 100
+
+
+@njit(cache=True)
+def plant_tick(x: F64, u: F64, p: F64, dt_s: float, n_sub: int, ws_flat: F64, out: F64,
+               w_state: F64, w_p: F64, w_noise: F64, w_k: int, time_us: int, w_out: F64,
+               b_pb: F64, b_st: F64, c_m: F64, v_ref: float) -> int:
+    """The whole of :meth:`Plant.step` in one compiled call, for the default wind model and
+    no faults: the input check, the wind model's step (:func:`~hitl_bridge.sim.wind.wind_step`
+    on its arrays, noise row ``w_k``), the battery's voltage scale, :func:`step_kernel` and the
+    pack's draw — the same operations in the same order as the Python shell, so bit for bit
+    the same result. Returns -1 (stepped), the index (0-7) of an invalid input in ``u``
+    (nothing changed) or :data:`WIND_ERROR` + the wind kernel's status (nothing changed but
+    the wind's output array). ``ws_flat``: the scratch of :func:`step_kernel` flattened (a
+    one-dimensional argument is dispatched in half the time of a two-dimensional one)."""
+    bad = check_inputs(u, p)
+    if bad >= 0:
+        return bad
+    vn = out[O_VEL_NED]
+    ve = out[O_VEL_NED + 1]
+    vd = out[O_VEL_NED + 2]
+    status = wind_step(w_state, w_p, w_noise, w_k, time_us, out[O_VA], -x[X_POS + 2],
+                       math.sqrt(vn * vn + ve * ve + vd * vd), w_out)
+    if status != WIND_OK:
+        return WIND_ERROR + status
+    scale = 1.0
+    if v_ref > 0.0:
+        scale = b_st[S_VOLTAGE] / v_ref
+        if 1.0 < scale:  # Python's min(scale, 1.0), NaN included
+            scale = 1.0
+    step_kernel(x, u, w_out, p, dt_s, n_sub, ws_flat.reshape((5, N_STATE)), out, scale)
+    step_rotors_kernel(x[X_ROTOR:X_ROTOR + N_ROTORS], c_m, dt_s, b_pb, b_st, LIPO_OCV_V)
+    return -1
+
+
 @njit(cache=True)
 def truth_snapshot(x: F64, out: F64, lat0_deg: float, lon0_deg: float, alt0_m: float) -> F64:
     """Fresh array (13 + 40 + 3,): x[0:13], ``out``, then (lat deg, lon deg, alt m) of the
@@ -289,6 +326,7 @@ class Plant:
         self.wind_vector = np.zeros(N_WIND)
         self.wind_vector[W_SCALE] = 1.0
         self._ws = np.zeros((5, N_STATE))
+        self._ws_flat = self._ws.reshape(-1)  # the same memory
         self._xdot = np.zeros(N_STATE)
         self.tick = 0
         self._truth: GroundTruth | None = None
@@ -362,12 +400,16 @@ class Plant:
             vals = np.ascontiguousarray(vals, dtype=np.float64)
             if vals.shape != (N_ACTUATORS,):
                 raise ValueError(f"ActuatorInputs.values must have shape (8,), got {vals.shape}")
-        bad = check_inputs(vals, self.p)
-        if bad >= 0:
-            self._raise_input(bad, float(vals[bad]))
         out = self.outputs
         x = self.x
         faults = self.faults
+        wind_model = self._wind
+        if faults is None and type(wind_model) is WindModel:
+            self._fast_step(vals, wind_model)
+            return
+        bad = check_inputs(vals, self.p)
+        if bad >= 0:
+            self._raise_input(bad, float(vals[bad]))
         if faults is not None:
             faults.update(self.tick * self.dt_us)
             vals = faults.actuators(vals, x)
@@ -382,6 +424,27 @@ class Plant:
         scale = 1.0 if v_ref <= 0.0 else min(self.battery.voltage_v / v_ref, 1.0)
         step_kernel(x, vals, wind, self.p, self.dt_s, self.substeps, self._ws, out, scale)
         self.battery.step_rotors(x[X_ROTOR:X_ROTOR + N_ROTORS], self._c_m, self.dt_s)
+        self.tick += 1
+        self._truth = None
+
+    def _fast_step(self, vals: F64, wind_model: WindModel) -> None:
+        """:meth:`step` as one compiled call (:func:`plant_tick`): the default wind model and
+        no faults, the common case; the same result bit for bit."""
+        w_state, w_p, w_noise, w_k, w_out = wind_model.kernel_step_args()
+        b_pb, b_st = self.battery.arrays()
+        time_us = self.tick * self.dt_us
+        status = plant_tick(self.x, vals, self.p, self.dt_s, self.substeps, self._ws_flat,
+                            self.outputs, w_state, w_p, w_noise, w_k, time_us, w_out, b_pb,
+                            b_st, self._c_m, self._speed_reference_v)
+        if status != -1:
+            if status < WIND_ERROR:
+                self._raise_input(status, float(vals[status]))
+            out, x = self.outputs, self.x
+            vn, ve, vd = out[O_VEL_NED], out[O_VEL_NED + 1], out[O_VEL_NED + 2]
+            wind_model.raise_status(status - WIND_ERROR, time_us, float(out[O_VA]),
+                                    float(-x[X_POS + 2]), math.sqrt(vn * vn + ve * ve + vd * vd))
+        wind_model.advance()
+        self.wind_vector = w_out  # held over the step; kept for logging
         self.tick += 1
         self._truth = None
 

@@ -368,13 +368,33 @@ class WindModel:
         status = wind_step(self._state, self._p, self._noise, self._k, time_us, airspeed_m_s,
                            height_agl_m, ground_speed_m_s, self._out)
         if status != OK:
-            if status == BAD_INPUT:
-                raise ValueError(f"WindModel.step: non-finite input airspeed={airspeed_m_s!r}, "
-                                 f"height={height_agl_m!r}, ground speed={ground_speed_m_s!r}")
-            raise ValueError(f"WindModel.step: time went backwards to {time_us} us "
-                             f"(last {self._state[S_T_LAST]:.6f} s); call reset() first")
+            self.raise_status(status, time_us, airspeed_m_s, height_agl_m, ground_speed_m_s)
         self._k += 1
         return self._out
+
+    def kernel_step_args(self) -> tuple[F64, F64, F64, int, F64]:
+        """For a caller that runs :func:`wind_step` inside its own compiled step (the plant's):
+        ``(state, p, noise, k, out)`` of the next step, a new noise block drawn first when
+        one is due, exactly as :meth:`step` does; call :meth:`advance` after a step that
+        returned OK."""
+        if self._k == NOISE_BLOCK:
+            if self.params.dryden.enabled:
+                self._noise = self._rng.standard_normal((NOISE_BLOCK, N_NOISE))
+            self._k = 0
+        return self._state, self._p, self._noise, self._k, self._out
+
+    def advance(self) -> None:
+        """The noise row of :meth:`kernel_step_args` was used."""
+        self._k += 1
+
+    def raise_status(self, status: int, time_us: int, airspeed_m_s: float,
+                     height_agl_m: float, ground_speed_m_s: float) -> None:
+        """Raise the ValueError :meth:`step` raises for a :func:`wind_step` status."""
+        if status == BAD_INPUT:
+            raise ValueError(f"WindModel.step: non-finite input airspeed={airspeed_m_s!r}, "
+                             f"height={height_agl_m!r}, ground speed={ground_speed_m_s!r}")
+        raise ValueError(f"WindModel.step: time went backwards to {time_us} us "
+                         f"(last {self._state[S_T_LAST]:.6f} s); call reset() first")
 
 
 __doc__ = f"{__doc__}\n{PARAMS.table()}\n\n{STATE.table()}\n"

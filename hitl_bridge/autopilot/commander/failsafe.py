@@ -172,9 +172,11 @@ class FailsafeMonitor:
     # ------------------------------------------------------------------ checks
     def _check_motors(self, t_s: float, est: Any, u: ActuatorInputs) -> None:
         p = self.p
-        thr = u.values[0:4]
+        thr = u.values[0:4].tolist()
+        # numpy sums four elements left to right: the same total, without four ufunc calls
+        total = ((thr[0] + thr[1]) + thr[2]) + thr[3]
         for i in range(4):
-            others = (float(thr.sum()) - float(thr[i])) / 3.0
+            others = (total - thr[i]) / 3.0
             if thr[i] >= p.motor_full_throttle and others < p.motor_others_max_throttle:
                 self._motor_timer[i] += self.dt_s
             else:
