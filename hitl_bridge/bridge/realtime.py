@@ -132,6 +132,10 @@ class RealtimeBridge:
     the default 0.3 ms and 250 Hz); 0 = never spin.
     """
 
+    #: a start this late (s) is recorded in :attr:`stalls`
+    STALL_S = 0.05
+    MAX_STALLS = 20
+
     def __init__(self, plant: Plant, link: str | Transport, *,
                  channel_map: ChannelMap | None = None, gcs: Sequence[str | Transport] = (),
                  tlog: str | Path | TlogWriter | None = None,
@@ -161,6 +165,10 @@ class RealtimeBridge:
         self.armed = False
         self.lateness = LatenessHistogram()
         self.missed = 0
+        #: the worst late starts, (seconds since the run started, ms late), at most
+        #: :attr:`MAX_STALLS` of them, each over :attr:`STALL_S`: when in the run the clock was
+        #: lost, for a long run's report (the histogram says how often, not when)
+        self.stalls: list[tuple[float, float]] = []
         self.wall_time_s = 0.0
         #: what the bridge acts on, by message id (the rest is relayed to the ground stations)
         self.handlers: dict[int, Callable[[RawFrame], None]] = {
@@ -245,6 +253,8 @@ class RealtimeBridge:
             self.lateness.add(late * 1e6)
             if late > dt:
                 self.missed += 1
+                if late > self.STALL_S:
+                    self._record_stall(deadline - start, late)
             self.sender.send_tick(self.plant)
             self.plant.step(self._inputs)
             self.counters.steps += 1
@@ -254,6 +264,12 @@ class RealtimeBridge:
                 self._status(k, now - start)
         self.wall_time_s = time.monotonic() - start
         return self.jitter_stats()
+
+    def _record_stall(self, at_s: float, late_s: float) -> None:
+        stalls = self.stalls
+        stalls.append((round(at_s, 3), round(late_s * 1e3, 1)))
+        if len(stalls) > self.MAX_STALLS:  # keep the worst ones, in time order
+            stalls.remove(min(stalls, key=lambda s: s[1]))
 
     def jitter_stats(self) -> JitterStats:
         h = self.lateness
@@ -277,6 +293,7 @@ class RealtimeBridge:
             "bad_fields": self.guard.as_dict(),
             "jitter_us_p50": js.p50_us, "jitter_us_p99": js.p99_us, "jitter_us_max": js.max_us,
             "missed_deadlines": js.missed_deadlines,
+            "stalls": [{"at_s": at, "late_ms": ms} for at, ms in self.stalls],
         }
 
     def summary_line(self) -> str:

@@ -51,6 +51,12 @@ class LinkCounters:
     bytes_in: int = 0
     bytes_out: int = 0
     dropped: int = 0  #: send() calls whose bytes were discarded (no peer, peer gone, timeout)
+    #: of ``dropped``: the peer was not reading (a serial port whose output buffer was full:
+    #: the frame is dropped whole instead of waiting, so real time goes on)
+    full: int = 0
+    #: of ``dropped``: a frame the port took in part and could not finish within the serial
+    #: write timeout (the far end then sees one damaged frame)
+    write_stalls: int = 0
     reconnects: int = 0  #: connections after the first one
     timeouts: int = 0  #: recv() calls with timeout_s > 0 that returned no byte
     # framing (MavEndpoint)
@@ -123,6 +129,11 @@ class Transport(abc.ABC):
 
 def _wait_readable(sock: socket.socket | int, timeout_s: float) -> bool:
     ready, _, _ = select.select([sock], [], [], max(0.0, timeout_s))
+    return bool(ready)
+
+
+def _writable(fd: int) -> bool:
+    _, ready, _ = select.select([], [fd], [], 0.0)
     return bool(ready)
 
 
@@ -429,7 +440,16 @@ class SerialTransport(Transport):
 
     If the device disappears (USB unplugged, flight controller rebooting) the port is closed and
     reopened by later ``recv`` calls at most every ``reopen_interval_s``; a reopen is a new epoch.
+
+    A send never stalls real time: when the port cannot take more bytes (the flight controller
+    is not reading, its USB buffer is full) the frame is dropped whole and counted in ``full``;
+    a frame the port took in part waits at most :attr:`write_timeout_s` for the rest (counted
+    in ``write_stalls`` if it times out). pyserial's own blocking write with a 1 s timeout,
+    used before, let one slow reader stop the simulation for seconds.
     """
+
+    #: longest wait for the rest of a frame the port has taken in part (s): 5 periods at 250 Hz
+    write_timeout_s = 0.02
 
     def __init__(self, url: str, device: str, baud: int, reopen_interval_s: float = 0.5) -> None:
         super().__init__(url)
@@ -446,7 +466,8 @@ class SerialTransport(Transport):
 
     def _open(self) -> None:
         try:
-            port = self._serial_mod.Serial(self.device, self.baud, timeout=0, write_timeout=1.0)
+            port = self._serial_mod.Serial(self.device, self.baud, timeout=0,
+                                           write_timeout=self.write_timeout_s)
         except (OSError, self._serial_mod.SerialException) as exc:
             log.debug("%s: open failed: %s", self.url, exc)
             self._next_open = time.monotonic() + self.reopen_interval_s
@@ -473,10 +494,15 @@ class SerialTransport(Transport):
             self.counters.dropped += 1
             return
         try:
+            if not _writable(self._port.fileno()):
+                self.counters.dropped += 1
+                self.counters.full += 1
+                return
             n = self._port.write(data)
             self.counters.bytes_out += int(n or 0)
         except self._serial_mod.SerialTimeoutException:
             self.counters.dropped += 1
+            self.counters.write_stalls += 1
         except (OSError, self._serial_mod.SerialException) as exc:
             self.counters.dropped += 1
             self._lost(exc)

@@ -24,6 +24,7 @@ from hitl_bridge.mavlink.hil import (
 )
 from hitl_bridge.mavlink.mav import Framer, MavEndpoint
 from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.sim.plant import Plant
 
 DT_US = 4000
 
@@ -107,6 +108,65 @@ def test_deadlines_are_absolute() -> None:
     frames = MavEndpoint(b, 1, 1).recv_frames(0.0)
     assert [int(f.unpack()[0]) for f in frames if f.msg_id == HIL_SENSOR.id] == \
         [k * DT_US for k in range(50)]
+
+
+@pytest.mark.serial
+def test_a_flight_controller_that_stops_reading_costs_frames_not_real_time() -> None:
+    """Nobody reads the far end of the pseudo-terminal: once the kernel's buffer is full
+    (about 19 kB here) the bridge must drop each further frame whole (counted in ``full``)
+    instead of waiting in the write, and what did go out must be whole frames. Before, a
+    pyserial write waited up to 1 s per frame: the 4 s run took minutes and every write
+    after the buffer filled timed out (the one-hour HITL run's 37 s stall)."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    # with its sensors: full HIL_SENSOR frames (the calm, sensorless fixture's are 16 bytes)
+    plant = Plant(plant_fixtures.vehicle(), plant_fixtures.sim(), np.random.default_rng(1))
+    plant.reset(on_ground=True)
+    bridge = RealtimeBridge(plant, f"serial://{os.ttyname(slave)}?baud=921600",
+                            status_interval_s=1e9)
+    try:
+        stats = bridge.run(1000 * DT_US * 1e-6)  # 1,000 HIL_SENSOR frames, ~77 kB
+        link = bridge.transport.counters
+        assert stats.steps == 1000 and plant.tick == 1000
+        assert link.full > 0 and link.dropped == link.full + link.write_stalls
+        assert link.write_stalls <= 1  # at most the frame that met the full buffer
+        got = b""
+        while select.select([master], [], [], 0.0)[0]:
+            got += os.read(master, 65536)
+    finally:
+        bridge.close()
+        os.close(master)
+        os.close(slave)
+    # what was counted out arrived, plus at most the part of the one frame that timed out
+    # (pyserial does not say how much of it it wrote; a MAVLink 2 frame is <= 280 bytes)
+    assert link.bytes_out <= len(got) < link.bytes_out + 280 * link.write_stalls + 1
+    framer = Framer()
+    sensor_times = [int(f.unpack()[0]) for f in framer.feed(got) if f.msg_id == HIL_SENSOR.id]
+    # the first frames, in order from tick 0, then the rest dropped: no frame cut in two
+    # except possibly the one that timed out
+    assert sensor_times == [k * DT_US for k in range(len(sensor_times))]
+    assert 100 < len(sensor_times) < 1000
+    assert framer.counters.bad_crc <= link.write_stalls
+
+
+@pytest.mark.serial
+def test_a_stall_is_reported_with_when_it_happened() -> None:
+    """The summary lists the late starts over 50 ms with the time in the run they were due:
+    a sleep of 80 ms before step 100 makes the start due at 0.400 s late by >= 80 ms."""
+    a, _b = memory_pair("rt-stall", max_bytes=1 << 22)
+    plant = plant_fixtures.plant()
+
+    def late(k: int) -> None:
+        if k == 100:
+            time.sleep(0.08)
+
+    bridge = RealtimeBridge(plant, a, on_step=late, status_interval_s=1e9)
+    bridge.run(150 * DT_US * 1e-6)
+    stalls = bridge.summary()["stalls"]
+    bridge.close()
+    due = [s for s in stalls if s["at_s"] == 0.4]
+    assert due and due[0]["late_ms"] >= 80.0
+    assert all(s["late_ms"] > RealtimeBridge.STALL_S * 1e3 for s in stalls)
 
 
 def test_lateness_histogram_matches_numpy_in_fixed_memory() -> None:
