@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         "rss_growth_mb": warm[-1] - warm[0],
         "sim_time_s": s.get("sim_time_s"), "process_wall_s": wall,
         "summary": {k: v for k, v in s.items() if k not in ("link", "forward")},
+        "link_dropped": {k: s.get("link", {}).get(k) for k in ("dropped", "full", "write_stalls")},
         "bytes_to_fc": received[0],
         "pymavlink_hil_sensor_pack_us": ref_us,
     }

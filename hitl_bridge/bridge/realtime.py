@@ -165,10 +165,11 @@ class RealtimeBridge:
         self.armed = False
         self.lateness = LatenessHistogram()
         self.missed = 0
-        #: the worst late starts, (seconds since the run started, ms late), at most
-        #: :attr:`MAX_STALLS` of them, each over :attr:`STALL_S`: when in the run the clock was
-        #: lost, for a long run's report (the histogram says how often, not when)
-        self.stalls: list[tuple[float, float]] = []
+        #: the worst late starts, (seconds since the run started, ms late, ms the previous
+        #: step spent sending, ms of its whole work), at most :attr:`MAX_STALLS` of them, each
+        #: over :attr:`STALL_S`: when in the run the clock was lost and whether our own step
+        #: (a blocked write) or the wait before this one (the process not running) lost it
+        self.stalls: list[tuple[float, float, float, float]] = []
         self.wall_time_s = 0.0
         #: what the bridge acts on, by message id (the rest is relayed to the ground stations)
         self.handlers: dict[int, Callable[[RawFrame], None]] = {
@@ -234,6 +235,7 @@ class RealtimeBridge:
         start = time.monotonic()
         status_next = start + self.status_interval_s
         k = 0
+        prev_send_s = prev_work_s = 0.0  # the previous step's send and whole work, for stalls
         while n is None or k < n:
             if stop is not None and stop():
                 break
@@ -249,14 +251,18 @@ class RealtimeBridge:
             self._pump(0.0)
             if self.on_step is not None:
                 self.on_step(k)
-            late = time.monotonic() - deadline
+            t_start = time.monotonic()
+            late = t_start - deadline
             self.lateness.add(late * 1e6)
             if late > dt:
                 self.missed += 1
                 if late > self.STALL_S:
-                    self._record_stall(deadline - start, late)
+                    self._record_stall(deadline - start, late, prev_send_s, prev_work_s)
             self.sender.send_tick(self.plant)
+            t_sent = time.monotonic()
             self.plant.step(self._inputs)
+            prev_send_s = t_sent - t_start
+            prev_work_s = time.monotonic() - t_start
             self.counters.steps += 1
             k += 1
             if now >= status_next:
@@ -265,9 +271,11 @@ class RealtimeBridge:
         self.wall_time_s = time.monotonic() - start
         return self.jitter_stats()
 
-    def _record_stall(self, at_s: float, late_s: float) -> None:
+    def _record_stall(self, at_s: float, late_s: float, prev_send_s: float,
+                      prev_work_s: float) -> None:
         stalls = self.stalls
-        stalls.append((round(at_s, 3), round(late_s * 1e3, 1)))
+        stalls.append((round(at_s, 3), round(late_s * 1e3, 1), round(prev_send_s * 1e3, 1),
+                       round(prev_work_s * 1e3, 1)))
         if len(stalls) > self.MAX_STALLS:  # keep the worst ones, in time order
             stalls.remove(min(stalls, key=lambda s: s[1]))
 
@@ -293,7 +301,8 @@ class RealtimeBridge:
             "bad_fields": self.guard.as_dict(),
             "jitter_us_p50": js.p50_us, "jitter_us_p99": js.p99_us, "jitter_us_max": js.max_us,
             "missed_deadlines": js.missed_deadlines,
-            "stalls": [{"at_s": at, "late_ms": ms} for at, ms in self.stalls],
+            "stalls": [{"at_s": at, "late_ms": ms, "prev_send_ms": send, "prev_step_ms": work}
+                       for at, ms, send, work in self.stalls],
         }
 
     def summary_line(self) -> str:

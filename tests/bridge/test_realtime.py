@@ -151,8 +151,9 @@ def test_a_flight_controller_that_stops_reading_costs_frames_not_real_time() -> 
 
 @pytest.mark.serial
 def test_a_stall_is_reported_with_when_it_happened() -> None:
-    """The summary lists the late starts over 50 ms with the time in the run they were due:
-    a sleep of 80 ms before step 100 makes the start due at 0.400 s late by >= 80 ms."""
+    """The summary lists the late starts over 50 ms with the time in the run they were due and
+    what the step before spent: a sleep of 80 ms before step 100 makes the start due at
+    0.400 s late by >= 80 ms, with a previous step shorter than that."""
     a, _b = memory_pair("rt-stall", max_bytes=1 << 22)
     plant = plant_fixtures.plant()
 
@@ -166,6 +167,9 @@ def test_a_stall_is_reported_with_when_it_happened() -> None:
     bridge.close()
     due = [s for s in stalls if s["at_s"] == 0.4]
     assert due and due[0]["late_ms"] >= 80.0
+    # the previous step's own work is not what made it late (the sleep came after it):
+    # step 100 starts at least 80 ms - 4 ms after step 99's work ended
+    assert due[0]["prev_send_ms"] <= due[0]["prev_step_ms"] < due[0]["late_ms"]
     assert all(s["late_ms"] > RealtimeBridge.STALL_S * 1e3 for s in stalls)
 
 
