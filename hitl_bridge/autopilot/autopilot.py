@@ -4,7 +4,7 @@ One object that turns sensor measurements into actuator commands, in the order o
 Figure 2::
 
     estimate = estimator.update(frame)                      # sensors alone (or ground truth)
-    nav      = commander.step(t, estimate ...)              # mission or ground station
+    nav      = commander.step(CommanderInputs(t, estimate ...))  # mission or ground station
     setpoint = guidance.step(estimate, nav)                 # Θ_d, T_RW, T_FW, VTOL state
     M_c      = attitude.step(AttitudeInput(Θ, ω, Θ_d ...))  # FxTDO-FxTISMC, NDI or FTDO-NTSMC
     u        = allocator.solve([M_c, T_RW], q̄, mode)        # WLS, eqs. 52-58
@@ -45,6 +45,8 @@ from hitl_bridge.autopilot.attitude.controller import (
 )
 from hitl_bridge.autopilot.commander.commander import FlightMode
 from hitl_bridge.autopilot.commander.failsafe import Failsafe, FailsafeMonitor, FailsafeParams
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
+from hitl_bridge.autopilot.commander.land_detector import GroundContact, LandDetectorParams
 from hitl_bridge.autopilot.commander.mission import PaperMission, PaperMissionParams
 from hitl_bridge.autopilot.estimation.estimator import (
     Estimator,
@@ -61,7 +63,7 @@ from hitl_bridge.autopilot.guidance import (
 )
 from hitl_bridge.core import config
 from hitl_bridge.core.atmosphere import isa
-from hitl_bridge.core.config import num, register_kind
+from hitl_bridge.core.config import register_kind
 from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth, SensorFrame
 from hitl_bridge.core.outputs import ChannelMap, OutputMapConfig
@@ -73,22 +75,6 @@ from hitl_bridge.model.layout import N_OUT, O_VA, pack_params, zero_wind
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
-
-
-@dataclass(frozen=True, kw_only=True)
-class LandDetectorParams:
-    #: height above home below which the vehicle may be landed, m: the CG rests 0.26 m up, and
-    #: the baro/GPS height estimate drifts by tenths of a metre over a flight (0.45 m after
-    #: the HITL-like mission, which a 0.6 m limit never let land); PX4's land detector uses no
-    #: absolute height at all, the low thrust and zero climb rate decide
-    max_height_m: float = num(2.0, gt=0)
-    max_vertical_speed_m_s: float = num(0.3, gt=0)
-    #: lift-rotor thrust below this fraction of the weight counts as "not flying"
-    max_thrust_fraction: float = num(0.7, gt=0, le=1.2)
-    #: conditions must hold this long, s
-    hold_s: float = num(1.0, ge=0)
-    #: height above which the vehicle counts as airborne at once, m
-    takeoff_height_m: float = num(1.0, gt=0)
 
 
 @register_kind("autopilot")
@@ -115,10 +101,10 @@ class AutopilotParams:
 
 class Commander(Protocol):
     """Whatever decides where to fly: the paper's mission or a ground station's commands.
-    Returns None while disarmed (all outputs zero)."""
+    ``step`` takes one tick's :class:`CommanderInputs` (built by the autopilot) and returns
+    None while disarmed (all outputs zero)."""
 
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
-             landed: bool) -> NavCommand | None: ...
+    def step(self, inputs: CommanderInputs) -> NavCommand | None: ...
 
 
 class MissionCommander:
@@ -127,9 +113,9 @@ class MissionCommander:
     def __init__(self, mission: PaperMission):
         self.mission = mission
 
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
-             landed: bool) -> NavCommand | None:
-        cmd = self.mission.step(t_s, pos_ned_m, vel_ned_m_s, vtol, landed)
+    def step(self, inputs: CommanderInputs) -> NavCommand | None:
+        cmd = self.mission.step(inputs.t_s, inputs.pos_ned_m, inputs.vel_ned_m_s,
+                                inputs.vtol_state, inputs.landed)
         return None if self.mission.done else cmd
 
 
@@ -139,8 +125,7 @@ class FixedCommander:
     def __init__(self, cmd: NavCommand):
         self.cmd = cmd
 
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
-             landed: bool) -> NavCommand | None:
+    def step(self, inputs: CommanderInputs) -> NavCommand | None:
         return self.cmd
 
 
@@ -246,6 +231,9 @@ class StandInAutopilot:
         self.invalid_steps = 0
         self._warned = False
         self.failsafe = FailsafeMonitor(params.failsafe, self.dt_s)
+        #: ground contact (the land detector's first stage; the commander confirms it)
+        self.land_detector = GroundContact(params.land_detector, self.dt_s,
+                                           vehicle.mass_kg * G0_M_S2)
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -266,8 +254,8 @@ class StandInAutopilot:
             self.allocator.set_failed_rotors(())
         self.allocator.reset()
         self.attitude.reset(np.zeros(3), np.zeros(3))
-        self.landed = landed
-        self._land_timer_s = 0.0
+        self.land_detector.reset(landed)
+        self._battery_remaining: float | None = None
         self.armed = False
         self.time_s = 0.0
         self.saturated = False
@@ -303,10 +291,14 @@ class StandInAutopilot:
         return self.estimator.update(frame)
 
     def step(self, time_us: int, frame: SensorFrame | None,
-             truth: GroundTruth | None = None) -> ActuatorInputs:
-        """One control tick at sim time ``time_us``; returns the physical plant inputs."""
+             truth: GroundTruth | None = None, *,
+             battery_remaining: float | None = None) -> ActuatorInputs:
+        """One control tick at sim time ``time_us``; returns the physical plant inputs.
+        ``battery_remaining``: the pack's remaining fraction 0..1 as last reported (None:
+        unknown), for the commander's battery failsafe."""
         self.time_s = time_us * 1e-6
         self.last_frame = frame
+        self._battery_remaining = battery_remaining
         try:
             est = self.estimate(frame, truth)
             self.last_estimate = est
@@ -318,6 +310,16 @@ class StandInAutopilot:
         self.last_inputs = inputs
         return inputs
 
+    def estimate_valid(self, est: StateEstimate | None) -> bool:
+        """Whether ``est`` may be armed on (the commander's pre-arm check): the ideal
+        estimator always, the sensor estimator once attitude, heading and position are
+        aligned."""
+        if est is None:
+            return False
+        if self.params.estimator == "ideal":
+            return True
+        return bool(est.attitude_aligned and est.heading_aligned and est.position_valid)
+
     def _hold(self, why: str) -> ActuatorInputs:
         self.invalid_steps += 1
         if not self._warned:
@@ -328,7 +330,11 @@ class StandInAutopilot:
 
     def _control(self, est: StateEstimate) -> ActuatorInputs:
         vtol = self.guidance.state
-        cmd = self.commander.step(self.time_s, est.pos_ned_m, est.vel_ned_m_s, vtol, self.landed)
+        cmd = self.commander.step(CommanderInputs(
+            t_s=self.time_s, pos_ned_m=est.pos_ned_m, vel_ned_m_s=est.vel_ned_m_s,
+            vtol_state=vtol, landed=self.landed, heading_rad=float(est.euler_rad[2]),
+            estimator_valid=self.estimate_valid(est),
+            battery_remaining=self._battery_remaining))
         self.last_command = cmd
         if cmd is None:
             self.armed = False
@@ -344,7 +350,8 @@ class StandInAutopilot:
         sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
                                 cmd, on_ground=self.landed)
         self.last_setpoint = sp
-        self._update_landed(est, sp)
+        self.land_detector.update(-float(est.pos_ned_m[2]), float(est.vel_ned_m_s[2]),
+                                  sp.thrust_rw_n, sp.vtol_state)
         if self.landed or self._controller_reset_pending:
             # on the ground the contact holds the attitude: keep the attitude law (and its
             # integrals and observers) from winding up against it
@@ -399,25 +406,14 @@ class StandInAutopilot:
             announce(f"Failsafe: {e['failsafe']}",
                      None if mode is None else FlightMode[mode])
 
-    def _update_landed(self, est: StateEstimate, sp: Setpoint) -> None:
-        p = self.params.land_detector
-        height = -float(est.pos_ned_m[2])
-        weight = self.vehicle.mass_kg * G0_M_S2
-        if self.landed:
-            if height > p.takeoff_height_m:
-                self.landed = False
-                self._land_timer_s = 0.0
-            return
-        low = (height < p.max_height_m and abs(float(est.vel_ned_m_s[2]))
-               < p.max_vertical_speed_m_s and sp.thrust_rw_n < p.max_thrust_fraction * weight
-               and sp.vtol_state == VtolState.MC)
-        self._land_timer_s = self._land_timer_s + self.dt_s if low else 0.0
-        if self._land_timer_s >= p.hold_s:
-            self.landed = True
-
     def controls(self) -> F64:
         """The last command as HIL_ACTUATOR_CONTROLS.controls (16,), PX4 channel order."""
         return self.channel_map.encode_actuators(self.last_inputs)
+
+    @property
+    def landed(self) -> bool:
+        """On the ground, as the land detector's ground-contact stage sees it."""
+        return self.land_detector.landed
 
     @property
     def vtol_state(self) -> VtolState:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.autopilot.autopilot import AutopilotParams, MissionCommander, StandInAutopilot
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.commander.mission import MissionPhase, PaperMission
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core import config
@@ -76,9 +77,9 @@ class StepCommander:
         self._after = self.trim + np.radians(self.step_cfg.after_deg)
         self.cmd.attitude_rad = self._before.copy()
 
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
-             landed: bool) -> NavCommand | None:
-        self.cmd.attitude_rad = self._after if t_s >= self.step_cfg.t_step_s else self._before
+    def step(self, inputs: CommanderInputs) -> NavCommand | None:
+        after = inputs.t_s >= self.step_cfg.t_step_s
+        self.cmd.attitude_rad = self._after if after else self._before
         return self.cmd
 
 

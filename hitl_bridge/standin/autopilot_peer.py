@@ -380,7 +380,9 @@ class AutopilotPeer:
             controls: Sequence[float] = _ZEROS16
             armed = False
         else:
-            ap.step(t, frame, truth)
+            bat = self.battery
+            ap.step(t, frame, truth,
+                    battery_remaining=None if bat is None else float(bat.remaining))
             armed = ap.armed
             controls = ap.controls().tolist() if armed else _ZEROS16
         self._answer(t, controls, armed)

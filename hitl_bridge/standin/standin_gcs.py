@@ -207,17 +207,6 @@ def servo_outputs_us(autopilot: StandInAutopilot) -> tuple[int, ...]:
     return tuple(out)
 
 
-def estimator_valid(autopilot: StandInAutopilot) -> bool:
-    """Whether the estimate may be armed on (the pre-arm check): the ideal estimator always,
-    the sensor estimator once attitude, heading and position are aligned."""
-    est = autopilot.last_estimate
-    if est is None:
-        return False
-    if autopilot.params.estimator == "ideal":
-        return True
-    return bool(est.attitude_aligned and est.heading_aligned and est.position_valid)
-
-
 class StandInGcs:
     """The ground-station side of a running stand-in (module doc).
 
@@ -319,12 +308,6 @@ class StandInGcs:
         if self.peer is not None and self.peer.counters.connections != self._connections:
             self._connections = self.peer.counters.connections
             self._new_epoch()
-        self.commander.estimator_valid = estimator_valid(self.autopilot)
-        est = self.autopilot.last_estimate
-        if est is not None:
-            self.commander.heading_rad = float(est.euler_rad[2])
-        bat = self.peer.battery if self.peer is not None else None
-        self.commander.battery_remaining = None if bat is None else float(bat.remaining)
         self.server.vehicle = self.vehicle_view()
         self.server.poll(now)
         self.polls += 1

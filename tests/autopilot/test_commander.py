@@ -21,21 +21,29 @@ from hitl_bridge.autopilot.commander.commander import (
     MissionItem,
     MissionItemError,
 )
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.guidance import VtolState
 
 ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
 
 
 class Rig:
+    """The commander's caller: builds its inputs each tick from a kinematic double and the
+    estimator validity, heading and battery the test sets."""
+
     def __init__(self, **params: float) -> None:
         self.veh = PointMassVehicleDouble(dt_s=0.05)
         self.cmdr = Commander(CommanderParams(**params), ORIGIN)  # type: ignore[arg-type]
-        self.cmdr.estimator_valid = True
+        self.estimator_valid = True
+        self.heading_rad = 0.0
+        self.battery_remaining: float | None = None
         self.tick()
 
     def tick(self) -> None:
         v = self.veh
-        cmd = self.cmdr.step(v.t_s, v.pos_ned_m, v.vel_ned_m_s, v.vtol, v.landed)
+        cmd = self.cmdr.step(CommanderInputs(
+            v.t_s, v.pos_ned_m, v.vel_ned_m_s, v.vtol, v.landed, heading_rad=self.heading_rad,
+            estimator_valid=self.estimator_valid, battery_remaining=self.battery_remaining))
         v.step(cmd)
 
     def run_until(self, cond: object, max_s: float) -> float:
@@ -69,11 +77,13 @@ def test_px4_custom_modes() -> None:
 
 def test_prearm_checks_and_disarmed_means_no_command() -> None:
     r = Rig()
-    r.cmdr.estimator_valid = False
+    r.estimator_valid = False
+    r.tick()
     ok, why = r.cmdr.arm()
     assert not ok and "estimator" in why
-    assert r.cmdr.step(0.1, np.zeros(3), np.zeros(3), VtolState.MC, True) is None
-    r.cmdr.estimator_valid = True
+    assert r.cmdr.step(CommanderInputs(0.1, np.zeros(3), np.zeros(3), VtolState.MC, True)) is None
+    r.estimator_valid = True
+    r.tick()
     r.cmdr.set_mode(FlightMode.MISSION)  # refused: no mission, mode unchanged
     assert r.cmdr.mode == FlightMode.HOLD
     assert r.cmdr.arm() == (True, "")
@@ -218,7 +228,7 @@ class StickRig(Rig):
 
     def tick(self) -> None:
         if hasattr(self, "cmdr"):
-            self.cmdr.heading_rad = self.veh.heading_rad
+            self.heading_rad = self.veh.heading_rad
             self.cmdr.manual_control(*self.sticks)
         super().tick()
 
@@ -315,21 +325,21 @@ def test_battery_failsafe_levels_and_actions() -> None:
     assert r.cmdr.reposition(np.array([200.0, 0.0, -30.0]))[0]
     r.run(40.0)
     r.cmdr.pop_events()
-    r.cmdr.battery_remaining = 0.5
+    r.battery_remaining = 0.5
     r.run(1.0)
     assert r.cmdr.pop_events() == []
-    r.cmdr.battery_remaining = 0.14
+    r.battery_remaining = 0.14
     r.run(1.0)
     ev = [t for _, t in r.cmdr.pop_events()]
     assert ev == ["Low battery level: 14% remaining"] and r.cmdr.mode == FlightMode.HOLD
     r.run(1.0)
     assert r.cmdr.pop_events() == []  # once
-    r.cmdr.battery_remaining = 0.07
+    r.battery_remaining = 0.07
     r.run(1.0)
     assert r.cmdr.mode == FlightMode.RTL  # type: ignore[comparison-overlap]  # changed by the calls above
     assert any("Critical battery: 7%, returning" in t for _, t in r.cmdr.pop_events())
     r.run(5.0)
-    r.cmdr.battery_remaining = 0.049
+    r.battery_remaining = 0.049
     r.run(0.5)
     assert r.cmdr.mode == FlightMode.LAND
     assert any("Emergency battery: 5%, landing" in t for _, t in r.cmdr.pop_events())
@@ -340,7 +350,7 @@ def test_battery_failsafe_levels_and_actions() -> None:
     w.cmdr.arm()
     w.cmdr.takeoff(20.0)
     w.run_until(lambda: w.cmdr.mode == FlightMode.HOLD, 30.0)
-    w.cmdr.battery_remaining = 0.04
+    w.battery_remaining = 0.04
     w.run(1.0)
     assert w.cmdr.mode == FlightMode.HOLD
     assert any("Emergency battery level: 4% remaining" in t for _, t in w.cmdr.pop_events())
@@ -350,7 +360,7 @@ def test_battery_failsafe_levels_and_actions() -> None:
 
 def test_return_goes_to_the_nearest_of_home_and_the_rally_points() -> None:
     r = Rig()
-    r.cmdr.rally_ned_m = [np.array([300.0, 0.0, 0.0]), np.array([0.0, -400.0, 0.0])]
+    r.cmdr.set_rally([np.array([300.0, 0.0, 0.0]), np.array([0.0, -400.0, 0.0])])
     r.cmdr.arm()
     r.cmdr.takeoff(30.0)
     r.run_until(lambda: r.cmdr.mode == FlightMode.HOLD, 30.0)

@@ -30,6 +30,7 @@ from hitl_bridge.autopilot.commander.commander import (
     MavCmd,
     MavFrame,
 )
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.guidance import GuidanceParams
 from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
@@ -68,7 +69,7 @@ class Bench:
         # no preflight auto-disarm: the bench runs many times faster than real time, so a
         # test waiting on the wall clock would see COM_DISARM_PRFLT fire
         self.cmdr = Commander(CommanderParams(disarm_preflight_s=0.0), ORIGIN)
-        self.cmdr.estimator_valid = True
+        self.estimator_valid = True  #: the commander's input each tick
         self.store = ParamStore()
         commander_params(self.store, self.cmdr)
         self.guid = GuidanceHolder()
@@ -88,10 +89,15 @@ class Bench:
                                v.speed, battery_voltage_v=16.2, battery_current_a=12.5,
                                battery_remaining_pct=87.0, servo_output_us=(1500,) * 8)
 
-    def pump(self) -> None:
+    def inputs(self) -> CommanderInputs:
+        """The commander's inputs this tick (the double's state, the estimator validity)."""
         v = self.veh
-        cmd = self.cmdr.step(v.t_s, v.pos_ned_m, v.vel_ned_m_s, v.vtol, v.landed)
-        v.step(cmd)
+        return CommanderInputs(v.t_s, v.pos_ned_m, v.vel_ned_m_s, v.vtol, v.landed,
+                               estimator_valid=self.estimator_valid)
+
+    def pump(self) -> None:
+        cmd = self.cmdr.step(self.inputs())
+        self.veh.step(cmd)
         self.server.vehicle = self._view()
         self.server.poll(time.monotonic())
 
@@ -226,11 +232,11 @@ def test_qgc_connect_sequence_within_2_s(bench: Bench) -> None:
 # ----------------------------------------------------------------------------- commands
 def test_arm_disarm_and_refusals(bench: Bench) -> None:
     gcs = GroundStation(bench)
-    bench.cmdr.estimator_valid = False
+    bench.estimator_valid = False
     ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert gcs.wait("STATUSTEXT", lambda m: "estimator" in m.text) is not None
-    bench.cmdr.estimator_valid = True
+    bench.estimator_valid = True
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     hb = gcs.wait("HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb is not None and bench.cmdr.armed
@@ -670,7 +676,11 @@ def test_px4_streams_setpoints_estimator_pressure_vibration(bench: Bench) -> Non
     v.pos_target_ned_m = np.array([10.0, -4.0, -20.0])
     v.pressure_hpa, v.diff_pressure_hpa, v.temperature_c = 954.6, 2.7, 11.8
     v.vibration_m_s2 = np.array([0.3, 0.2, 0.5])
-    bench.pump = lambda: bench.server.poll(time.monotonic())  # type: ignore[method-assign]
+    def pump() -> None:  # the commander ticks, the view stays the test's
+        bench.cmdr.step(bench.inputs())
+        bench.server.poll(time.monotonic())
+
+    bench.pump = pump  # type: ignore[method-assign]
     bench.server.vehicle = v
     at = gcs.wait("ATTITUDE_TARGET", timeout_s=3.0)
     w, x, y, z = at.q
@@ -689,7 +699,7 @@ def test_px4_streams_setpoints_estimator_pressure_vibration(bench: Bench) -> Non
     vib = gcs.wait("VIBRATION", timeout_s=15.0)
     assert_allclose([vib.vibration_x, vib.vibration_y, vib.vibration_z], [0.3, 0.2, 0.5],
                     rtol=1e-6)
-    bench.cmdr.estimator_valid = False
+    bench.estimator_valid = False
     gcs.inbox.clear()
     es = gcs.wait("ESTIMATOR_STATUS", timeout_s=5.0)
     assert es.flags == 0

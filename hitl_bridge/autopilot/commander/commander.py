@@ -1,9 +1,11 @@
 """The stand-in autopilot's commander: flight modes, arming, landing detection and missions.
 
 The commander sits above :class:`hitl_bridge.autopilot.guidance.Guidance`: once per control tick
-``step(t_s, pos_ned_m, vel_ned_m_s, vtol_state, landed)`` turns the mode, the ground station's
-requests and the mission into a :class:`NavCommand` (or ``None`` while disarmed: motors off).
-It knows nothing of MAVLink framing; :mod:`hitl_bridge.standin.gcs` maps messages onto its methods.
+``step(inputs)`` (a :class:`~hitl_bridge.autopilot.commander.inputs.CommanderInputs` its caller
+builds: estimate, VTOL state, ground contact, estimator validity, battery) turns the mode, the
+ground station's requests and the mission into a :class:`NavCommand` (or ``None`` while
+disarmed: motors off). It knows nothing of MAVLink framing; :mod:`hitl_bridge.standin.gcs`
+maps messages onto its methods.
 The numbers it shares with MAVLink (PX4 custom modes, MAV_CMD, MAV_FRAME, MAV_LANDED_STATE,
 MAV_MISSION_RESULT, MAV_SEVERITY) are spelled as enums here with the protocol's values.
 
@@ -43,250 +45,42 @@ import dataclasses
 import enum
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.autopilot.commander.geofence import Geofence
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
+from hitl_bridge.autopilot.commander.land_detector import LandingConfirmation
+from hitl_bridge.autopilot.commander.types import (
+    ARMABLE_MODES,
+    GLOBAL_FRAMES,
+    NAV_COMMANDS,
+    NO_OP_COMMANDS,
+    RELATIVE_FRAMES,
+    STICK_MODES,
+    SUPPORTED_COMMANDS,
+    BatteryLevel,
+    CommanderParams,
+    FlightMode,
+    GeoPoint,
+    LandedState,
+    MavCmd,
+    MavFrame,
+    MissionItem,
+    MissionItemError,
+    Severity,
+)
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
-from hitl_bridge.core.config import Invalid, num
-from hitl_bridge.core.geodesy import geodetic_to_ned as _geodetic_to_ned
-from hitl_bridge.core.geodesy import ned_to_geodetic as _ned_to_geodetic
 from hitl_bridge.core.rotations import wrap_pi
 
 log = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
 
-# --------------------------------------------------------------------------- protocol enums
-class FlightMode(enum.Enum):
-    """Stand-in modes with their PX4 custom mode (main, sub) from PX4's px4_custom_mode.h."""
-
-    MANUAL = (1, 0)  # PX4_CUSTOM_MAIN_MODE_MANUAL: not supported (unassisted sticks)
-    ALTCTL = (2, 0)  # PX4_CUSTOM_MAIN_MODE_ALTCTL
-    POSCTL = (3, 0)  # PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_POSCTL_POSCTL
-    HOLD = (4, 3)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER
-    TAKEOFF = (4, 2)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
-    MISSION = (4, 4)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION
-    RTL = (4, 5)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_RTL
-    LAND = (4, 6)  # AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND
-
-    @property
-    def px4_main(self) -> int:
-        return int(self.value[0])
-
-    @property
-    def px4_sub(self) -> int:
-        return int(self.value[1])
-
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode as PX4 packs it: main << 16 | sub << 24."""
-        return (self.px4_main << 16) | (self.px4_sub << 24)
-
-    @classmethod
-    def from_px4(cls, main: int, sub: int) -> FlightMode | None:
-        """The mode of a PX4 (main, sub) pair, or None if the stand-in has no such mode.
-
-        PX4 accepts POSCTL with sub 0 only; AUTO needs a sub mode.
-        """
-        for mode in cls:
-            if mode.value == (main, sub):
-                return mode
-        return None
-
-    @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> FlightMode | None:
-        return cls.from_px4((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
-
-
-class BatteryLevel(enum.IntEnum):
-    """The battery failsafe's levels (PX4's battery_status warning)."""
-
-    OK = 0
-    LOW = 1
-    CRITICAL = 2
-    EMERGENCY = 3
-
-
-class LandedState(enum.IntEnum):
-    """MAV_LANDED_STATE."""
-
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class Severity(enum.IntEnum):
-    """MAV_SEVERITY (STATUSTEXT)."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-class MavCmd(enum.IntEnum):
-    """The MAV_CMD values of the mission items the commander executes."""
-
-    NAV_WAYPOINT = 16
-    NAV_LOITER_UNLIM = 17
-    NAV_LOITER_TIME = 19
-    NAV_RETURN_TO_LAUNCH = 20
-    NAV_LAND = 21
-    NAV_TAKEOFF = 22
-    NAV_VTOL_TAKEOFF = 84
-    NAV_VTOL_LAND = 85
-    DO_CHANGE_SPEED = 178
-    DO_DIGICAM_CONTROL = 203
-    DO_SET_CAM_TRIGG_DIST = 206
-    SET_CAMERA_MODE = 530
-    IMAGE_START_CAPTURE = 2000
-    IMAGE_STOP_CAPTURE = 2001
-    DO_VTOL_TRANSITION = 3000
-
-
-class MavFrame(enum.IntEnum):
-    """MAV_FRAME values a mission item may use."""
-
-    GLOBAL = 0
-    LOCAL_NED = 1
-    MISSION = 2
-    GLOBAL_RELATIVE_ALT = 3
-    GLOBAL_INT = 5
-    GLOBAL_RELATIVE_ALT_INT = 6
-
-
-class MissionItemError(enum.IntEnum):
-    """Why an item is refused; the values are MAV_MISSION_RESULT's."""
-
-    UNSUPPORTED_FRAME = 2
-    UNSUPPORTED = 3
-    NO_SPACE = 4
-    INVALID_PARAM1 = 6
-    INVALID_PARAM2 = 7
-    INVALID_PARAM3 = 8
-    INVALID_PARAM4 = 9
-    INVALID_PARAM5_X = 10
-    INVALID_PARAM6_Y = 11
-    INVALID_PARAM7 = 12
-
-
-_NAV_COMMANDS = frozenset({MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM, MavCmd.NAV_LOITER_TIME,
-                           MavCmd.NAV_LAND, MavCmd.NAV_TAKEOFF, MavCmd.NAV_VTOL_TAKEOFF,
-                           MavCmd.NAV_VTOL_LAND})
-_NO_OP_COMMANDS = frozenset({MavCmd.DO_DIGICAM_CONTROL, MavCmd.DO_SET_CAM_TRIGG_DIST,
-                             MavCmd.SET_CAMERA_MODE, MavCmd.IMAGE_START_CAPTURE,
-                             MavCmd.IMAGE_STOP_CAPTURE})
-_SUPPORTED_COMMANDS = frozenset(int(c) for c in MavCmd)
-_GLOBAL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT, MavFrame.GLOBAL_RELATIVE_ALT,
-                            MavFrame.GLOBAL_RELATIVE_ALT_INT})
-_RELATIVE_FRAMES = frozenset({MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT})
-_ARMABLE_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.HOLD,
-                            FlightMode.TAKEOFF, FlightMode.MISSION})
-#: the modes the sticks fly
-_STICK_MODES = frozenset({FlightMode.POSCTL, FlightMode.ALTCTL})
-
-
-# --------------------------------------------------------------------------- data
-@dataclass(frozen=True, slots=True)
-class GeoPoint:
-    """A WGS-84 point: latitude/longitude in degrees, ellipsoidal height in metres."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-
-    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> F64:
-        """(3,) NED metres of a geodetic point in the frame at this origin."""
-        return np.array(_geodetic_to_ned(lat_deg, lon_deg, alt_m, self.lat_deg, self.lon_deg,
-                                         self.alt_m))
-
-    def from_ned(self, pos_ned_m: F64) -> tuple[float, float, float]:
-        """(lat deg, lon deg, alt m) of a (3,) NED position in the frame at this origin."""
-        return _ned_to_geodetic(float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]),
-                                self.lat_deg, self.lon_deg, self.alt_m)
-
-
-@dataclass(frozen=True, slots=True)
-class MissionItem:
-    """One mission item as MISSION_ITEM_INT carries it (``x``/``y`` are degE7 in global
-    frames; ``z`` is metres, relative to home in the relative-altitude frames)."""
-
-    command: int
-    frame: int = MavFrame.GLOBAL_RELATIVE_ALT_INT
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    autocontinue: bool = True
-
-
-@dataclass(frozen=True, kw_only=True)
-class CommanderParams:
-    """Mode-logic settings (PX4's names in comments: the GCS exposes them under those)."""
-
-    takeoff_alt_m: float = num(10.0, gt=0)  # MIS_TAKEOFF_ALT
-    acceptance_radius_mc_m: float = num(2.0, gt=0)
-    acceptance_radius_fw_m: float = num(40.0, gt=0)  # NAV_ACC_RAD
-    alt_acceptance_mc_m: float = num(1.0, gt=0)  # NAV_MC_ALT_RAD
-    alt_acceptance_fw_m: float = num(10.0, gt=0)  # NAV_FW_ALT_RAD
-    loiter_radius_fw_m: float = num(80.0, gt=0)  # NAV_LOITER_RAD
-    rtl_return_alt_m: float = num(30.0, gt=0)  # RTL_RETURN_ALT
-    #: a FW vehicle landing somewhere starts its back transition this far from the point
-    back_transition_dist_m: float = num(150.0, gt=0)
-    land_detect_time_s: float = num(1.0, gt=0)
-    land_max_horizontal_speed_m_s: float = num(0.5, gt=0)
-    land_max_vertical_speed_m_s: float = num(0.3, gt=0)
-    disarm_after_land_s: float = num(2.0, ge=0)  # COM_DISARM_LAND
-    #: disarm when armed on the ground this long without taking off (0: never)
-    disarm_preflight_s: float = num(10.0, ge=0)  # COM_DISARM_PRFLT
-    max_mission_items: int = num(500, gt=0)
-    # --- Position mode from MANUAL_CONTROL sticks (see Commander.manual_control)
-    manual_max_speed_m_s: float = num(5.0, gt=0)  # MPC_VEL_MANUAL: MC, full stick
-    #: climb / descent rate at full stick, MC and FW (the guidance's own limits, PX4's
-    #: MPC_Z_VEL_MAX_UP/DN, also apply)
-    manual_max_climb_m_s: float = num(3.0, gt=0)
-    manual_max_descent_m_s: float = num(1.5, gt=0)
-    manual_max_yaw_rate_deg_s: float = num(60.0, gt=0)  # MPC_MAN_Y_MAX: MC
-    manual_max_turn_rate_deg_s: float = num(12.0, gt=0)  # FW course rate, full roll stick
-    manual_deadzone: float = num(0.1, ge=0, lt=1)  # MAN_DEADZONE: fraction of full stick
-    manual_max_tilt_deg: float = num(20.0, gt=0, lt=60)  # MPC_MAN_TILT_MAX: MC Altitude mode
-    fw_manual_roll_max_deg: float = num(30.0, gt=0, lt=60)  # FW_MAN_R_MAX: FW Altitude mode
-    # --- geofence (hitl_bridge.autopilot.commander.geofence)
-    #: GF_ACTION on a breach: 0 none, 1 warning, 2 Hold, 3 Return, 5 Land (4, flight
-    #: termination, is refused: the stand-in has no parachute to cut to)
-    fence_action: int = num(2, ge=0, le=5)
-    fence_max_hor_dist_m: float = num(0.0, ge=0)  # GF_MAX_HOR_DIST from home, 0 = off
-    fence_max_ver_dist_m: float = num(0.0, ge=0)  # GF_MAX_VER_DIST above home, 0 = off
-
-    # --- battery failsafe (the plant's pack, as the simulator reports it)
-    bat_low_thr: float = num(0.15, ge=0, le=0.5)  # BAT_LOW_THR: remaining fraction
-    bat_crit_thr: float = num(0.07, ge=0, le=0.5)  # BAT_CRIT_THR
-    bat_emergency_thr: float = num(0.05, ge=0, le=0.5)  # BAT_EMERGEN_THR
-    #: COM_LOW_BAT_ACT: 0 warning only (PX4's default), 2 Land at critical, 3 Return at
-    #: critical and Land at emergency
-    low_bat_action: int = num(0, ge=0, le=3)
-
-    def validate(self) -> None:
-        if not self.bat_emergency_thr <= self.bat_crit_thr <= self.bat_low_thr:
-            raise Invalid("bat_emergency_thr <= bat_crit_thr <= bat_low_thr",
-                          "thresholds in increasing order")
-        if self.low_bat_action == 1:
-            raise Invalid("low_bat_action", "0, 2 or 3 (PX4 has no action 1)", 1)
-        if self.fence_action == 4:
-            raise Invalid("fence_action", "0, 1, 2, 3 or 5 (4, flight termination, is not "
-                          "simulated)", 4)
+__all__ = ["BatteryLevel", "Commander", "CommanderInputs", "CommanderParams", "FlightMode",
+           "GeoPoint", "LandedState", "MavCmd", "MavFrame", "MissionItem",
+           "MissionItemError", "Severity"]
 
 
 class _Phase(enum.Enum):
@@ -314,13 +108,15 @@ class Commander:
     station (mode changes, arming, mission progress) queue up in :meth:`pop_events`; reached
     mission items in :meth:`pop_reached`.
 
-    Attributes the autopilot sets: ``estimator_valid`` (a pre-arm check).
+    Everything it reads of the vehicle comes through :meth:`step`'s
+    :class:`CommanderInputs`; :attr:`inputs` is the last tick's.
     """
 
     def __init__(self, params: CommanderParams, origin: GeoPoint | None = None):
         self.p = params
         self.origin = origin if origin is not None else GeoPoint(0.0, 0.0, 0.0)
-        self.estimator_valid = False
+        #: the last tick's inputs (before the first: at the origin, estimator not valid)
+        self.inputs = CommanderInputs(0.0, np.zeros(3), np.zeros(3), VtolState.MC, True)
         self.armed = False
         self.mode = FlightMode.HOLD
         self.landed_state = LandedState.ON_GROUND
@@ -343,7 +139,7 @@ class Commander:
         self._phase = _Phase.START
         self._phase_t_s = 0.0
         self._leg_start_ned_m = np.zeros(3)
-        self._maybe_landed_since: float | None = None
+        self._landing = LandingConfirmation()
         self._ground_since: float | None = None
         self._was_in_air = False
         self._armed_t_s = 0.0
@@ -356,15 +152,10 @@ class Commander:
         self._sticks: tuple[float, float, float, float] | None = None
         self._braking = False
         self._course_rad = 0.0
-        #: the vehicle's heading as the estimator has it (set by the autopilot's owner), rad
-        self.heading_rad = 0.0
         self.fence = Geofence()
         #: rally points (NED m from the origin): Return goes to the nearest of them and home
         self.rally_ned_m: list[F64] = []
         self._rtl_dest = np.zeros(3)
-        #: the battery's remaining fraction 0..1 (set by whoever reads BATTERY_STATUS;
-        #: None = unknown: no battery failsafe)
-        self.battery_remaining: float | None = None
         self.battery_level = BatteryLevel.OK
         #: a breach is acted on once, when it begins
         self.fence_breached = False
@@ -401,6 +192,21 @@ class Commander:
 
     # ------------------------------------------------------------------ state queries
     @property
+    def estimator_valid(self) -> bool:
+        """The estimate may be armed on (the last tick's input; a pre-arm check)."""
+        return self.inputs.estimator_valid
+
+    @property
+    def heading_rad(self) -> float:
+        """The vehicle's heading as the estimator has it (the last tick's input), rad."""
+        return self.inputs.heading_rad
+
+    @property
+    def battery_remaining(self) -> float | None:
+        """The battery's remaining fraction 0..1 (the last tick's input; None: unknown)."""
+        return self.inputs.battery_remaining
+
+    @property
     def in_air(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF,
                                      LandedState.LANDING)
@@ -416,7 +222,7 @@ class Commander:
             return "Arming denied: estimator not ready"
         if self.landed_state != LandedState.ON_GROUND:
             return "Arming denied: not landed"
-        if self.mode not in _ARMABLE_MODES:
+        if self.mode not in ARMABLE_MODES:
             return f"Arming denied: not possible in {self.mode.name} mode"
         if self.mode == FlightMode.MISSION and not self.mission:
             return "Arming denied: no valid mission"
@@ -615,6 +421,10 @@ class Commander:
             self._event(Severity.EMERGENCY, f"Emergency battery level: {pct}% remaining")
 
     # ------------------------------------------------------------------ geofence
+    def set_rally(self, points_ned_m: list[F64]) -> None:
+        """Rally points (NED m from the origin): Return goes to the nearest of them and home."""
+        self.rally_ned_m = [np.asarray(r, dtype=float) for r in points_ned_m]
+
     def set_fence(self, fence: Geofence) -> None:
         """Replace the geofence (an empty one: no polygon/circle fence)."""
         self.fence = fence
@@ -685,7 +495,7 @@ class Commander:
         if self._sticks is None:
             return
         self._sticks = None
-        if self.mode in _STICK_MODES:
+        if self.mode in STICK_MODES:
             self._event(Severity.WARNING, "Manual control lost: Hold")
             self.hold()
 
@@ -790,10 +600,10 @@ class Commander:
     def validate_item(self, item: MissionItem) -> MissionItemError | None:
         """None if the commander can fly ``item``, else why not (a MAV_MISSION_RESULT)."""
         cmd = item.command
-        if cmd not in _SUPPORTED_COMMANDS:
+        if cmd not in SUPPORTED_COMMANDS:
             return MissionItemError.UNSUPPORTED
-        if cmd in _NAV_COMMANDS:
-            if item.frame not in _GLOBAL_FRAMES:
+        if cmd in NAV_COMMANDS:
+            if item.frame not in GLOBAL_FRAMES:
                 return MissionItemError.UNSUPPORTED_FRAME
             if not -900_000_000 <= item.x <= 900_000_000:
                 return MissionItemError.INVALID_PARAM5_X
@@ -854,24 +664,23 @@ class Commander:
         else:
             n, e, d_abs = (float(v) for v in self.origin.to_ned(item.x * 1e-7, item.y * 1e-7,
                                                                  item.z))
-        if item.frame in _RELATIVE_FRAMES:
+        if item.frame in RELATIVE_FRAMES:
             d = float(self.home_ned_m[2]) - item.z
         else:
             d = d_abs
         return np.array([n, e, d])
 
     # ------------------------------------------------------------------ the tick
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol_state: VtolState,
-             landed: bool) -> NavCommand | None:
-        """One tick. ``pos_ned_m``/``vel_ned_m_s``: (3,) NED m, m/s from the origin;
-        ``vtol_state``: the guidance's current state; ``landed``: ground contact as the
-        autopilot sees it. Returns the navigation command, or None while disarmed."""
-        dt_s = min(max(float(t_s) - self.t_s, 0.0), 0.1)
-        self.t_s = float(t_s)
-        self.pos_ned_m = np.asarray(pos_ned_m, dtype=float).copy()
-        self.vel_ned_m_s = np.asarray(vel_ned_m_s, dtype=float).copy()
-        self._prev_vtol, self.vtol_state = self.vtol_state, vtol_state
-        self._detect_land(landed)
+    def step(self, inputs: CommanderInputs) -> NavCommand | None:
+        """One tick on ``inputs`` (:class:`CommanderInputs`). Returns the navigation command,
+        or None while disarmed."""
+        self.inputs = inputs
+        dt_s = min(max(float(inputs.t_s) - self.t_s, 0.0), 0.1)
+        self.t_s = float(inputs.t_s)
+        self.pos_ned_m = np.asarray(inputs.pos_ned_m, dtype=float).copy()
+        self.vel_ned_m_s = np.asarray(inputs.vel_ned_m_s, dtype=float).copy()
+        self._prev_vtol, self.vtol_state = self.vtol_state, inputs.vtol_state
+        self._detect_land(inputs.landed)
         if not self.armed:
             self.home_ned_m = self.pos_ned_m.copy()  # home follows the vehicle until arming
             self._want_vtol = VtolState.MC
@@ -879,7 +688,7 @@ class Commander:
         if self._auto_disarm():
             return None
         if self.vtol_state != self._prev_vtol and (self.mode == FlightMode.HOLD
-                                                   or self.mode in _STICK_MODES):
+                                                   or self.mode in STICK_MODES):
             if self.vtol_state == VtolState.FW:
                 self._hold_here()
                 if self.mode == FlightMode.POSCTL and self._sticks is not None:
@@ -899,28 +708,22 @@ class Commander:
         return cmd
 
     def _detect_land(self, landed: bool) -> None:
+        """The landed state from the land detector's confirmation (:mod:`.land_detector`):
+        on the ground once it has held ``land_detect_time_s``, in the air when it ends."""
         p = self.p
-        v = self.vel_ned_m_s
-        still = (float(np.hypot(v[0], v[1])) < p.land_max_horizontal_speed_m_s
-                 and abs(float(v[2])) < p.land_max_vertical_speed_m_s)
-        maybe = landed or (self._descending and still)
-        if not self.armed:
-            maybe = maybe or still
-        if maybe:
-            if self._maybe_landed_since is None:
-                self._maybe_landed_since = self.t_s
-            if (self.landed_state != LandedState.ON_GROUND
-                    and self.t_s - self._maybe_landed_since >= p.land_detect_time_s):
+        held_s = self._landing.update(self.t_s, self.vel_ned_m_s, landed, self._descending,
+                                      self.armed, p.land_max_horizontal_speed_m_s,
+                                      p.land_max_vertical_speed_m_s)
+        if held_s is not None:
+            if self.landed_state != LandedState.ON_GROUND and held_s >= p.land_detect_time_s:
                 self.landed_state = LandedState.ON_GROUND
                 self._ground_since = self.t_s
                 if self.armed:
                     self._event(Severity.INFO, "Landing detected")
-        else:
-            self._maybe_landed_since = None
-            if self.landed_state == LandedState.ON_GROUND and self.armed:
-                self.landed_state = LandedState.IN_AIR
-                self._ground_since = None
-                self._was_in_air = True
+        elif self.landed_state == LandedState.ON_GROUND and self.armed:
+            self.landed_state = LandedState.IN_AIR
+            self._ground_since = None
+            self._was_in_air = True
 
     def _auto_disarm(self) -> bool:
         p = self.p
@@ -1030,7 +833,7 @@ class Commander:
     def _mode_command(self, dt_s: float) -> NavCommand:
         mode = self.mode
         sticks = self._sticks
-        manual_climb = mode in _STICK_MODES and sticks is not None and sticks[2] > 0.0
+        manual_climb = mode in STICK_MODES and sticks is not None and sticks[2] > 0.0
         if not self.in_air and mode not in (FlightMode.TAKEOFF, FlightMode.MISSION) \
                 and not manual_climb:  # Position mode takes off with the throttle stick
             # armed on the ground: keep the rotors idle on the ground
@@ -1102,7 +905,7 @@ class Commander:
 
     def _next_nav_target(self) -> F64 | None:
         for item in self.mission[self.mission_index + 1:]:
-            if item.command in _NAV_COMMANDS:
+            if item.command in NAV_COMMANDS:
                 return self._item_ned(item)
         return None
 
@@ -1142,7 +945,7 @@ class Commander:
                 self._airspeed_m_s = None
             self._advance()
             return None
-        if c in _NO_OP_COMMANDS:
+        if c in NO_OP_COMMANDS:
             self._advance()
             return None
         if c == MavCmd.DO_VTOL_TRANSITION:

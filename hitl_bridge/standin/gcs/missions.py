@@ -195,9 +195,9 @@ class MissionProtocol(TelemetryStreams):
         """Store the rally points; the commander returns to the nearest of them and home."""
         origin = self.commander.origin
         self._rally = list(items)
-        self.commander.rally_ned_m = [
+        self.commander.set_rally([
             np.asarray(origin.to_ned(it.x * 1e-7, it.y * 1e-7, origin.alt_m), dtype=float)
-            for it in items]
+            for it in items])
 
     def _set_fence(self, items: list[MissionItem]) -> None:
         """Store and apply a fence (raises FenceError, keeping the old one, if it is bad)."""
