@@ -44,11 +44,12 @@ from __future__ import annotations
 import enum
 import logging
 import math
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.sim.faults import FaultSpec, FaultTarget, FaultType
+from hitl_bridge.mavlink.param_store import ParamStore, ParamType
+from hitl_bridge.sim.faults import FaultInjector, FaultSpec, FaultTarget, FaultType
 
 log = logging.getLogger(__name__)
 
@@ -116,21 +117,31 @@ def _instances(instance: int, targets: tuple[FaultTarget, ...]) -> tuple[FaultTa
     return ()
 
 
+class FaultablePlant(Protocol):
+    """What failure injection needs of the plant (:class:`hitl_bridge.sim.plant.Plant`)."""
+
+    @property
+    def time_us(self) -> int:
+        """The plant's simulation time, µs."""
+        ...
+
+    def fault_injector(self) -> FaultInjector:
+        """The plant's fault injector (created on first use)."""
+        ...
+
+
 class FailureInjection:
     """The stand-in's handler of MAV_CMD_INJECT_FAILURE onto ``plant`` (None: the plant is in
     another process, every unit is UNSUPPORTED). ``enabled`` is SYS_FAILURE_EN (0 by default,
     as in PX4). :attr:`log` keeps each accepted command with its sim time."""
 
-    def __init__(self, plant: Any = None, enabled: int = 0):
+    def __init__(self, plant: FaultablePlant | None = None, enabled: int = 0):
         self.plant = plant
         self.enabled = enabled
         self.log: list[dict[str, Any]] = []
 
-    def register(self, params: Any) -> None:
-        """Add SYS_FAILURE_EN (INT32, 0 or 1) to a :class:`~hitl_bridge.mavlink.param_store.
-        ParamStore`."""
-        from hitl_bridge.mavlink.param_store import ParamType
-
+    def register(self, params: ParamStore) -> None:
+        """Add SYS_FAILURE_EN (INT32, 0 or 1) to ``params``."""
         def put(v: float) -> None:
             self.enabled = int(v)
 

@@ -46,6 +46,7 @@ from hitl_bridge.core.atmosphere import isa
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
 from hitl_bridge.mavlink.transport import DEFAULT_GCS_URLS
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
+from hitl_bridge.standin.failure_injection import FailureInjection, FaultablePlant
 from hitl_bridge.standin.gcs import GcsServer, VehicleView, commander_params, view_from_state
 
 log = logging.getLogger(__name__)
@@ -220,7 +221,8 @@ class StandInGcs:
                  peer: AutopilotPeer | None = None, commander: Commander | None = None,
                  commander_settings: CommanderParams | None = None,
                  signing_key: bytes | str | Path | None = None, sysid: int = 1,
-                 poll_interval_s: float = POLL_INTERVAL_S, plant: Any = None) -> None:
+                 poll_interval_s: float = POLL_INTERVAL_S,
+                 plant: FaultablePlant | None = None) -> None:
         self.autopilot = autopilot
         self.peer = peer
         home = autopilot.sim.home
@@ -235,8 +237,6 @@ class StandInGcs:
         self.server = GcsServer(list(links), VehicleView(), commander, self.params,
                                 sysid=sysid, signing_key=signing_key)
         # MAV_CMD_INJECT_FAILURE onto the plant, when this process holds it (``plant``)
-        from hitl_bridge.standin.failure_injection import FailureInjection
-
         self.failure_injection = FailureInjection(plant)
         self.failure_injection.register(self.params)
         self.server.failure_injection = self.failure_injection

@@ -49,7 +49,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.autopilot.commander.commander import FlightMode
+from hitl_bridge.autopilot.commander.types import FlightMode
+from hitl_bridge.autopilot.estimation.estimator import StateEstimate
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core.config import num
 from hitl_bridge.core.measurements import ActuatorInputs, SensorFrame
@@ -148,7 +149,7 @@ class FailsafeMonitor:
         log.warning("failsafe at %.3f s: %s (%s)", t_s, fs.value, detail)
 
     # ------------------------------------------------------------------ the tick
-    def step(self, t_s: float, est: Any, frame: SensorFrame | None, cmd: NavCommand,
+    def step(self, t_s: float, est: StateEstimate, frame: SensorFrame | None, cmd: NavCommand,
              vtol: VtolState, landed: bool, last_inputs: ActuatorInputs,
              sensor_estimator: bool) -> NavCommand:
         """Run the checks; return the command to fly (``cmd`` itself when nothing fired).
@@ -170,7 +171,7 @@ class FailsafeMonitor:
         return self._override(est, vtol)
 
     # ------------------------------------------------------------------ checks
-    def _check_motors(self, t_s: float, est: Any, u: ActuatorInputs) -> None:
+    def _check_motors(self, t_s: float, est: StateEstimate, u: ActuatorInputs) -> None:
         p = self.p
         thr = u.values[0:4]
         for i in range(4):
@@ -197,7 +198,7 @@ class FailsafeMonitor:
                                            vtol=VtolState.MC, land=True)
                 return
 
-    def _check_airspeed(self, t_s: float, est: Any, frame: SensorFrame | None,
+    def _check_airspeed(self, t_s: float, est: StateEstimate, frame: SensorFrame | None,
                         fw: bool) -> None:
         p = self.p
         air = None if frame is None else frame.airspeed
@@ -229,7 +230,7 @@ class FailsafeMonitor:
             self.airspeed_valid = False
             self._fire(t_s, Failsafe.AIRSPEED_INVALID, "airspeed", why)
 
-    def _check_position(self, t_s: float, est: Any, vtol: VtolState) -> None:
+    def _check_position(self, t_s: float, est: StateEstimate, vtol: VtolState) -> None:
         if est.position_valid:
             self._pos_lost_since = None
             return
@@ -251,7 +252,7 @@ class FailsafeMonitor:
                 pos_ned_m=np.array([0.0, 0.0, float(est.pos_ned_m[2])]), vtol=VtolState.FW,
                 roll_program_rad=math.radians(self.p.position_loss_fw_roll_deg))
 
-    def _override(self, est: Any, vtol: VtolState) -> NavCommand:
+    def _override(self, est: StateEstimate, vtol: VtolState) -> NavCommand:
         cmd = self._cmd
         assert cmd is not None
         if cmd.land and cmd.attitude_rad is not None:
