@@ -36,12 +36,7 @@ import json
 import logging
 import math
 import os
-import signal
-import subprocess
-import sys
-import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +45,7 @@ from numpy.typing import NDArray
 
 from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import metrics
+from hitl_bridge.experiments.scripted_flight import BridgeProcess, GroundStationClient
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
@@ -67,8 +63,7 @@ FLIGHT_S = 1800.0
 AXES = ("roll", "pitch", "yaw")
 
 _CMD_VTOL_TAKEOFF, _CMD_WAYPOINT, _CMD_VTOL_LAND = 84, 16, 85
-_CMD_ARM, _CMD_SET_MODE, _CMD_SET_INTERVAL = 400, 176, 511
-_FRAME_GLOBAL_REL_ALT_INT = 6
+_CMD_ARM, _CMD_SET_MODE = 400, 176
 _PX4_MAIN_AUTO, _PX4_SUB_MISSION = 4, 4
 _LANDED_ON_GROUND = 1
 _VTOL_TRANSITION_FW, _VTOL_TRANSITION_MC = 1, 2
@@ -112,178 +107,6 @@ def mission_items(lat0_deg: float, lon0_deg: float, altitude_m: float = ALTITUDE
     return items
 
 
-class _Bridge:
-    """``hitl-bridge sitl --px4 ...`` as a child process; its stdout lines kept."""
-
-    def __init__(self, args: list[str], out: Path, env: dict[str, str]) -> None:
-        out.mkdir(parents=True, exist_ok=True)
-        self.err_path = out / "bridge.err"
-        self.lines: list[str] = []
-        self._cv = threading.Condition()
-        with self.err_path.open("w") as err:
-            self.proc = subprocess.Popen([sys.executable, "-m", "hitl_bridge", *args],
-                                         cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=err,
-                                         text=True, env=dict(os.environ, **env))
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for ln in self.proc.stdout:
-            with self._cv:
-                self.lines.append(ln.rstrip("\n"))
-                self._cv.notify_all()
-        with self._cv:
-            self._cv.notify_all()
-
-    def last_error(self) -> str:
-        err = self.err_path.read_text(errors="replace").splitlines()
-        errs = [ln for ln in err if ln.startswith("error:")]
-        return (errs or err or ["(nothing on stderr)"])[-1]
-
-    def wait_line(self, pred: Callable[[str], bool], what: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while True:
-                for ln in self.lines:
-                    if pred(ln):
-                        return ln
-                if self.proc.poll() is not None and not self._reader.is_alive():
-                    raise Px4MissionError(f"hitl-bridge sitl exited ({self.proc.returncode}) "
-                                          f"before {what}: {self.last_error()}")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise Px4MissionError(f"timed out waiting for {what}")
-                self._cv.wait(min(left, 0.5))
-
-    def stop(self, timeout_s: float = 120.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            rc = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait(timeout=10)
-        self._reader.join(timeout=10)
-        return rc
-
-
-class _Gcs:
-    """A pymavlink ground station on PX4's API port: commands, the mission upload, and the
-    ATTITUDE_TARGET / ATTITUDE / EXTENDED_SYS_STATE record (times: PX4's time_boot_ms)."""
-
-    def __init__(self, port: int, sysid: int) -> None:
-        from pymavlink import mavutil
-
-        self.m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
-                                            source_component=190, dialect="common")
-        self.sysid = sysid
-        self.t_ms = 0
-        self.armed: bool | None = None
-        self.landed: int | None = None
-        self.vtol: int | None = None
-        self.lat_lon: tuple[float, float] | None = None
-        self.targets: list[tuple[float, float, float, float, float]] = []  # t_s, q_wxyz
-        self.attitude: list[tuple[float, float, float, float]] = []  # t_s, rpy rad
-        self.vtol_log: list[tuple[float, int, int]] = []  # t_s, vtol_state, landed_state
-        self.texts: list[str] = []
-        self._replies: list[Any] = []
-
-    def close(self) -> None:
-        self.m.close()
-
-    def pump(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            msg = self.m.recv_match(blocking=True,
-                                    timeout=max(0.005, deadline - time.monotonic()))
-            if msg is not None and msg.get_srcSystem() == self.sysid:
-                self._take(msg)
-            if time.monotonic() >= deadline:
-                return
-
-    def _take(self, msg: Any) -> None:
-        t = msg.get_type()
-        if t == "ATTITUDE_TARGET":
-            self.t_ms = max(self.t_ms, msg.time_boot_ms)
-            self.targets.append((msg.time_boot_ms * 1e-3, *msg.q))
-        elif t == "ATTITUDE":
-            self.t_ms = max(self.t_ms, msg.time_boot_ms)
-            self.attitude.append((msg.time_boot_ms * 1e-3, msg.roll, msg.pitch, msg.yaw))
-        elif t == "EXTENDED_SYS_STATE":
-            self.vtol, self.landed = msg.vtol_state, msg.landed_state
-            self.vtol_log.append((self.t_ms * 1e-3, msg.vtol_state, msg.landed_state))
-        elif t == "HEARTBEAT" and msg.get_srcComponent() == 1:
-            self.armed = bool(msg.base_mode & 128)
-        elif t == "GLOBAL_POSITION_INT":
-            self.t_ms = max(self.t_ms, msg.time_boot_ms)
-            self.lat_lon = (msg.lat * 1e-7, msg.lon * 1e-7)
-        elif t == "STATUSTEXT":
-            self.texts.append(msg.text)
-        elif t in ("COMMAND_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
-            self._replies.append(msg)
-
-    def wait(self, what: str, cond: Callable[[], bool], timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not cond():
-            if time.monotonic() > deadline:
-                raise Px4MissionError(f"timed out waiting for {what}; PX4 said "
-                                      f"{self.texts[-4:]}")
-            self.pump(0.1)
-
-    def _reply(self, pred: Callable[[Any], bool], timeout_s: float) -> Any:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for r in self._replies:
-                if pred(r):
-                    self._replies.remove(r)
-                    return r
-            self.pump(0.05)
-        return None
-
-    def command(self, cmd: int, *params: float) -> int:
-        """COMMAND_LONG; the COMMAND_ACK's result (three tries of 1 s), -1 without one."""
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        for attempt in range(3):
-            self._replies.clear()
-            self.m.mav.command_long_send(self.sysid, 1, cmd, attempt, *p)
-            ack = self._reply(lambda r: r.get_type() == "COMMAND_ACK" and r.command == cmd, 1.0)
-            if ack is not None:
-                return int(ack.result)
-        return -1
-
-    def until_accepted(self, what: str, cmd: int, *params: float, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while (res := self.command(cmd, *params)) != 0:
-            if time.monotonic() > deadline:
-                raise Px4MissionError(f"{what}: PX4 kept answering {res}; it said "
-                                      f"{self.texts[-4:]}")
-            self.pump(0.5)
-
-    def upload(self, items: list[tuple[int, tuple[float, float, float, float], int, int,
-                                       float]]) -> None:
-        """The MAVLink mission protocol: MISSION_COUNT, one MISSION_ITEM_INT per request,
-        MISSION_ACK accepted (three tries of the whole exchange)."""
-        for _ in range(3):
-            self._replies.clear()
-            self.m.mav.mission_count_send(self.sysid, 1, len(items), 0)
-            while True:
-                r = self._reply(lambda r: r.get_type() in (
-                    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 3.0)
-                if r is None:
-                    break  # lost: start again
-                if r.get_type() == "MISSION_ACK":
-                    if r.type == 0:
-                        return
-                    raise Px4MissionError(f"PX4 refused the mission (MISSION_ACK type "
-                                          f"{r.type}); it said {self.texts[-4:]}")
-                cmd, (p1, p2, p3, p4), lat, lon, alt = items[r.seq]
-                self.m.mav.mission_item_int_send(
-                    self.sysid, 1, r.seq, _FRAME_GLOBAL_REL_ALT_INT, cmd, int(r.seq == 0), 1,
-                    p1, p2, p3, p4, lat, lon, alt, 0)
-        raise Px4MissionError("the mission upload got no answer from PX4")
-
-
 def fly(px4: Path, out: str | Path, *, params: Path = PARAMS, speed: str = "max",
         altitude_m: float = ALTITUDE_M) -> dict[str, Any]:
     """Fly the mission (module doc) with the PX4 at ``px4`` into run directory ``out``; return
@@ -295,15 +118,16 @@ def fly(px4: Path, out: str | Path, *, params: Path = PARAMS, speed: str = "max"
     if k is None:
         raise Px4MissionError("no free PX4 instance (ports 4560+k / 14540+k in use)")
     t0 = time.monotonic()
-    bridge = _Bridge(["sitl", "--px4", str(px4), "--px4-params", str(params), "--speed", speed,
-                      "--listen", f"tcpin://127.0.0.1:{4560 + k}", "--out", str(out)], out,
-                     env={})
-    gcs = _Gcs(14540 + k, k + 1)
+    out.mkdir(parents=True, exist_ok=True)
+    bridge = BridgeProcess(["sitl", "--px4", str(px4), "--px4-params", str(params), "--speed",
+                            speed, "--listen", f"tcpin://127.0.0.1:{4560 + k}", "--out",
+                            str(out)], out / "bridge.err", error=Px4MissionError)
+    gcs = GroundStationClient(14540 + k, k + 1, error=Px4MissionError)
     try:
         bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
         gcs.wait("PX4's heartbeat", lambda: gcs.armed is not None, 120.0)
         for mid, us in ((83, 20_000), (30, 20_000), (245, 20_000), (33, 100_000)):
-            gcs.command(_CMD_SET_INTERVAL, mid, us)  # ATTITUDE_TARGET, ATTITUDE, EXT_SYS_STATE
+            gcs.stream(mid, us)  # ATTITUDE_TARGET, ATTITUDE, EXT_SYS_STATE
         gcs.wait("PX4's position", lambda: gcs.lat_lon is not None and gcs.vtol is not None,
                  120.0)
         assert gcs.lat_lon is not None
@@ -328,7 +152,7 @@ def fly(px4: Path, out: str | Path, *, params: Path = PARAMS, speed: str = "max"
     return fig
 
 
-def _write_records(out: Path, gcs: _Gcs) -> None:
+def _write_records(out: Path, gcs: GroundStationClient) -> None:
     with (out / "px4_setpoints.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(("kind", "time_s", "a", "b", "c", "d"))

@@ -66,11 +66,11 @@ class FaultGcs(Gcs):  # type: ignore[misc]  # Gcs: from the sibling test module
 
     def pump(self, timeout_s: float = 0.2) -> None:
         n_texts = len(self.texts)
-        hb = self.st["hb"]
+        hb = self.hb
         super().pump(timeout_s)
-        t = self.st["t_ms"] * 1e-3
+        t = self.t_ms * 1e-3
         self.timed_texts += [(t, x) for x in self.texts[n_texts:]]
-        new = self.st["hb"]
+        new = self.hb
         if new is not None and new is not hb:
             mode = ((new.custom_mode >> 16) & 0xFF, (new.custom_mode >> 24) & 0xFF)
             if not self.modes or self.modes[-1][1:] != mode:
@@ -93,10 +93,10 @@ def _start(tmp_path: Path, extra: list[str] | None = None
                          "--out", str(out), *(extra or [])], tmp_path, env=env)
     gcs = FaultGcs(14540 + k, k + 1)
     bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
-    gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+    gcs.wait("PX4's heartbeat", lambda: gcs.hb is not None)
     for mid, us in ((33, 50_000), (245, 100_000)):  # GLOBAL_POSITION_INT, EXT_SYS_STATE
         gcs.stream(mid, us)
-    gcs.wait("telemetry", lambda s: s["vtol"] is not None and s["t_ms"] > 0)
+    gcs.wait("telemetry", lambda: gcs.vtol is not None and gcs.t_ms > 0)
     return bridge, gcs, out
 
 
@@ -104,14 +104,14 @@ def _take_off(gcs: FaultGcs) -> None:
     gcs.until_accepted("arm", MAV_CMD_COMPONENT_ARM_DISARM, 1)
     gcs.until_accepted("take-off", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
                        math.nan, math.nan, timeout_s=30.0)
-    gcs.wait(f"{ALT_M:g} m", lambda s: s["alt_m"] > ALT_M - 1.0)
-    t = gcs.st["t_ms"]
-    gcs.wait("the climb to settle", lambda s: s["t_ms"] > t + 5000)
+    gcs.wait(f"{ALT_M:g} m", lambda: gcs.alt_m > ALT_M - 1.0)
+    t = gcs.t_ms
+    gcs.wait("the climb to settle", lambda: gcs.t_ms > t + 5000)
 
 
 def _after(gcs: FaultGcs, seconds: float, what: str) -> None:
-    t = gcs.st["t_ms"]
-    gcs.wait(what, lambda s: s["t_ms"] > t + 1000.0 * seconds)
+    t = gcs.t_ms
+    gcs.wait(what, lambda: gcs.t_ms > t + 1000.0 * seconds)
 
 
 def _finish(bridge: BridgeProc, gcs: FaultGcs, tmp_path: Path) -> None:
@@ -161,21 +161,21 @@ def test_px4_reacts_to_an_airspeed_failure_in_fw_and_a_gps_loss_in_hover(
     try:
         _take_off(gcs)
         gcs.until_accepted("forward transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_FW)
-        gcs.wait("fixed wing", lambda s: s["vtol"] == VTOL_FW)
+        gcs.wait("fixed wing", lambda: gcs.vtol == VTOL_FW)
         _after(gcs, 10.0, "FW cruise")
-        ev["airspeed"] = gcs.st["t_ms"] * 1e-3
+        ev["airspeed"] = gcs.t_ms * 1e-3
         assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_AIRSPEED, TYPE_OFF, 0) == 0
         _after(gcs, 20.0, "20 s of FW without airspeed")
-        ev["airspeed_end"] = gcs.st["t_ms"] * 1e-3
+        ev["airspeed_end"] = gcs.t_ms * 1e-3
         texts_air = gcs.texts_after(ev["airspeed"])
         modes_air = gcs.modes_after(ev["airspeed"])
         gcs.until_accepted("back transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_MC)
-        gcs.wait("multicopter", lambda s: s["vtol"] == VTOL_MC)
+        gcs.wait("multicopter", lambda: gcs.vtol == VTOL_MC)
         _after(gcs, 8.0, "the hover to settle")
-        ev["gps"] = gcs.st["t_ms"] * 1e-3
+        ev["gps"] = gcs.t_ms * 1e-3
         assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_GPS, TYPE_OFF, 0) == 0
-        gcs.wait("landed", lambda s: s["landed"] == LANDED_ON_GROUND, 400.0)
-        ev["landed"] = gcs.st["t_ms"] * 1e-3
+        gcs.wait("landed", lambda: gcs.landed == LANDED_ON_GROUND, 400.0)
+        ev["landed"] = gcs.t_ms * 1e-3
         _after(gcs, 3.0, "the disarm after landing")
     finally:
         texts, modes = list(gcs.timed_texts), list(gcs.modes)
@@ -262,11 +262,11 @@ def test_px4_reacts_to_a_lift_motor_failure_in_hover(tmp_path: Path) -> None:
     ev: dict[str, float] = {}
     try:
         _take_off(gcs)
-        assert gcs.st["t_ms"] * 1e-3 < MOTOR_AT_S - 3.0, "the hover came too late"
-        gcs.wait("the fault", lambda s: s["t_ms"] * 1e-3 > MOTOR_AT_S)
-        gcs.wait("on the ground or 60 s", lambda s: s["landed"] == LANDED_ON_GROUND
-                 or s["alt_m"] < 0.5 or s["t_ms"] * 1e-3 > MOTOR_AT_S + 60.0, 400.0)
-        ev["down"] = gcs.st["t_ms"] * 1e-3
+        assert gcs.t_ms * 1e-3 < MOTOR_AT_S - 3.0, "the hover came too late"
+        gcs.wait("the fault", lambda: gcs.t_ms * 1e-3 > MOTOR_AT_S)
+        gcs.wait("on the ground or 60 s", lambda: gcs.landed == LANDED_ON_GROUND
+                 or gcs.alt_m < 0.5 or gcs.t_ms * 1e-3 > MOTOR_AT_S + 60.0, 400.0)
+        ev["down"] = gcs.t_ms * 1e-3
         _after(gcs, 3.0, "what PX4 says after it")
     finally:
         modes = list(gcs.modes)

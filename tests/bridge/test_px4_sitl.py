@@ -18,13 +18,10 @@ import csv
 import json
 import math
 import os
-import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +30,7 @@ import pytest
 
 from hitl_bridge.bridge.px4_launch import Px4Process, find_px4, param_env
 from hitl_bridge.bridge.px4_params import read_param_file
+from hitl_bridge.experiments.scripted_flight import BridgeProcess, GroundStationClient
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -101,139 +99,29 @@ def _px4_pids(marker: str) -> list[int]:
     return out
 
 
-class BridgeProc:
-    """``hitl-bridge sitl ...`` as a subprocess; stdout lines collected by a thread."""
+class BridgeProc(BridgeProcess):
+    """``hitl-bridge sitl ...`` as a subprocess (the experiments' :class:`BridgeProcess`):
+    TMPDIR in ``tmp``, a failed wait shows the stderr tail, a bridge that needs SIGKILL fails."""
 
     def __init__(self, args: list[str], tmp: Path, env: dict[str, str] | None = None) -> None:
-        self.stderr_path = tmp / "bridge.err"
-        self.lines: list[str] = []
-        self._cv = threading.Condition()
-        full_env = dict(os.environ, TMPDIR=str(tmp), **(env or {}))
-        self.proc = subprocess.Popen([PY, "-m", "hitl_bridge", *args], cwd=ROOT,
-                                     stdout=subprocess.PIPE, stderr=self.stderr_path.open("w"),
-                                     text=True, env=full_env)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
+        super().__init__(args, tmp / "bridge.err", dict(os.environ, TMPDIR=str(tmp), **(env or {})),
+                         error=AssertionError)
 
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for ln in self.proc.stdout:
-            with self._cv:
-                self.lines.append(ln.rstrip("\n"))
-                self._cv.notify_all()
-        with self._cv:
-            self._cv.notify_all()
-
-    def stderr(self) -> str:
-        return self.stderr_path.read_text(errors="replace")
-
-    def wait_line(self, pred: Callable[[str], bool], what: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while True:
-                for ln in self.lines:
-                    if pred(ln):
-                        return ln
-                if self.proc.poll() is not None and not self._reader.is_alive():
-                    raise AssertionError(f"bridge exited ({self.proc.returncode}) before "
-                                         f"{what}; stderr tail:\n{self.stderr()[-3000:]}")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out waiting for {what}; stderr tail:\n"
-                                         f"{self.stderr()[-3000:]}")
-                self._cv.wait(min(left, 0.5))
+    def failure_detail(self) -> str:
+        return "stderr tail:\n" + self.stderr()[-3000:]
 
     def stop(self, timeout_s: float = 120.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            rc = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-            raise AssertionError("the bridge did not stop after SIGTERM") from None
-        self._reader.join(timeout=10)
+        rc = super().stop(timeout_s)
+        assert not self.killed, "the bridge did not stop after SIGTERM"
         return rc
 
 
-class Gcs:
-    """A pymavlink ground station on one UDP port PX4 sends to (14540 + k or 14550)."""
+class Gcs(GroundStationClient):
+    """A pymavlink ground station on one UDP port PX4 sends to (14540 + k or 14550): the
+    experiments' :class:`GroundStationClient`, failing the test on a timeout."""
 
     def __init__(self, port: int, sysid: int) -> None:
-        from pymavlink import mavutil
-
-        self.m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
-                                            source_component=190, dialect="common")
-        self.sysid = sysid
-        self.st: dict[str, Any] = {"t_ms": 0, "alt_m": float("nan"), "vtol": None,
-                                   "landed": None, "armed": None, "hb": None}
-        self.acks: list[Any] = []
-        self.texts: list[str] = []
-
-    def close(self) -> None:
-        self.m.close()
-
-    def pump(self, timeout_s: float = 0.2) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            msg = self.m.recv_match(blocking=True, timeout=max(0.01, deadline - time.monotonic()))
-            if msg is None:
-                return
-            if msg.get_srcSystem() != self.sysid:
-                continue
-            t = msg.get_type()
-            if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                self.st["hb"] = msg
-                self.st["armed"] = bool(msg.base_mode & 128)
-            elif t == "GLOBAL_POSITION_INT":
-                self.st["alt_m"] = msg.relative_alt * 1e-3
-                self.st["t_ms"] = msg.time_boot_ms
-            elif t == "EXTENDED_SYS_STATE":
-                self.st["vtol"] = msg.vtol_state
-                self.st["landed"] = msg.landed_state
-            elif t == "COMMAND_ACK":
-                self.acks.append(msg)
-            elif t == "STATUSTEXT":
-                self.texts.append(msg.text)
-            if time.monotonic() >= deadline:
-                return
-
-    def wait(self, what: str, cond: Callable[[dict[str, Any]], bool],
-             timeout_s: float = FLIGHT_STAGE_S) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not cond(self.st):
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out waiting for {what}; state {self.st}; PX4 "
-                                     f"said {self.texts[-8:]}")
-            self.pump(0.1)
-
-    def command(self, cmd: int, *params: float, timeout_s: float = 1.0) -> int:
-        """COMMAND_LONG; the COMMAND_ACK result (3 tries of ``timeout_s`` each), -1 if none."""
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        for attempt in range(3):
-            self.acks.clear()
-            self.m.mav.command_long_send(self.sysid, 1, cmd, attempt, *p)
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                self.pump(0.05)
-                for a in self.acks:
-                    if a.command == cmd:
-                        return int(a.result)
-        return -1
-
-    def until_accepted(self, what: str, cmd: int, *params: float,
-                       timeout_s: float = FLIGHT_STAGE_S) -> None:
-        """Repeat a command PX4 refuses for now (arming before EKF2 is ready, a transition
-        during take-off) until it is accepted."""
-        deadline = time.monotonic() + timeout_s
-        while (res := self.command(cmd, *params)) != 0:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{what}: PX4 kept answering {res}; it said "
-                                     f"{self.texts[-8:]}")
-            self.pump(0.5)
-
-    def stream(self, msg_id: int, interval_us: int) -> None:
-        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+        super().__init__(port, sysid, error=AssertionError, stage_timeout_s=FLIGHT_STAGE_S)
 
 
 def _read_truth(path: Path) -> dict[str, np.ndarray]:
@@ -269,32 +157,32 @@ def fly_vtol_flight(px4: Path, params: Path, tmp_path: Path,
     ev: dict[str, float] = {}
     try:
         bridge.wait_line(lambda ln: "booted in" in ln, "PX4 to boot", BOOT_S)
-        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+        gcs.wait("PX4's heartbeat", lambda: gcs.hb is not None)
         for mid, us in ((33, 50_000), (245, 100_000)):  # GLOBAL_POSITION_INT, EXT_SYS_STATE
             gcs.stream(mid, us)
-        gcs.wait("telemetry", lambda s: s["vtol"] is not None and s["t_ms"] > 0)
+        gcs.wait("telemetry", lambda: gcs.vtol is not None and gcs.t_ms > 0)
         gcs.until_accepted("arm", MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        ev["arm"] = gcs.st["t_ms"] * 1e-3
+        ev["arm"] = gcs.t_ms * 1e-3
         gcs.until_accepted("take-off", MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
                            math.nan, math.nan, timeout_s=30.0)
-        gcs.wait("30 m", lambda s: s["alt_m"] > TAKEOFF_ALT_M - 1.0)
-        t_alt = gcs.st["t_ms"]
-        gcs.wait("the climb to settle", lambda s: s["t_ms"] > t_alt + 5000)
-        ev["fw_cmd"] = gcs.st["t_ms"] * 1e-3
+        gcs.wait("30 m", lambda: gcs.alt_m > TAKEOFF_ALT_M - 1.0)
+        t_alt = gcs.t_ms
+        gcs.wait("the climb to settle", lambda: gcs.t_ms > t_alt + 5000)
+        ev["fw_cmd"] = gcs.t_ms * 1e-3
         gcs.until_accepted("forward transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_FW)
-        gcs.wait("fixed wing", lambda s: s["vtol"] == VTOL_FW)
-        ev["fw_done"] = gcs.st["t_ms"] * 1e-3
-        gcs.wait("the cruise", lambda s: s["t_ms"] * 1e-3 > ev["fw_done"] + CRUISE_S)
-        ev["mc_cmd"] = gcs.st["t_ms"] * 1e-3
+        gcs.wait("fixed wing", lambda: gcs.vtol == VTOL_FW)
+        ev["fw_done"] = gcs.t_ms * 1e-3
+        gcs.wait("the cruise", lambda: gcs.t_ms * 1e-3 > ev["fw_done"] + CRUISE_S)
+        ev["mc_cmd"] = gcs.t_ms * 1e-3
         gcs.until_accepted("back transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_MC)
-        gcs.wait("multicopter", lambda s: s["vtol"] == VTOL_MC)
-        ev["mc_done"] = gcs.st["t_ms"] * 1e-3
-        t_mc = gcs.st["t_ms"]
-        gcs.wait("the hover to settle", lambda s: s["t_ms"] > t_mc + 5000)
+        gcs.wait("multicopter", lambda: gcs.vtol == VTOL_MC)
+        ev["mc_done"] = gcs.t_ms * 1e-3
+        t_mc = gcs.t_ms
+        gcs.wait("the hover to settle", lambda: gcs.t_ms > t_mc + 5000)
         gcs.until_accepted("land", MAV_CMD_NAV_LAND)
-        gcs.wait("landed and disarmed", lambda s: s["landed"] == LANDED_ON_GROUND
-                 and s["armed"] is False)
-        ev["disarmed"] = gcs.st["t_ms"] * 1e-3
+        gcs.wait("landed and disarmed", lambda: gcs.landed == LANDED_ON_GROUND
+                 and gcs.armed is False)
+        ev["disarmed"] = gcs.t_ms * 1e-3
     finally:
         gcs.close()
         rc = bridge.stop()
@@ -430,8 +318,8 @@ def test_px4_restarted_mid_run_gets_a_new_epoch_and_ground_stations_see_px4(
     ms: Any = None
     try:
         px4.start()
-        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None, BOOT_S)
-        assert gcs.st["hb"].autopilot == MAV_AUTOPILOT_PX4
+        gcs.wait("PX4's heartbeat", lambda: gcs.hb is not None, BOOT_S)
+        assert gcs.hb.autopilot == MAV_AUTOPILOT_PX4
 
         # (c) QGroundControl's port: PX4 sends its GCS link to UDP 14550
         qgc = mavutil.mavlink_connection("udpin:0.0.0.0:14550", source_system=255,
@@ -456,9 +344,9 @@ def test_px4_restarted_mid_run_gets_a_new_epoch_and_ground_stations_see_px4(
         ms.destroy()
         ms = None
         gcs = Gcs(14540 + k, k + 1)
-        gcs.wait("PX4's heartbeat", lambda s: s["hb"] is not None)
+        gcs.wait("PX4's heartbeat", lambda: gcs.hb is not None)
         gcs.until_accepted("arm (epoch 1)", MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        gcs.wait("armed", lambda s: s["armed"] is True)
+        gcs.wait("armed", lambda: gcs.armed is True)
 
         px4.request_stop()  # the bridge (another process) keeps stepping PX4's clock
         deadline = time.monotonic() + 60
@@ -477,9 +365,9 @@ def test_px4_restarted_mid_run_gets_a_new_epoch_and_ground_stations_see_px4(
             assert time.monotonic() < deadline, "no epoch 2"
             assert px4.poll() is None, px4.last_line(3)
             time.sleep(0.1)
-        gcs.wait("PX4's heartbeat after the restart", lambda s: s["hb"] is not None, BOOT_S)
+        gcs.wait("PX4's heartbeat after the restart", lambda: gcs.hb is not None, BOOT_S)
         gcs.until_accepted("arm (epoch 2)", MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        gcs.wait("armed again", lambda s: s["armed"] is True)
+        gcs.wait("armed again", lambda: gcs.armed is True)
     finally:
         if ms is not None:
             ms.destroy()
@@ -514,8 +402,8 @@ def test_two_instances_side_by_side(tmp_path: Path) -> None:
 
             bridge.wait_line(booted, f"PX4 {i} to boot", BOOT_S)
         for g in gcs:
-            g.wait(f"sysid {g.sysid}'s heartbeat", lambda s: s["hb"] is not None)
-            assert g.st["hb"].autopilot == MAV_AUTOPILOT_PX4
+            g.wait(f"sysid {g.sysid}'s heartbeat", lambda g=g: g.hb is not None)  # type: ignore[misc]
+            assert g.hb.autopilot == MAV_AUTOPILOT_PX4
         rc = bridge.proc.wait(timeout=FLIGHT_STAGE_S)  # --duration ends it
     finally:
         for g in gcs:
