@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from net_helpers import free_udp_port
+from numpy.testing import assert_allclose
 from point_mass_double import PointMassVehicleDouble
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -80,8 +81,7 @@ def test_client_flies_an_uploaded_mission_on_the_standin() -> None:
         gcs.wait("the position", lambda: gcs.lat_lon is not None and gcs.vtol is not None)
         assert gcs.lat_lon is not None
         lat, lon = gcs.lat_lon
-        assert (lat, lon) == (pytest.approx(ORIGIN.lat_deg, abs=1e-7),
-                              pytest.approx(ORIGIN.lon_deg, abs=1e-7))
+        assert_allclose([lat, lon], [ORIGIN.lat_deg, ORIGIN.lon_deg], rtol=0, atol=1e-7)  # degE7
         north_lat, _, _ = ORIGIN.from_ned(np.array([40.0, 0.0, 0.0]))
         nan = float("nan")
         wp = (round(north_lat * 1e7), round(lon * 1e7))
