@@ -23,7 +23,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 from numba import njit
@@ -44,7 +44,12 @@ from hitl_bridge.autopilot.attitude.controller import (
     make_controller,
 )
 from hitl_bridge.autopilot.commander.commander import FlightMode
-from hitl_bridge.autopilot.commander.failsafe import Failsafe, FailsafeMonitor, FailsafeParams
+from hitl_bridge.autopilot.commander.failsafe import (
+    Failsafe,
+    FailsafeEvent,
+    FailsafeMonitor,
+    FailsafeParams,
+)
 from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.commander.land_detector import GroundContact, LandDetectorParams
 from hitl_bridge.autopilot.commander.mission import PaperMission, PaperMissionParams
@@ -385,7 +390,7 @@ class StandInAutopilot:
             out[5:8] = u[0:3]
         return ActuatorInputs(out)
 
-    def _on_failsafe(self, events: list[dict[str, Any]]) -> None:
+    def _on_failsafe(self, events: list[FailsafeEvent]) -> None:
         """React to failsafes that just fired: a lift-motor loss that lands takes that rotor
         out of the allocation (the other three then hold roll and pitch as well as they can,
         rather than the allocator asking the dead rotor for ever more; in the emergency

@@ -44,7 +44,7 @@ import enum
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,17 +116,27 @@ _MODES: dict[Failsafe, FlightMode | None] = {
 }
 
 
+class FailsafeEvent(TypedDict):
+    """One failsafe that fired (a plain dict: it goes into the run's JSON as it is)."""
+
+    t_s: float  #: simulation time, s
+    check: str  #: the check that failed
+    failsafe: str  #: the :class:`Failsafe`'s value
+    detail: str  #: what the check saw, for a person
+    mode: str | None  #: the FlightMode name the failsafe puts the vehicle in (None: unchanged)
+
+
 class FailsafeMonitor:
     """The checks and failsafes (module doc). ``reset()``; ``step(...)`` every control tick.
 
-    :attr:`events`: ``{"t_s", "check", "failsafe", "detail"}`` in the order they fired;
+    :attr:`events`: :class:`FailsafeEvent` records in the order they fired;
     :attr:`active`: the failsafes in force.
     """
 
     def __init__(self, params: FailsafeParams, dt_s: float):
         self.p = params
         self.dt_s = dt_s
-        self.events: list[dict[str, Any]] = []
+        self.events: list[FailsafeEvent] = []
         self.reset()
 
     def reset(self) -> None:
