@@ -22,7 +22,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.autopilot.autopilot import AutopilotParams, MissionCommander, StandInAutopilot
+from hitl_bridge.autopilot.autopilot import (
+    AutopilotParams,
+    Commander,
+    MissionCommander,
+    StandInAutopilot,
+)
 from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.commander.mission import MissionPhase, PaperMission
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
@@ -91,7 +96,8 @@ class Run:
     autopilot_params: AutopilotParams
     plant: Plant
     autopilot: StandInAutopilot
-    commander: Any
+    #: what the autopilot flies (None: a ground station's commander the run log ignores)
+    commander: Commander | None
     trim_euler_rad: F64
     #: arguments of plant.reset / autopilot.reset that start the scenario (each link epoch)
     plant_reset: dict[str, Any]

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from hitl_bridge.autopilot.autopilot import MissionCommander
 from hitl_bridge.autopilot.commander.mission import MissionPhase
 from hitl_bridge.autopilot.guidance import VtolState
 from hitl_bridge.experiments import metrics as m
@@ -118,6 +119,7 @@ def test_full_mission_flies_from_takeoff_to_landing() -> None:
     roll_err = log.column("roll_deg")[cruise] - log.column("roll_ref_deg")[cruise]
     assert np.abs(roll_err).max() < 1.0
     # landed, disarmed, on the ground, upright
+    assert isinstance(run.commander, MissionCommander)
     mission = run.commander.mission
     assert mission.phase == MissionPhase.DONE
     assert run.plant.truth().on_ground and not run.autopilot.armed
