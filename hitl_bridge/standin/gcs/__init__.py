@@ -50,6 +50,7 @@ from hitl_bridge.standin.gcs.commands import (
     MIN_INTERVAL_S,
     Cmd,
     FailureCommand,
+    FieldRule,
     check_command,
 )
 from hitl_bridge.standin.gcs.links import DEFAULT_RATES_HZ, LINK_RATES_HZ, GcsCounters, Link
@@ -63,7 +64,7 @@ from hitl_bridge.standin.gcs.vehicle import VehicleView, view_from_state
 __all__ = [
     "CAPABILITIES", "COMMAND_RULES", "DEFAULT_RATES_HZ", "LINK_RATES_HZ", "MANUAL_CONTROL_LOSS_S",
     "MAX_READS_PER_POLL", "MIN_INTERVAL_S", "MISSION_RETRIES", "MISSION_RETRY_S",
-    "PARAMS_PER_POLL", "PX4_FLIGHT_SW_VERSION", "Cmd", "FailureCommand", "GcsCounters",
+    "PARAMS_PER_POLL", "PX4_FLIGHT_SW_VERSION", "Cmd", "FailureCommand", "FieldRule", "GcsCounters",
     "GcsServer", "Link", "VehicleView", "check_command", "commander_params", "load_signing_key",
     "signing_timestamp", "view_from_state",
 ]
