@@ -47,7 +47,13 @@ from hitl_bridge.mavlink.param_store import ParamStore, ParamType
 from hitl_bridge.mavlink.transport import DEFAULT_GCS_URLS
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
 from hitl_bridge.standin.failure_injection import FailureInjection, FaultablePlant
-from hitl_bridge.standin.gcs import GcsServer, VehicleView, commander_params, view_from_state
+from hitl_bridge.standin.gcs import (
+    GcsServer,
+    VehicleView,
+    ViewExtras,
+    commander_params,
+    view_from_state,
+)
 
 log = logging.getLogger(__name__)
 
@@ -255,17 +261,18 @@ class StandInGcs:
         """The view of the autopilot's current estimate, outputs and battery."""
         ap = self.autopilot
         est = ap.last_estimate
-        extra: dict[str, Any] = {"servo_output_us": servo_outputs_us(ap)}
+        extra: ViewExtras = {"servo_output_us": servo_outputs_us(ap)}
         u = ap.last_inputs.values
         fw = ap.vtol_state != VtolState.MC
         extra["throttle"] = float(u[4]) if fw else float(np.mean(u[0:4]))
         bat = self.peer.battery if self.peer is not None else None
         if bat is not None:
-            extra.update(battery_voltage_v=bat.voltage_v, battery_current_a=bat.current_a,
-                         battery_remaining_pct=bat.remaining * 100.0
-                         if math.isfinite(bat.remaining) else -1.0,
-                         battery_consumed_mah=bat.consumed_mah
-                         if math.isfinite(bat.consumed_mah) else -1.0)
+            extra.update({"battery_voltage_v": bat.voltage_v,
+                          "battery_current_a": bat.current_a,
+                          "battery_remaining_pct": bat.remaining * 100.0
+                          if math.isfinite(bat.remaining) else -1.0,
+                          "battery_consumed_mah": bat.consumed_mah
+                          if math.isfinite(bat.consumed_mah) else -1.0})
         frame = ap.last_frame
         if frame is not None and frame.imu is not None:
             # vibration: RMS of the accelerometer about its 1 s running mean, per axis
@@ -292,8 +299,8 @@ class StandInGcs:
         if est is None:
             return VehicleView(time_s=ap.time_s, **extra)
         temp_k, p_pa, rho = isa(float(est.alt_msl_m), ap.sim.isa_temperature_offset_k)
-        extra.update(pressure_hpa=p_pa * 0.01, temperature_c=temp_k - 273.15,
-                     diff_pressure_hpa=0.005 * rho * float(est.airspeed_m_s) ** 2)
+        extra.update({"pressure_hpa": p_pa * 0.01, "temperature_c": temp_k - 273.15,
+                      "diff_pressure_hpa": 0.005 * rho * float(est.airspeed_m_s) ** 2})
         return view_from_state(self.commander, ap.time_s, est.pos_ned_m, est.vel_ned_m_s,
                                est.q_wxyz, est.omega_frd_rad_s, float(est.airspeed_m_s),
                                **extra)

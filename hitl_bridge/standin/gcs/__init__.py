@@ -59,12 +59,12 @@ from hitl_bridge.standin.gcs.parameters import PARAMS_PER_POLL, commander_params
 from hitl_bridge.standin.gcs.server import MAX_READS_PER_POLL, GcsServer
 from hitl_bridge.standin.gcs.signing import load_signing_key, signing_timestamp
 from hitl_bridge.standin.gcs.telemetry import CAPABILITIES, PX4_FLIGHT_SW_VERSION
-from hitl_bridge.standin.gcs.vehicle import VehicleView, view_from_state
+from hitl_bridge.standin.gcs.vehicle import VehicleView, ViewExtras, view_from_state
 
 __all__ = [
     "CAPABILITIES", "COMMAND_RULES", "DEFAULT_RATES_HZ", "LINK_RATES_HZ", "MANUAL_CONTROL_LOSS_S",
     "MAX_READS_PER_POLL", "MIN_INTERVAL_S", "MISSION_RETRIES", "MISSION_RETRY_S",
-    "PARAMS_PER_POLL", "PX4_FLIGHT_SW_VERSION", "Cmd", "FailureCommand", "FieldRule", "GcsCounters",
-    "GcsServer", "Link", "VehicleView", "check_command", "commander_params", "load_signing_key",
-    "signing_timestamp", "view_from_state",
+    "PARAMS_PER_POLL", "PX4_FLIGHT_SW_VERSION", "Cmd", "FailureCommand", "FieldRule",
+    "GcsCounters", "GcsServer", "Link", "VehicleView", "ViewExtras", "check_command",
+    "commander_params", "load_signing_key", "signing_timestamp", "view_from_state",
 ]

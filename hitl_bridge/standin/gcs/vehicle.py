@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TypedDict, Unpack
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,9 +71,33 @@ class VehicleView:
         return math.degrees(float(self.euler_rad[2])) % 360.0
 
 
+class ViewExtras(TypedDict, total=False):
+    """The :class:`VehicleView` fields :func:`view_from_state` does not derive from the state
+    (units and meaning as there)."""
+
+    throttle: float
+    battery_voltage_v: float
+    battery_current_a: float
+    battery_remaining_pct: float
+    battery_consumed_mah: float
+    servo_output_us: tuple[int, ...]
+    gps_fix_type: int
+    gps_satellites: int
+    gps_hdop: float
+    gps_vdop: float
+    attitude_target_rad: F64
+    thrust_target: float
+    pos_target_ned_m: F64
+    vel_target_ned_m_s: F64
+    pressure_hpa: float
+    diff_pressure_hpa: float
+    temperature_c: float
+    vibration_m_s2: F64
+
+
 def view_from_state(commander: Commander, time_s: float, pos_ned_m: F64, vel_ned_m_s: F64,
                     q_wxyz: F64, omega_frd_rad_s: F64, airspeed_m_s: float,
-                    **extra: Any) -> VehicleView:
+                    **extra: Unpack[ViewExtras]) -> VehicleView:
     """A :class:`VehicleView` from a state in the commander's NED frame: geodetic position
     from the commander's origin, ZYX Euler angles from ``q_wxyz`` (FRD -> NED). ``extra``:
     other VehicleView fields (battery, servos, GPS quality)."""
