@@ -34,6 +34,7 @@ from hitl_bridge.autopilot.commander.types import (
 )
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 
+# the commander's events keep the logger name they had before the split
 log = logging.getLogger("hitl_bridge.autopilot.commander.commander")
 
 F64 = NDArray[np.float64]

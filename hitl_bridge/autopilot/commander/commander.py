@@ -48,8 +48,6 @@ the mode's command). Its vocabulary (modes, enums, :class:`GeoPoint`, :class:`Mi
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -72,8 +70,6 @@ from hitl_bridge.autopilot.commander.types import (
     Severity,
 )
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
-
-log = logging.getLogger(__name__)
 
 F64 = NDArray[np.float64]
 

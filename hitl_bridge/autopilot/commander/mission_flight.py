@@ -1,9 +1,7 @@
-"""Mission flight: validating and storing the uploaded mission, and flying it item by item.
-"""
+"""Mission flight: validating and storing the uploaded mission, and flying it item by item."""
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -23,8 +21,6 @@ from hitl_bridge.autopilot.commander.types import (
     Severity,
 )
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
-
-log = logging.getLogger("hitl_bridge.autopilot.commander.commander")
 
 
 class MissionFlight(CommanderBase):

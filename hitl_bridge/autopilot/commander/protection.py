@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -16,8 +15,6 @@ from hitl_bridge.autopilot.commander.types import (
     FlightMode,
     Severity,
 )
-
-log = logging.getLogger("hitl_bridge.autopilot.commander.commander")
 
 
 class Protections(CommanderBase):

@@ -1,9 +1,7 @@
-"""Manual control: MANUAL_CONTROL's sticks and the Position and Altitude modes they fly.
-"""
+"""Manual control: MANUAL_CONTROL's sticks and the Position and Altitude modes they fly."""
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -16,8 +14,6 @@ from hitl_bridge.autopilot.commander.types import (
 )
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core.rotations import wrap_pi
-
-log = logging.getLogger("hitl_bridge.autopilot.commander.commander")
 
 
 class ManualControl(CommanderBase):
