@@ -22,7 +22,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.autopilot.autopilot import AutopilotParams, MissionCommander, StandInAutopilot
+from hitl_bridge.autopilot.autopilot import (
+    AutopilotParams,
+    Commander,
+    MissionCommander,
+    StandInAutopilot,
+)
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.commander.mission import MissionPhase, PaperMission
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core import config
@@ -76,9 +82,9 @@ class StepCommander:
         self._after = self.trim + np.radians(self.step_cfg.after_deg)
         self.cmd.attitude_rad = self._before.copy()
 
-    def step(self, t_s: float, pos_ned_m: F64, vel_ned_m_s: F64, vtol: VtolState,
-             landed: bool) -> NavCommand | None:
-        self.cmd.attitude_rad = self._after if t_s >= self.step_cfg.t_step_s else self._before
+    def step(self, inputs: CommanderInputs) -> NavCommand | None:
+        after = inputs.t_s >= self.step_cfg.t_step_s
+        self.cmd.attitude_rad = self._after if after else self._before
         return self.cmd
 
 
@@ -90,7 +96,8 @@ class Run:
     autopilot_params: AutopilotParams
     plant: Plant
     autopilot: StandInAutopilot
-    commander: Any
+    #: what the autopilot flies (None: a ground station's commander the run log ignores)
+    commander: Commander | None
     trim_euler_rad: F64
     #: arguments of plant.reset / autopilot.reset that start the scenario (each link epoch)
     plant_reset: dict[str, Any]

@@ -46,7 +46,14 @@ from hitl_bridge.core.atmosphere import isa
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
 from hitl_bridge.mavlink.transport import DEFAULT_GCS_URLS
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
-from hitl_bridge.standin.gcs import GcsServer, VehicleView, commander_params, view_from_state
+from hitl_bridge.standin.failure_injection import FailureInjection, FaultablePlant
+from hitl_bridge.standin.gcs import (
+    GcsServer,
+    VehicleView,
+    ViewExtras,
+    commander_params,
+    view_from_state,
+)
 
 log = logging.getLogger(__name__)
 
@@ -207,17 +214,6 @@ def servo_outputs_us(autopilot: StandInAutopilot) -> tuple[int, ...]:
     return tuple(out)
 
 
-def estimator_valid(autopilot: StandInAutopilot) -> bool:
-    """Whether the estimate may be armed on (the pre-arm check): the ideal estimator always,
-    the sensor estimator once attitude, heading and position are aligned."""
-    est = autopilot.last_estimate
-    if est is None:
-        return False
-    if autopilot.params.estimator == "ideal":
-        return True
-    return bool(est.attitude_aligned and est.heading_aligned and est.position_valid)
-
-
 class StandInGcs:
     """The ground-station side of a running stand-in (module doc).
 
@@ -231,7 +227,8 @@ class StandInGcs:
                  peer: AutopilotPeer | None = None, commander: Commander | None = None,
                  commander_settings: CommanderParams | None = None,
                  signing_key: bytes | str | Path | None = None, sysid: int = 1,
-                 poll_interval_s: float = POLL_INTERVAL_S, plant: Any = None) -> None:
+                 poll_interval_s: float = POLL_INTERVAL_S,
+                 plant: FaultablePlant | None = None) -> None:
         self.autopilot = autopilot
         self.peer = peer
         home = autopilot.sim.home
@@ -246,8 +243,6 @@ class StandInGcs:
         self.server = GcsServer(list(links), VehicleView(), commander, self.params,
                                 sysid=sysid, signing_key=signing_key)
         # MAV_CMD_INJECT_FAILURE onto the plant, when this process holds it (``plant``)
-        from hitl_bridge.standin.failure_injection import FailureInjection
-
         self.failure_injection = FailureInjection(plant)
         self.failure_injection.register(self.params)
         self.server.failure_injection = self.failure_injection
@@ -266,17 +261,18 @@ class StandInGcs:
         """The view of the autopilot's current estimate, outputs and battery."""
         ap = self.autopilot
         est = ap.last_estimate
-        extra: dict[str, Any] = {"servo_output_us": servo_outputs_us(ap)}
+        extra: ViewExtras = {"servo_output_us": servo_outputs_us(ap)}
         u = ap.last_inputs.values
         fw = ap.vtol_state != VtolState.MC
         extra["throttle"] = float(u[4]) if fw else float(np.mean(u[0:4]))
         bat = self.peer.battery if self.peer is not None else None
         if bat is not None:
-            extra.update(battery_voltage_v=bat.voltage_v, battery_current_a=bat.current_a,
-                         battery_remaining_pct=bat.remaining * 100.0
-                         if math.isfinite(bat.remaining) else -1.0,
-                         battery_consumed_mah=bat.consumed_mah
-                         if math.isfinite(bat.consumed_mah) else -1.0)
+            extra.update({"battery_voltage_v": bat.voltage_v,
+                          "battery_current_a": bat.current_a,
+                          "battery_remaining_pct": bat.remaining * 100.0
+                          if math.isfinite(bat.remaining) else -1.0,
+                          "battery_consumed_mah": bat.consumed_mah
+                          if math.isfinite(bat.consumed_mah) else -1.0})
         frame = ap.last_frame
         if frame is not None and frame.imu is not None:
             # vibration: RMS of the accelerometer about its 1 s running mean, per axis
@@ -303,8 +299,8 @@ class StandInGcs:
         if est is None:
             return VehicleView(time_s=ap.time_s, **extra)
         temp_k, p_pa, rho = isa(float(est.alt_msl_m), ap.sim.isa_temperature_offset_k)
-        extra.update(pressure_hpa=p_pa * 0.01, temperature_c=temp_k - 273.15,
-                     diff_pressure_hpa=0.005 * rho * float(est.airspeed_m_s) ** 2)
+        extra.update({"pressure_hpa": p_pa * 0.01, "temperature_c": temp_k - 273.15,
+                      "diff_pressure_hpa": 0.005 * rho * float(est.airspeed_m_s) ** 2})
         return view_from_state(self.commander, ap.time_s, est.pos_ned_m, est.vel_ned_m_s,
                                est.q_wxyz, est.omega_frd_rad_s, float(est.airspeed_m_s),
                                **extra)
@@ -319,12 +315,6 @@ class StandInGcs:
         if self.peer is not None and self.peer.counters.connections != self._connections:
             self._connections = self.peer.counters.connections
             self._new_epoch()
-        self.commander.estimator_valid = estimator_valid(self.autopilot)
-        est = self.autopilot.last_estimate
-        if est is not None:
-            self.commander.heading_rad = float(est.euler_rad[2])
-        bat = self.peer.battery if self.peer is not None else None
-        self.commander.battery_remaining = None if bat is None else float(bat.remaining)
         self.server.vehicle = self.vehicle_view()
         self.server.poll(now)
         self.polls += 1

@@ -44,12 +44,13 @@ import enum
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.autopilot.commander.commander import FlightMode
+from hitl_bridge.autopilot.commander.types import FlightMode
+from hitl_bridge.autopilot.estimation.estimator import StateEstimate
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core.config import num
 from hitl_bridge.core.measurements import ActuatorInputs, SensorFrame
@@ -115,17 +116,27 @@ _MODES: dict[Failsafe, FlightMode | None] = {
 }
 
 
+class FailsafeEvent(TypedDict):
+    """One failsafe that fired (a plain dict: it goes into the run's JSON as it is)."""
+
+    t_s: float  #: simulation time, s
+    check: str  #: the check that failed
+    failsafe: str  #: the :class:`Failsafe`'s value
+    detail: str  #: what the check saw, for a person
+    mode: str | None  #: the FlightMode name the failsafe puts the vehicle in (None: unchanged)
+
+
 class FailsafeMonitor:
     """The checks and failsafes (module doc). ``reset()``; ``step(...)`` every control tick.
 
-    :attr:`events`: ``{"t_s", "check", "failsafe", "detail"}`` in the order they fired;
+    :attr:`events`: :class:`FailsafeEvent` records in the order they fired;
     :attr:`active`: the failsafes in force.
     """
 
     def __init__(self, params: FailsafeParams, dt_s: float):
         self.p = params
         self.dt_s = dt_s
-        self.events: list[dict[str, Any]] = []
+        self.events: list[FailsafeEvent] = []
         self.reset()
 
     def reset(self) -> None:
@@ -148,7 +159,7 @@ class FailsafeMonitor:
         log.warning("failsafe at %.3f s: %s (%s)", t_s, fs.value, detail)
 
     # ------------------------------------------------------------------ the tick
-    def step(self, t_s: float, est: Any, frame: SensorFrame | None, cmd: NavCommand,
+    def step(self, t_s: float, est: StateEstimate, frame: SensorFrame | None, cmd: NavCommand,
              vtol: VtolState, landed: bool, last_inputs: ActuatorInputs,
              sensor_estimator: bool) -> NavCommand:
         """Run the checks; return the command to fly (``cmd`` itself when nothing fired).
@@ -170,7 +181,7 @@ class FailsafeMonitor:
         return self._override(est, vtol)
 
     # ------------------------------------------------------------------ checks
-    def _check_motors(self, t_s: float, est: Any, u: ActuatorInputs) -> None:
+    def _check_motors(self, t_s: float, est: StateEstimate, u: ActuatorInputs) -> None:
         p = self.p
         thr = u.values[0:4].tolist()
         # numpy sums four elements left to right: the same total, without four ufunc calls
@@ -199,7 +210,7 @@ class FailsafeMonitor:
                                            vtol=VtolState.MC, land=True)
                 return
 
-    def _check_airspeed(self, t_s: float, est: Any, frame: SensorFrame | None,
+    def _check_airspeed(self, t_s: float, est: StateEstimate, frame: SensorFrame | None,
                         fw: bool) -> None:
         p = self.p
         air = None if frame is None else frame.airspeed
@@ -231,7 +242,7 @@ class FailsafeMonitor:
             self.airspeed_valid = False
             self._fire(t_s, Failsafe.AIRSPEED_INVALID, "airspeed", why)
 
-    def _check_position(self, t_s: float, est: Any, vtol: VtolState) -> None:
+    def _check_position(self, t_s: float, est: StateEstimate, vtol: VtolState) -> None:
         if est.position_valid:
             self._pos_lost_since = None
             return
@@ -253,7 +264,7 @@ class FailsafeMonitor:
                 pos_ned_m=np.array([0.0, 0.0, float(est.pos_ned_m[2])]), vtol=VtolState.FW,
                 roll_program_rad=math.radians(self.p.position_loss_fw_roll_deg))
 
-    def _override(self, est: Any, vtol: VtolState) -> NavCommand:
+    def _override(self, est: StateEstimate, vtol: VtolState) -> NavCommand:
         cmd = self._cmd
         assert cmd is not None
         if cmd.land and cmd.attitude_rad is not None:
