@@ -109,12 +109,17 @@ def fly_run(scenario: str | Path | Scenario, out_dir: str | Path, *,
     write_config(sc, run, out)
     t0 = time.perf_counter()
     link: dict[str, Any]
-    ticker = _Progress(run) if progress else None
-    if codec and sc.link.mode == "tcp":
+    tcp = codec and sc.link.mode == "tcp"
+    ticker = _Progress(run, autopilot_here=not tcp) if progress else None
+    if tcp:
         from hitl_bridge.experiments.remote import fly_tcp
 
-        runlog, link = fly_tcp(run, out, out / "config" / "scenario.json", progress=progress,
-                               stop=stop)
+        try:
+            runlog, link = fly_tcp(run, out, out / "config" / "scenario.json",
+                                   progress=progress, stop=stop, on_progress=ticker)
+        finally:
+            if ticker is not None:
+                ticker.close(run.plant)
         wall = time.perf_counter() - t0
         if log_format is not None:
             from hitl_bridge.experiments.runlog_io import write_log
@@ -146,6 +151,9 @@ def fly_run(scenario: str | Path | Scenario, out_dir: str | Path, *,
     except BaseException:
         journal.close()  # log.csv holds every row recorded; summary.json the last partial one
         raise
+    finally:
+        if ticker is not None:
+            ticker.close(run.plant)
     summary = summarize(sc, run, runlog, journal.wall_s, link)
     summary["complete"] = runlog.n >= n
     summary["stopped_by"] = ("duration" if summary["complete"] else
@@ -167,31 +175,47 @@ def _log_metadata(sc: Scenario) -> dict[str, str]:
 
 
 class _Progress:
-    """One status line on stderr every few seconds of wall time."""
+    """The sim time flown as a progress bar with ETA (:mod:`~hitl_bridge.experiments.progress`):
+    a tqdm bar on a terminal, a plain line every ``every_s`` of wall time otherwise; the note
+    says the flight state (VTOL state, mission phase, altitude, airspeed, battery)."""
 
-    def __init__(self, run: Run, every_s: float = 3.0):
+    def __init__(self, run: Run, every_s: float = 3.0, autopilot_here: bool = True) -> None:
+        from hitl_bridge.experiments.progress import Progress
+
         self.run = run
-        self.every_s = every_s
-        self.t0 = time.perf_counter()
-        self.next = self.t0 + every_s
+        self.autopilot_here = autopilot_here
+        self.dt_s = run.plant.dt_s
+        self.tick = 0
+        self.bar = Progress(run.scenario.duration_s, run.scenario.name, every_s=every_s,
+                            unit="s", plain_unit=" s sim", precision=1)
 
     def __call__(self, plant: Any) -> None:
-        if plant.tick % 250:
+        # every 250 ticks (1 s at 250 Hz): the bar costs nothing per tick
+        if plant.tick < self.tick:  # a new epoch: the sim clock from 0 again
+            self.tick = plant.tick
+        if plant.tick - self.tick < 250:
             return
-        now = time.perf_counter()
-        if now < self.next:
-            return
-        import sys
+        self.bar.update((plant.tick - self.tick) * self.dt_s, lambda: self.note(plant))
+        self.tick = plant.tick
 
-        self.next = now + self.every_s
-        sim = plant.tick * plant.dt_s
+    def note(self, plant: Any) -> str:
         truth = plant.truth()
-        ap = self.run.autopilot
-        mission = getattr(self.run.commander, "mission", None)
-        phase = f" {mission.phase.value}" if mission is not None else ""
-        print(f"  t={sim:6.1f} s  {sim / (now - self.t0):5.1f}x  {ap.vtol_state.name:13s}{phase}"
-              f"  alt {-truth.pos_ned_m[2]:6.1f} m  airspeed {truth.airspeed_m_s:5.1f} m/s"
-              f"  battery {100 * plant.battery.remaining:5.1f} %", file=sys.stderr, flush=True)
+        state = ""
+        if self.autopilot_here:  # over TCP the autopilot's state is in the other process
+            mission = getattr(self.run.commander, "mission", None)
+            phase = f" {mission.phase.value}" if mission is not None else ""
+            state = f"{self.run.autopilot.vtol_state.name}{phase}, "
+        return (f"{state}alt {-truth.pos_ned_m[2]:.1f} m, airspeed {truth.airspeed_m_s:.1f} "
+                f"m/s, battery {100 * plant.battery.remaining:.1f} %")
+
+    def close(self, plant: Any) -> None:
+        """The last advance and the bar's end (a stopped run ends short of its total)."""
+        def note() -> str:
+            return self.note(plant)
+
+        self.bar.update((plant.tick - self.tick) * self.dt_s, note)
+        self.tick = plant.tick
+        self.bar.close(note)
 
 
 def _fly_loopback(run: Run, tlog: Path | None, runlog: RunLog, journal: RunJournal,

@@ -252,12 +252,13 @@ def merge_logs(bridge_time_us: NDArray[np.int64], bridge: F64, ap_time_us: NDArr
 
 
 def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
-            connect_timeout_s: float = 120.0,
-            stop: Callable[[], bool] | None = None) -> tuple[RunLog, dict[str, Any]]:
+            connect_timeout_s: float = 120.0, stop: Callable[[], bool] | None = None,
+            on_progress: Callable[[Any], None] | None = None,
+            ) -> tuple[RunLog, dict[str, Any]]:
     """Fly ``run`` with its autopilot in a subprocess over TCP (module doc). Returns the merged
     log and the link summary (the bridge's counters, the pacing, the autopilot's exit code).
     ``stop()``, checked every scheduler pass: when true the run ends there (the summary's
-    ``stopped_early`` is then true).
+    ``stopped_early`` is then true). ``on_progress(plant)``: called after every pass.
 
     Raises ``RuntimeError`` if the autopilot does not connect within ``connect_timeout_s``,
     exits early or disconnects (a reconnect would start a new epoch mid-run)."""
@@ -282,6 +283,8 @@ def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
                 stopped = True
                 break
             bridge.service(0.05)
+            if on_progress is not None:
+                on_progress(run.plant)
             if bridge.counters.disconnects:
                 raise RuntimeError(f"the autopilot disconnected at sim {bridge.sim_time_s:.3f}"
                                    f" s (see {out / 'autopilot.out'})")
