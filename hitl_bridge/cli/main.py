@@ -170,14 +170,19 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="rerun the paper's Tables 2-7 with the three controllers",
         description="Fly every experiment of the paper's Tables 2-7 with the three "
                     "controllers; write DIR/tables.md, tables.json, reproduce.json, the "
-                    "figures (DIR/figures) and each run's directory (DIR/runs).")
+                    "figures (DIR/figures) and each run's directory (DIR/runs); a rerun in "
+                    "the same DIR flies only the runs not stored in DIR/results.jsonl.")
     p.add_argument("--out", default="runs/reproduce", metavar="DIR",
                    help="output directory (default: %(default)s)")
     p.add_argument("--only", type=int, nargs="+", choices=range(2, 8), metavar="N",
                    help="only these tables (2-7)")
-    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
-                   help="parallel worker processes for the as-fast-as-possible runs "
-                        "(default 2; real-time runs run all at once besides)")
+    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
+                   help="worker processes of the local Dask cluster for the "
+                        "as-fast-as-possible runs (default: one per core; real-time runs "
+                        "run all at once besides, on workers of their own)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="fly the as-fast-as-possible runs on an existing Dask cluster (e.g. "
+                        "tcp://10.0.0.5:8786); the real-time runs stay on this machine")
     p.add_argument("--no-px4", action="store_true",
                    help="leave out PX4's row of Tables 6-7 (flown by default when a PX4 SITL "
                         "build is found: HITL_BRIDGE_PX4, else ../shared/px4-sitl)")

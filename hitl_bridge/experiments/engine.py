@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -119,3 +121,50 @@ def run_tasks(c: Any, fn: Callable[[Any], dict[str, Any]], items: Sequence[Any],
                         else RuntimeError(str(exc)))
     finally:
         c.cancel(futures)  # an interrupted campaign leaves nothing queued on a cluster
+
+
+@dataclass(frozen=True)
+class TaskGroup:
+    """Tasks ``fn(item)`` under ``keys`` on one client (:func:`run_task_groups`)."""
+
+    client: Any
+    fn: Callable[[Any], dict[str, Any]]
+    items: Sequence[Any]
+    keys: Sequence[str]
+
+
+def run_task_groups(groups: Sequence[TaskGroup],
+                    on_done: Callable[[Any, dict[str, Any] | None, BaseException | None], None],
+                    poll_s: float = 0.2) -> None:
+    """:func:`run_tasks` over several clients at once (e.g. one cluster for the CPU-bound
+    runs and one whose workers wait on the wall clock): every group is submitted first, then
+    ``on_done`` is called as each task finishes, within ``poll_s`` of it (futures of two
+    clients share no event loop to wait on together; a poll every 0.2 s is nothing next to
+    runs of seconds, and this is not the path of a 1,000-run campaign)."""
+    submitted: list[tuple[Any, list[Any], list[Any]]] = []
+    try:
+        for g in groups:
+            futs = [g.client.submit(g.fn, item, key=key, pure=False, retries=0)
+                    for item, key in zip(g.items, g.keys, strict=True)]
+            submitted.append((g.client, futs, list(g.items)))
+        pending = [(f, item) for _, futs, items in submitted
+                   for f, item in zip(futs, items, strict=True)]
+        while pending:
+            still = []
+            for fut, item in pending:
+                if not fut.done():
+                    still.append((fut, item))
+                elif fut.status == "finished":
+                    on_done(item, fut.result(), None)
+                elif fut.status == "cancelled":  # the scheduler dropped it
+                    on_done(item, None, RuntimeError(f"task {fut.key} was cancelled"))
+                else:
+                    exc = fut.exception()
+                    on_done(item, None, exc if isinstance(exc, BaseException)
+                            else RuntimeError(str(exc)))
+            pending = still
+            if pending:
+                time.sleep(poll_s)
+    finally:
+        for c, futs, _ in submitted:
+            c.cancel(futs)  # an interrupted command leaves nothing queued on a cluster

@@ -20,20 +20,28 @@ reference is the coordinated turn's, not a step); Tables 4-7 RMSE (deg) and ISE 
 Θ − Θ_d over every control tick that has a reference (the whole run), the yaw error wrapped
 to ±180 deg.
 
-Runs are independent and deterministic given their seed, so they go to ``jobs`` worker
-processes; the real-time runs (link.realtime, Table 7) go to a pool of their own, all at once:
-they wait on the wall clock, not on the CPU.
+Runs are independent and deterministic given their seed, so they are tasks of the campaign
+engine (:mod:`hitl_bridge.experiments.engine`): a Dask LocalCluster of ``jobs`` worker
+processes (one per core by default), or an existing cluster with ``scheduler``. The
+real-time runs (link.realtime, Table 7: 300 s of sim each over TCP to an autopilot process)
+go to a LocalCluster of their own on this machine, one worker per run, all at once: they wait
+on the wall clock, not on the CPU, and what they measure (the pacing) is this machine's.
+
+Each run's result is stored as it arrives in ``DIR/results.jsonl``
+(:mod:`hitl_bridge.experiments.results_store`), keyed by its table, resolved scenario,
+controller and seed: a rerun in the same ``DIR`` flies only what is missing (a stored run
+whose ``log.csv`` is gone is flown again: the figures need it) and writes the same tables.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -309,59 +317,31 @@ def tables_markdown(ver: dict[str, Any],
 
 
 # ---------------------------------------------------------------------- driver
-def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
-              progress: bool = True, px4: bool = True) -> dict[str, Any]:
+def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int | None = None,
+              progress: bool = True, px4: bool = True, scheduler: str | None = None
+              ) -> dict[str, Any]:
     """Fly the chosen tables' runs (module doc) and write the reports into ``out``. Returns
     the reproduce.json content. Raises ``ConfigError`` before anything runs if a scenario
-    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``. ``px4``: with
-    Table 6 or 7 chosen, also fly PX4's row (:mod:`hitl_bridge.experiments.px4_mission`)
-    when a PX4 SITL build is found, after the stand-in's runs; one line says when it is not.
+    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``,
+    :class:`~hitl_bridge.experiments.engine.SchedulerUnreachable` for a scheduler that does
+    not answer and ``OSError`` when results.jsonl cannot be written. ``jobs``: worker
+    processes of the LocalCluster (default one per core; ignored with ``scheduler``).
+    ``px4``: with Table 6 or 7 chosen, also fly PX4's row
+    (:mod:`hitl_bridge.experiments.px4_mission`) when a PX4 SITL build is found, after the
+    stand-in's runs; one line says when it is not.
     """
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    out = Path(out)
+    out = Path(out).resolve()  # workers may run elsewhere: absolute paths
     specs = plan(out, only)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    ctx = multiprocessing.get_context("spawn")
-    results: dict[tuple[int, str], dict[str, Any]] = {}
-    runs: list[dict[str, Any]] = []
-    rt = [s for s in specs if s.realtime]
-    fast = [s for s in specs if not s.realtime]
 
     def say(text: str) -> None:
         if progress:
             print(text, file=sys.stderr, flush=True)
 
-    say(f"reproduce: {len(specs)} runs ({len(rt)} in real time) with {jobs} job(s) -> {out}/")
-    pools = [ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)]
-    if rt:
-        pools.append(ProcessPoolExecutor(max_workers=len(rt), mp_context=ctx))
-    futures: dict[Future[dict[str, Any]], RunSpec] = {}
-    try:
-        for s in rt:
-            futures[pools[1].submit(_run_one, s)] = s
-        for s in fast:
-            futures[pools[0].submit(_run_one, s)] = s
-        for k, fut in enumerate(as_completed(futures), start=1):
-            s = futures[fut]
-            try:
-                r = fut.result()
-            except Exception as exc:  # a failed run is reported, the others go on
-                r = {"error": f"{type(exc).__name__}: {exc}"}
-                say(f"[{k}/{len(specs)}] table {s.table} {s.scenario} {s.controller}: FAILED "
-                    f"{r['error']}")
-            else:
-                results[(s.table, s.controller)] = r
-                m = r["metrics"]
-                first = ", ".join(f"{st} {mt} {v:.4g}" for st, mm in m.items()
-                                  for mt, v in list(mm.items())[:1])
-                say(f"[{k}/{len(specs)}] table {s.table} {s.scenario} {s.controller}: "
-                    f"{r['wall_s']:.1f} s wall ({first})")
-            runs.append({"name": s.name, "table": s.table, "controller": s.controller, **r})
-    finally:
-        for p in pools:
-            p.shutdown(wait=True, cancel_futures=True)
+    results, runs, engine_info, resumed = _fly_all(out, specs, jobs, scheduler, progress, say)
     fly_wall = time.perf_counter() - t0
     ver = verdicts(results)
     transitions = {(TABLES[n].scenario, c): results[(n, c)]["transitions"]
@@ -375,7 +355,9 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
     report = {
         "wall_time_s": total,
         "fly_wall_time_s": fly_wall,
-        "jobs": jobs,
+        "jobs": engine_info.get("workers", jobs),
+        "engine": engine_info,
+        "resumed": resumed,
         "tables": ver,
         "transitions": {f"{sc}/{c}": tr for (sc, c), tr in transitions.items()},
         "paper_transitions": PAPER_TRANSITIONS,
@@ -387,6 +369,112 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
     (out / "reproduce.json").write_text(json.dumps(jsonable(report), indent=2) + "\n")
     say(f"reproduce: {len(runs)} runs in {total:.1f} s wall; tables: {out / 'tables.md'}")
     return report
+
+
+def run_key(spec: RunSpec) -> Any:
+    """The key of a run's stored result: its table (the definition of its rows), resolved
+    scenario, controller and seed (:mod:`~hitl_bridge.experiments.results_store`)."""
+    from hitl_bridge.experiments.results_store import RunKey, controller_id, scenario_hash
+    from hitl_bridge.experiments.scenario import load_scenario
+
+    sc = load_scenario(scenario_path(spec.scenario), controller=spec.controller)
+    tab = TABLES[spec.table]
+    table = json.dumps([tab.number, tab.scenario, sorted(f"{st}/{m}" for st, m in tab.rows)])
+    h = hashlib.sha256((scenario_hash(sc, "scenario") + table).encode()).hexdigest()[:16]
+    return RunKey(f"table{spec.table}-{h}", spec.controller, controller_id(spec.controller),
+                  sc.seed)
+
+
+def _decoded(result: dict[str, Any]) -> dict[str, Any]:
+    """A stored result with its metrics' numbers back (JSON has null for NaN, "inf")."""
+    out = dict(result)
+    out["metrics"] = {st: {m: math.nan if v is None else float(v) for m, v in mm.items()}
+                      for st, mm in result["metrics"].items()}
+    return out
+
+
+def _fly_all(out: Path, specs: Sequence[RunSpec], jobs: int | None, scheduler: str | None,
+             progress: bool, say: Callable[[str], None]
+             ) -> tuple[dict[tuple[int, str], dict[str, Any]], list[dict[str, Any]],
+                        dict[str, Any], int]:
+    """Fly the runs not stored yet on the engine (module doc), storing each result as it
+    arrives; returns (results by (table, controller), the runs' rows, the engine's
+    description, how many runs were taken from results.jsonl)."""
+    from hitl_bridge.experiments import engine
+    from hitl_bridge.experiments.progress import Progress
+    from hitl_bridge.experiments.results_store import ResultStore
+
+    store = ResultStore(out)
+    keys = {s.name: run_key(s) for s in specs}
+
+    def stored(s: RunSpec) -> bool:
+        return keys[s.name].key in store and (Path(s.out_dir) / "log.csv").exists()
+
+    results: dict[tuple[int, str], dict[str, Any]] = {}
+    runs: list[dict[str, Any]] = []
+    for s in specs:
+        if stored(s):
+            r = _decoded(store.get(keys[s.name].key))
+            results[(s.table, s.controller)] = r
+            runs.append({"name": s.name, "table": s.table, "controller": s.controller, **r})
+    todo = [s for s in specs if not stored(s)]
+    rt = [s for s in todo if s.realtime]
+    fast = [s for s in todo if not s.realtime]
+    # a task's key names its output directory too: two reproduces on one cluster are apart
+    tag = hashlib.sha256(str(out).encode()).hexdigest()[:8]
+
+    def task_keys(group: Sequence[RunSpec]) -> list[str]:
+        return [f"reproduce-{tag}-{keys[s.name].key}" for s in group]
+
+    info: dict[str, Any] = {"kind": "dask", "local_cluster": scheduler is None}
+    bar: Progress | None = None
+    try:
+        with contextlib.ExitStack() as stack:
+            groups = []
+            if fast:
+                cl = stack.enter_context(engine.client(scheduler, jobs))
+                info.update(engine.describe(cl))
+                groups.append(engine.TaskGroup(cl, _run_one, fast, task_keys(fast)))
+            if rt:
+                rcl = stack.enter_context(engine.client(None, len(rt)))
+                info["realtime"] = engine.describe(rcl)
+                groups.append(engine.TaskGroup(rcl, _run_one, rt, task_keys(rt)))
+            workers = (f"{info['workers']} Dask worker(s) at {info['scheduler']}"
+                       if fast else "")
+            if rt:
+                workers += (" and " if fast else "") + (f"{len(rt)} real-time worker(s) "
+                                                        "of their own")
+            say(f"reproduce: {len(specs)} runs ({len(rt)} in real time, {len(specs) - len(todo)}"
+                f" already done) on {workers or 'no worker'} -> {out}/")
+            bar = Progress(len(specs), "reproduce", enabled=progress,
+                           initial=len(specs) - len(todo))
+
+            def on_done(s: RunSpec, r: dict[str, Any] | None,
+                        exc: BaseException | None) -> None:
+                assert bar is not None
+                k = int(bar.done) + 1
+                if r is None:  # a failed run is reported, the others go on
+                    r = {"error": f"{type(exc).__name__}: {exc}"}
+                    bar.write(f"[{k}/{len(specs)}] table {s.table} {s.scenario} "
+                              f"{s.controller}: FAILED {r['error']}")
+                else:
+                    store.add(keys[s.name], "scenario", r, replace=True)
+                    results[(s.table, s.controller)] = r
+                    m = r["metrics"]
+                    first = ", ".join(f"{st} {mt} {v:.4g}" for st, mm in m.items()
+                                      for mt, v in list(mm.items())[:1])
+                    bar.write(f"[{k}/{len(specs)}] table {s.table} {s.scenario} "
+                              f"{s.controller}: {r['wall_s']:.1f} s wall ({first})")
+                runs.append({"name": s.name, "table": s.table, "controller": s.controller,
+                             **r})
+                bar.update(1, f"table {s.table} {s.controller}")
+
+            engine.run_task_groups(groups, on_done)
+    finally:
+        if bar is not None:
+            bar.close()
+        store.close()
+    return results, runs, info, len(specs) - len(todo)
 
 
 def _px4_row(out: Path, specs: Sequence[RunSpec], results: dict[tuple[int, str], Any],
@@ -440,11 +528,22 @@ def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
 
 def run_reproduce_command(args: Any) -> int:
     """``hitl-bridge reproduce``: exit 0 if every run flew, 1 if one failed."""
+    from hitl_bridge.core.config import ConfigError
+    from hitl_bridge.experiments.engine import SchedulerUnreachable
+
     try:
         report = reproduce(args.out, args.only, jobs=args.jobs,
-                           px4=not getattr(args, "no_px4", False))
-    except ValueError as exc:
+                           px4=not getattr(args, "no_px4", False),
+                           scheduler=getattr(args, "scheduler", None))
+    except ConfigError:
+        raise  # the CLI's, one line
+    except (ValueError, SchedulerUnreachable) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full or read-only disk: the stored results are kept
+        print(f"error: {args.out}: cannot write the results ({exc.strerror or exc}); the "
+              f"runs stored before are kept in {Path(args.out) / 'results.jsonl'} and a "
+              "rerun resumes from them", file=sys.stderr)
         return 2
     print(f"tables: {Path(args.out) / 'tables.md'} ({report['wall_time_s']:.1f} s)")
     px4_failed = isinstance(report.get("px4"), dict) and "error" in report["px4"]

@@ -12,7 +12,8 @@ results). Policies:
 
 * **Exactly once.** :meth:`ResultStore.add` ignores a key it already holds, so a run the
   scheduler executed twice (its worker died after finishing, before reporting) is stored
-  once.
+  once. (``replace=True`` appends a new result for the key, which wins on load: ``reproduce``
+  flies a stored run again when its run directory, which its figures need, is gone.)
 * **A killed campaign loses at most the runs in flight**: every result it received is on
   disk. A kill mid-write leaves at most one torn last line, which :meth:`load` skips (and
   the next append starts on a new line).
@@ -87,7 +88,8 @@ class ResultStore:
                 except (ValueError, KeyError, TypeError):
                     self.torn_lines += 1  # a kill mid-write: that run is flown again
                     continue
-                self.results.setdefault(key, rec)
+                # a key twice is a replaced result (``add(..., replace=True)``): the last
+                self.results[key] = rec
 
     def __contains__(self, key: str) -> bool:
         return key in self.results
@@ -95,9 +97,11 @@ class ResultStore:
     def get(self, key: str) -> dict[str, Any]:
         return dict(self.results[key]["result"])
 
-    def add(self, rk: RunKey, link: str, result: dict[str, Any]) -> bool:
-        """Store a result (flushed to the OS before returning); False if the key was there."""
-        if rk.key in self.results:
+    def add(self, rk: RunKey, link: str, result: dict[str, Any], *,
+            replace: bool = False) -> bool:
+        """Store a result (flushed to the OS before returning); False if the key was there
+        (unless ``replace``: a run flown again because what it wrote besides is gone)."""
+        if rk.key in self.results and not replace:
             return False
         from hitl_bridge.experiments.runfiles import jsonable
 

@@ -19,6 +19,8 @@ from numpy.testing import assert_allclose
 from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments import reproduce as rp
 from hitl_bridge.experiments.paper_tables import CONTROLLERS, TABLES
+from hitl_bridge.experiments.results_store import ResultStore, RunKey
+from hitl_bridge.experiments.scenario import load_scenario
 
 ROOT = CONFIG_DIR.parent
 DT = 0.004
@@ -134,6 +136,30 @@ def test_plan_refuses_unknown_tables(tmp_path: Path) -> None:
     assert all(s.realtime for s in specs[:3]) and not any(s.realtime for s in specs[3:])
 
 
+def test_run_keys_name_table_scenario_controller_and_seed(tmp_path: Path) -> None:
+    specs = rp.plan(tmp_path, [2, 4])
+    keys = [rp.run_key(s).key for s in specs]
+    assert len(set(keys)) == len(specs) == 6  # a key per table and controller
+    assert keys == [rp.run_key(s).key for s in specs]  # the same on every rerun
+    for s, k in zip(specs, keys, strict=True):
+        rk = rp.run_key(s)
+        assert k.startswith(f"table{s.table}-") and rk.controller == s.controller
+        assert rk.seed == load_scenario(rp.scenario_path(s.scenario)).seed
+
+
+def test_a_replaced_result_wins_on_reload(tmp_path: Path) -> None:
+    # reproduce flies a stored run again when its log.csv is gone: the new result counts
+    rk = RunKey("table2-0123456789abcdef", "ndi", "ndi#00000000", 3)
+    store = ResultStore(tmp_path)
+    assert store.add(rk, "scenario", {"metrics": {"roll": {"rmse_deg": 1.0}}})
+    assert not store.add(rk, "scenario", {"metrics": {"roll": {"rmse_deg": 9.0}}})
+    assert store.add(rk, "scenario", {"metrics": {"roll": {"rmse_deg": 2.0}}}, replace=True)
+    store.close()
+    again = ResultStore(tmp_path)
+    assert again.get(rk.key)["metrics"]["roll"]["rmse_deg"] == 2.0
+    assert len((tmp_path / "results.jsonl").read_text().splitlines()) == 2
+
+
 def _run_group(cmd: list[str], timeout_s: float = 1800.0) -> subprocess.CompletedProcess[str]:
     """``cmd`` in its own process group; on the (generous: a loaded machine) ceiling the whole
     group is killed, so no ``reproduce`` worker is left orphaned, and the test fails."""
@@ -156,6 +182,9 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     progress = [ln for ln in p.stderr.splitlines() if ln.startswith("[")]
     assert len(progress) == 3 and all("s wall" in ln for ln in progress)
+    # off a terminal the bar is plain lines; the last says all three are done
+    bar = [ln for ln in p.stderr.splitlines() if ln.startswith("reproduce: ") and " %)" in ln]
+    assert bar and bar[-1].startswith("reproduce: 3/3 (100 %) in ")
     js = json.loads((out / "tables.json").read_text())
     assert set(js) == {"2"}
     for state in ("roll", "pitch", "yaw"):
@@ -174,3 +203,19 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
     fly(rp.scenario_path("step_rw_clean"), tmp_path / "here", controller="ndi")
     assert ((tmp_path / "here" / "log.csv").read_bytes()
             == (out / "runs" / "2_step_rw_clean_ndi" / "log.csv").read_bytes())
+
+    # a rerun in the same directory resumes: nothing flown again, the same tables
+    stored = (out / "results.jsonl").read_bytes()
+    assert len(stored.splitlines()) == 3
+    tables = (out / "tables.json").read_bytes()
+    logs = {c: (out / "runs" / f"2_step_rw_clean_{c}" / "log.csv").stat().st_mtime_ns
+            for c in CONTROLLERS}
+    p = _run_group([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "2",
+                    "--out", str(out)])
+    assert p.returncode == 0, p.stderr
+    assert "3 already done" in p.stderr and not any(ln.startswith("[")
+                                                    for ln in p.stderr.splitlines())
+    assert (out / "results.jsonl").read_bytes() == stored
+    assert (out / "tables.json").read_bytes() == tables
+    assert {c: (out / "runs" / f"2_step_rw_clean_{c}" / "log.csv").stat().st_mtime_ns
+            for c in CONTROLLERS} == logs
