@@ -8,9 +8,12 @@ A run directory holds:
   rate (columns in :data:`hitl_bridge.experiments.runner.COLUMNS`; pandas and PlotJuggler read
   it);
 * ``link.tlog`` — every MAVLink frame between the bridge and the autopilot (pymavlink's
-  mavlogdump reads it). In-process loopback runs stamp the frames with the **sim clock**
-  (microseconds since the run's tick 0), so two runs with the same seed write the same bytes;
-  TCP runs stamp them with the wall clock (Unix time, what MAVProxy writes);
+  mavlogdump reads it). In-process loopback runs stamp the frames with the wall-clock time of
+  the run's start plus the sim time (``link.tlog_epoch_us`` in the summary), so two runs with
+  the same seed differ by a constant, and add the telemetry a ground station connected to the
+  stand-in would have received (:mod:`~hitl_bridge.experiments.gcs_tlog`: QGroundControl
+  and MAVExplorer replay a vehicle); TCP runs stamp them with the wall clock (Unix time, what
+  MAVProxy writes);
 * for ``link: {mode: tcp}`` also ``autopilot_log.csv`` (the autopilot process's columns,
   keyed by ``time_us``; merged into log.csv) and ``autopilot.out`` (its console);
 * ``config/`` — the resolved configuration (scenario, vehicle, sim, autopilot, controller) as
@@ -235,6 +238,21 @@ def _fly_loopback(run: Run, tlog: Path | None, runlog: RunLog, journal: RunJourn
     # was sent (before the step) and the command it answered with
     pending: dict[str, Any] = {}
 
+    from hitl_bridge.experiments.gcs_tlog import GcsTelemetryTap
+    from hitl_bridge.mavlink.mav import TlogWriter
+
+    # stamps: the wall clock at the run's start plus the sim clock, so that a ground station
+    # replays the run on a real date at its own pace, and two runs with the same seed differ
+    # only by a constant (their epochs)
+    epoch_us = time.time_ns() // 1000
+
+    def clock_us() -> int:
+        return epoch_us + plant.time_us
+
+    writer = TlogWriter(tlog, clock_us=clock_us) if tlog is not None else None
+    # the telemetry a ground station would have seen, in the same tlog (gcs_tlog's doc)
+    tap = GcsTelemetryTap(run, writer, clock_us) if writer is not None else None
+
     def on_tick(p: Any, a: Any) -> None:
         if runlog.n < n:
             record(runlog, run, pending["truth"], a.last_inputs)
@@ -242,22 +260,22 @@ def _fly_loopback(run: Run, tlog: Path | None, runlog: RunLog, journal: RunJourn
         pending["truth"] = p.truth()
         if ticker is not None:
             ticker(p)
+        if tap is not None:
+            tap(p)
 
-    from hitl_bridge.mavlink.mav import TlogWriter
-
-    # stamps: the wall clock at the run's start plus the sim clock, so that a ground station
-    # replays the run on a real date at its own pace, and two runs with the same seed differ
-    # only by a constant (their epochs)
-    epoch_us = time.time_ns() // 1000
-    writer = (TlogWriter(tlog, clock_us=lambda: epoch_us + plant.time_us)
-              if tlog is not None else None)
-    result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=writer,
-                          on_tick=on_tick, reset=_first(reset, pending),
-                          autopilot_reset=run.autopilot_reset, stop=journal.stop_requested)
+    try:
+        result = run_loopback(plant, ap, sc.duration_s, codec=True, tlog_path=writer,
+                              on_tick=on_tick, reset=_first(reset, pending),
+                              autopilot_reset=run.autopilot_reset,
+                              stop=journal.stop_requested)
+    finally:
+        if tap is not None:
+            tap.close()
     summary = dict(result.summary)
     summary["mode"] = "loopback"
-    if writer is not None:
+    if writer is not None and tap is not None:
         summary["tlog_epoch_us"] = epoch_us
+        summary["tlog_gcs_frames"] = tap.frames
     return summary
 
 
