@@ -83,6 +83,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return run_campaign_command(args)
 
 
+def _cmd_export_ulog(args: argparse.Namespace) -> int:
+    from hitl_bridge.experiments.ulog_export import run_export_ulog_command
+
+    return run_export_ulog_command(args)
+
+
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from hitl_bridge.bridge import px4_params
 
@@ -221,6 +227,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="format of the kept logs (default: %(default)s)")
     p.add_argument("--no-figures", action="store_true", help="skip campaign.png")
     p.set_defaults(func=_cmd_campaign)
+
+    p = sub.add_parser(
+        "export-ulog", help="write a run directory's log as a ULog with PX4's topic names",
+        description="Write RUN_DIR's log (log.parquet or log.csv) as a ULog with PX4's topic "
+                    "names (vehicle_attitude, vehicle_local_position, actuator_outputs, ...) "
+                    "for Flight Review, PlotJuggler and pyulog.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (hitl-bridge fly)")
+    p.add_argument("--out", metavar="FILE", help="the ULog (default: RUN_DIR/log.ulg)")
+    p.set_defaults(func=_cmd_export_ulog)
 
     # Further commands: add a sub-parser here and a _cmd_* function above.
     return parser
