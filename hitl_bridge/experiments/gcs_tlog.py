@@ -30,7 +30,6 @@ hashes are those of a run without it.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from collections.abc import Callable
@@ -46,8 +45,10 @@ from hitl_bridge.mavlink.mav import Framer, TlogWriter
 from hitl_bridge.mavlink.transport import open_transport
 from hitl_bridge.standin.standin_gcs import StandInGcs, estimator_valid
 
-#: sim time between two polls of the ground-station server (µs): 100 Hz
-POLL_PERIOD_US = 10_000
+#: sim time between two polls of the ground-station server (µs): 50 Hz, five times the
+#: fastest rate of the QGroundControl link (10 Hz: at 10 Hz polls a float due time falling a
+#: hair after its poll loses a message now and then)
+POLL_PERIOD_US = 20_000
 _names = itertools.count()
 
 
@@ -98,12 +99,11 @@ class GcsTelemetryTap:
             cm.heading_rad = float(est.euler_rad[2])
         view = self.gcs.vehicle_view()
         bat = getattr(plant, "battery", None)
-        if bat is not None:  # what the simulator reports of the pack
-            view = dataclasses.replace(
-                view, battery_voltage_v=float(bat.voltage_v),
-                battery_current_a=float(bat.current_a),
-                battery_remaining_pct=100.0 * float(bat.remaining)
-                if math.isfinite(bat.remaining) else -1.0)
+        if bat is not None:  # what the simulator reports of the pack (the view is ours)
+            view.battery_voltage_v = float(bat.voltage_v)
+            view.battery_current_a = float(bat.current_a)
+            view.battery_remaining_pct = (100.0 * float(bat.remaining)
+                                          if math.isfinite(bat.remaining) else -1.0)
         server = self.gcs.server
         server.vehicle = view
         server.poll(cm.t_s)

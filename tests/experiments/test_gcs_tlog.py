@@ -48,8 +48,9 @@ def test_gcs_telemetry_shows_the_plant_moving(tmp_path: Path) -> None:
     assert all(by[t] > 0 for t in GCS_TYPES), by
     # QGroundControl's link rates over 10 s of sim: HEARTBEAT 1 Hz (and the HIL link's own),
     # ATTITUDE 10 Hz, GLOBAL_POSITION_INT 5 Hz
-    assert by["ATTITUDE"] == 100 and by["GLOBAL_POSITION_INT"] == 50
-    assert by["HEARTBEAT"] >= 10
+    # (one less where a float due time falls a hair after its poll)
+    assert 99 <= by["ATTITUDE"] <= 100 and 49 <= by["GLOBAL_POSITION_INT"] <= 50
+    assert by["HEARTBEAT"] >= 10 and 39 <= by["VFR_HUD"] <= 40
     assert summary["link"]["tlog_gcs_frames"] >= by["ATTITUDE"] + by["GLOBAL_POSITION_INT"]
 
     # stamps: the wall clock at the run's start plus the sim time, never going back
