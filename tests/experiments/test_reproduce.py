@@ -219,3 +219,45 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
     assert (out / "tables.json").read_bytes() == tables
     assert {c: (out / "runs" / f"2_step_rw_clean_{c}" / "log.csv").stat().st_mtime_ns
             for c in CONTROLLERS} == logs
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.network
+def test_unreachable_scheduler_is_one_line(tmp_path: Path) -> None:
+    port = _free_port()  # nothing listens there
+    p = _run_group([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "2",
+                    "--no-px4", "--out", str(tmp_path / "r"), "--scheduler",
+                    f"tcp://127.0.0.1:{port}"], timeout_s=300.0)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert lines[-1].startswith(f"error: --scheduler tcp://127.0.0.1:{port}: no Dask "
+                                "scheduler answered within 10 s"), p.stderr
+    assert not any(ln.startswith(("Traceback", "[")) for ln in lines)
+    assert not (tmp_path / "r" / "tables.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_reproduce_on_an_existing_scheduler(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    out = tmp_path / "rep"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        address = cluster.scheduler_address
+        p = _run_group([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "3",
+                        "--no-px4", "--out", str(out), "--scheduler", address])
+    assert p.returncode == 0, p.stderr
+    report = json.loads((out / "reproduce.json").read_text())
+    assert report["engine"]["local_cluster"] is False
+    assert report["engine"]["scheduler"] == address and report["engine"]["workers"] == 1
+    js = json.loads((out / "tables.json").read_text())
+    assert all(js["3"][st][m][c]["ours"] is not None for st in js["3"] for m in js["3"][st]
+               for c in CONTROLLERS)
