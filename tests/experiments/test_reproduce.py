@@ -250,7 +250,7 @@ def test_reproduce_on_an_existing_scheduler(tmp_path: Path) -> None:
 
     out = tmp_path / "rep"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
+                      dashboard_address=":0") as cluster:  # any free port, not a busy 8787
         address = cluster.scheduler_address
         p = _run_group([sys.executable, "-m", "hitl_bridge", "reproduce", "--only", "3",
                         "--no-px4", "--out", str(out), "--scheduler", address])
