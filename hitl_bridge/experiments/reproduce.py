@@ -59,6 +59,7 @@ from hitl_bridge.experiments.paper_tables import (
     STATE_LABELS,
     TABLES,
 )
+from hitl_bridge.experiments.results_store import RunKey
 from hitl_bridge.experiments.runfiles import jsonable
 
 F64 = NDArray[np.float64]
@@ -371,15 +372,20 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int | No
     return report
 
 
-def run_key(spec: RunSpec) -> Any:
-    """The key of a run's stored result: its table (the definition of its rows), resolved
-    scenario, controller and seed (:mod:`~hitl_bridge.experiments.results_store`)."""
-    from hitl_bridge.experiments.results_store import RunKey, controller_id, scenario_hash
+def run_key(spec: RunSpec) -> RunKey:
+    """The key of a run's stored result: its table (the definition of its rows and the code
+    of its metrics), resolved scenario, controller and seed
+    (:mod:`~hitl_bridge.experiments.results_store`). Like a campaign's, it does not see a
+    change of the code that flies the run: after one, use a fresh ``DIR``."""
+    import inspect
+
+    from hitl_bridge.experiments.results_store import controller_id, scenario_hash
     from hitl_bridge.experiments.scenario import load_scenario
 
     sc = load_scenario(scenario_path(spec.scenario), controller=spec.controller)
     tab = TABLES[spec.table]
-    table = json.dumps([tab.number, tab.scenario, sorted(f"{st}/{m}" for st, m in tab.rows)])
+    table = json.dumps([tab.number, tab.scenario, sorted(f"{st}/{m}" for st, m in tab.rows),
+                        inspect.getsource(table_metrics), inspect.getsource(metrics)])
     h = hashlib.sha256((scenario_hash(sc, "scenario") + table).encode()).hexdigest()[:16]
     return RunKey(f"table{spec.table}-{h}", spec.controller, controller_id(spec.controller),
                   sc.seed)
