@@ -41,9 +41,10 @@ from hitl_bridge.autopilot.commander.commander import (
     FlightMode,
     LandedState,
 )
+from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.mavlink.mav import Framer, TlogWriter
 from hitl_bridge.mavlink.transport import open_transport
-from hitl_bridge.standin.standin_gcs import StandInGcs, estimator_valid
+from hitl_bridge.standin.standin_gcs import StandInGcs
 
 #: sim time between two polls of the ground-station server (µs): 50 Hz, five times the
 #: fastest rate of the QGroundControl link (10 Hz: at 10 Hz polls a float due time falling a
@@ -91,12 +92,20 @@ class GcsTelemetryTap:
         cm.vtol_state = ap.vtol_state
         cm.landed_state = LandedState.ON_GROUND if ap.landed else LandedState.IN_AIR
         cm.mode = FlightMode.MISSION if self.mission else FlightMode.HOLD
-        cm.estimator_valid = estimator_valid(ap)
         est = ap.last_estimate
+        # the display commander is never stepped: it is shown this tick's inputs as the
+        # autopilot's own commander is given them (CommanderInputs), and the estimate
+        prev = cm.inputs
+        cm.inputs = CommanderInputs(
+            t_s=cm.t_s, pos_ned_m=prev.pos_ned_m if est is None else est.pos_ned_m,
+            vel_ned_m_s=prev.vel_ned_m_s if est is None else est.vel_ned_m_s,
+            vtol_state=ap.vtol_state, landed=bool(ap.landed),
+            heading_rad=prev.heading_rad if est is None else float(est.euler_rad[2]),
+            estimator_valid=ap.estimate_valid(est),
+            battery_remaining=prev.battery_remaining)
         if est is not None:
             cm.pos_ned_m = est.pos_ned_m.copy()
             cm.vel_ned_m_s = est.vel_ned_m_s.copy()
-            cm.heading_rad = float(est.euler_rad[2])
         view = self.gcs.vehicle_view()
         bat = getattr(plant, "battery", None)
         if bat is not None:  # what the simulator reports of the pack (the view is ours)
