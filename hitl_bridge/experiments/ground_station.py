@@ -222,6 +222,9 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
                 if plant.time_us >= end_us:
                     break
             gcs.update()
+        if truth is not None:  # the last tick's row (rows are recorded one step late)
+            log_stream.reserve()
+            record(log_stream.log, run, truth, ap.last_inputs)
         link = bridge.summary()
         link["peer"] = peer.counters.as_dict()
         link["peer_bad_fields"] = peer.guard.as_dict()

@@ -436,6 +436,10 @@ def test_motor_failure_injected_by_the_ground_station_lands_in_land_mode(
                    "in AUTO_LAND after the failsafe")
         assert hb.base_mode & m2.MAV_MODE_FLAG_SAFETY_ARMED
         wait_for("touchdown", lambda: _snap(h).on_ground, 120)
+        t_touch = _snap(h).time_s
+        # half a second of sim time on the ground before stopping: the run log then holds
+        # the touchdown however late this thread sees the snapshot (a loaded machine)
+        wait_for("0.5 s on the ground", lambda: _snap(h).time_s >= t_touch + 0.5, 120)
     finally:
         h.stop_event.set()
         th.join(60)
