@@ -7,9 +7,10 @@ kind: scenario
 name: full_mission
 description: "the paper's full mission, ideal state, calm air"
 controller: fxtdo-fxtismc
+model: paper                        # the plant of the paper's equations (vehicle model: paper)
 estimator: ideal
 duration_s: 300.0
 seed: 1
 initial: {mode: ground}
-reference: {type: paper_mission}
+reference: {type: paper_mission, definition: step}   # the paper's e1 = Theta - Theta_d
 link: {mode: inprocess, realtime: false}

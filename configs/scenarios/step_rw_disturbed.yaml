@@ -5,6 +5,7 @@ kind: scenario
 name: step_rw_disturbed
 description: "3 deg attitude step, RW hover, the paper's disturbances: M_d(t), coefficient uncertainty, Dryden turbulence, 1-cos gust at 4 s"
 controller: fxtdo-fxtismc
+model: paper                        # the plant of the paper's equations (vehicle model: paper)
 estimator: ideal                    # the paper's numerical simulations use the true state
 duration_s: 10.0
 seed: 1
@@ -12,5 +13,6 @@ initial: {mode: rw_hover, altitude_m: 150.0}
 reference:
   type: attitude_step
   step: {t_step_s: 2.0, before_deg: [0.0, 0.0, 0.0], after_deg: [3.0, 3.0, 3.0]}
+  definition: step                  # the paper's e1 = Theta - Theta_d, Theta_d the raw step
 disturbances: {disturbance_moment: true, coefficient_uncertainty: true, dryden: true, gust: true}
 link: {mode: inprocess, realtime: false}

@@ -70,6 +70,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return run_reproduce_command(args)
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from hitl_bridge.experiments.tune import run_tune_command
+
+    return run_tune_command(args)
+
+
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from hitl_bridge.core.cli_args import SEED_MAX
     from hitl_bridge.experiments.campaign import run_campaign_command
@@ -181,7 +187,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-px4", action="store_true",
                    help="leave out PX4's row of Tables 6-7 (flown by default when a PX4 SITL "
                         "build is found: HITL_BRIDGE_PX4, else ../shared/px4-sitl)")
+    p.add_argument("--reference", choices=("step", "shaped"),
+                   help="what the controllers track: step (the paper's e1 = Theta - "
+                        "Theta_d) or shaped (e1 against the smoothed reference); default: "
+                        "the scenarios' (step)")
+    p.add_argument("--model", choices=("paper", "extended"),
+                   help="the vehicle model (default: the scenarios', paper)")
+    p.add_argument("--baselines", choices=("fair", "best"), default="fair",
+                   help="every controller's gains from the tune file: fair (the baselines' "
+                        "smallest gain as fast as FxTDO-FxTISMC, Table 1 for it) or best "
+                        "(lowest disturbed RMSE under the same criterion); default fair")
+    p.add_argument("--tune", metavar="FILE",
+                   help="tune.json of hitl-bridge tune (default: docs/tune.json)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser(
+        "tune", help="sweep every controller's gains on a declared grid; fair and best gains",
+        description="Fly the paper's four 3 deg steps for every point of each controller's "
+                    "declared gain grid (hitl_bridge/experiments/tune.py, docs/tuning.md); "
+                    "write DIR/tune.md, tune.json and the chosen controllers' YAML files.")
+    p.add_argument("--out", default="runs/tune", metavar="DIR")
+    p.add_argument("--definition", action="append", choices=("step", "shaped"),
+                   help="reference definition to tune for (repeatable; default both)")
+    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
+                   help="worker processes (default 2)")
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(
         "campaign", help="fly a scenario over many seeds with several controllers; statistics",

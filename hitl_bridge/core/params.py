@@ -186,10 +186,31 @@ class BatteryParams:
     low_threshold: float = num(0.15, ge=0, le=1)
 
 
+#: What the paper's equations (MODEL.md eqs. 1-9) do not have and ``model: paper`` turns off
+#: in the plant (:func:`hitl_bridge.model.layout.pack_params`); ``extended`` keeps them all.
+#: Each is tested gone in tests/model/test_vehicle_model.py.
+PAPER_MODEL_OMITS: dict[str, str] = {
+    "pusher_reaction_torque": "the pusher's reaction torque Q5 = c_M w5^2 about x_b (eq. 5 "
+                              "has the lift rotors' moments only)",
+    "motor_lag": "the first-order motor lag (eq. 3: 'neglecting transients in the motor', "
+                 "w = k_m delta + k_b at once)",
+    "stall_blending": "the flat-plate blending of C_L, C_D, C_m beyond stall (eq. 8 is "
+                      "linear in alpha, quadratic for C_D, at every alpha)",
+    "elevator_drag": "C_D_delta_e |delta_e| (eq. 8's C_D has no control term)",
+    "drag_pitch_rate": "C_D_q q c/(2V_a) (not in eq. 8)",
+    "side_force_yaw_rate": "C_Y_r r b/(2V_a) (not in eq. 8)",
+    "propeller_inflow": "the optional C_T(J) inflow loss (eq. 2 is the static c_T w^2)",
+    "battery_voltage_limit": "the optional rotor-speed limit of a sagging pack (eq. 3)",
+}
+
+
 @register_kind("vehicle")
 @dataclass(frozen=True, kw_only=True)
 class VehicleParams:
     name: str
+    #: "extended" (the default, for PX4 and ground-station flights): everything modelled;
+    #: "paper": the plant of the paper's equations, without the terms of PAPER_MODEL_OMITS
+    model: Literal["paper", "extended"] = "extended"
     mass_kg: float = num(gt=0)
     inertia: Inertia
     aero: Aerodynamics

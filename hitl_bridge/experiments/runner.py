@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.autopilot.attitude.controller import ControllerConfig
 from hitl_bridge.autopilot.autopilot import AutopilotParams, MissionCommander, StandInAutopilot
 from hitl_bridge.autopilot.commander.mission import MissionPhase, PaperMission
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
@@ -142,9 +143,27 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
             np.array([float(eul[0]), float(eul[1]), psi]))
 
 
+def controller_for(sc: Scenario) -> ControllerConfig:
+    """The scenario's controller config with its ``reference.definition`` applied (a
+    controller whose gains have no ``reference`` key cannot take one: ConfigError)."""
+    path = controller_config(sc.controller)
+    cfg = config.load(path, ControllerConfig)
+    definition = sc.reference.definition
+    if definition is None:
+        return cfg
+    if not any(f.name == "reference" for f in dataclasses.fields(cfg.gains)):
+        raise config.ConfigError(sc.name, "reference.definition", "no definition for a "
+                                 f"controller whose gains have no 'reference' key ({path})",
+                                 definition)
+    return ControllerConfig(type=cfg.type,
+                            gains=dataclasses.replace(cfg.gains, reference=definition))
+
+
 def build(sc: Scenario, commander: Any = None) -> Run:
     """Plant, autopilot and commander for a scenario, at its initial state."""
     vehicle = config.load(resolve_config(sc.vehicle), VehicleParams)
+    if sc.model is not None:
+        vehicle = dataclasses.replace(vehicle, model=sc.model)
     sim = environment_for(sc, config.load(resolve_config(sc.sim), SimParams))
     ap_params = dataclasses.replace(config.load(resolve_config(sc.autopilot), AutopilotParams),
                                     estimator=sc.estimator, mission=sc.reference.mission)
@@ -160,7 +179,7 @@ def build(sc: Scenario, commander: Any = None) -> Run:
                                       ap_kw["vtol"])
         else:
             raise ValueError("the ground_station reference needs a ground-station commander")
-    autopilot = StandInAutopilot(vehicle, sim, ap_params, controller_config(sc.controller),
+    autopilot = StandInAutopilot(vehicle, sim, ap_params, controller_for(sc),
                                  commander=commander)
     autopilot.reset(**ap_kw)
     return Run(sc, vehicle, sim, ap_params, plant, autopilot, commander, trim_euler,

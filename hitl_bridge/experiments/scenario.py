@@ -55,6 +55,11 @@ class Reference:
     type: Literal["attitude_step", "paper_mission", "ground_station"]
     step: AttitudeStep = field(default_factory=AttitudeStep)
     mission: PaperMissionParams = field(default_factory=PaperMissionParams)
+    #: what the attitude controllers track (their gains' ``reference:``; None keeps the
+    #: controller file's): "step", the paper's e1 = Theta - Theta_d with Theta_d as
+    #: commanded (the tracking differentiator supplies Theta_d-dot and Theta_d-ddot only,
+    #: paper Remark 3); "shaped", e1 against the differentiator's smoothed Theta_d
+    definition: Literal["step", "shaped"] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,6 +90,10 @@ class Scenario:
     sim: str = paths.DEFAULT_SIM
     autopilot: str = paths.DEFAULT_AUTOPILOT
     controller: str = "fxtdo-fxtismc"
+    #: the vehicle's ``model:`` for this run (None: the vehicle file's): "paper" for the
+    #: paper's experiments, "extended" for everything the plant models
+    #: (hitl_bridge.core.params.PAPER_MODEL_OMITS lists the difference)
+    model: Literal["paper", "extended"] | None = None
     estimator: Literal["sensors", "ideal"] = "ideal"
     #: bounded by the memory its log takes (:func:`log_memory_error`), not by a constant
     duration_s: float = num(gt=0)

@@ -268,8 +268,13 @@ def _reaction_direction(spin: str, viewed_along: F64) -> F64:
 
 
 def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
-    """Flat float64 parameter array for the kernels; ``dt_s`` is the physics step (motor lag)."""
+    """Flat float64 parameter array for the kernels; ``dt_s`` is the physics step (motor lag).
+
+    ``vehicle.model == "paper"`` packs the paper's equations only: every term of
+    :data:`hitl_bridge.core.params.PAPER_MODEL_OMITS` is zeroed (or its lag made instant, its
+    stall blending pushed out of reach) here, so the kernels run the same code either way."""
     a = vehicle.aero
+    paper = vehicle.model == "paper"
     gpts = vehicle.ground.contact_points_frd_m
     p = np.zeros(N_PARAM_FIXED + 3 * len(gpts))
     p[P_MASS] = vehicle.mass_kg
@@ -294,6 +299,10 @@ def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
         (P_CNDR, a.C_n_delta_r),
     ):
         p[idx] = val
+    if paper:
+        # sigma(alpha) = 0 for |alpha| < alpha0: the linear/quadratic forms at every alpha
+        p[P_STALL_A0] = 1e6
+        p[P_CDDE] = p[P_CDQ] = p[P_CYR] = 0.0
     prop = vehicle.propulsion
     down = np.array([0.0, 0.0, 1.0])
     fwd = np.array([1.0, 0.0, 0.0])
@@ -305,12 +314,15 @@ def pack_params(vehicle: VehicleParams, sim: SimParams, dt_s: float) -> F64:
         p[base + R_CM] = motor.c_m_nm_per_rad_s2
         p[base + R_KM] = motor.k_m_rad_s
         p[base + R_KB] = motor.k_b_rad_s
-        p[base + R_LAG_UP] = -math.expm1(-dt_s / motor.tau_up_s)
-        p[base + R_LAG_DOWN] = -math.expm1(-dt_s / motor.tau_down_s)
+        # a lag of 1: the rotor reaches its commanded speed within the step (eq. 3 as written)
+        p[base + R_LAG_UP] = 1.0 if paper else -math.expm1(-dt_s / motor.tau_up_s)
+        p[base + R_LAG_DOWN] = 1.0 if paper else -math.expm1(-dt_s / motor.tau_down_s)
         p[base + R_POS:base + R_POS + 3] = rotor.position_frd_m
         p[base + R_AXIS:base + R_AXIS + 3] = axis
         p[base + R_REACT:base + R_REACT + 3] = _reaction_direction(rotor.spin, viewed)
-        if motor.propeller_diameter_m > 0:
+        if paper and i == N_ROTORS - 1:
+            p[base + R_REACT:base + R_REACT + 3] = 0.0  # eq. 5: no pusher torque
+        if motor.propeller_diameter_m > 0 and not paper:
             ct0, ct1, ct2 = motor.thrust_coefficients_j
             k = 2.0 * math.pi / motor.propeller_diameter_m  # J = k V / w
             p[base + R_KV1] = motor.c_t_n_per_rad_s2 * ct1 / ct0 * k

@@ -294,7 +294,8 @@ class Plant:
         self._truth: GroundTruth | None = None
         self.battery = Battery(vehicle.battery, vehicle.powertrain)
         self._c_m = np.array([self.p[P_ROTOR + i * R_STRIDE + R_CM] for i in range(N_ROTORS)])
-        self._speed_reference_v = float(vehicle.powertrain.speed_reference_voltage_v)
+        self._speed_reference_v = (0.0 if vehicle.model == "paper"  # eq. 3 as written
+                                   else float(vehicle.powertrain.speed_reference_voltage_v))
         #: the plant's faults (:mod:`hitl_bridge.sim.faults`); None until one is scheduled,
         #: and then the step is the same computation as before, bit for bit
         self.faults: FaultInjector | None = None

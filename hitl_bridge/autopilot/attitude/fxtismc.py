@@ -23,6 +23,7 @@ simplest scheme that leaves the unsaturated law (and its fixed-time proof) untou
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -85,6 +86,10 @@ class FxtdoFxtismcGains:
     reference_td: TdGains
     y_td: TdGains
     compensate_kinematics: bool = True
+    #: what e1 is taken against: "shaped" (the default), the tracking differentiator's
+    #: smoothed Theta_d; "step", Theta_d as commanded, the paper's e1 = Theta - Theta_d (the
+    #: differentiator then supplies Theta_d-dot and Theta_d-ddot only, paper Remark 3)
+    reference: Literal["shaped", "step"] = "shaped"
 
 
 def reaching_time_bound_s(mu: float, sigma: float) -> float:
@@ -158,6 +163,7 @@ PARAMS = PackedLayout("FxTISMC parameters", [
     ("ups", 1, "power upsilon"), ("rref", 1, "reference differentiator r"),
     ("h0ref", 1, "reference differentiator h_0"), ("comp", 1, "shortfall compensation on / off"),
     ("ryaw", 1, "yaw reference differentiator r"),
+    ("step", 1, "e1 against the raw step Theta_d (1) or the shaped reference (0)"),
 ], start=OBS_NPAR)
 Q_K1 = PARAMS.offset("k1")
 Q_K2 = PARAMS.offset("k2")
@@ -168,6 +174,7 @@ Q_RREF = PARAMS.offset("rref")
 Q_H0REF = PARAMS.offset("h0ref")
 Q_COMP = PARAMS.offset("comp")
 Q_RYAW = PARAMS.offset("ryaw")
+Q_STEP = PARAMS.offset("step")
 N_PAR = PARAMS.end
 
 
@@ -196,8 +203,9 @@ def fxtdo_fxtismc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float,
     fxtdo_update(obs, theta, thd, dt, pobs, thd, True)
     e1 = np.empty(3)
     e2 = np.empty(3)
+    raw = P[Q_STEP] != 0.0
     for i in range(3):
-        d1 = theta[i] - ref[TD_X1, i]
+        d1 = theta[i] - (theta_d[i] if raw else ref[TD_X1, i])
         e1[i] = wrap_pi_nb(d1) if i == 2 else d1
         e2[i] = thd[i] - ref[TD_X2, i]
     if first:
@@ -239,7 +247,7 @@ class FxtdoFxtismc:
             fxtdo_params(gains.observer, gains.y_td),
             [c.k1, c.k2, c.mu, c.sigma, c.upsilon, gains.reference_td.r,
              gains.reference_td.h0_s, 1.0 if gains.compensate_kinematics else 0.0,
-             gains.reference_td.r_yaw or -1.0],
+             gains.reference_td.r_yaw or -1.0, 1.0 if gains.reference == "step" else 0.0],
         ])
 
     def set_gains(self, gains: FxtdoFxtismcGains) -> None:

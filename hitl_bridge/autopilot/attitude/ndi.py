@@ -13,6 +13,7 @@ No disturbance estimate beyond the aerodynamic-moment estimate M_a_hat of the in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -50,6 +51,10 @@ class NdiGains:
     omega_n_rad_s: float = num(gt=0)
     zeta: float = num(gt=0)
     reference_td: TdGains
+    #: what e1 is taken against: "shaped" (the default), the tracking differentiator's
+    #: smoothed Theta_d; "step", Theta_d as commanded, the paper's e1 = Theta - Theta_d (the
+    #: differentiator then supplies Theta_d-dot and Theta_d-ddot only, paper Remark 3)
+    reference: Literal["shaped", "step"] = "shaped"
 
 
 ROWS = PackedLayout("NDI state rows", [
@@ -66,7 +71,7 @@ N_ROWS = ROWS.size
 @njit(cache=True)
 def ndi_step(st: F64, theta: F64, omega: F64, theta_d: F64, m_a_hat: F64, dt: float,
              kp: float, kd: float, r_ref: float, h0_ref: float, J: F64, out: F64,
-             r_yaw: float = -1.0) -> int:
+             r_yaw: float = -1.0, raw: bool = False) -> int:
     """One NDI step; moment command (3,) N m FRD into ``out``; returns a status."""
     status = check_inputs(theta, omega, theta_d, m_a_hat, dt)
     if status != STATUS_OK:
@@ -80,7 +85,7 @@ def ndi_step(st: F64, theta: F64, omega: F64, theta_d: F64, m_a_hat: F64, dt: fl
     td_step(ref, theta_d, r_ref, h0_ref, dt, True, r_yaw)
     u = st[R_U]
     for i in range(3):
-        d1 = theta[i] - ref[TD_X1, i]
+        d1 = theta[i] - (theta_d[i] if raw else ref[TD_X1, i])
         e1 = wrap_pi_nb(d1) if i == 2 else d1
         e2 = thd[i] - ref[TD_X2, i]
         u[i] = ref[TD_ACC, i] - kd * e2 - kp * e1
@@ -124,7 +129,7 @@ class Ndi:
         td = self.gains.reference_td
         status = ndi_step(self._st, inp.theta_rad, inp.omega_frd_rad_s, inp.theta_d_rad, m_a,
                           inp.dt_s, self._kp, self._kd, td.r, td.h0_s, self._J, self._out,
-                          td.r_yaw or -1.0)
+                          td.r_yaw or -1.0, self.gains.reference == "step")
         if status:
             raise_status(self.name, status)
         return self._out.copy()

@@ -17,6 +17,7 @@ from the same Han TD as the other controllers; M_c from u as in the FxTISMC (sam
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -68,6 +69,10 @@ class NtsmcGains:
     observer: LevantGains
     reference_td: TdGains
     compensate_kinematics: bool = True
+    #: what e1 is taken against: "shaped" (the default), the tracking differentiator's
+    #: smoothed Theta_d; "step", Theta_d as commanded, the paper's e1 = Theta - Theta_d (the
+    #: differentiator then supplies Theta_d-dot and Theta_d-ddot only, paper Remark 3)
+    reference: Literal["shaped", "step"] = "shaped"
 
     def validate(self) -> None:
         if not 1.0 < self.p / self.q < 2.0:
@@ -92,6 +97,7 @@ PARAMS = PackedLayout("FTDO-NTSMC parameters", [
     ("l", 1, "Lipschitz constant L"), ("lam0", 1, "lambda_0"), ("lam1", 1, "lambda_1"),
     ("rref", 1, "reference differentiator r"), ("h0ref", 1, "reference differentiator h_0"),
     ("comp", 1, "shortfall compensation on / off"), ("ryaw", 1, "yaw reference differentiator r"),
+    ("step", 1, "e1 against the raw step Theta_d (1) or the shaped reference (0)"),
 ])
 Q_BETA = PARAMS.offset("beta")
 Q_PQ = PARAMS.offset("pq")
@@ -105,6 +111,7 @@ Q_RREF = PARAMS.offset("rref")
 Q_H0REF = PARAMS.offset("h0ref")
 Q_COMP = PARAMS.offset("comp")
 Q_RYAW = PARAMS.offset("ryaw")
+Q_STEP = PARAMS.offset("step")
 
 
 @njit(cache=True)
@@ -127,8 +134,9 @@ def ntsmc_step(st: F64, theta: F64, omega: F64, theta_d: F64, dt: float, P: F64,
     td_step(ref, theta_d, P[Q_RREF], P[Q_H0REF], dt, True, P[Q_RYAW])
     beta, pq = P[Q_BETA], P[Q_PQ]
     u = st[R_U]
+    raw = P[Q_STEP] != 0.0
     for i in range(3):
-        d1 = theta[i] - ref[TD_X1, i]
+        d1 = theta[i] - (theta_d[i] if raw else ref[TD_X1, i])
         e1 = wrap_pi_nb(d1) if i == 2 else d1
         e2 = thd[i] - ref[TD_X2, i]
         s = e1 + sig_scalar(e2, pq) / beta
@@ -160,7 +168,7 @@ class FtdoNtsmc:
         g, o, td = gains, gains.observer, gains.reference_td
         return np.array([g.beta, g.p / g.q, g.k_s, g.k_p, g.rho, o.lipschitz, o.lambda0,
                          o.lambda1, td.r, td.h0_s, 1.0 if g.compensate_kinematics else 0.0,
-                         td.r_yaw or -1.0])
+                         td.r_yaw or -1.0, 1.0 if g.reference == "step" else 0.0])
 
     def set_gains(self, gains: NtsmcGains) -> None:
         """Use ``gains`` from the next step on (in flight: the state is kept; the flat
