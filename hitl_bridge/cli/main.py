@@ -209,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/tune", metavar="DIR")
     p.add_argument("--definition", action="append", choices=("step", "shaped"),
                    help="reference definition to tune for (repeatable; default both)")
+    p.add_argument("--fair-only", action="store_true",
+                   help="only the fair rule's grid points and clean steps (no best gains)")
     p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
                    help="worker processes (default 2)")
     p.set_defaults(func=_cmd_tune)

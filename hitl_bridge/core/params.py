@@ -188,7 +188,7 @@ class BatteryParams:
 
 #: What the paper's equations (MODEL.md eqs. 1-9) do not have and ``model: paper`` turns off
 #: in the plant (:func:`hitl_bridge.model.layout.pack_params`); ``extended`` keeps them all.
-#: Each is tested gone in tests/model/test_vehicle_model.py.
+#: Each is tested gone in tests/sim/test_vehicle_model.py.
 PAPER_MODEL_OMITS: dict[str, str] = {
     "pusher_reaction_torque": "the pusher's reaction torque Q5 = c_M w5^2 about x_b (eq. 5 "
                               "has the lift rotors' moments only)",

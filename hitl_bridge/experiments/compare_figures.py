@@ -1,5 +1,9 @@
 """Figures comparing the three controllers (the paper's Figures 3-5), from run directories.
 
+* :func:`paper_step_figure` — the paper's Figures 3 (clean) and 4 (disturbed) as it draws
+  them: RW roll, pitch, yaw in (a)-(c), FW in (d)-(f);
+* :func:`paper_mission_figure` — the paper's Figure 5 with its panels (per-rotor thrust
+  commands, every surface command, the pusher's thrust command);
 * :func:`step_figure` — reference and actual roll, pitch and yaw of the three controllers of
   one step scenario (a panel per axis), the paper's Figures 3-4;
 * :func:`mission_figure` — the full mission of the three controllers in the layout of the
@@ -112,6 +116,125 @@ def mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
             ax.legend(fontsize=7, loc="best")
     fig.suptitle(title + f"  (modes of {CONTROLLER_LABELS[PROPOSED]}'s run: green RW, "
                  "purple transition, grey FW)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def paper_step_figure(rw_dirs: dict[str, Path], fw_dirs: dict[str, Path], path: Path,
+                      title: str) -> Path:
+    """The paper's Figures 3-4 as it draws them: (a)-(c) roll, pitch, yaw in RW, (d)-(f) in
+    FW, reference and actual of the three controllers (one condition: clean for Figure 3,
+    disturbed for Figure 4). A mode without runs is left empty."""
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+    for row, (mode, dirs) in enumerate((("RW", rw_dirs), ("FW", fw_dirs))):
+        logs = _load(dirs) if dirs else {}
+        for col, name in enumerate(("roll", "pitch", "yaw")):
+            ax = axes[row, col]
+            letter = "abcdef"[3 * row + col]
+            if logs:
+                _refs(ax, logs, f"{name}_ref_deg")
+                for c, d in logs.items():
+                    ax.plot(d["t_s"], d[f"{name}_deg"], color=COLORS.get(c), lw=1.1,
+                            label=CONTROLLER_LABELS.get(c, c))
+            ax.set_title(f"({letter}) {name} in {mode} mode", fontsize=10)
+            ax.set_ylabel(f"{name} (deg)")
+            ax.grid(alpha=0.3)
+            if row == 1:
+                ax.set_xlabel("time (s)")
+    if rw_dirs or fw_dirs:
+        axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _thrust_commands(run_dir: Path, d: dict[str, F64]) -> dict[str, F64]:
+    """Thrust commands (N) of rotors 1-5 from the logged throttle commands through the run's
+    own vehicle file (T = c_T (k_m delta + k_b)^2, eqs. 2-3)."""
+    from hitl_bridge import config
+    from hitl_bridge.sim.params import VehicleParams
+
+    v = config.load(run_dir / "config" / "vehicle.yaml", VehicleParams)
+    out = {}
+    for i, (col, m) in enumerate([(f"throttle_{k}", v.propulsion.lift_motor)
+                                  for k in range(1, 5)]
+                                 + [("throttle_pusher", v.propulsion.pusher_motor)], start=1):
+        w = m.k_m_rad_s * d[col] + m.k_b_rad_s
+        out[f"T{i}"] = m.c_t_n_per_rad_s2 * w * w
+    return out
+
+
+def paper_mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
+    """The paper's Figure 5 with its panels: (a) trajectory, (b) altitude, (c) airspeed,
+    (d)-(f) reference and actual roll, pitch, yaw of the three controllers, and the proposed
+    controller's commands: (g) thrust commands of propellers 1-4, (h) the control-surface
+    commands (aileron, right and left ruddervator), (i) the thrust command of propeller 5.
+    Flight modes of its run shaded (RW green, transition purple, FW grey)."""
+    logs = _load(run_dirs)
+    own = PROPOSED if PROPOSED in logs else next(iter(logs))
+    shade = logs[own]
+    fig = plt.figure(figsize=(15, 11))
+    ax3 = fig.add_subplot(3, 3, 1, projection="3d")
+    for c, d in logs.items():
+        ax3.plot(d["east_m"], d["north_m"], d["altitude_m"], color=COLORS.get(c), lw=1.0,
+                 label=CONTROLLER_LABELS.get(c, c))
+    ax3.set_xlabel("east (m)")
+    ax3.set_ylabel("north (m)")
+    ax3.set_zlabel("altitude (m)")
+    ax3.set_title("(a) trajectory")
+    ax3.legend(fontsize=7)
+    panels: list[tuple[str, str, str, str | None]] = [
+        ("(b) altitude", "altitude_m", "m", None),
+        ("(c) airspeed", "airspeed_m_s", "m/s", None),
+        ("(d) roll", "roll_deg", "deg", "roll_ref_deg"),
+        ("(e) pitch", "pitch_deg", "deg", "pitch_ref_deg"),
+        ("(f) yaw", "yaw_deg", "deg", "yaw_ref_deg"),
+    ]
+    for k, (name, col, unit, ref) in enumerate(panels, start=2):
+        ax = fig.add_subplot(3, 3, k)
+        shade_modes(ax, shade["t_s"], shade["vtol_state"])
+        if ref is not None:
+            _refs(ax, logs, ref)
+        for c, d in logs.items():
+            ax.plot(d["t_s"], d[col], color=COLORS.get(c), lw=0.8,
+                    label=CONTROLLER_LABELS.get(c, c))
+        ax.set_title(name)
+        ax.set_ylabel(unit)
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+        if k == 5:
+            ax.legend(fontsize=7, loc="best")
+    t = shade["t_s"]
+    thrust = _thrust_commands(run_dirs[own], shade)
+    label = CONTROLLER_LABELS.get(own, own)
+    ax = fig.add_subplot(3, 3, 7)
+    shade_modes(ax, t, shade["vtol_state"])
+    for i in range(1, 5):
+        ax.plot(t, thrust[f"T{i}"], lw=0.7, label=f"T{i}")
+    ax.set_title(f"(g) propeller 1-4 thrust commands ({label})")
+    ax.set_ylabel("N")
+    ax.legend(fontsize=7, ncol=2)
+    ax = fig.add_subplot(3, 3, 8)
+    shade_modes(ax, t, shade["vtol_state"])
+    for col, name in (("aileron_deg", "aileron"), ("ruddervator_right_deg", "right ruddervator"),
+                      ("ruddervator_left_deg", "left ruddervator")):
+        ax.plot(t, shade[col], lw=0.7, label=name)
+    ax.set_title(f"(h) control-surface commands ({label})")
+    ax.set_ylabel("deg")
+    ax.legend(fontsize=7)
+    ax = fig.add_subplot(3, 3, 9)
+    shade_modes(ax, t, shade["vtol_state"])
+    ax.plot(t, thrust["T5"], lw=0.7, color="k")
+    ax.set_title(f"(i) propeller 5 thrust command ({label})")
+    ax.set_ylabel("N")
+    for ax in fig.axes[-3:]:
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title + "  (green RW, purple transition, grey FW)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -55,10 +55,31 @@ from hitl_bridge.experiments.runfiles import jsonable
 
 F64 = NDArray[np.float64]
 AXES = ("roll", "pitch", "yaw")
-#: Figures 3-4: (file stem, table) per mode and condition
-STEP_FIGURES = (("figure3_rw_clean", 2), ("figure3_rw_disturbed", 4),
-                ("figure4_fw_clean", 3), ("figure4_fw_disturbed", 5))
+#: the paper's Figures 3-4: (file stem, RW table, FW table): Figure 3 without disturbance,
+#: Figure 4 with, each RW (a)-(c) and FW (d)-(f)
+PAPER_STEP_FIGURES = (("figure3_clean", 2, 3), ("figure4_disturbed", 4, 5))
+#: ours: one figure per mode and condition, the three axes stacked
+STEP_FIGURES = (("steps_rw_clean", 2), ("steps_rw_disturbed", 4),
+                ("steps_fw_clean", 3), ("steps_fw_disturbed", 5))
+#: the tune file's gains for each table: its mode's, both modes' for the missions
+TUNE_CHOICE = {2: "rw", 4: "rw", 3: "fw", 5: "fw", 6: "mission", 7: "mission"}
 SHORT = {"ndi": "NDI", "ftdo-ntsmc": "FTDO", "fxtdo-fxtismc": "FxT"}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """What a reproduce run chose (issue 11): the reference definition and vehicle model
+    (None: the scenarios' own, ``step`` and ``paper``), the baselines' gains (``fair`` or
+    ``best``, from ``tune_file``; fair without a tune file: the shipped YAML files)."""
+
+    reference: str | None = None
+    model: str | None = None
+    baselines: str = "fair"
+    tune_file: str | None = None
+
+    def label(self) -> str:
+        return (f"reference {self.reference or 'step'}, model {self.model or 'paper'}, "
+                f"baselines {self.baselines}")
 
 
 @dataclass(frozen=True)
@@ -68,6 +89,18 @@ class RunSpec:
     controller: str
     out_dir: str
     realtime: bool = False
+    #: the controller YAML flown (None: the controller's shipped file)
+    controller_file: str | None = None
+    reference: str | None = None
+    model: str | None = None
+
+    def load(self) -> Any:
+        """The run's scenario with the variant applied."""
+        from hitl_bridge.experiments.scenario import load_scenario
+
+        sc = load_scenario(scenario_path(self.scenario),
+                           controller=self.controller_file or self.controller)
+        return apply_variant(sc, self.reference, self.model)
 
     @property
     def name(self) -> str:
@@ -78,10 +111,28 @@ def scenario_path(name: str) -> Path:
     return CONFIG_DIR / "scenarios" / f"{name}.yaml"
 
 
-def plan(out: Path, only: Iterable[int] | None = None) -> list[RunSpec]:
-    """The runs of the chosen tables (all of 2-7 by default), real-time runs first."""
-    from hitl_bridge.experiments.scenario import load_scenario
+def apply_variant(sc: Any, reference: str | None, model: str | None) -> Any:
+    """A scenario with the reference definition and vehicle model replaced (None: kept)."""
+    import dataclasses
 
+    if reference is not None:
+        sc = dataclasses.replace(sc, reference=dataclasses.replace(sc.reference,
+                                                                   definition=reference))
+    if model is not None:
+        sc = dataclasses.replace(sc, model=model)
+    return sc
+
+
+def plan(out: Path, only: Iterable[int] | None = None, variant: Variant | None = None
+         ) -> list[RunSpec]:
+    """The runs of the chosen tables (all of 2-7 by default), real-time runs first. With a
+    tune file (``variant``), each controller flies the gains it chose for that table, written
+    to ``out/controllers/``. Raises ValueError for a table outside 2-7 or a tune file without
+    the gains asked for."""
+    from hitl_bridge.experiments.scenario import load_scenario
+    from hitl_bridge.experiments.tune import load_choice
+
+    variant = variant or Variant()
     tables = sorted(set(only)) if only else sorted(TABLES)
     specs: list[RunSpec] = []
     for n in tables:
@@ -89,11 +140,21 @@ def plan(out: Path, only: Iterable[int] | None = None) -> list[RunSpec]:
             raise ValueError(f"no table {n} (the paper's tables are 2-7)")
         tab = TABLES[n]
         sc = load_scenario(scenario_path(tab.scenario))  # checked before anything runs
+        definition = variant.reference or sc.reference.definition or "shaped"
         for ctrl in CONTROLLERS:
-            load_scenario(scenario_path(tab.scenario), controller=ctrl)
-            specs.append(RunSpec(n, tab.scenario, ctrl,
-                                 str(out / "runs" / f"{n}_{tab.scenario}_{ctrl}"),
-                                 realtime=sc.link.realtime))
+            cfile = None
+            if variant.tune_file is not None:
+                which = "fair" if variant.baselines == "fair" else f"best_{TUNE_CHOICE[n]}"
+                cfile = str(load_choice(variant.tune_file, definition, ctrl, which,
+                                        out / "controllers" / definition))
+            elif variant.baselines == "best":
+                raise ValueError("--baselines best needs a tune file (hitl-bridge tune)")
+            spec = RunSpec(n, tab.scenario, ctrl,
+                           str(out / "runs" / f"{n}_{tab.scenario}_{ctrl}"),
+                           realtime=sc.link.realtime, controller_file=cfile,
+                           reference=variant.reference, model=variant.model)
+            spec.load()
+            specs.append(spec)
     return sorted(specs, key=lambda s: not s.realtime)
 
 
@@ -141,7 +202,7 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
     from hitl_bridge.experiments.runfiles import read_csv
 
     t0 = time.perf_counter()
-    summary = fly(scenario_path(spec.scenario), spec.out_dir, controller=spec.controller)
+    summary = fly(spec.load(), spec.out_dir)
     fly_s = time.perf_counter() - t0
     run_figures(spec.out_dir)
     d = read_csv(Path(spec.out_dir) / "log.csv")
@@ -231,10 +292,13 @@ def _fmt(v: float, metric: str) -> str:
 
 def tables_markdown(ver: dict[str, Any],
                     transitions: dict[tuple[str, str], Any] | None = None,
-                    runs: Sequence[dict[str, Any]] = (), total_wall_s: float | None = None
-                    ) -> str:
+                    runs: Sequence[dict[str, Any]] = (), total_wall_s: float | None = None,
+                    variant: str | None = None) -> str:
     """The tables.md text (module doc)."""
-    lines = ["# The paper's Tables 2-7 reproduced", "",
+    lines = ["# The paper's Tables 2-7 reproduced", ""]
+    if variant:
+        lines += [f"Variant: {variant}.", ""]
+    lines += [
              "Each cell: paper / ours. Order: the three controllers from best (smallest) to "
              "worst. **NO** marks a row where the paper's ordering does not hold in our run.",
              "Nothing was tuned against the paper's numbers. RMSE and ISE are taken while the "
@@ -267,8 +331,9 @@ def tables_markdown(ver: dict[str, Any],
         lines += ["", f"Ordering holds in {held} of {k} rows; FxTDO-FxTISMC is the best in "
                       f"{best} of {k}.", ""]
     if total_all:
-        lines += [f"**Overall: the paper's ordering holds in {held_all} of {total_all} rows.**",
-                  ""]
+        best_all = sum(r["proposed_best"] for tab in ver.values() for r in tab["rows"])
+        lines += [f"**Overall: the paper's ordering holds in {held_all} of {total_all} rows; "
+                  f"FxTDO-FxTISMC is the best in {best_all} of {total_all}.**", ""]
     if transitions:
         lines += ["## Transitions (full mission)", "",
                   f"Paper: forward {PAPER_TRANSITIONS['forward_duration_s']} s, backward "
@@ -310,17 +375,21 @@ def tables_markdown(ver: dict[str, Any],
 
 # ---------------------------------------------------------------------- driver
 def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
-              progress: bool = True, px4: bool = True) -> dict[str, Any]:
+              progress: bool = True, px4: bool = True, variant: Variant | None = None
+              ) -> dict[str, Any]:
     """Fly the chosen tables' runs (module doc) and write the reports into ``out``. Returns
     the reproduce.json content. Raises ``ConfigError`` before anything runs if a scenario
-    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``. ``px4``: with
-    Table 6 or 7 chosen, also fly PX4's row (:mod:`hitl_bridge.experiments.px4_mission`)
-    when a PX4 SITL build is found, after the stand-in's runs; one line says when it is not.
+    is bad, ``ValueError`` for a table number outside 2-7, ``jobs < 1`` or a tune file
+    without the gains asked for. ``px4``: with Table 6 or 7 chosen, also fly PX4's row
+    (:mod:`hitl_bridge.experiments.px4_mission`) when a PX4 SITL build is found, after the
+    stand-in's runs; one line says when it is not. ``variant``: the reference definition,
+    vehicle model and baselines' gains (:class:`Variant`; default the scenarios' own).
     """
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     out = Path(out)
-    specs = plan(out, only)
+    variant = variant or Variant()
+    specs = plan(out, only, variant)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
@@ -370,9 +439,14 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int = 2,
     px4_row, px4_md = _px4_row(out, specs, results, px4, say)
     total = time.perf_counter() - t0
     runs.sort(key=lambda r: (r["table"], CONTROLLERS.index(r["controller"])))
-    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total) + px4_md)
+    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total,
+                                                   variant=variant.label()) + px4_md)
     (out / "tables.json").write_text(json.dumps(tables_json(ver), indent=2) + "\n")
     report = {
+        "variant": {"reference": variant.reference or "step", "model": variant.model or "paper",
+                    "baselines": variant.baselines, "tune_file": variant.tune_file,
+                    "controller_files": {f"{s.table}/{s.controller}": s.controller_file
+                                         for s in specs}},
         "wall_time_s": total,
         "fly_wall_time_s": fly_wall,
         "jobs": jobs,
@@ -427,25 +501,111 @@ def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
         if (Path(s.out_dir) / "log.csv").exists():
             by_table.setdefault(s.table, {})[s.controller] = Path(s.out_dir)
     paths = []
+    for stem, rw, fw in PAPER_STEP_FIGURES:
+        if rw in by_table or fw in by_table:
+            paths.append(cf.paper_step_figure(by_table.get(rw, {}), by_table.get(fw, {}),
+                                              fig_dir / f"{stem}.png",
+                                              f"Tables {rw} and {fw}"))
     for stem, n in STEP_FIGURES:
         if n in by_table:
             paths.append(cf.step_figure(by_table[n], fig_dir / f"{stem}.png",
                                         f"Table {n}: {TABLES[n].caption}"))
     for stem, n in (("figure5_full_mission", 6), ("figure7_hitl_mission", 7)):
         if n in by_table:
-            paths.append(cf.mission_figure(by_table[n], fig_dir / f"{stem}.png",
+            paths.append(cf.paper_mission_figure(by_table[n], fig_dir / f"{stem}.png",
+                                                 f"Table {n}: {TABLES[n].caption}"))
+            paths.append(cf.mission_figure(by_table[n], fig_dir / f"{stem}_overview.png",
                                            f"Table {n}: {TABLES[n].caption}"))
     return paths
 
 
+def redraw_figures(out: str | Path) -> list[Path]:
+    """Draw a reproduce directory's figures again from its run directories."""
+    out = Path(out)
+    specs = []
+    for n, tab in TABLES.items():
+        for c in CONTROLLERS:
+            d = out / "runs" / f"{n}_{tab.scenario}_{c}"
+            if d.is_dir():
+                specs.append(RunSpec(n, tab.scenario, c, str(d)))
+    return _figures(out, specs)
+
+
 def run_reproduce_command(args: Any) -> int:
     """``hitl-bridge reproduce``: exit 0 if every run flew, 1 if one failed."""
+    from hitl_bridge.experiments.tune import DEFAULT_TUNE_FILE
+
+    tune_file = args.tune or (str(DEFAULT_TUNE_FILE) if DEFAULT_TUNE_FILE.exists() else None)
+    variant = Variant(reference=args.reference, model=args.model, baselines=args.baselines,
+                      tune_file=tune_file)
     try:
         report = reproduce(args.out, args.only, jobs=args.jobs,
-                           px4=not getattr(args, "no_px4", False))
+                           px4=not getattr(args, "no_px4", False), variant=variant)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"tables: {Path(args.out) / 'tables.md'} ({report['wall_time_s']:.1f} s)")
     px4_failed = isinstance(report.get("px4"), dict) and "error" in report["px4"]
     return 1 if report["failed"] or px4_failed else 0
+
+
+# ---------------------------------------------------------------------- variants
+def variant_counts(ver: dict[str, Any]) -> tuple[int, int, int]:
+    """(rows where the paper's ordering holds, rows where FxTDO-FxTISMC is best, rows)."""
+    rows = [r for tab in ver.values() for r in tab["rows"]]
+    return (sum(r["ordering_holds"] for r in rows), sum(r["proposed_best"] for r in rows),
+            len(rows))
+
+
+def variants_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> str:
+    """docs/tables.md from several reproduce.json reports (label, report), the first the
+    main one: the counts of each, the rows whose verdict changes between them, then every
+    variant's full tables."""
+    lines = ["# The paper's Tables 2-7 reproduced, in every variant", "",
+             "Made by `hitl-bridge reproduce` once per variant (`--reference step|shaped`, "
+             "`--baselines fair|best`; the paper's model) and `scripts/tables_variants.py`. "
+             "Each variant's full tables follow the summary. Order: the three controllers "
+             "from best (smallest) to worst. Nothing was tuned against the paper's numbers: "
+             "the gains come from `hitl-bridge tune` under the rule of "
+             "[tuning.md](tuning.md), written before its results.", "",
+             "| variant | paper's ordering holds | FxTDO-FxTISMC best | wall time |",
+             "|---|---|---|---|"]
+    for label, rep in reports:
+        held, best, n = variant_counts(rep["tables"])
+        lines.append(f"| {label} | {held} of {n} | {best} of {n} | "
+                     f"{rep.get('wall_time_s', math.nan):.0f} s |")
+    lines += ["", "## Rows whose verdict depends on the variant", "",
+              "Each cell: does the paper's ordering hold / is FxTDO-FxTISMC the best "
+              "(y/n); our ordering. Rows with the same verdicts in every variant are left "
+              "out.", "",
+              "| table | state | metric | " + " | ".join(lbl for lbl, _ in reports) + " |",
+              "|---|---|---|" + "---|" * len(reports)]
+    first = reports[0][1]["tables"]
+    same = 0
+    for n, tab in first.items():
+        for k, row in enumerate(tab["rows"]):
+            cells, verdicts_seen = [], set()
+            for _, rep in reports:
+                r = rep["tables"].get(n, {"rows": []})["rows"]
+                if k >= len(r):
+                    cells.append("—")
+                    continue
+                rr = r[k]
+                verdicts_seen.add((rr["ordering_holds"], rr["proposed_best"]))
+                cells.append(f"{'y' if rr['ordering_holds'] else 'n'}/"
+                             f"{'y' if rr['proposed_best'] else 'n'} "
+                             f"{_order_str(rr['our_order'])}")
+            if len(verdicts_seen) == 1:
+                same += 1
+                continue
+            lines.append(f"| {n} | {STATE_LABELS[row['state']]} | "
+                         f"{METRIC_LABELS[row['metric']]} | " + " | ".join(cells) + " |")
+    lines += ["", f"{same} rows have the same verdicts in every variant.", ""]
+    for label, rep in reports:
+        body = tables_markdown(rep["tables"], {tuple(k.split("/")): v  # type: ignore[misc]
+                                               for k, v in rep.get("transitions", {}).items()},
+                               (), rep.get("wall_time_s"), variant=label)
+        body = body.replace("\n## ", "\n### ").replace(
+            "# The paper's Tables 2-7 reproduced", f"## Variant: {label}", 1)
+        lines += ["", body]
+    return "\n".join(lines)

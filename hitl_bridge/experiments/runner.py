@@ -143,16 +143,17 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
             np.array([float(eul[0]), float(eul[1]), psi]))
 
 
-def controller_for(sc: Scenario) -> ControllerConfig:
+def controller_for(sc: Scenario, file: str | None = None) -> ControllerConfig:
     """The scenario's controller config with its ``reference.definition`` applied (a
-    controller whose gains have no ``reference`` key cannot take one: ConfigError)."""
+    controller whose gains have no ``reference`` key cannot take one: ConfigError naming
+    ``file``, default the scenario's name)."""
     path = controller_config(sc.controller)
     cfg = config.load(path, ControllerConfig)
     definition = sc.reference.definition
     if definition is None:
         return cfg
     if not any(f.name == "reference" for f in dataclasses.fields(cfg.gains)):
-        raise config.ConfigError(sc.name, "reference.definition", "no definition for a "
+        raise config.ConfigError(file or sc.name, "reference.definition", "no definition for a "
                                  f"controller whose gains have no 'reference' key ({path})",
                                  definition)
     return ControllerConfig(type=cfg.type,

@@ -194,6 +194,16 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
     memory = log_memory_error(sc.duration_s, sim.physics_rate_hz, file, key)
     if memory is not None:
         errors.append(memory)
+    if sc.reference.definition is not None and not any(
+            e.file == file and e.key == "controller" for e in errors):
+        from hitl_bridge.experiments.runner import controller_for
+
+        try:
+            controller_for(sc, file)
+        except ConfigError as exc:
+            errors.append(exc)
+        except Exception:  # noqa: BLE001 - a broken controller file is reported above
+            pass
     ckey = keys.get("controller", "controller")
     return [ConfigError(e.file, ckey, e.expected, e.got, via=e.via)
             if e.file == file and e.key == "controller" else e for e in errors]

@@ -5,8 +5,9 @@ The rule was written (here and in docs/tuning.md) before any of its results, and
 for the three controllers:
 
 * **Runs.** Each grid point flies the paper's four 3 deg steps (``step_{rw,fw}_{clean,
-  disturbed}.yaml``: the plant of the paper's model, ideal state, seed 1) through the MAVLink
-  loopback, with the reference definition being tuned for (``step`` or ``shaped``).
+  disturbed}.yaml``: the plant of the paper's model, ideal state, seed 1), with the reference
+  definition being tuned for (``step`` or ``shaped``), the autopilot called directly (the
+  loopback's MAVLink codec would only round the state to float32, at 2.5 times the cost).
 * **Criterion C** (what a tuning may not trade for accuracy): (1) the mean 2 % settling time
   over roll, pitch and yaw of the clean RW step is no longer than FxTDO-FxTISMC's with the
   paper's Table 1 gains, flown in the same sweep; (2) the allocator is saturated in at most
@@ -33,9 +34,7 @@ import itertools
 import json
 import math
 import multiprocessing
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -145,23 +144,18 @@ def _evaluate(job: tuple[str, int, str, str, str]) -> dict[str, Any]:
     import logging
 
     logging.basicConfig(level=logging.WARNING)
-    from hitl_bridge.experiments.fly import fly
-    from hitl_bridge.experiments.reproduce import scenario_path
-    from hitl_bridge.experiments.runfiles import read_csv
+    from hitl_bridge.experiments.reproduce import apply_variant, scenario_path
+    from hitl_bridge.experiments.runner import build, run_direct
     from hitl_bridge.experiments.scenario import load_scenario
 
     controller, index, definition, scenario, yaml_path = job
-    sc = load_scenario(scenario_path(scenario), controller=yaml_path)
-    sc = dataclasses.replace(sc, reference=dataclasses.replace(sc.reference,
-                                                               definition=definition))
+    sc = apply_variant(load_scenario(scenario_path(scenario), controller=yaml_path),
+                       definition, None)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    tmp = Path(tempfile.mkdtemp(prefix="hitl-tune-"))
-    try:
-        fly(sc, tmp)
-        d = read_csv(tmp / "log.csv")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    # the autopilot called directly (no MAVLink codec): 2.5 times cheaper than the loopback
+    # reproduce flies; the two differ by the float32 rounding of HIL_STATE_QUATERNION only
+    d = run_direct(build(sc)).as_dict()
     m = run_metrics(d, SCENARIOS[scenario])
     m.update(controller=controller, index=index, definition=definition, scenario=scenario,
              wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
@@ -175,7 +169,8 @@ def _mean(v: dict[str, float]) -> float:
 def select(points: list[dict[str, Any]], controller: str, reference_settling_s: float
            ) -> dict[str, Any]:
     """Apply criterion C and the fair and best rules (module doc) to one controller's
-    evaluated grid points (each: ``point``, ``runs`` scenario -> metrics)."""
+    evaluated grid points (each: ``point``, ``runs`` scenario -> metrics). Points without
+    disturbed runs (a fair-only sweep) take no part in the best choice."""
     for p in points:
         r = p["runs"]
         p["settling_mean_s"] = r["step_rw_clean"]["settling_mean_s"]
@@ -183,9 +178,10 @@ def select(points: list[dict[str, Any]], controller: str, reference_settling_s: 
                                    r["step_fw_clean"]["saturated_share"])
         p["meets"] = bool(p["settling_mean_s"] <= reference_settling_s
                           and p["saturated_clean"] <= SATURATION_MAX)
-        p["rmse_rw"] = _mean(r["step_rw_disturbed"]["rmse_deg"])
-        p["rmse_fw"] = _mean(r["step_fw_disturbed"]["rmse_deg"])
-        p["rmse_mission"] = 0.5 * (p["rmse_rw"] + p["rmse_fw"])
+        if "step_rw_disturbed" in r and "step_fw_disturbed" in r:
+            p["rmse_rw"] = _mean(r["step_rw_disturbed"]["rmse_deg"])
+            p["rmse_fw"] = _mean(r["step_fw_disturbed"]["rmse_deg"])
+            p["rmse_mission"] = 0.5 * (p["rmse_rw"] + p["rmse_fw"])
     fixed = FAIR_FIXED[controller]
     gain = next(iter(GRIDS[controller]))
     family = [p for p in points if all(p["point"][k] == v for k, v in fixed.items())]
@@ -200,7 +196,10 @@ def select(points: list[dict[str, Any]], controller: str, reference_settling_s: 
             fair = min(family, key=lambda p: p["settling_mean_s"])
             fair_note = f"no {gain} meets C: the fastest settling"
     best: dict[str, Any] = {}
-    qualified = [p for p in points if p["meets"]]
+    qualified = [p for p in points if p["meets"] and "rmse_rw" in p]
+    if not any("rmse_rw" in p for p in points):  # fair only: no best
+        return {"fair": {"index": fair["index"], "point": fair["point"], "note": fair_note},
+                "best": {}, "qualified": sum(p["meets"] for p in points), "points": points}
     for mode in ("rw", "fw", "mission"):
         if qualified:
             b = min(qualified, key=lambda p: p[f"rmse_{mode}"])
@@ -214,9 +213,13 @@ def select(points: list[dict[str, Any]], controller: str, reference_settling_s: 
 
 
 def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 2,
-         progress: bool = True) -> dict[str, Any]:
+         progress: bool = True, fair_only: bool = False) -> dict[str, Any]:
     """Sweep, select and write ``tune.json``, ``tune.md`` and the chosen controllers' YAML
-    files (``controllers/<definition>/<controller>_<fair|best_mode>.yaml``) into ``out``."""
+    files (``controllers/<definition>/<controller>_<fair|best_mode>.yaml``) into ``out``.
+
+    ``fair_only``: the fair rule's grid points and clean steps only (about a ninth of the
+    runs): the fair gains, no best. An existing ``out/tune.json`` keeps the definitions this
+    call does not sweep."""
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     for d in definitions:
@@ -225,13 +228,16 @@ def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs_list: list[tuple[str, int, str, str, str]] = []
+    scenarios = [s for s in SCENARIOS if not fair_only or "clean" in s]
     for definition in definitions:
         for ctrl in CONTROLLERS:
             for i, point in enumerate(grid_points(ctrl)):
+                if fair_only and not all(point[k] == v for k, v in FAIR_FIXED[ctrl].items()):
+                    continue
                 y = write_controller_yaml(ctrl, point, definition,
                                           out / "grid" / definition / f"{ctrl}_{i:02d}.yaml",
                                           f"tune grid point {i}: {point}")
-                for scen in SCENARIOS:
+                for scen in scenarios:
                     jobs_list.append((ctrl, i, definition, scen, str(y.resolve())))
     t0 = time.perf_counter()
     if progress:
@@ -246,11 +252,15 @@ def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 
                 print(f"[{k}/{len(jobs_list)}] {time.perf_counter() - t0:.0f} s",
                       file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
+    cost = {"runs": len(results), "jobs": jobs, "wall_s": wall,
+            "cpu_s": float(sum(r["cpu_s"] for r in results)), "fair_only": fair_only}
+    previous: dict[str, Any] = {}
+    if (out / "tune.json").exists():
+        previous = json.loads((out / "tune.json").read_text())
     report: dict[str, Any] = {
         "rule": __doc__, "saturation_max": SATURATION_MAX,
         "grids": {c: {k: list(v) for k, v in g.items()} for c, g in GRIDS.items()},
-        "fair_fixed": FAIR_FIXED, "runs": len(results), "jobs": jobs, "wall_s": wall,
-        "cpu_s": float(sum(r["cpu_s"] for r in results)), "definitions": {}}
+        "fair_fixed": FAIR_FIXED, "definitions": dict(previous.get("definitions", {}))}
     for definition in definitions:
         by: dict[tuple[str, int], dict[str, Any]] = {}
         for r in results:
@@ -263,11 +273,13 @@ def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 
                 if k in r}
         ref_idx = grid_points("fxtdo-fxtismc").index(FAIR_FIXED["fxtdo-fxtismc"])
         ref_s = by[("fxtdo-fxtismc", ref_idx)]["runs"]["step_rw_clean"]["settling_mean_s"]
-        dd: dict[str, Any] = {"fxtismc_table1_settling_mean_s": ref_s, "controllers": {}}
+        dd: dict[str, Any] = {"fxtismc_table1_settling_mean_s": ref_s, "controllers": {},
+                              "cost": cost}
         for ctrl in CONTROLLERS:
             pts = sorted((v for (c, _), v in by.items() if c == ctrl), key=lambda p: p["index"])
             sel = select(pts, ctrl, ref_s)
-            choice = {"fair": sel["fair"], **{f"best_{m}": b for m, b in sel["best"].items()}}
+            choice = {"fair": sel["fair"],
+                      **{f"best_{m}": b for m, b in sel["best"].items()}}
             for name, ch in choice.items():
                 ch["file"] = str(write_controller_yaml(
                     ctrl, ch["point"], definition,
@@ -280,7 +292,7 @@ def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 
     (out / "tune.md").write_text(tune_markdown(report))
     if progress:
         print(f"tune: {len(results)} runs in {wall:.0f} s wall, "
-              f"{report['cpu_s']:.0f} s CPU in the workers; {out / 'tune.md'}",
+              f"{cost['cpu_s']:.0f} s CPU in the workers; {out / 'tune.md'}",
               file=sys.stderr, flush=True)
     return report
 
@@ -313,20 +325,27 @@ def tune_markdown(report: dict[str, Any]) -> str:
     grid points that meet C."""
     lines = ["# Baseline sensitivity: `hitl-bridge tune`", "",
              "The rule (declared before the results, the same for the three controllers) is "
-             "in docs/tuning.md and hitl_bridge/experiments/tune.py.", "",
-             f"Cost: {report['runs']} runs of 10 s in {report['wall_s']:.0f} s wall with "
-             f"{report['jobs']} job(s) ({report['cpu_s']:.0f} s CPU in the workers).", ""]
+             "in docs/tuning.md and hitl_bridge/experiments/tune.py.", ""]
     for definition, dd in report["definitions"].items():
+        c = dd["cost"]
         lines += [f"## Reference `{definition}`", "",
+                  f"Cost: {c['runs']} runs of 10 s in {c['wall_s']:.0f} s wall with "
+                  f"{c['jobs']} job(s) ({c['cpu_s']:.0f} s CPU in the workers)"
+                  + (", the fair rule's points and clean steps only (no best)."
+                     if c["fair_only"] else "."), "",
                   f"FxTDO-FxTISMC (Table 1) clean RW mean settling time: "
                   f"{_num(dd['fxtismc_table1_settling_mean_s']):.3f} s (criterion C(1)).", "",
                   "| controller | grid points meeting C | fair | best RW | best FW | "
                   "best missions |", "|---|---|---|---|---|---|"]
         for ctrl, sel in dd["controllers"].items():
             cells = [f"{_point_text(sel['fair']['point'])} ({sel['fair']['note']})"]
-            cells += [_point_text(sel["best"][m]["point"]) for m in ("rw", "fw", "mission")]
+            cells += [_point_text(sel["best"][m]["point"]) if m in sel["best"] else "not swept"
+                      for m in ("rw", "fw", "mission")]
             lines.append(f"| {CONTROLLER_LABELS[ctrl]} | {sel['qualified']} of "
                          f"{len(sel['points'])} | " + " | ".join(cells) + " |")
+        if c["fair_only"]:
+            lines.append("")
+            continue
         lines += ["", "RMSE (deg) of the disturbed steps: fair / best / [min, max] over the "
                   "grid points meeting C.", "",
                   "| controller | " + " | ".join(f"{m} {a}" for m in ("RW", "FW")
@@ -338,15 +357,12 @@ def tune_markdown(report: dict[str, Any]) -> str:
             cells = []
             for mode, scen in (("rw", "step_rw_disturbed"), ("fw", "step_fw_disturbed")):
                 best = pts[sel["best"][mode]["index"]]
-                ok = [_num(p["runs"][scen]["rmse_deg"][a]) for p in sel["points"]
-                      if p["meets"] for a in AXES]
                 for a in AXES:
                     vals = [_num(p["runs"][scen]["rmse_deg"][a]) for p in sel["points"]
                             if p["meets"]]
                     rng = f"[{min(vals):.3g}, {max(vals):.3g}]" if vals else "—"
                     cells.append(f"{_num(fair['runs'][scen]['rmse_deg'][a]):.3g} / "
                                  f"{_num(best['runs'][scen]['rmse_deg'][a]):.3g} / {rng}")
-                del ok
             lines.append(f"| {CONTROLLER_LABELS[ctrl]} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -374,7 +390,8 @@ def load_choice(tune_file: str | Path, definition: str, controller: str, which: 
 def run_tune_command(args: Any) -> int:
     """``hitl-bridge tune``."""
     try:
-        tune(args.out, args.definition or DEFINITIONS, jobs=args.jobs)
+        tune(args.out, args.definition or DEFINITIONS, jobs=args.jobs,
+             fair_only=args.fair_only)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -167,10 +167,15 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
                 assert cell[c]["ours"] is not None
     md = (out / "tables.md").read_text()
     assert md.count("| φ |") == 2 and "Table 2" in md
-    assert (out / "figures" / "figure3_rw_clean.png").stat().st_size > 10_000
-    # a run in a worker process equals the same run flown here, byte for byte
+    assert (out / "figures" / "figure3_clean.png").stat().st_size > 10_000  # the paper's
+    assert (out / "figures" / "steps_rw_clean.png").stat().st_size > 10_000  # ours
+    rep = json.loads((out / "reproduce.json").read_text())
+    assert rep["variant"]["reference"] == "step" and rep["variant"]["model"] == "paper"
+    # a run in a worker process equals the same run flown here, byte for byte (with the
+    # gains reproduce chose: the tune file's fair ones, else the shipped file)
     from hitl_bridge.experiments.fly import fly
 
-    fly(rp.scenario_path("step_rw_clean"), tmp_path / "here", controller="ndi")
+    fly(rp.scenario_path("step_rw_clean"), tmp_path / "here",
+        controller=rep["variant"]["controller_files"]["2/ndi"] or "ndi")
     assert ((tmp_path / "here" / "log.csv").read_bytes()
             == (out / "runs" / "2_step_rw_clean_ndi" / "log.csv").read_bytes())
