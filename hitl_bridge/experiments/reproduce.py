@@ -304,7 +304,7 @@ def tables_markdown(ver: dict[str, Any],
              "Nothing was tuned against the paper's numbers. RMSE and ISE are taken while the "
              "vehicle is airborne (the missions' time on the ground, disarmed, is left out).",
              ""]
-    if total_wall_s is not None:
+    if total_wall_s is not None and math.isfinite(total_wall_s):
         lines += [f"Total wall time: {total_wall_s:.1f} s.", ""]
     held_all = total_all = 0
     for n, tab in ver.items():
@@ -572,8 +572,9 @@ def variants_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> str:
              "|---|---|---|---|"]
     for label, rep in reports:
         held, best, n = variant_counts(rep["tables"])
+        wall = float(rep.get("wall_time_s") or math.nan)
         lines.append(f"| {label} | {held} of {n} | {best} of {n} | "
-                     f"{rep.get('wall_time_s', math.nan):.0f} s |")
+                     + (f"{wall:.0f} s |" if math.isfinite(wall) else "— |"))
     lines += ["", "## Rows whose verdict depends on the variant", "",
               "Each cell: does the paper's ordering hold / is FxTDO-FxTISMC the best "
               "(y/n); our ordering. Rows with the same verdicts in every variant are left "
@@ -604,7 +605,7 @@ def variants_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> str:
     for label, rep in reports:
         body = tables_markdown(rep["tables"], {tuple(k.split("/")): v  # type: ignore[misc]
                                                for k, v in rep.get("transitions", {}).items()},
-                               (), rep.get("wall_time_s"), variant=label)
+                               (), rep.get("wall_time_s"))
         body = body.replace("\n## ", "\n### ").replace(
             "# The paper's Tables 2-7 reproduced", f"## Variant: {label}", 1)
         lines += ["", body]

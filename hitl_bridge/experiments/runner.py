@@ -144,18 +144,23 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
 
 
 def controller_for(sc: Scenario, file: str | None = None) -> ControllerConfig:
-    """The scenario's controller config with its ``reference.definition`` applied (a
-    controller whose gains have no ``reference`` key cannot take one: ConfigError naming
-    ``file``, default the scenario's name)."""
+    """The scenario's controller config with its ``reference.definition`` applied.
+
+    A controller whose gains have no ``reference`` key (a user's own) gets Theta_d as
+    commanded in :class:`~hitl_bridge.control.attitude.AttitudeInput`, which is the ``step``
+    definition already; ``shaped`` cannot be imposed on it: ConfigError naming ``file``
+    (default the scenario's name)."""
     path = controller_config(sc.controller)
     cfg = config.load(path, ControllerConfig)
     definition = sc.reference.definition
     if definition is None:
         return cfg
     if not any(f.name == "reference" for f in dataclasses.fields(cfg.gains)):
-        raise config.ConfigError(file or sc.name, "reference.definition", "no definition for a "
-                                 f"controller whose gains have no 'reference' key ({path})",
-                                 definition)
+        if definition == "step":
+            return cfg
+        raise config.ConfigError(file or sc.name, "reference.definition", "step (or none) "
+                                 f"for a controller whose gains have no 'reference' key "
+                                 f"({path})", definition)
     return ControllerConfig(type=cfg.type,
                             gains=dataclasses.replace(cfg.gains, reference=definition))
 

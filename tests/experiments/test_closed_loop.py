@@ -13,6 +13,7 @@ from hitl_bridge.autopilot.commander.mission import MissionPhase
 from hitl_bridge.autopilot.guidance import VtolState
 from hitl_bridge.experiments import metrics as m
 from hitl_bridge.experiments.columns import COL
+from hitl_bridge.experiments.reproduce import apply_variant
 from hitl_bridge.experiments.runner import RunLog, build, run_direct
 from hitl_bridge.experiments.scenario import load_scenario
 
@@ -24,10 +25,13 @@ _cache: dict[tuple[str, str], RunLog] = {}
 
 
 def fly(scenario: str, controller: str) -> RunLog:
+    """The step on the shaped reference and the extended model: the conditions the shipped
+    controller files were tuned in (the scenarios' own, the paper's raw step on the paper's
+    model, are what ``reproduce`` and tests/test_reference_definition.py fly)."""
     key = (scenario, controller)
     if key not in _cache:
         sc = load_scenario(f"configs/scenarios/{scenario}.yaml", controller=controller)
-        _cache[key] = run_direct(build(sc))
+        _cache[key] = run_direct(build(apply_variant(sc, "shaped", "extended")))
     return _cache[key]
 
 
