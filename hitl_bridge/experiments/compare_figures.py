@@ -155,8 +155,8 @@ def paper_step_figure(rw_dirs: dict[str, Path], fw_dirs: dict[str, Path], path: 
 def _thrust_commands(run_dir: Path, d: dict[str, F64]) -> dict[str, F64]:
     """Thrust commands (N) of rotors 1-5 from the logged throttle commands through the run's
     own vehicle file (T = c_T (k_m delta + k_b)^2, eqs. 2-3)."""
-    from hitl_bridge import config
-    from hitl_bridge.sim.params import VehicleParams
+    from hitl_bridge.core import config
+    from hitl_bridge.core.params import VehicleParams
 
     v = config.load(run_dir / "config" / "vehicle.yaml", VehicleParams)
     out = {}

@@ -52,6 +52,13 @@ from hitl_bridge.experiments.paper_tables import (
     TABLES,
 )
 from hitl_bridge.experiments.runfiles import jsonable
+from hitl_bridge.experiments.variants import (
+    DEFAULT_TUNE_FILE,
+    TUNE_CHOICE,
+    Variant,
+    apply_variant,
+    load_choice,
+)
 
 F64 = NDArray[np.float64]
 AXES = ("roll", "pitch", "yaw")
@@ -61,25 +68,7 @@ PAPER_STEP_FIGURES = (("figure3_clean", 2, 3), ("figure4_disturbed", 4, 5))
 #: ours: one figure per mode and condition, the three axes stacked
 STEP_FIGURES = (("steps_rw_clean", 2), ("steps_rw_disturbed", 4),
                 ("steps_fw_clean", 3), ("steps_fw_disturbed", 5))
-#: the tune file's gains for each table: its mode's, both modes' for the missions
-TUNE_CHOICE = {2: "rw", 4: "rw", 3: "fw", 5: "fw", 6: "mission", 7: "mission"}
 SHORT = {"ndi": "NDI", "ftdo-ntsmc": "FTDO", "fxtdo-fxtismc": "FxT"}
-
-
-@dataclass(frozen=True)
-class Variant:
-    """What a reproduce run chose (issue 11): the reference definition and vehicle model
-    (None: the scenarios' own, ``step`` and ``paper``), the baselines' gains (``fair`` or
-    ``best``, from ``tune_file``; fair without a tune file: the shipped YAML files)."""
-
-    reference: str | None = None
-    model: str | None = None
-    baselines: str = "fair"
-    tune_file: str | None = None
-
-    def label(self) -> str:
-        return (f"reference {self.reference or 'step'}, model {self.model or 'paper'}, "
-                f"baselines {self.baselines}")
 
 
 @dataclass(frozen=True)
@@ -111,18 +100,6 @@ def scenario_path(name: str) -> Path:
     return CONFIG_DIR / "scenarios" / f"{name}.yaml"
 
 
-def apply_variant(sc: Any, reference: str | None, model: str | None) -> Any:
-    """A scenario with the reference definition and vehicle model replaced (None: kept)."""
-    import dataclasses
-
-    if reference is not None:
-        sc = dataclasses.replace(sc, reference=dataclasses.replace(sc.reference,
-                                                                   definition=reference))
-    if model is not None:
-        sc = dataclasses.replace(sc, model=model)
-    return sc
-
-
 def plan(out: Path, only: Iterable[int] | None = None, variant: Variant | None = None
          ) -> list[RunSpec]:
     """The runs of the chosen tables (all of 2-7 by default), real-time runs first. With a
@@ -130,7 +107,6 @@ def plan(out: Path, only: Iterable[int] | None = None, variant: Variant | None =
     to ``out/controllers/``. Raises ValueError for a table outside 2-7 or a tune file without
     the gains asked for."""
     from hitl_bridge.experiments.scenario import load_scenario
-    from hitl_bridge.experiments.tune import load_choice
 
     variant = variant or Variant()
     tables = sorted(set(only)) if only else sorted(TABLES)
@@ -533,8 +509,6 @@ def redraw_figures(out: str | Path) -> list[Path]:
 
 def run_reproduce_command(args: Any) -> int:
     """``hitl-bridge reproduce``: exit 0 if every run flew, 1 if one failed."""
-    from hitl_bridge.experiments.tune import DEFAULT_TUNE_FILE
-
     tune_file = args.tune or (str(DEFAULT_TUNE_FILE) if DEFAULT_TUNE_FILE.exists() else None)
     variant = Variant(reference=args.reference, model=args.model, baselines=args.baselines,
                       tune_file=tune_file)
@@ -547,66 +521,3 @@ def run_reproduce_command(args: Any) -> int:
     print(f"tables: {Path(args.out) / 'tables.md'} ({report['wall_time_s']:.1f} s)")
     px4_failed = isinstance(report.get("px4"), dict) and "error" in report["px4"]
     return 1 if report["failed"] or px4_failed else 0
-
-
-# ---------------------------------------------------------------------- variants
-def variant_counts(ver: dict[str, Any]) -> tuple[int, int, int]:
-    """(rows where the paper's ordering holds, rows where FxTDO-FxTISMC is best, rows)."""
-    rows = [r for tab in ver.values() for r in tab["rows"]]
-    return (sum(r["ordering_holds"] for r in rows), sum(r["proposed_best"] for r in rows),
-            len(rows))
-
-
-def variants_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> str:
-    """docs/tables.md from several reproduce.json reports (label, report), the first the
-    main one: the counts of each, the rows whose verdict changes between them, then every
-    variant's full tables."""
-    lines = ["# The paper's Tables 2-7 reproduced, in every variant", "",
-             "Made by `hitl-bridge reproduce` once per variant (`--reference step|shaped`, "
-             "`--baselines fair|best`; the paper's model) and `scripts/tables_variants.py`. "
-             "Each variant's full tables follow the summary. Order: the three controllers "
-             "from best (smallest) to worst. Nothing was tuned against the paper's numbers: "
-             "the gains come from `hitl-bridge tune` under the rule of "
-             "[tuning.md](tuning.md), written before its results.", "",
-             "| variant | paper's ordering holds | FxTDO-FxTISMC best | wall time |",
-             "|---|---|---|---|"]
-    for label, rep in reports:
-        held, best, n = variant_counts(rep["tables"])
-        wall = float(rep.get("wall_time_s") or math.nan)
-        lines.append(f"| {label} | {held} of {n} | {best} of {n} | "
-                     + (f"{wall:.0f} s |" if math.isfinite(wall) else "— |"))
-    lines += ["", "## Rows whose verdict depends on the variant", "",
-              "Each cell: does the paper's ordering hold / is FxTDO-FxTISMC the best "
-              "(y/n); our ordering. Rows with the same verdicts in every variant are left "
-              "out.", "",
-              "| table | state | metric | " + " | ".join(lbl for lbl, _ in reports) + " |",
-              "|---|---|---|" + "---|" * len(reports)]
-    first = reports[0][1]["tables"]
-    same = 0
-    for n, tab in first.items():
-        for k, row in enumerate(tab["rows"]):
-            cells, verdicts_seen = [], set()
-            for _, rep in reports:
-                r = rep["tables"].get(n, {"rows": []})["rows"]
-                if k >= len(r):
-                    cells.append("—")
-                    continue
-                rr = r[k]
-                verdicts_seen.add((rr["ordering_holds"], rr["proposed_best"]))
-                cells.append(f"{'y' if rr['ordering_holds'] else 'n'}/"
-                             f"{'y' if rr['proposed_best'] else 'n'} "
-                             f"{_order_str(rr['our_order'])}")
-            if len(verdicts_seen) == 1:
-                same += 1
-                continue
-            lines.append(f"| {n} | {STATE_LABELS[row['state']]} | "
-                         f"{METRIC_LABELS[row['metric']]} | " + " | ".join(cells) + " |")
-    lines += ["", f"{same} rows have the same verdicts in every variant.", ""]
-    for label, rep in reports:
-        body = tables_markdown(rep["tables"], {tuple(k.split("/")): v  # type: ignore[misc]
-                                               for k, v in rep.get("transitions", {}).items()},
-                               (), rep.get("wall_time_s"))
-        body = body.replace("\n## ", "\n### ").replace(
-            "# The paper's Tables 2-7 reproduced", f"## Variant: {label}", 1)
-        lines += ["", body]
-    return "\n".join(lines)

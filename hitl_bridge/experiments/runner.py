@@ -22,17 +22,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hitl_bridge.autopilot.attitude.controller import ControllerConfig
 from hitl_bridge.autopilot.autopilot import AutopilotParams, MissionCommander, StandInAutopilot
 from hitl_bridge.autopilot.commander.mission import MissionPhase, PaperMission
 from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core import config
 from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth
 from hitl_bridge.core.params import SimParams, VehicleParams
-from hitl_bridge.core.paths import controller_config, resolve_config
+from hitl_bridge.core.paths import resolve_config
 from hitl_bridge.core.rotations import quat_to_euler
 from hitl_bridge.experiments.columns import COL, COLUMNS
-from hitl_bridge.experiments.scenario import Scenario
+from hitl_bridge.experiments.scenario import Scenario, controller_for
 from hitl_bridge.model.layout import X_POS, X_Q, X_ROTOR, X_SURF, X_VEL
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
@@ -141,28 +140,6 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
              "pos_ned_m": np.array([0.0, 0.0, -init.altitude_m]),
              "vel_ned_m_s": init.airspeed_m_s * np.array([math.cos(psi), math.sin(psi), 0.0])},
             np.array([float(eul[0]), float(eul[1]), psi]))
-
-
-def controller_for(sc: Scenario, file: str | None = None) -> ControllerConfig:
-    """The scenario's controller config with its ``reference.definition`` applied.
-
-    A controller whose gains have no ``reference`` key (a user's own) gets Theta_d as
-    commanded in :class:`~hitl_bridge.control.attitude.AttitudeInput`, which is the ``step``
-    definition already; ``shaped`` cannot be imposed on it: ConfigError naming ``file``
-    (default the scenario's name)."""
-    path = controller_config(sc.controller)
-    cfg = config.load(path, ControllerConfig)
-    definition = sc.reference.definition
-    if definition is None:
-        return cfg
-    if not any(f.name == "reference" for f in dataclasses.fields(cfg.gains)):
-        if definition == "step":
-            return cfg
-        raise config.ConfigError(file or sc.name, "reference.definition", "step (or none) "
-                                 f"for a controller whose gains have no 'reference' key "
-                                 f"({path})", definition)
-    return ControllerConfig(type=cfg.type,
-                            gains=dataclasses.replace(cfg.gains, reference=definition))
 
 
 def build(sc: Scenario, commander: Any = None) -> Run:

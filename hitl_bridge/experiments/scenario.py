@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from hitl_bridge.autopilot.commander.mission import PaperMissionParams
 from hitl_bridge.core import config, paths
@@ -19,6 +19,9 @@ from hitl_bridge.core.config import ConfigError, Invalid, num, register_kind
 from hitl_bridge.core.paths import controller_config, resolve_config
 from hitl_bridge.experiments.columns import COLUMNS
 from hitl_bridge.sim.faults import FaultSpec
+
+if TYPE_CHECKING:
+    from hitl_bridge.autopilot.attitude.controller import ControllerConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -196,8 +199,6 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
         errors.append(memory)
     if sc.reference.definition is not None and not any(
             e.file == file and e.key == "controller" for e in errors):
-        from hitl_bridge.experiments.runner import controller_for
-
         try:
             controller_for(sc, file)
         except ConfigError as exc:
@@ -207,6 +208,29 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
     ckey = keys.get("controller", "controller")
     return [ConfigError(e.file, ckey, e.expected, e.got, via=e.via)
             if e.file == file and e.key == "controller" else e for e in errors]
+
+
+def controller_for(sc: Scenario, file: str | None = None) -> ControllerConfig:
+    """The scenario's controller config with its ``reference.definition`` applied.
+
+    A controller whose gains have no ``reference`` key (a user's own) gets Theta_d as
+    commanded in :class:`~hitl_bridge.autopilot.attitude.controller.AttitudeInput`, which is
+    the ``step`` definition already; ``shaped`` cannot be imposed on it: ConfigError naming
+    ``file`` (default the scenario's name)."""
+    from hitl_bridge.autopilot.attitude.controller import ControllerConfig
+
+    path = controller_config(sc.controller)
+    cfg = config.load(path, ControllerConfig)
+    definition = sc.reference.definition
+    if definition is None:
+        return cfg
+    if not any(f.name == "reference" for f in fields(cfg.gains)):
+        if definition == "step":
+            return cfg
+        raise ConfigError(file or sc.name, "reference.definition", "step (or none) for a "
+                          f"controller whose gains have no 'reference' key ({path})",
+                          definition)
+    return ControllerConfig(type=cfg.type, gains=replace(cfg.gains, reference=definition))
 
 
 def available_memory_bytes() -> int | None:

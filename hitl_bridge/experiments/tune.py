@@ -29,7 +29,6 @@ processes; the cost (runs, wall and CPU seconds) is in the report.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import json
 import math
@@ -42,10 +41,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from hitl_bridge.core.paths import CONFIG_DIR, controller_config
 from hitl_bridge.experiments.paper_tables import CONTROLLER_LABELS, CONTROLLERS
+from hitl_bridge.experiments.variants import apply_variant, write_controller_yaml
 
 #: the share of control ticks a clean step may spend with the allocator saturated
 SATURATION_MAX = 0.10
@@ -76,49 +74,6 @@ def grid_points(controller: str) -> list[dict[str, float]]:
     return [dict(zip(g, vals, strict=True)) for vals in itertools.product(*g.values())]
 
 
-def controller_gains(controller: str, point: dict[str, float], definition: str) -> Any:
-    """The controller's gains dataclass: its shipped YAML with the grid point applied."""
-    from hitl_bridge.autopilot.attitude.controller import ControllerConfig
-    from hitl_bridge.core import config
-
-    g = config.load(controller_config(controller), ControllerConfig).gains
-    if controller == "ndi":
-        g = dataclasses.replace(g, omega_n_rad_s=point["omega_n_rad_s"], zeta=point["zeta"])
-    elif controller == "ftdo-ntsmc":
-        g = dataclasses.replace(g, k_s=point["k"], k_p=point["k"], beta=point["beta"],
-                                observer=dataclasses.replace(g.observer,
-                                                             lipschitz=point["lipschitz"]))
-    elif controller == "fxtdo-fxtismc":
-        c = g.controller
-        g = dataclasses.replace(g, controller=dataclasses.replace(
-            c, k1=c.k1 * point["k_scale"], k2=c.k2 * point["k_scale"], mu=point["mu"]))
-    else:
-        raise ValueError(f"no grid for controller {controller!r}")
-    return dataclasses.replace(g, reference=definition)
-
-
-def _plain(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, tuple | list):
-        return [_plain(v) for v in obj]
-    return obj
-
-
-def write_controller_yaml(controller: str, point: dict[str, float], definition: str,
-                          path: Path, comment: str = "") -> Path:
-    """A ``kind: controller`` file with the grid point's gains (loadable by ``fly``)."""
-    from hitl_bridge.autopilot.attitude.controller import known_controllers
-
-    gains = controller_gains(controller, point, definition)
-    assert controller in known_controllers()
-    body = {"kind": "controller", "type": controller, "gains": _plain(gains)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    head = f"# {comment}\n" if comment else ""
-    path.write_text(head + yaml.safe_dump(body, sort_keys=False))
-    return path
-
-
 def run_metrics(d: dict[str, np.ndarray], table: int) -> dict[str, Any]:
     """The table's metrics, every axis' RMSE and the saturated share of one run's log."""
     from hitl_bridge.experiments import metrics
@@ -144,7 +99,7 @@ def _evaluate(job: tuple[str, int, str, str, str]) -> dict[str, Any]:
     import logging
 
     logging.basicConfig(level=logging.WARNING)
-    from hitl_bridge.experiments.reproduce import apply_variant, scenario_path
+    from hitl_bridge.experiments.reproduce import scenario_path
     from hitl_bridge.experiments.runner import build, run_direct
     from hitl_bridge.experiments.scenario import load_scenario
 
@@ -368,25 +323,6 @@ def tune_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def load_choice(tune_file: str | Path, definition: str, controller: str, which: str,
-                dest_dir: Path) -> Path:
-    """The controller YAML ``tune`` chose, written into ``dest_dir``: ``which`` is ``fair`` or
-    ``best_rw`` / ``best_fw`` / ``best_mission``. Raises ValueError (one line) if the tune
-    file lacks it."""
-    path = Path(tune_file)
-    try:
-        report = json.loads(path.read_text())
-        ch = report["definitions"][definition]["controllers"][controller]
-        entry = ch["fair"] if which == "fair" else ch["best"][which.removeprefix("best_")]
-    except (OSError, ValueError, KeyError) as exc:
-        raise ValueError(f"{path}: no {which} gains of {controller} for the {definition} "
-                         f"reference ({type(exc).__name__}: {exc}); run hitl-bridge tune"
-                         ) from None
-    return write_controller_yaml(controller, entry["point"], definition,
-                                 dest_dir / f"{controller}_{which}.yaml",
-                                 f"from {path}: {which} ({entry['note']})").resolve()
-
-
 def run_tune_command(args: Any) -> int:
     """``hitl-bridge tune``."""
     try:
@@ -397,6 +333,3 @@ def run_tune_command(args: Any) -> int:
         return 2
     print(f"tune: {Path(args.out) / 'tune.md'}")
     return 0
-
-
-DEFAULT_TUNE_FILE = CONFIG_DIR.parent / "docs" / "tune.json"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -24,6 +25,8 @@ from hitl_bridge.autopilot.attitude.controller import (
     ControllerConfig,
     make_controller,
 )
+from hitl_bridge.autopilot.attitude.fixed_time import fxt_g
+from hitl_bridge.autopilot.attitude.fxtismc import FxtismcGains, FxTISMCLaw
 from hitl_bridge.core import config
 from hitl_bridge.core.paths import controller_config
 
@@ -49,15 +52,60 @@ def _first_moment_after_step(name: str, reference: str) -> np.ndarray:
     return m
 
 
+def _table1_law() -> FxtismcGains:
+    gains = config.load(controller_config("fxtdo-fxtismc"), ControllerConfig).gains
+    law: FxtismcGains = gains.controller
+    return law
+
+
+def _secant_poles(e_rad: float) -> np.ndarray:
+    """Poles of lambda^2 + a2 lambda + a1, with a1, a2 the secant gains -g/e of the implemented
+    g1 + g2 (fxt_g) in e1 and e2 at an error of ``e_rad``: the surface's linearisation there."""
+    c = _table1_law()
+    a1 = -fxt_g(e_rad, 0.0, c.k1, c.k2, c.upsilon) / e_rad
+    a2 = -fxt_g(0.0, e_rad, c.k1, c.k2, c.upsilon) / e_rad
+    return np.sort(np.roots([1.0, a2, a1]).real)
+
+
 def test_table1_surface_poles() -> None:
-    # g1 + g2 -> -2 k1 e1 - 2 k2 e2 as the exponents go to 1: lambda^2 + 2 k2 lambda + 2 k1
-    k1 = k2 = 5.0
-    poles = np.sort(np.roots([1.0, 2 * k2, 2 * k1]).real)
-    assert_allclose(poles, [-5 - math.sqrt(15), -5 + math.sqrt(15)], rtol=1e-12)
-    assert_allclose(poles, [-8.873, -1.127], atol=1e-3)
-    # the slow pole alone takes ln(50) / 1.127 = 3.47 s into a 2 % band: out of reach of the
-    # paper's 0.13-0.46 s without shaping the reference
-    assert math.log(50) / -poles[1] > 3.0
+    c = _table1_law()
+    assert (c.k1, c.k2, c.upsilon) == (5.0, 5.0, 0.95)  # Table 1, the file flown
+    # as the exponents go to 1, g1 + g2 -> -2 k1 e1 - 2 k2 e2: lambda^2 + 2 k2 lambda + 2 k1
+    assert_allclose(np.sort(np.roots([1.0, 2 * c.k2, 2 * c.k1]).real),
+                    [-5 - math.sqrt(15), -5 + math.sqrt(15)], rtol=1e-12)
+    # the implemented field at 3 deg and at 0.06 deg (the 2 % band): the fractional exponents
+    # raise the secant gains by 3-15 %, the slow pole stays within -1.1..-1.4 rad/s, the fast
+    # one near -8.9
+    for e_deg in (3.0, 0.06):
+        slow_fast = _secant_poles(math.radians(e_deg))
+        assert -1.4 < slow_fast[1] < -1.1, (e_deg, slow_fast)
+        assert -9.5 < slow_fast[0] < -8.5, (e_deg, slow_fast)
+
+
+def test_on_the_surface_a_raw_step_settles_at_the_slow_pole() -> None:
+    # The law alone on the ideal plant e1'' = u (no disturbance, Theta_d-ddot = 0: the raw
+    # step, nothing shaped). The step puts e1 = -3 deg with e2 = 0 and s = 0: the vehicle is
+    # on the surface, the reaching term mu (...) is 0 and stays 0, so no mu can speed it up;
+    # the error follows e1'' = g1 + g2, and its 2 % settling time is ln(50) / |slow pole| to
+    # within the pole's drift over 3..0.06 deg: 2.8-3.6 s, far from the paper's 0.13-0.46 s.
+    law = FxTISMCLaw(_table1_law())
+    e1, e2 = np.full(3, -STEP), np.zeros(3)
+    law.reset(e2)
+    z = np.zeros(3)
+    t, settled_at = 0.0, math.nan
+    while t < 8.0:
+        u, s = law.step(e1, e2, z, z, DT)
+        assert np.all(np.abs(s) < 1e-9)  # on the surface throughout
+        e2 = e2 + DT * u
+        e1 = e1 + DT * e2
+        t += DT
+        if abs(e1[0]) > 0.02 * STEP:
+            settled_at = math.nan
+        elif math.isnan(settled_at):
+            settled_at = t
+    bounds = [math.log(50) / -_secant_poles(math.radians(e))[1] for e in (3.0, 0.06)]
+    assert min(bounds) * 0.9 < settled_at < max(bounds) * 1.1, (settled_at, bounds)
+    assert settled_at > 2.5
 
 
 def test_ndi_step_definition_takes_e1_against_the_raw_step() -> None:
@@ -79,7 +127,7 @@ def test_step_definition_pushes_harder_at_the_step(name: str) -> None:
     assert np.all(np.abs(m_step - m_shaped) > 0.05)  # N m: not the TD's first sample
 
 
-def _errors(definition: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def _errors(definition: Literal["step", "shaped"]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     from hitl_bridge.experiments.reproduce import scenario_path
     from hitl_bridge.experiments.runner import build, run_direct
     from hitl_bridge.experiments.scenario import load_scenario

@@ -13,9 +13,9 @@ from hitl_bridge.autopilot.commander.mission import MissionPhase
 from hitl_bridge.autopilot.guidance import VtolState
 from hitl_bridge.experiments import metrics as m
 from hitl_bridge.experiments.columns import COL
-from hitl_bridge.experiments.reproduce import apply_variant
 from hitl_bridge.experiments.runner import RunLog, build, run_direct
 from hitl_bridge.experiments.scenario import load_scenario
+from hitl_bridge.experiments.variants import apply_variant
 
 CONTROLLERS = ("fxtdo-fxtismc", "ndi", "ftdo-ntsmc")
 STEPS = ("step_rw_clean", "step_fw_clean", "step_rw_disturbed", "step_fw_disturbed")

@@ -11,9 +11,10 @@ import pytest
 
 from hitl_bridge.autopilot.attitude.controller import ControllerConfig
 from hitl_bridge.core import config
-from hitl_bridge.experiments import reproduce as rp
 from hitl_bridge.experiments import tune as tn
+from hitl_bridge.experiments import variants as vr
 from hitl_bridge.experiments.paper_tables import CONTROLLERS
+from hitl_bridge.experiments.variant_tables import variants_markdown
 
 
 def _runs(settling: float, sat: float, rw: float, fw: float) -> dict[str, Any]:
@@ -63,7 +64,7 @@ def test_nothing_meets_c_falls_back_as_declared() -> None:
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_written_controller_files_load(controller: str, tmp_path: Path) -> None:
     point = tn.grid_points(controller)[-1]
-    path = tn.write_controller_yaml(controller, point, "step", tmp_path / "c.yaml", "x")
+    path = vr.write_controller_yaml(controller, point, "step", tmp_path / "c.yaml", "x")
     cfg = config.load(path, ControllerConfig)
     assert cfg.type == controller and cfg.gains.reference == "step"
 
@@ -72,7 +73,7 @@ def test_load_choice_without_the_gains_is_one_clear_error(tmp_path: Path) -> Non
     bad = tmp_path / "tune.json"
     bad.write_text('{"definitions": {}}')
     with pytest.raises(ValueError, match="no best_rw gains of ndi for the step reference"):
-        tn.load_choice(bad, "step", "ndi", "best_rw", tmp_path)
+        vr.load_choice(bad, "step", "ndi", "best_rw", tmp_path)
 
 
 def _report(held_rows: set[int]) -> dict[str, Any]:
@@ -85,7 +86,7 @@ def _report(held_rows: set[int]) -> dict[str, Any]:
 
 
 def test_variants_markdown_counts_and_changed_rows() -> None:
-    md = rp.variants_markdown([("A", _report({0, 1})), ("B", _report({0}))])
+    md = variants_markdown([("A", _report({0, 1})), ("B", _report({0}))])
     assert "| A | 2 of 2 | 2 of 2 |" in md and "| B | 1 of 2 | 2 of 2 |" in md
     assert "1 rows have the same verdicts in every variant" in md
     assert md.count("## Variant: ") == 2

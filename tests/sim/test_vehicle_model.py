@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -30,15 +31,16 @@ from hitl_bridge.model.layout import (
 from hitl_bridge.sim.plant import NoSensors, Plant, StillAir
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 
+Model = Literal["paper", "extended"]
 DT = 0.004
 RHO = 1.225
 
 
-def _v(model: str) -> VehicleParams:
+def _v(model: Model) -> VehicleParams:
     return dataclasses.replace(vehicle(), model=model)
 
 
-def _p(model: str, v: VehicleParams | None = None) -> np.ndarray:
+def _p(model: Model, v: VehicleParams | None = None) -> np.ndarray:
     return pack_params(dataclasses.replace(v or vehicle(), model=model), sim(), DT)
 
 
@@ -59,7 +61,7 @@ def _q_bar_s(va: float = 20.0) -> float:
     return 0.5 * RHO * va * va * vehicle().aero.wing_area_m2
 
 
-def check_pusher_reaction_torque(model: str) -> bool:
+def check_pusher_reaction_torque(model: Model) -> bool:
     """The pusher alone at 500 rad/s: a rolling moment c_M w^2 (extended) or none (paper)."""
     w = np.zeros(N_ROTORS)
     w[4] = 500.0
@@ -75,7 +77,7 @@ def check_pusher_reaction_torque(model: str) -> bool:
     return True
 
 
-def check_motor_lag(model: str) -> bool:
+def check_motor_lag(model: Model) -> bool:
     """One physics step from rest at throttle 0.5: at k_m/2 at once (paper) or lagging."""
     x = np.zeros(21)
     motor_update(x, np.full(5, 0.5), _p(model))
@@ -88,7 +90,7 @@ def check_motor_lag(model: str) -> bool:
     return True
 
 
-def check_stall_blending(model: str) -> bool:
+def check_stall_blending(model: Model) -> bool:
     """At alpha = 40 deg the lift is the linear C_L0 + C_La alpha (paper) or well below it."""
     a = vehicle().aero
     alpha = math.radians(40.0)
@@ -101,7 +103,7 @@ def check_stall_blending(model: str) -> bool:
     return True
 
 
-def check_elevator_drag(model: str) -> bool:
+def check_elevator_drag(model: Model) -> bool:
     """10 deg of elevator at alpha 0 adds C_D_de |de| of drag (extended) or nothing."""
     p = _p(model)
     _, d0, _ = _aero(p, 0.0)
@@ -119,19 +121,19 @@ def _with_aero(**kw: float) -> VehicleParams:
     return dataclasses.replace(v, aero=dataclasses.replace(v.aero, **kw))
 
 
-def check_drag_pitch_rate(model: str) -> bool:
+def check_drag_pitch_rate(model: Model) -> bool:
     """A vehicle file with C_D_q = 0.5 (the shipped one has 0): packed as 0 by paper."""
     p = _p(model, _with_aero(C_D_q=0.5))
     return bool(p[P_CDQ] != 0.0)
 
 
-def check_side_force_yaw_rate(model: str) -> bool:
+def check_side_force_yaw_rate(model: Model) -> bool:
     """A vehicle file with C_Y_r = 0.3 (the shipped one has 0): packed as 0 by paper."""
     p = _p(model, _with_aero(C_Y_r=0.3))
     return bool(p[P_CYR] != 0.0)
 
 
-def check_propeller_inflow(model: str) -> bool:
+def check_propeller_inflow(model: Model) -> bool:
     """vtolsim's C_T(J) on every motor: its inflow terms packed (extended) or zero (paper)."""
     v = vehicle()
     motor = dataclasses.replace(v.propulsion.lift_motor, propeller_diameter_m=0.508,
@@ -142,7 +144,7 @@ def check_propeller_inflow(model: str) -> bool:
     return any(k != 0.0 for k in kv)
 
 
-def check_battery_voltage_limit(model: str) -> bool:
+def check_battery_voltage_limit(model: Model) -> bool:
     """A pack reference voltage in the file: used (extended) or ignored (paper)."""
     v = _v(model)
     v = dataclasses.replace(v, powertrain=dataclasses.replace(v.powertrain,
@@ -152,7 +154,7 @@ def check_battery_voltage_limit(model: str) -> bool:
     return bool(pl._speed_reference_v > 0.0)
 
 
-CHECKS: dict[str, Callable[[str], bool]] = {
+CHECKS: dict[str, Callable[[Model], bool]] = {
     "pusher_reaction_torque": check_pusher_reaction_torque,
     "motor_lag": check_motor_lag,
     "stall_blending": check_stall_blending,
