@@ -4,7 +4,10 @@ baselines; the full mission from take-off to landing."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -12,26 +15,35 @@ import pytest
 from hitl_bridge.autopilot.commander.mission import MissionPhase
 from hitl_bridge.autopilot.guidance import VtolState
 from hitl_bridge.experiments import metrics as m
+from hitl_bridge.experiments import tune
 from hitl_bridge.experiments.columns import COL
 from hitl_bridge.experiments.runner import RunLog, build, run_direct
 from hitl_bridge.experiments.scenario import load_scenario
-from hitl_bridge.experiments.variants import apply_variant
+from hitl_bridge.experiments.variants import DEFAULT_TUNE_FILE, apply_variant, load_choice
 
+Definition = Literal["step", "shaped"]
+Model = Literal["paper", "extended"]
 CONTROLLERS = ("fxtdo-fxtismc", "ndi", "ftdo-ntsmc")
 STEPS = ("step_rw_clean", "step_fw_clean", "step_rw_disturbed", "step_fw_disturbed")
 DT = 0.004
 AXES = ("roll", "pitch", "yaw")
-_cache: dict[tuple[str, str], RunLog] = {}
+#: the reference definition and vehicle model a run flies: the scenarios' own (the paper's
+#: raw step on the paper's model), and the shaped reference on the extended model that the
+#: shipped controller files were tuned in (issue 11)
+VARIANTS: dict[str, tuple[Definition | None, Model | None]] = {
+    "paper": (None, None), "shaped-extended": ("shaped", "extended"),
+    "shaped-paper": ("shaped", "paper")}
+_cache: dict[tuple[str, str, str, str | None], RunLog] = {}
 
 
-def fly(scenario: str, controller: str) -> RunLog:
-    """The step on the shaped reference and the extended model: the conditions the shipped
-    controller files were tuned in (the scenarios' own, the paper's raw step on the paper's
-    model, are what ``reproduce`` and tests/test_reference_definition.py fly)."""
-    key = (scenario, controller)
+def fly(scenario: str, controller: str, variant: str = "shaped-extended",
+        controller_file: str | None = None) -> RunLog:
+    """One step run, cached; ``controller_file`` replaces the controller's shipped file."""
+    key = (scenario, controller, variant, controller_file)
     if key not in _cache:
-        sc = load_scenario(f"configs/scenarios/{scenario}.yaml", controller=controller)
-        _cache[key] = run_direct(build(apply_variant(sc, "shaped", "extended")))
+        sc = load_scenario(f"configs/scenarios/{scenario}.yaml",
+                           controller=controller_file or controller)
+        _cache[key] = run_direct(build(apply_variant(sc, *VARIANTS[variant])))
     return _cache[key]
 
 
@@ -48,11 +60,12 @@ def mean_settling_s(log: RunLog) -> float:
     return float(np.mean(out))
 
 
+@pytest.mark.parametrize("variant", ["paper", "shaped-extended"])
 @pytest.mark.parametrize("scenario", STEPS)
-def test_steps_fly_without_nan_or_chattering(scenario: str) -> None:
+def test_steps_fly_without_nan_or_chattering(scenario: str, variant: str) -> None:
     rmse = {}
     for c in CONTROLLERS:
-        log = fly(scenario, c)
+        log = fly(scenario, c, variant)
         d = log.data[: log.n]
         assert log.n == 2500 and np.all(np.isfinite(d[:, COL["roll_deg"]:COL["q_bar_pa"] + 1]))
         e = errors_deg(log)
@@ -66,14 +79,16 @@ def test_steps_fly_without_nan_or_chattering(scenario: str) -> None:
         if c != "ftdo-ntsmc":  # the sign-based Levant observer chatters by design
             assert tv[:4].max() < 0.2, (c, tv)
             assert tv[5:].max() < 40.0, (c, tv)
-    print(f"\n{scenario}: attitude RMSE (deg) roll/pitch/yaw: " + "; ".join(
+    print(f"\n{scenario} ({variant}): attitude RMSE (deg) roll/pitch/yaw: " + "; ".join(
         f"{c} {np.round(v, 3).tolist()}" for c, v in rmse.items()))
     # the paper's controller keeps every axis within a fraction of a degree of the raw step
-    # reference (RMSE includes the 0.32 s the shaped reference needs to cover the 3 deg)
+    # reference (RMSE includes the 0.32 s the reference differentiator's profile needs to
+    # cover the 3 deg, which the attitude follows with either definition)
     assert max(rmse["fxtdo-fxtismc"]) < 0.6
 
 
 def test_fxtismc_settles_the_clean_steps_without_overshoot() -> None:
+    # the shaped reference: e1 against the differentiator's profile, which the attitude follows
     for scenario, axes in (("step_rw_clean", AXES), ("step_fw_clean", ("roll", "pitch"))):
         log = fly(scenario, "fxtdo-fxtismc")
         t = log.column("t_s")
@@ -85,6 +100,22 @@ def test_fxtismc_settles_the_clean_steps_without_overshoot() -> None:
             assert m.overshoot_pct(t, y, ref[0], ref[-1], 2.0) < 2.0, (scenario, ax)
 
 
+def test_fxtismc_on_the_raw_step_settles_within_the_slow_pole_bound() -> None:
+    # the paper's definition: once the differentiator's profile has reached the step (0.32 s
+    # for 3 deg at r = 2 rad/s^2), e1 is on the Table 1 surface, whose slow pole is -1.15 rad/s
+    # or faster (tests/autopilot/test_reference_definition.py); even a full 3 deg error left
+    # then reaches the 2 % band within 0.32 + ln(50) / 1.15 = 3.72 s. The transient lands
+    # closer: the clean steps settle in 0.3-1.9 s on every axis but the FW yaw (a coordinated
+    # turn's, not a step)
+    bound_s = 0.32 + math.log(50) / 1.15
+    for scenario, axes in (("step_rw_clean", AXES), ("step_fw_clean", ("roll", "pitch"))):
+        log = fly(scenario, "fxtdo-fxtismc", "paper")
+        t = log.column("t_s")
+        for ax in axes:
+            y, ref = log.column(f"{ax}_deg"), log.column(f"{ax}_ref_deg")
+            assert m.settling_time_s(t, y, ref[0], ref[-1], 2.0) < bound_s, (scenario, ax)
+
+
 def test_baselines_are_tuned_to_the_same_rw_step_settling_time() -> None:
     # configs/controllers/*.yaml: the smallest gain whose mean 2 % settling time in the clean
     # RW step is no longer than FxTDO-FxTISMC's. Grid steps of ~10 % in gain move the mean by
@@ -94,6 +125,30 @@ def test_baselines_are_tuned_to_the_same_rw_step_settling_time() -> None:
         ts = mean_settling_s(fly("step_rw_clean", c))
         print(f"mean settling: fxtdo-fxtismc {ref:.3f} s, {c} {ts:.3f} s")
         assert 0.8 * ref <= ts <= ref
+
+
+@pytest.mark.parametrize("definition", ["step", "shaped"])
+def test_tune_file_fair_gains_meet_criterion_c(definition: Definition, tmp_path: Path) -> None:
+    # docs/tune.json, what reproduce flies by default: each baseline's fair gain, flown here
+    # on the paper's model, settles the clean RW step no slower than FxTDO-FxTISMC with
+    # Table 1's gains (criterion C(1), docs/tuning.md). Unless it is the grid's smallest, the
+    # grid's previous gain g' was too slow; settling time goes roughly as 1 / gain, so the
+    # fair gain g settles no faster than (g' / g) of FxTDO-FxTISMC's, less 10 % for the
+    # saturation and the fractional powers that bend the 1 / gain rule
+    variant = "paper" if definition == "step" else "shaped-paper"
+    ref = mean_settling_s(fly("step_rw_clean", "fxtdo-fxtismc", variant))
+    for c in ("ndi", "ftdo-ntsmc"):
+        path = load_choice(DEFAULT_TUNE_FILE, definition, c, "fair", tmp_path)
+        ts = mean_settling_s(fly("step_rw_clean", c, variant, str(path)))
+        name, grid = next(iter(tune.GRIDS[c].items()))
+        point = json.loads(DEFAULT_TUNE_FILE.read_text())["definitions"][definition][
+            "controllers"][c]["fair"]["point"]
+        k = grid.index(point[name])
+        print(f"{definition}: mean settling fxtdo-fxtismc {ref:.3f} s, {c} ({name} "
+              f"{point[name]}) {ts:.3f} s")
+        assert ts <= ref
+        if k > 0:
+            assert ts >= 0.9 * grid[k - 1] / grid[k] * ref
 
 
 def test_full_mission_flies_from_takeoff_to_landing() -> None:
