@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from hitl_bridge.experiments.variant_tables import variants_markdown
+from hitl_bridge.experiments.reproduce_variants import variants_markdown
 
 
 def main(argv: list[str]) -> int:

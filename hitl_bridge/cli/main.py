@@ -64,7 +64,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from hitl_bridge.experiments.reproduce import run_reproduce_command
+    from hitl_bridge.experiments.reproduce_variants import run_reproduce_command
 
     output_dir(args.out, "--out", keep=False)
     return run_reproduce_command(args)
@@ -199,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(lowest disturbed RMSE under the same criterion); default fair")
     p.add_argument("--tune", metavar="FILE",
                    help="tune.json of hitl-bridge tune (default: docs/tune.json)")
+    p.add_argument("--no-second-set", action="store_true",
+                   help="fly the chosen reference definition only (by default Tables 2-5 "
+                        "are flown again with the other one, into DIR/second_<definition>, "
+                        "and tables.md compares the two)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser(

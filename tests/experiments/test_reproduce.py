@@ -155,7 +155,8 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
                     "--out", str(out), "--jobs", "2"])
     assert p.returncode == 0, p.stderr
     progress = [ln for ln in p.stderr.splitlines() if ln.startswith("[")]
-    assert len(progress) == 3 and all("s wall" in ln for ln in progress)
+    # the main set (the paper's raw step) and the second set (the shaped reference)
+    assert len(progress) == 2 * 3 and all("s wall" in ln for ln in progress)
     js = json.loads((out / "tables.json").read_text())
     assert set(js) == {"2"}
     for state in ("roll", "pitch", "yaw"):
@@ -165,12 +166,26 @@ def test_reproduce_only_2_end_to_end(tmp_path: Path) -> None:
             for c in CONTROLLERS:
                 assert cell[c]["paper"] == TABLES[2].rows[(state, metric)][c]
                 assert cell[c]["ours"] is not None
-    md = (out / "tables.md").read_text()
+    md, second_md = (out / "tables.md").read_text().split("## Second set: Tables 2 with the "
+                                                          "shaped reference")
     assert md.count("| φ |") == 2 and "Table 2" in md
+    assert "### Table 2" in second_md
     assert (out / "figures" / "figure3_clean.png").stat().st_size > 10_000  # the paper's
     assert (out / "figures" / "steps_rw_clean.png").stat().st_size > 10_000  # ours
     rep = json.loads((out / "reproduce.json").read_text())
     assert rep["variant"]["reference"] == "step" and rep["variant"]["model"] == "paper"
+    second = rep["second_set"]
+    assert second["reference"] == "shaped" and second["rows"] == 6 and not second["failed"]
+    js2 = json.loads((out / "second_shaped" / "tables.json").read_text())
+    # against the raw step, the baselines' e1 is the whole 3 deg at the step: NDI's kp e1 and
+    # FTDO-NTSMC's surface push towards it while the feedforward already follows the
+    # differentiator's profile, and roll and pitch overshoot by 15-30 %; against the shaped
+    # reference e1 starts at 0 and the overshoot stays under 1 %
+    for c in ("ndi", "ftdo-ntsmc"):
+        for state in ("roll", "pitch"):
+            step_pct = js["2"][state]["overshoot_pct"][c]["ours"]
+            shaped_pct = js2["2"][state]["overshoot_pct"][c]["ours"]
+            assert step_pct > 10.0 and shaped_pct < 1.0, (c, state, step_pct, shaped_pct)
     # a run in a worker process equals the same run flown here, byte for byte (with the
     # gains reproduce chose: the tune file's fair ones, else the shipped file)
     from hitl_bridge.experiments.fly import fly

@@ -14,7 +14,7 @@ from hitl_bridge.core import config
 from hitl_bridge.experiments import tune as tn
 from hitl_bridge.experiments import variants as vr
 from hitl_bridge.experiments.paper_tables import CONTROLLERS
-from hitl_bridge.experiments.variant_tables import variants_markdown
+from hitl_bridge.experiments.reproduce_variants import variants_markdown
 
 
 def _runs(settling: float, sat: float, rw: float, fw: float) -> dict[str, Any]:
