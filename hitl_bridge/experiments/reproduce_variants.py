@@ -140,7 +140,7 @@ def second_set(out: str | Path, main: dict[str, Any], only: Iterable[int] | None
     body = body.replace("\n## ", "\n### ").replace(
         "# The paper's Tables 2-7 reproduced", "### The second set's tables", 1)
     with (out / "tables.md").open("a") as fh:
-        fh.write("\n" + "\n".join(lines) + "\n" + body)
+        fh.write("\n\n" + "\n".join(lines) + "\n" + body)
     held, best, n = variant_counts(rep["tables"])
     entry = {"reference": definition, "dir": str(sub), "tables": rep["tables"],
              "ordering_holds": held, "proposed_best": best, "rows": n,
