@@ -42,8 +42,9 @@ def variants_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> str:
     main one: the counts of each, the rows whose verdict changes between them, then every
     variant's full tables."""
     lines = ["# The paper's Tables 2-7 reproduced, in every variant", "",
-             "Made by `hitl-bridge reproduce` once per variant (`--reference step|shaped`, "
-             "`--baselines fair|best`; the paper's model) and `scripts/tables_variants.py`. "
+             "Made by `hitl-bridge reproduce` (each run's main set and its second set with "
+             "the other `--reference`; `--baselines fair|best`; the paper's model) and "
+             "`scripts/tables_variants.py`. "
              "Each variant's full tables follow the summary. Order: the three controllers "
              "from best (smallest) to worst. Nothing was tuned against the paper's numbers: "
              "the gains come from `hitl-bridge tune` under the rule of "
@@ -91,12 +92,15 @@ def changed_rows_markdown(reports: Sequence[tuple[str, dict[str, Any]]]) -> list
                 cells.append(f"{'y' if rr['ordering_holds'] else 'n'}/"
                              f"{'y' if rr['proposed_best'] else 'n'} "
                              f"{_order_str(rr['our_order'])}")
+            if "—" in cells:  # a table not flown in every variant: no comparison
+                continue
             if len(verdicts_seen) == 1:
                 same += 1
                 continue
             lines.append(f"| {n} | {STATE_LABELS[row['state']]} | "
                          f"{METRIC_LABELS[row['metric']]} | " + " | ".join(cells) + " |")
-    return lines + ["", f"{same} rows have the same verdicts in every variant.", ""]
+    return lines + ["", f"{same} rows (of the tables flown in every variant) have the same "
+                        "verdicts in every variant.", ""]
 
 
 # ---------------------------------------------------------------------- the second set

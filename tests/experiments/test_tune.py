@@ -88,5 +88,5 @@ def _report(held_rows: set[int]) -> dict[str, Any]:
 def test_variants_markdown_counts_and_changed_rows() -> None:
     md = variants_markdown([("A", _report({0, 1})), ("B", _report({0}))])
     assert "| A | 2 of 2 | 2 of 2 |" in md and "| B | 1 of 2 | 2 of 2 |" in md
-    assert "1 rows have the same verdicts in every variant" in md
+    assert "1 rows (of the tables flown in every variant) have the same verdicts" in md
     assert md.count("## Variant: ") == 2
