@@ -61,12 +61,22 @@ from hitl_bridge.experiments.paper_tables import (
 )
 from hitl_bridge.experiments.results_store import RunKey
 from hitl_bridge.experiments.runfiles import jsonable
+from hitl_bridge.experiments.variants import (
+    DEFAULT_TUNE_FILE,
+    TUNE_CHOICE,
+    Variant,
+    apply_variant,
+    load_choice,
+)
 
 F64 = NDArray[np.float64]
 AXES = ("roll", "pitch", "yaw")
-#: Figures 3-4: (file stem, table) per mode and condition
-STEP_FIGURES = (("figure3_rw_clean", 2), ("figure3_rw_disturbed", 4),
-                ("figure4_fw_clean", 3), ("figure4_fw_disturbed", 5))
+#: the paper's Figures 3-4: (file stem, RW table, FW table): Figure 3 without disturbance,
+#: Figure 4 with, each RW (a)-(c) and FW (d)-(f)
+PAPER_STEP_FIGURES = (("figure3_clean", 2, 3), ("figure4_disturbed", 4, 5))
+#: ours: one figure per mode and condition, the three axes stacked
+STEP_FIGURES = (("steps_rw_clean", 2), ("steps_rw_disturbed", 4),
+                ("steps_fw_clean", 3), ("steps_fw_disturbed", 5))
 SHORT = {"ndi": "NDI", "ftdo-ntsmc": "FTDO", "fxtdo-fxtismc": "FxT"}
 
 
@@ -77,6 +87,18 @@ class RunSpec:
     controller: str
     out_dir: str
     realtime: bool = False
+    #: the controller YAML flown (None: the controller's shipped file)
+    controller_file: str | None = None
+    reference: str | None = None
+    model: str | None = None
+
+    def load(self) -> Any:
+        """The run's scenario with the variant applied."""
+        from hitl_bridge.experiments.scenario import load_scenario
+
+        sc = load_scenario(scenario_path(self.scenario),
+                           controller=self.controller_file or self.controller)
+        return apply_variant(sc, self.reference, self.model)
 
     @property
     def name(self) -> str:
@@ -87,10 +109,15 @@ def scenario_path(name: str) -> Path:
     return CONFIG_DIR / "scenarios" / f"{name}.yaml"
 
 
-def plan(out: Path, only: Iterable[int] | None = None) -> list[RunSpec]:
-    """The runs of the chosen tables (all of 2-7 by default), real-time runs first."""
+def plan(out: Path, only: Iterable[int] | None = None, variant: Variant | None = None
+         ) -> list[RunSpec]:
+    """The runs of the chosen tables (all of 2-7 by default), real-time runs first. With a
+    tune file (``variant``), each controller flies the gains it chose for that table, written
+    to ``out/controllers/``. Raises ValueError for a table outside 2-7 or a tune file without
+    the gains asked for."""
     from hitl_bridge.experiments.scenario import load_scenario
 
+    variant = variant or Variant()
     tables = sorted(set(only)) if only else sorted(TABLES)
     specs: list[RunSpec] = []
     for n in tables:
@@ -98,11 +125,21 @@ def plan(out: Path, only: Iterable[int] | None = None) -> list[RunSpec]:
             raise ValueError(f"no table {n} (the paper's tables are 2-7)")
         tab = TABLES[n]
         sc = load_scenario(scenario_path(tab.scenario))  # checked before anything runs
+        definition = variant.reference or sc.reference.definition or "shaped"
         for ctrl in CONTROLLERS:
-            load_scenario(scenario_path(tab.scenario), controller=ctrl)
-            specs.append(RunSpec(n, tab.scenario, ctrl,
-                                 str(out / "runs" / f"{n}_{tab.scenario}_{ctrl}"),
-                                 realtime=sc.link.realtime))
+            cfile = None
+            if variant.tune_file is not None:
+                which = "fair" if variant.baselines == "fair" else f"best_{TUNE_CHOICE[n]}"
+                cfile = str(load_choice(variant.tune_file, definition, ctrl, which,
+                                        out / "controllers" / definition))
+            elif variant.baselines == "best":
+                raise ValueError("--baselines best needs a tune file (hitl-bridge tune)")
+            spec = RunSpec(n, tab.scenario, ctrl,
+                           str(out / "runs" / f"{n}_{tab.scenario}_{ctrl}"),
+                           realtime=sc.link.realtime, controller_file=cfile,
+                           reference=variant.reference, model=variant.model)
+            spec.load()
+            specs.append(spec)
     return sorted(specs, key=lambda s: not s.realtime)
 
 
@@ -150,7 +187,7 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
     from hitl_bridge.experiments.runfiles import read_csv
 
     t0 = time.perf_counter()
-    summary = fly(scenario_path(spec.scenario), spec.out_dir, controller=spec.controller)
+    summary = fly(spec.load(), spec.out_dir)
     fly_s = time.perf_counter() - t0
     run_figures(spec.out_dir)
     d = read_csv(Path(spec.out_dir) / "log.csv")
@@ -240,16 +277,19 @@ def _fmt(v: float, metric: str) -> str:
 
 def tables_markdown(ver: dict[str, Any],
                     transitions: dict[tuple[str, str], Any] | None = None,
-                    runs: Sequence[dict[str, Any]] = (), total_wall_s: float | None = None
-                    ) -> str:
+                    runs: Sequence[dict[str, Any]] = (), total_wall_s: float | None = None,
+                    variant: str | None = None) -> str:
     """The tables.md text (module doc)."""
-    lines = ["# The paper's Tables 2-7 reproduced", "",
+    lines = ["# The paper's Tables 2-7 reproduced", ""]
+    if variant:
+        lines += [f"Variant: {variant}.", ""]
+    lines += [
              "Each cell: paper / ours. Order: the three controllers from best (smallest) to "
              "worst. **NO** marks a row where the paper's ordering does not hold in our run.",
              "Nothing was tuned against the paper's numbers. RMSE and ISE are taken while the "
              "vehicle is airborne (the missions' time on the ground, disarmed, is left out).",
              ""]
-    if total_wall_s is not None:
+    if total_wall_s is not None and math.isfinite(total_wall_s):
         lines += [f"Total wall time: {total_wall_s:.1f} s.", ""]
     held_all = total_all = 0
     for n, tab in ver.items():
@@ -276,8 +316,9 @@ def tables_markdown(ver: dict[str, Any],
         lines += ["", f"Ordering holds in {held} of {k} rows; FxTDO-FxTISMC is the best in "
                       f"{best} of {k}.", ""]
     if total_all:
-        lines += [f"**Overall: the paper's ordering holds in {held_all} of {total_all} rows.**",
-                  ""]
+        best_all = sum(r["proposed_best"] for tab in ver.values() for r in tab["rows"])
+        lines += [f"**Overall: the paper's ordering holds in {held_all} of {total_all} rows; "
+                  f"FxTDO-FxTISMC is the best in {best_all} of {total_all}.**", ""]
     if transitions:
         lines += ["## Transitions (full mission)", "",
                   f"Paper: forward {PAPER_TRANSITIONS['forward_duration_s']} s, backward "
@@ -319,22 +360,25 @@ def tables_markdown(ver: dict[str, Any],
 
 # ---------------------------------------------------------------------- driver
 def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int | None = None,
-              progress: bool = True, px4: bool = True, scheduler: str | None = None
-              ) -> dict[str, Any]:
+              progress: bool = True, px4: bool = True, scheduler: str | None = None,
+              variant: Variant | None = None) -> dict[str, Any]:
     """Fly the chosen tables' runs (module doc) and write the reports into ``out``. Returns
     the reproduce.json content. Raises ``ConfigError`` before anything runs if a scenario
-    is bad, ``ValueError`` for a table number outside 2-7 or ``jobs < 1``,
+    is bad, ``ValueError`` for a table number outside 2-7, ``jobs < 1`` or a tune file
+    without the gains asked for,
     :class:`~hitl_bridge.experiments.engine.SchedulerUnreachable` for a scheduler that does
     not answer and ``OSError`` when results.jsonl cannot be written. ``jobs``: worker
     processes of the LocalCluster (default one per core; ignored with ``scheduler``).
     ``px4``: with Table 6 or 7 chosen, also fly PX4's row
     (:mod:`hitl_bridge.experiments.px4_mission`) when a PX4 SITL build is found, after the
-    stand-in's runs; one line says when it is not.
+    stand-in's runs; one line says when it is not. ``variant``: the reference definition,
+    vehicle model and baselines' gains (:class:`Variant`; default the scenarios' own).
     """
     if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     out = Path(out).resolve()  # workers may run elsewhere: absolute paths
-    specs = plan(out, only)
+    variant = variant or Variant()
+    specs = plan(out, only, variant)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
@@ -351,9 +395,14 @@ def reproduce(out: str | Path, only: Iterable[int] | None = None, jobs: int | No
     px4_row, px4_md = _px4_row(out, specs, results, px4, say)
     total = time.perf_counter() - t0
     runs.sort(key=lambda r: (r["table"], CONTROLLERS.index(r["controller"])))
-    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total) + px4_md)
+    (out / "tables.md").write_text(tables_markdown(ver, transitions, runs, total,
+                                                   variant=variant.label()) + px4_md)
     (out / "tables.json").write_text(json.dumps(tables_json(ver), indent=2) + "\n")
     report = {
+        "variant": {"reference": variant.reference or "step", "model": variant.model or "paper",
+                    "baselines": variant.baselines, "tune_file": variant.tune_file,
+                    "controller_files": {f"{s.table}/{s.controller}": s.controller_file
+                                         for s in specs}},
         "wall_time_s": total,
         "fly_wall_time_s": fly_wall,
         "jobs": engine_info.get("workers", jobs),
@@ -380,15 +429,14 @@ def run_key(spec: RunSpec) -> RunKey:
     import inspect
 
     from hitl_bridge.experiments.results_store import controller_id, scenario_hash
-    from hitl_bridge.experiments.scenario import load_scenario
 
-    sc = load_scenario(scenario_path(spec.scenario), controller=spec.controller)
+    sc = spec.load()  # the variant's reference definition, model and controller file
     tab = TABLES[spec.table]
     table = json.dumps([tab.number, tab.scenario, sorted(f"{st}/{m}" for st, m in tab.rows),
                         inspect.getsource(table_metrics), inspect.getsource(metrics)])
     h = hashlib.sha256((scenario_hash(sc, "scenario") + table).encode()).hexdigest()[:16]
-    return RunKey(f"table{spec.table}-{h}", spec.controller, controller_id(spec.controller),
-                  sc.seed)
+    return RunKey(f"table{spec.table}-{h}", spec.controller,
+                  controller_id(spec.controller_file or spec.controller), sc.seed)
 
 
 def _decoded(result: dict[str, Any]) -> dict[str, Any]:
@@ -521,15 +569,34 @@ def _figures(out: Path, specs: Sequence[RunSpec]) -> list[Path]:
         if (Path(s.out_dir) / "log.csv").exists():
             by_table.setdefault(s.table, {})[s.controller] = Path(s.out_dir)
     paths = []
+    for stem, rw, fw in PAPER_STEP_FIGURES:
+        if rw in by_table or fw in by_table:
+            paths.append(cf.paper_step_figure(by_table.get(rw, {}), by_table.get(fw, {}),
+                                              fig_dir / f"{stem}.png",
+                                              f"Tables {rw} and {fw}"))
     for stem, n in STEP_FIGURES:
         if n in by_table:
             paths.append(cf.step_figure(by_table[n], fig_dir / f"{stem}.png",
                                         f"Table {n}: {TABLES[n].caption}"))
     for stem, n in (("figure5_full_mission", 6), ("figure7_hitl_mission", 7)):
         if n in by_table:
-            paths.append(cf.mission_figure(by_table[n], fig_dir / f"{stem}.png",
+            paths.append(cf.paper_mission_figure(by_table[n], fig_dir / f"{stem}.png",
+                                                 f"Table {n}: {TABLES[n].caption}"))
+            paths.append(cf.mission_figure(by_table[n], fig_dir / f"{stem}_overview.png",
                                            f"Table {n}: {TABLES[n].caption}"))
     return paths
+
+
+def redraw_figures(out: str | Path) -> list[Path]:
+    """Draw a reproduce directory's figures again from its run directories."""
+    out = Path(out)
+    specs = []
+    for n, tab in TABLES.items():
+        for c in CONTROLLERS:
+            d = out / "runs" / f"{n}_{tab.scenario}_{c}"
+            if d.is_dir():
+                specs.append(RunSpec(n, tab.scenario, c, str(d)))
+    return _figures(out, specs)
 
 
 def run_reproduce_command(args: Any) -> int:
@@ -537,10 +604,13 @@ def run_reproduce_command(args: Any) -> int:
     from hitl_bridge.core.config import ConfigError
     from hitl_bridge.experiments.engine import SchedulerUnreachable
 
+    tune_file = args.tune or (str(DEFAULT_TUNE_FILE) if DEFAULT_TUNE_FILE.exists() else None)
+    variant = Variant(reference=args.reference, model=args.model, baselines=args.baselines,
+                      tune_file=tune_file)
     try:
         report = reproduce(args.out, args.only, jobs=args.jobs,
                            px4=not getattr(args, "no_px4", False),
-                           scheduler=getattr(args, "scheduler", None))
+                           scheduler=getattr(args, "scheduler", None), variant=variant)
     except ConfigError:
         raise  # the CLI's, one line
     except (ValueError, SchedulerUnreachable) as exc:

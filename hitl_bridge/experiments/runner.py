@@ -34,10 +34,10 @@ from hitl_bridge.autopilot.guidance import NavCommand, VtolState
 from hitl_bridge.core import config
 from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth
 from hitl_bridge.core.params import SimParams, VehicleParams
-from hitl_bridge.core.paths import controller_config, resolve_config
+from hitl_bridge.core.paths import resolve_config
 from hitl_bridge.core.rotations import quat_to_euler
 from hitl_bridge.experiments.columns import COL, COLUMNS
-from hitl_bridge.experiments.scenario import Scenario
+from hitl_bridge.experiments.scenario import Scenario, controller_for
 from hitl_bridge.model.layout import X_POS, X_Q, X_ROTOR, X_SURF, X_VEL
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
@@ -152,6 +152,8 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
 def build(sc: Scenario, commander: Any = None) -> Run:
     """Plant, autopilot and commander for a scenario, at its initial state."""
     vehicle = config.load(resolve_config(sc.vehicle), VehicleParams)
+    if sc.model is not None:
+        vehicle = dataclasses.replace(vehicle, model=sc.model)
     sim = environment_for(sc, config.load(resolve_config(sc.sim), SimParams))
     ap_params = dataclasses.replace(config.load(resolve_config(sc.autopilot), AutopilotParams),
                                     estimator=sc.estimator, mission=sc.reference.mission)
@@ -167,7 +169,7 @@ def build(sc: Scenario, commander: Any = None) -> Run:
                                       ap_kw["vtol"])
         else:
             raise ValueError("the ground_station reference needs a ground-station commander")
-    autopilot = StandInAutopilot(vehicle, sim, ap_params, controller_config(sc.controller),
+    autopilot = StandInAutopilot(vehicle, sim, ap_params, controller_for(sc),
                                  commander=commander)
     autopilot.reset(**ap_kw)
     return Run(sc, vehicle, sim, ap_params, plant, autopilot, commander, trim_euler,

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from hitl_bridge.autopilot.commander.mission import PaperMissionParams
 from hitl_bridge.core import config, paths
@@ -19,6 +19,9 @@ from hitl_bridge.core.config import ConfigError, Invalid, num, register_kind
 from hitl_bridge.core.paths import controller_config, resolve_config
 from hitl_bridge.experiments.columns import COLUMNS
 from hitl_bridge.sim.faults import FaultSpec
+
+if TYPE_CHECKING:
+    from hitl_bridge.autopilot.attitude.controller import ControllerConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -55,6 +58,11 @@ class Reference:
     type: Literal["attitude_step", "paper_mission", "ground_station"]
     step: AttitudeStep = field(default_factory=AttitudeStep)
     mission: PaperMissionParams = field(default_factory=PaperMissionParams)
+    #: what the attitude controllers track (their gains' ``reference:``; None keeps the
+    #: controller file's): "step", the paper's e1 = Theta - Theta_d with Theta_d as
+    #: commanded (the tracking differentiator supplies Theta_d-dot and Theta_d-ddot only,
+    #: paper Remark 3); "shaped", e1 against the differentiator's smoothed Theta_d
+    definition: Literal["step", "shaped"] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,6 +93,10 @@ class Scenario:
     sim: str = paths.DEFAULT_SIM
     autopilot: str = paths.DEFAULT_AUTOPILOT
     controller: str = "fxtdo-fxtismc"
+    #: the vehicle's ``model:`` for this run (None: the vehicle file's): "paper" for the
+    #: paper's experiments, "extended" for everything the plant models
+    #: (hitl_bridge.core.params.PAPER_MODEL_OMITS lists the difference)
+    model: Literal["paper", "extended"] | None = None
     estimator: Literal["sensors", "ideal"] = "ideal"
     #: bounded by the memory its log takes (:func:`log_memory_error`), not by a constant
     duration_s: float = num(gt=0)
@@ -185,9 +197,40 @@ def scenario_errors(sc: Scenario, file: str, *, keys: dict[str, str] | None = No
     memory = log_memory_error(sc.duration_s, sim.physics_rate_hz, file, key)
     if memory is not None:
         errors.append(memory)
+    if sc.reference.definition is not None and not any(
+            e.file == file and e.key == "controller" for e in errors):
+        try:
+            controller_for(sc, file)
+        except ConfigError as exc:
+            errors.append(exc)
+        except Exception:  # noqa: BLE001 - a broken controller file is reported above
+            pass
     ckey = keys.get("controller", "controller")
     return [ConfigError(e.file, ckey, e.expected, e.got, via=e.via)
             if e.file == file and e.key == "controller" else e for e in errors]
+
+
+def controller_for(sc: Scenario, file: str | None = None) -> ControllerConfig:
+    """The scenario's controller config with its ``reference.definition`` applied.
+
+    A controller whose gains have no ``reference`` key (a user's own) gets Theta_d as
+    commanded in :class:`~hitl_bridge.autopilot.attitude.controller.AttitudeInput`, which is
+    the ``step`` definition already; ``shaped`` cannot be imposed on it: ConfigError naming
+    ``file`` (default the scenario's name)."""
+    from hitl_bridge.autopilot.attitude.controller import ControllerConfig
+
+    path = controller_config(sc.controller)
+    cfg = config.load(path, ControllerConfig)
+    definition = sc.reference.definition
+    if definition is None:
+        return cfg
+    if not any(f.name == "reference" for f in fields(cfg.gains)):
+        if definition == "step":
+            return cfg
+        raise ConfigError(file or sc.name, "reference.definition", "step (or none) for a "
+                          f"controller whose gains have no 'reference' key ({path})",
+                          definition)
+    return ControllerConfig(type=cfg.type, gains=replace(cfg.gains, reference=definition))
 
 
 def available_memory_bytes() -> int | None:
