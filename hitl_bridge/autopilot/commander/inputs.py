@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -12,12 +12,12 @@ from hitl_bridge.autopilot.guidance import VtolState
 F64 = NDArray[np.float64]
 
 
-@dataclass(frozen=True, slots=True)
-class CommanderInputs:
+class CommanderInputs(NamedTuple):
     """One tick's inputs of a commander (:meth:`Commander.step`), all from the same tick.
 
     Positions are NED metres from the simulation's origin. The arrays are the caller's: a
-    commander that keeps one copies it.
+    commander that keeps one copies it. Immutable; a NamedTuple rather than a frozen
+    dataclass because one is built every control tick (1.0 µs against 2.0 µs here).
     """
 
     t_s: float  #: simulation time, s
