@@ -226,8 +226,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reference definition to tune for (repeatable; default both)")
     p.add_argument("--fair-only", action="store_true",
                    help="only the fair rule's grid points and clean steps (no best gains)")
-    p.add_argument("--jobs", type=integer(ge=1), default=2, metavar="J",
-                   help="worker processes (default 2)")
+    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
+                   help="worker processes of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead "
+                        "of a local one")
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(

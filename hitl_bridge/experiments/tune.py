@@ -23,8 +23,10 @@ for the three controllers:
 
 The grid (:data:`GRIDS`) brackets each baseline's fair gain and the gains the issue names
 (NDI omega_n 8, FTDO-NTSMC k 7, L 20); FxTDO-FxTISMC's grid scales Table 1's sliding-surface
-gains k1, k2 together and its reaching gain mu. Runs are independent and go to ``jobs``
-processes; the cost (runs, wall and CPU seconds) is in the report.
+gains k1, k2 together and its reaching gain mu. Runs are independent tasks of the campaign's
+engine (:mod:`~hitl_bridge.experiments.engine`: a Dask LocalCluster of ``jobs`` workers, one per
+core by default, or an existing cluster at ``scheduler``); the cost (runs, wall and CPU
+seconds, workers) is in the report.
 """
 
 from __future__ import annotations
@@ -32,17 +34,17 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hitl_bridge.experiments import engine
 from hitl_bridge.experiments.paper_tables import CONTROLLER_LABELS, CONTROLLERS
+from hitl_bridge.experiments.progress import Progress
 from hitl_bridge.experiments.variants import apply_variant, write_controller_yaml
 
 #: the share of control ticks a clean step may spend with the allocator saturated
@@ -167,15 +169,16 @@ def select(points: list[dict[str, Any]], controller: str, reference_settling_s: 
             "best": best, "qualified": len(qualified), "points": points}
 
 
-def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 2,
-         progress: bool = True, fair_only: bool = False) -> dict[str, Any]:
+def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int | None = None,
+         progress: bool = True, fair_only: bool = False,
+         scheduler: str | None = None) -> dict[str, Any]:
     """Sweep, select and write ``tune.json``, ``tune.md`` and the chosen controllers' YAML
     files (``controllers/<definition>/<controller>_<fair|best_mode>.yaml``) into ``out``.
 
     ``fair_only``: the fair rule's grid points and clean steps only (about a ninth of the
     runs): the fair gains, no best. An existing ``out/tune.json`` keeps the definitions this
     call does not sweep."""
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     for d in definitions:
         if d not in DEFINITIONS:
@@ -195,20 +198,38 @@ def tune(out: str | Path, definitions: Sequence[str] = DEFINITIONS, jobs: int = 
                 for scen in scenarios:
                     jobs_list.append((ctrl, i, definition, scen, str(y.resolve())))
     t0 = time.perf_counter()
-    if progress:
-        print(f"tune: {len(jobs_list)} runs with {jobs} job(s) -> {out}/", file=sys.stderr,
-              flush=True)
-    results: list[dict[str, Any]] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        for k, r in enumerate(pool.map(_evaluate, jobs_list, chunksize=4), start=1):
-            results.append(r)
-            if progress and k % 40 == 0:
-                print(f"[{k}/{len(jobs_list)}] {time.perf_counter() - t0:.0f} s",
-                      file=sys.stderr, flush=True)
+    done: dict[tuple[str, int, str, str, str], dict[str, Any]] = {}
+    failed: list[str] = []
+    # the campaign's engine: a Dask LocalCluster (one worker per core, or --jobs) or an
+    # existing cluster (--scheduler); results in the order they finish, kept by job
+    with engine.client(scheduler, jobs) as cl:
+        cluster = engine.describe(cl)
+        if progress:
+            print(f"tune: {len(jobs_list)} runs on {cluster['workers']} Dask worker(s) at "
+                  f"{cluster['scheduler']} -> {out}/", file=sys.stderr, flush=True)
+        with Progress(len(jobs_list), "tune", enabled=progress) as bar:
+
+            def on_done(job: tuple[str, int, str, str, str], r: dict[str, Any] | None,
+                        exc: BaseException | None) -> None:
+                if r is None:
+                    failed.append(f"{job[0]} grid point {job[1]} ({job[2]}) in {job[3]}: "
+                                  f"{type(exc).__name__}: {exc}")
+                    bar.write(f"tune: FAILED {failed[-1]}")
+                else:
+                    done[job] = r
+                bar.update(1, f"{job[0]} point {job[1]} {job[3]}")
+
+            engine.run_tasks(cl, _evaluate, jobs_list,
+                             [f"tune-{d}-{c}-{i:02d}-{sc}" for c, i, d, sc, _ in jobs_list],
+                             on_done)
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(jobs_list)} tune runs failed, the first: "
+                           f"{failed[0]}")
+    results = [done[j] for j in jobs_list]  # the sweep's order, whatever the finishing order
     wall = time.perf_counter() - t0
-    cost = {"runs": len(results), "jobs": jobs, "wall_s": wall,
-            "cpu_s": float(sum(r["cpu_s"] for r in results)), "fair_only": fair_only}
+    cost = {"runs": len(results), "jobs": cluster["workers"], "wall_s": wall,
+            "cpu_s": float(sum(r["cpu_s"] for r in results)), "fair_only": fair_only,
+            "scheduler": scheduler or "local"}
     previous: dict[str, Any] = {}
     if (out / "tune.json").exists():
         previous = json.loads((out / "tune.json").read_text())
@@ -327,9 +348,12 @@ def run_tune_command(args: Any) -> int:
     """``hitl-bridge tune``."""
     try:
         tune(args.out, args.definition or DEFINITIONS, jobs=args.jobs,
-             fair_only=args.fair_only)
-    except ValueError as exc:
+             fair_only=args.fair_only, scheduler=args.scheduler)
+    except (ValueError, engine.SchedulerUnreachable) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # runs that failed: named, nothing reported as complete
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     print(f"tune: {Path(args.out) / 'tune.md'}")
     return 0

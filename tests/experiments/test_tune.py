@@ -16,6 +16,8 @@ from hitl_bridge.experiments import variants as vr
 from hitl_bridge.experiments.paper_tables import CONTROLLERS
 from hitl_bridge.experiments.reproduce_variants import variants_markdown
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def _runs(settling: float, sat: float, rw: float, fw: float) -> dict[str, Any]:
     r = {"rmse_deg": {a: rw for a in tn.AXES}, "saturated_share": 0.0}
@@ -90,3 +92,35 @@ def test_variants_markdown_counts_and_changed_rows() -> None:
     assert "| A | 2 of 2 | 2 of 2 |" in md and "| B | 1 of 2 | 2 of 2 |" in md
     assert "1 rows (of the tables flown in every variant) have the same verdicts" in md
     assert md.count("## Variant: ") == 2
+
+
+@pytest.mark.slow
+def test_the_fair_sweep_on_the_dask_engine_finds_the_shipped_fair_gains(tmp_path: Path) -> None:
+    """The fair rule's sweep for the paper's reference definition (36 runs of the clean
+    10 s steps) as tasks of a two-worker LocalCluster: every run reported once, and the
+    fair gains chosen are docs/tune.json's (the sweep that file came from ran on a process
+    pool; the runs are deterministic, so the engine must not change a choice)."""
+    import json
+
+    rep = tn.tune(tmp_path, ["step"], jobs=2, progress=False, fair_only=True)
+    cost = rep["definitions"]["step"]["cost"]
+    assert cost["runs"] == 36 and cost["jobs"] == 2 and cost["scheduler"] == "local"
+    shipped = json.loads((ROOT / "docs/tune.json").read_text())["definitions"]["step"]
+    for ctrl in CONTROLLERS:
+        got = rep["definitions"]["step"]["controllers"][ctrl]["fair"]["point"]
+        assert got == shipped["controllers"][ctrl]["fair"]["point"], ctrl
+    assert json.loads((tmp_path / "tune.json").read_text())["definitions"]["step"]["cost"][
+        "runs"] == 36
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from hitl_bridge.cli.main import main
+
+    code = main(["tune", "--fair-only", "--definition", "step", "--out", str(tmp_path),
+                 "--scheduler", "tcp://127.0.0.1:9"])  # the discard port: nobody answers
+    assert code == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.startswith("error")]
+    assert len(err) == 1
+    assert err[0].startswith("error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answered")
+    assert not (tmp_path / "tune.json").exists()
