@@ -42,7 +42,12 @@ KEY = bytes(range(32))
 
 def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
            ) -> tuple[GroundStationRun, threading.Thread, Any]:
-    port = free_udp_port()
+    # the ground station's socket is bound first, on a port the kernel picks, and stays
+    # bound: a port found free and bound later can be taken in between (a loaded machine
+    # running other tests' sockets did, once: EADDRINUSE)
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255,
+                                     source_component=190)
+    port = int(gcs.port.getsockname()[1])
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     th = threading.Thread(target=fly_ground_station, args=(sc, tmp),
@@ -51,8 +56,6 @@ def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
     th.start()
     assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
     wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
-                                     source_component=190)
     assert gcs.wait_heartbeat(timeout=10) is not None
     return h, th, gcs
 
