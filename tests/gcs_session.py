@@ -229,7 +229,10 @@ def run_session(s: GcsSession, home_lat_deg: float, home_lon_deg: float,
         pv = s.wait("PARAM_VALUE", 30.0, lambda v, n=name: v.param_id == n)
         if pv is not None:
             rec.params[name] = (float(pv.param_value), int(pv.param_type))
-    for name, value in (("NAV_ACC_RAD", 12.5), ("NAV_ACC_RAD", -5.0),
+    # each parameter set once: PX4 can send a second PARAM_VALUE for a set (its answer, then
+    # the change's broadcast), and under load that one came after the next set of the same
+    # name and was read as its answer; with one set per name a late copy repeats its own
+    for name, value in (("MPC_MAN_TILT_MAX", 30.0), ("NAV_ACC_RAD", -5.0),
                         ("MIS_TAKEOFF_ALT", 1e6)):
         if name not in rec.params:
             continue

@@ -1,11 +1,23 @@
-"""Helpers the tests against live links share: a free UDP port, waiting on a condition."""
+"""Helpers the tests against links share: a fresh ``memory://`` URL (the in-process link of
+tests that need no socket), a free UDP port (those where the socket is the point), waiting on a
+condition."""
 
 from __future__ import annotations
 
+import itertools
 import socket
 import subprocess
 import time
 from collections.abc import Callable
+
+_MEMORY_LINKS = itertools.count()
+
+
+def memory_url(what: str) -> str:
+    """A ``memory://`` URL no other link of this process uses: the first
+    :func:`~hitl_bridge.mavlink.transport.open_transport` of it makes the pair, the second
+    takes the other end."""
+    return f"memory://{what}-{next(_MEMORY_LINKS)}"
 
 
 def free_udp_port() -> int:
@@ -22,6 +34,15 @@ def wait_for(what: str, cond: Callable[[], bool], timeout_s: float, poll_s: floa
             return
         time.sleep(poll_s)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def reap(*procs: subprocess.Popen[str] | subprocess.Popen[bytes] | None) -> None:
+    """Kill and wait for each process still running (None: never started); the ``finally`` of
+    a test that started processes, so none outlives it."""
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
 
 
 def read_port(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:

@@ -23,7 +23,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Literal, Protocol, TypedDict
 
 import numpy as np
 from numba import njit
@@ -110,6 +110,18 @@ class Commander(Protocol):
     None while disarmed (all outputs zero)."""
 
     def step(self, inputs: CommanderInputs) -> NavCommand | None: ...
+
+
+class AutopilotReset(TypedDict, total=False):
+    """Keyword arguments of :meth:`StandInAutopilot.reset` (a scenario's initial flight mode
+    and state, kept by the run to reset the autopilot on each link epoch)."""
+
+    vtol: VtolState
+    yaw_rad: float
+    landed: bool
+    trim_inputs: F64 | None
+    pos_ned_m: F64 | None
+    vel_ned_m_s: F64 | None
 
 
 class MissionCommander:

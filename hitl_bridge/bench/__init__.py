@@ -40,6 +40,10 @@ RATIOS: list[tuple[str, str, str, str, str]] = [
      "the same with the sensor estimator"),
     ("codec_pack_hil_sensor_ratio_to_pymavlink", "codec_pack_hil_sensor_us",
      "codec_pack_hil_sensor_pymavlink_us", "< 1", "our HIL_SENSOR pack+frame / pymavlink's"),
+    *((f"codec_pack_{m}_ratio_to_pymavlink", f"codec_pack_{m}_us",
+       f"codec_pack_{m}_pymavlink_us", "< 1",
+       f"our {m.upper()} pack+frame / pymavlink's message built and packed")
+      for m in ("hil_gps", "hil_state_quaternion", "hil_actuator_controls", "battery_status")),
     ("loopback_step_in_machine_ref", "loopback_us_per_step", "machine_ref_us", "",
      "one loopback step in units of the machine reference"),
     ("autopilot_step_in_machine_ref", "autopilot_step_us", "machine_ref_us", "",

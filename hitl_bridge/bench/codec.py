@@ -1,9 +1,13 @@
 """Codec benchmark: microseconds per HIL message on pymavlink's paths and on the fast path.
 
-Fastest path found (pymavlink 2.4.50 with fastcrc): pack the payload with the message class's
-own ``unpacker`` struct and frame it in :meth:`MavEndpoint.frame_payload` (one bytes join, one
-CRC call), and parse with :class:`Framer` + ``RawFrame.unpack()`` (one ``struct.unpack``, no
-message object). ``msg.pack(mav)`` builds a header object and bytearrays per frame;
+The fast path is one compiled (numba) call per message that packs and frames it into the
+endpoint's buffer (:mod:`hitl_bridge.mavlink.hil`, :mod:`hitl_bridge.mavlink.battery_link`),
+and on the receiving side one compiled scan per read (:class:`Framer`) and one compiled parse
+per message into preallocated arrays. ``codec_pack_<message>_us`` against
+``codec_pack_<message>_pymavlink_us`` (the reference message built and packed by pymavlink) is
+measured for each of the five messages of the simulator link, in the same run; their ratios
+are in :data:`hitl_bridge.bench.RATIOS`. ``msg.pack(mav)`` builds a header object and
+bytearrays per frame;
 ``mav.hil_sensor_encode(...)`` adds only the constructor; ``parse_buffer`` goes through
 ``parse_char``/``decode`` (slicing, a message object, a header object). ``robust_parsing=True``
 costs nothing measurable on clean input and is required on noisy input (without it
@@ -29,7 +33,8 @@ from hitl_bridge.core.measurements import (
     MagSample,
     SensorFrame,
 )
-from hitl_bridge.mavlink import hil
+from hitl_bridge.experiments.loopback import build_plant
+from hitl_bridge.mavlink import battery_link, hil
 from hitl_bridge.mavlink.mav import Framer, MavEndpoint
 from hitl_bridge.mavlink.transport import memory_pair
 
@@ -65,7 +70,7 @@ def _samples() -> tuple[SensorFrame, GpsSample, GroundTruth]:
 
 def run() -> dict[str, float | int]:
     frame, gps, truth = _samples()
-    a, b = memory_pair("bench")
+    a, b = memory_pair("bench", threaded=False)
     sim, ap = MavEndpoint(a, 1, 1), MavEndpoint(b, 1, 1)
     mav = mavlink2.MAVLink(None, 1, 1)
     enc = hil.HilSensorEncoder(0)
@@ -77,25 +82,33 @@ def run() -> dict[str, float | int]:
     parser = mavlink2.MAVLink(None, 2, 1)
     parser.robust_parsing = True
     plain_parser = mavlink2.MAVLink(None, 2, 1)
+    plant = build_plant(seed=1)
+    snap, ptruth = plant.truth_snapshot(), plant.truth()
+    buf = sim.txbuf
+    dec = hil.HilSensorDecoder()
+    out16 = np.empty(16)
+    bat = (48.6, 3.2, 120.0, 0.8, 12)
 
     def step_codec() -> None:
-        # one 250 Hz lockstep step: simulator encodes sensors + truth (+ GPS every 50th step
-        # at 5 Hz: counted in full here, an upper bound), autopilot parses them and answers with
-        # actuators, simulator parses those.
-        sim.send_payload(hil.HIL_SENSOR, enc.payload(frame))
-        sim.send_payload(hil.HIL_STATE_QUATERNION, hil.hil_state_quaternion_payload(truth))
-        sim.send_payload(hil.HIL_GPS, hil.hil_gps_payload(gps))
+        # one 250 Hz lockstep step: simulator packs sensors + truth (+ GPS every 50th step at
+        # 5 Hz: counted in full here, an upper bound) in one write, autopilot parses them and
+        # answers with actuators, simulator parses those.
+        off = enc.frame_into(frame, buf, 0, 0, 1, 1)
+        off2 = hil.hil_state_quaternion_frame(snap, ptruth, buf, off, 1, 1, 1)
+        sim.send_built([off, off2, hil.hil_gps_frame(gps, buf, off2, 2, 1, 1)])
         for f in ap.recv_frames(0.0):
             if f.msg_id == 107:
-                hil.decode_hil_sensor(f)
+                dec.decode(f)
             elif f.msg_id == 113:
                 hil.decode_hil_gps(f)
-            else:
-                hil.decode_hil_state_quaternion(f)
-        ap.send_payload(hil.HIL_ACTUATOR_CONTROLS,
-                        hil.hil_actuator_controls_payload(4000, controls, True))
+        ap.send_built([hil.hil_actuator_controls_frame(4000, controls, True, ap.txbuf, 0, 0,
+                                                       1, 1)])
         for f in sim.recv_frames(0.0):
-            hil.decode_hil_actuator_controls(f)
+            hil.parse_hil_actuator_controls(f.payload, out16)
+
+    def act_roundtrip() -> None:
+        end = hil.hil_actuator_controls_frame(4000, controls, True, buf, 0, 0, 1, 1)
+        hil.parse_hil_actuator_controls(framer.feed(buf[:end].tobytes())[0].payload, out16)
 
     def pymavlink_step() -> None:
         m1 = enc.encode(frame).pack(mav)
@@ -111,7 +124,22 @@ def run() -> dict[str, float | int]:
         "codec_encode_pack_hil_sensor_pymavlink_us": _us_per_call(
             lambda: enc.encode(frame).pack(mav)),
         "codec_pack_hil_sensor_us": _us_per_call(
-            lambda: sim.frame_payload(hil.HIL_SENSOR, enc.payload(frame))),
+            lambda: enc.frame_into(frame, buf, 0, 0, 1, 1)),
+        "codec_pack_hil_gps_us": _us_per_call(lambda: hil.hil_gps_frame(gps, buf, 0, 0, 1, 1)),
+        "codec_pack_hil_gps_pymavlink_us": _us_per_call(
+            lambda: hil.encode_hil_gps(gps).pack(mav)),
+        "codec_pack_hil_state_quaternion_us": _us_per_call(
+            lambda: hil.hil_state_quaternion_frame(snap, ptruth, buf, 0, 0, 1, 1)),
+        "codec_pack_hil_state_quaternion_pymavlink_us": _us_per_call(
+            lambda: hil.encode_hil_state_quaternion(ptruth).pack(mav)),
+        "codec_pack_hil_actuator_controls_us": _us_per_call(
+            lambda: hil.hil_actuator_controls_frame(4000, controls, True, buf, 0, 0, 1, 1)),
+        "codec_pack_hil_actuator_controls_pymavlink_us": _us_per_call(
+            lambda: hil.encode_hil_actuator_controls(4000, controls, True).pack(mav)),
+        "codec_pack_battery_status_us": _us_per_call(
+            lambda: battery_link.battery_status_frame(*bat, buf, 0, 0, 1, 1)),
+        "codec_pack_battery_status_pymavlink_us": _us_per_call(
+            lambda: battery_link.encode_battery_status(*bat).pack(mav)),
         "codec_frame_only_hil_sensor_us": _us_per_call(
             lambda: sim.frame_payload(hil.HIL_SENSOR, b"\x01" * 65)),
         "codec_parse_frame_pymavlink_us": _us_per_call(
@@ -121,15 +149,14 @@ def run() -> dict[str, float | int]:
         "codec_parse_frame_us": _us_per_call(lambda: framer.feed(sensor_frame)[0].unpack()),
         "codec_decode_hil_sensor_us": _us_per_call(
             lambda: hil.decode_hil_sensor(framer.feed(sensor_frame)[0])),
-        "codec_actuator_encode_decode_us": _us_per_call(
-            lambda: hil.decode_hil_actuator_controls(framer.feed(sim.frame_payload(
-                hil.HIL_ACTUATOR_CONTROLS,
-                hil.hil_actuator_controls_payload(4000, controls, True)))[0])),
+        "codec_parse_decode_hil_sensor_us": _us_per_call(
+            lambda: dec.decode(framer.feed(sensor_frame)[0])),
+        "codec_actuator_encode_decode_us": _us_per_call(act_roundtrip),
         "codec_actuator_encode_decode_pymavlink_us": _us_per_call(
             lambda: parser.parse_buffer(
                 hil.encode_hil_actuator_controls(4000, controls, True).pack(mav))),
         "codec_parse_hil_actuator_controls_us": _us_per_call(
-            lambda: framer.feed(act_frame)[0].unpack()),
+            lambda: hil.parse_hil_actuator_controls(framer.feed(act_frame)[0].payload, out16)),
         "codec_step_us": _us_per_call(step_codec, 5000),
         "codec_step_pymavlink_us": _us_per_call(pymavlink_step, 5000),
     }

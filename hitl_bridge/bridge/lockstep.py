@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -69,13 +68,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.forward import Forwarder
 from hitl_bridge.core import config
-from hitl_bridge.core.measurements import F64, ActuatorInputs
+from hitl_bridge.core.measurements import F64, ActuatorInputs, SensorFrame
 from hitl_bridge.core.outputs import ChannelMap, OutputMapConfig
 from hitl_bridge.core.paths import DEFAULT_OUTPUTS, resolve_config
 from hitl_bridge.mavlink.battery_link import (
     BATTERY_INTERVAL_US,
-    BATTERY_STATUS,
-    plant_battery_payload,
+    encode_battery_status,
+    plant_battery_frame,
 )
 from hitl_bridge.mavlink.hil import (
     HIL_ACTUATOR_CONTROLS,
@@ -86,8 +85,11 @@ from hitl_bridge.mavlink.hil import (
     N_CONTROLS,
     HilActuatorControlsFlags,
     HilSensorEncoder,
-    HilStatePacker,
-    hil_gps_payload,
+    encode_hil_gps,
+    encode_hil_state_quaternion,
+    hil_gps_frame,
+    hil_state_quaternion_frame,
+    parse_hil_actuator_controls,
 )
 from hitl_bridge.mavlink.mav import (
     MavEndpoint,
@@ -164,7 +166,6 @@ class HilSender:
 
     def reset(self) -> None:
         self.encoder = HilSensorEncoder(0)
-        self.state_packer = HilStatePacker()
         self.state_interval_us: int | None = None
         self._state_next_us = 0
         self._interval_pending = True
@@ -187,33 +188,72 @@ class HilSender:
                 if self.state_interval_us is None else f"{self.state_interval_us} us")
 
     def send_tick(self, plant: Plant) -> None:
-        """Sample the plant's sensors at its current tick and send them."""
+        """Sample the plant's sensors at its current tick and send them: each message packed
+        and framed by one compiled call into the endpoint's buffer, all in one write (on a
+        signing link, pymavlink's packing instead: the same messages)."""
         frame = plant.sample_sensors()
         t = plant.time_us
         ep = self.ep
         c = self.counters
-        parts: list[bytes] = []
-        if frame.gps is not None:
-            parts.append(ep.frame_payload(HIL_GPS, hil_gps_payload(frame.gps)))
-            c.gps_out += 1
+        gps = frame.gps
+        state = False
         interval = self.state_interval_us
         if interval is not None:
             if self._interval_pending:
                 self._state_next_us = t
                 self._interval_pending = False
             if t >= self._state_next_us:
-                parts.append(ep.frame_payload(HIL_STATE_QUATERNION, self.state_packer.payload(
-                    plant.truth_snapshot(), plant.truth())))
-                c.state_out += 1
+                state = True
                 # average rate = the interval asked for, on the tick grid; never a burst
                 nxt = self._state_next_us + interval
                 self._state_next_us = nxt if nxt > t else t + interval
-        if t % BATTERY_INTERVAL_US == 0:  # the plant's pack, 5 Hz on the sim clock
-            parts.append(ep.frame_payload(BATTERY_STATUS, plant_battery_payload(plant)))
-            c.battery_out += 1
-        parts.append(ep.frame_payload(HIL_SENSOR, self.encoder.payload(frame)))
+        battery = t % BATTERY_INTERVAL_US == 0  # the plant's pack, 5 Hz on the sim clock
+        if not ep.fast:
+            self._send_reference(plant, frame, state, battery)
+        else:
+            mav = ep.mav
+            buf = ep.txbuf
+            seq, sysid, compid = mav.seq, mav.srcSystem, mav.srcComponent
+            ends: list[int] = []
+            off = 0
+            if gps is not None:
+                off = hil_gps_frame(gps, buf, off, seq, sysid, compid)
+                seq += 1
+                ends.append(off)
+            if state:
+                off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf, off,
+                                                 seq, sysid, compid)
+                seq += 1
+                ends.append(off)
+            if battery:
+                off = plant_battery_frame(plant, buf, off, seq, sysid, compid)
+                seq += 1
+                ends.append(off)
+            off = self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
+            mav.seq = (seq + 1) & 0xFF
+            ends.append(off)
+            ep.send_built(ends)
+        c.gps_out += gps is not None
+        c.state_out += state
+        c.battery_out += battery
         c.sensor_out += 1
-        ep.transport.send(parts[0] if len(parts) == 1 else b"".join(parts))
+
+    def _send_reference(self, plant: Plant, frame: SensorFrame, state: bool,
+                        battery: bool) -> None:
+        """:meth:`send_tick` through pymavlink's message objects (a signed link)."""
+        ep = self.ep
+        msgs = []
+        if frame.gps is not None:
+            msgs.append(encode_hil_gps(frame.gps))
+        if state:
+            msgs.append(encode_hil_state_quaternion(plant.truth()))
+        if battery:
+            b = plant.battery
+            msgs.append(encode_battery_status(b.voltage_v, b.current_a, b.consumed_mah,
+                                              b.remaining, b.p.cells))
+        msgs.append(self.encoder.encode(frame))
+        parts = [ep.pack(m) for m in msgs]
+        ep.transport.send(b"".join(parts))
         ep.counters.frames_out += len(parts)
         if ep.tlog is not None:
             for p in parts:
@@ -267,13 +307,6 @@ def decode_checked(channel_map: ChannelMap, controls: F64, armed: bool,
                               "not finite (channel held at its last valid value)"))
     return u
 
-
-#: HIL_ACTUATOR_CONTROLS' leading time_usec and flags; its controls are float32 at byte 16
-_ACT_HEAD = struct.Struct("<QQ").unpack_from
-_F32 = np.dtype("<f4")
-if HIL_ACTUATOR_CONTROLS.unpacker.format != "<QQ16fB":  # pragma: no cover - a new dialect
-    raise ImportError("HIL_ACTUATOR_CONTROLS layout changed in pymavlink: "
-                      f"{HIL_ACTUATOR_CONTROLS.unpacker.format}")
 
 _IDLE, _HELLO, _RUN = range(3)
 
@@ -496,16 +529,16 @@ class SimBridge:
         if self._phase != _RUN or not self._awaiting:
             c.actuator_unexpected += 1
             return 0
-        payload = f.payload  # <QQ16fB: time_usec, flags, controls, mode
-        time_us, flags = _ACT_HEAD(payload)
+        payload = f.payload
+        controls = np.empty(N_CONTROLS)
+        time_us, flags, mode = parse_hil_actuator_controls(payload, controls)
         if time_us != self.plant.time_us:
             c.actuator_time_mismatch += 1
         if not flags & _LOCKSTEP:
             c.lockstep_flag_missing += 1
-        controls = np.frombuffer(payload, _F32, N_CONTROLS, 16).astype(np.float64)
         self.last_controls = controls
         self.actuator_hash.update(payload)
-        u = decode_checked(self.channel_map, controls, bool(payload[80] & _ARMED), self.guard)
+        u = decode_checked(self.channel_map, controls, bool(mode & _ARMED), self.guard)
         self._step(u)
         if not self.locked:
             self.locked = True

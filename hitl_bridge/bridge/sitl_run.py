@@ -52,7 +52,8 @@ from hitl_bridge.bridge.px4_launch import (
 )
 from hitl_bridge.bridge.px4_params import Px4Param
 from hitl_bridge.core.measurements import ActuatorInputs
-from hitl_bridge.mavlink.hil import HilSensorEncoder, HilStatePacker, hil_gps_payload
+from hitl_bridge.mavlink.battery_link import plant_battery_frame
+from hitl_bridge.mavlink.hil import HilSensorEncoder, hil_gps_frame, hil_state_quaternion_frame
 from hitl_bridge.mavlink.mav import RawFrame
 from hitl_bridge.sim.plant import Plant
 
@@ -115,12 +116,14 @@ def warm_up_plant(plant: Plant) -> None:
     stall the real-time sensors PX4 boots on."""
     spare = Plant(plant.vehicle, plant.sim, np.random.default_rng(0))
     spare.reset(on_ground=True)
+    buf = np.zeros(512, dtype=np.uint8)
     for _ in range(round(0.2 / spare.dt_s)):  # long enough for a GPS sample
         frame = spare.sample_sensors()
-        HilSensorEncoder(0).payload(frame)
+        off = HilSensorEncoder(0).frame_into(frame, buf, 0, 0, 1, 1)
         if frame.gps is not None:
-            hil_gps_payload(frame.gps)
-        HilStatePacker().payload(spare.truth_snapshot(), spare.truth())
+            off = hil_gps_frame(frame.gps, buf, off, 0, 1, 1)
+        off = hil_state_quaternion_frame(spare.truth_snapshot(), spare.truth(), buf, off, 0, 1, 1)
+        plant_battery_frame(spare, buf, off, 0, 1, 1)
         spare.step(ActuatorInputs.zeros())
 
 

@@ -121,6 +121,16 @@ def _link_command(func: Callable[[argparse.Namespace], int]
     return func
 
 
+def _add_dask_args(p: argparse.ArgumentParser) -> None:
+    """``--jobs`` and ``--scheduler`` of the commands that fly on a Dask cluster (tune,
+    campaign; reproduce words them for its two kinds of runs)."""
+    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
+                   help="worker processes of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead "
+                        "of a local one")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="hitl-bridge",
@@ -226,11 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reference definition to tune for (repeatable; default both)")
     p.add_argument("--fair-only", action="store_true",
                    help="only the fair rule's grid points and clean steps (no best gains)")
-    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
-                   help="worker processes of the local Dask cluster (default: one per core)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead "
-                        "of a local one")
+    _add_dask_args(p)
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(
@@ -248,11 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first seed (default: %(default)s)")
     p.add_argument("--seed-list", type=seed, nargs="+", metavar="S",
                    help="explicit seeds instead of --seeds/--first-seed")
-    p.add_argument("--jobs", type=integer(ge=1), default=None, metavar="J",
-                   help="worker processes of the local Dask cluster (default: one per core)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on an existing Dask cluster (e.g. tcp://10.0.0.5:8786) "
-                        "instead of a local one")
+    _add_dask_args(p)
     p.add_argument("--out", metavar="DIR", help="output directory (default: "
                    "runs/campaign-SCENARIO); a rerun in it skips the runs already done")
     p.add_argument("--link", choices=("loopback", "direct"), default=None,

@@ -15,7 +15,7 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from hitl_bridge.core.cli_args import (
     OneLineParser,
@@ -31,6 +31,7 @@ from hitl_bridge.core.cli_args import (
 from hitl_bridge.mavlink.transport import DEFAULT_GCS_URLS
 
 if TYPE_CHECKING:
+    from hitl_bridge.bridge.link_faults import LinkFaultParams
     from hitl_bridge.bridge.px4_params import Px4Param
     from hitl_bridge.sim.plant import Plant
 
@@ -83,7 +84,8 @@ def sitl_speed(arg: str | None, environ: dict[str, str] | None = None) -> float 
     return value
 
 
-def _fault_file(args: argparse.Namespace, plant: Any, *, link_ok: bool) -> Any:
+def _fault_file(args: argparse.Namespace, plant: Plant, *,
+                link_ok: bool) -> LinkFaultParams | None:
     """``--faults FILE``: schedule its plant faults on ``plant``; return its link faults (None
     without). A bad file is a one-line UsageError naming file and key."""
     path = getattr(args, "faults", None)

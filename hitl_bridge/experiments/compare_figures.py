@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from hitl_bridge.experiments.figures import shade_modes  # noqa: E402
@@ -32,6 +33,14 @@ from hitl_bridge.experiments.runfiles import read_csv  # noqa: E402
 F64 = NDArray[np.float64]
 COLORS = {"ndi": "#1f77b4", "ftdo-ntsmc": "#ff7f0e", "fxtdo-fxtismc": "#d62728"}
 PROPOSED = "fxtdo-fxtismc"
+#: Figure 5's panels (b)-(f): (title, column, unit, reference column or None)
+_FIGURE5_PANELS: list[tuple[str, str, str, str | None]] = [
+        ("(b) altitude", "altitude_m", "m", None),
+        ("(c) airspeed", "airspeed_m_s", "m/s", None),
+        ("(d) roll", "roll_deg", "deg", "roll_ref_deg"),
+        ("(e) pitch", "pitch_deg", "deg", "pitch_ref_deg"),
+        ("(f) yaw", "yaw_deg", "deg", "yaw_ref_deg"),
+]
 
 
 def _load(run_dirs: dict[str, Path]) -> dict[str, dict[str, F64]]:
@@ -53,6 +62,44 @@ def _refs(ax: Axes, logs: dict[str, dict[str, F64]], col: str) -> None:
                 label=f"reference ({CONTROLLER_LABELS.get(c, c)})")
 
 
+def _controller_lines(ax: Axes, logs: dict[str, dict[str, F64]], col: str, lw: float) -> None:
+    """Column ``col`` against time, one line per controller in its colour and label."""
+    for c, d in logs.items():
+        ax.plot(d["t_s"], d[col], color=COLORS.get(c), lw=lw, label=CONTROLLER_LABELS.get(c, c))
+
+
+def _trajectory_panel(fig: Figure, logs: dict[str, dict[str, F64]]) -> None:
+    """Figure 5's (a): the 3-D trajectory of each controller, first cell of the 3x3 grid."""
+    ax3 = fig.add_subplot(3, 3, 1, projection="3d")
+    for c, d in logs.items():
+        ax3.plot(d["east_m"], d["north_m"], d["altitude_m"], color=COLORS.get(c), lw=1.0,
+                 label=CONTROLLER_LABELS.get(c, c))
+    ax3.set_xlabel("east (m)")
+    ax3.set_ylabel("north (m)")
+    ax3.set_zlabel("altitude (m)")
+    ax3.set_title("(a) trajectory")
+    ax3.legend(fontsize=7)
+
+
+def _time_panels(fig: Figure, logs: dict[str, dict[str, F64]], shade: dict[str, F64],
+                 panels: list[tuple[str, str, str, str | None]]) -> None:
+    """Figure 5's time panels from the grid's second cell on: (title, column, unit,
+    reference column or None) each, the flight modes of ``shade``'s run shaded, the legend
+    in the fourth cell."""
+    for k, (name, col, unit, ref) in enumerate(panels, start=2):
+        ax = fig.add_subplot(3, 3, k)
+        shade_modes(ax, shade["t_s"], shade["vtol_state"])
+        if ref is not None:
+            _refs(ax, logs, ref)
+        _controller_lines(ax, logs, col, lw=0.8)
+        ax.set_title(name)
+        ax.set_ylabel(unit)
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+        if k == 5:
+            ax.legend(fontsize=7, loc="best")
+
+
 def step_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
     """Reference vs actual attitude (deg) of the controllers in ``run_dirs`` (controller ->
     run directory), one panel per axis; returns ``path``."""
@@ -60,9 +107,7 @@ def step_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for ax, name, letter in zip(axes, ("roll", "pitch", "yaw"), "abc", strict=True):
         _refs(ax, logs, f"{name}_ref_deg")
-        for c, d in logs.items():
-            ax.plot(d["t_s"], d[f"{name}_deg"], color=COLORS.get(c), lw=1.1,
-                    label=CONTROLLER_LABELS.get(c, c))
+        _controller_lines(ax, logs, f"{name}_deg", lw=1.1)
         ax.set_ylabel(f"({letter}) {name} (deg)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="best")
@@ -79,41 +124,16 @@ def mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
     logs = _load(run_dirs)
     shade = logs.get(PROPOSED) or next(iter(logs.values()))
     fig = plt.figure(figsize=(15, 11))
-    ax3 = fig.add_subplot(3, 3, 1, projection="3d")
-    for c, d in logs.items():
-        ax3.plot(d["east_m"], d["north_m"], d["altitude_m"], color=COLORS.get(c), lw=1.0,
-                 label=CONTROLLER_LABELS.get(c, c))
-    ax3.set_xlabel("east (m)")
-    ax3.set_ylabel("north (m)")
-    ax3.set_zlabel("altitude (m)")
-    ax3.set_title("(a) trajectory")
-    ax3.legend(fontsize=7)
-    panels: list[tuple[str, str, str, str | None]] = [
-        ("(b) altitude", "altitude_m", "m", None),
-        ("(c) airspeed", "airspeed_m_s", "m/s", None),
-        ("(d) roll", "roll_deg", "deg", "roll_ref_deg"),
-        ("(e) pitch", "pitch_deg", "deg", "pitch_ref_deg"),
-        ("(f) yaw", "yaw_deg", "deg", "yaw_ref_deg"),
+    _trajectory_panel(fig, logs)
+    panels = [
+        *_FIGURE5_PANELS,
         ("(g) lift-rotor thrust T1+T2+T3+T4", "lift_thrust_n", "N", None),
         ("(h) aileron", "aileron_deg", "deg", None),
         ("(i) pusher thrust T5", "thrust_pusher_n", "N", None),
     ]
     for d in logs.values():
         d["lift_thrust_n"] = np.sum([d[f"thrust_{i}_n"] for i in range(1, 5)], axis=0)
-    for k, (name, col, unit, ref) in enumerate(panels, start=2):
-        ax = fig.add_subplot(3, 3, k)
-        shade_modes(ax, shade["t_s"], shade["vtol_state"])
-        if ref is not None:
-            _refs(ax, logs, ref)
-        for c, d in logs.items():
-            ax.plot(d["t_s"], d[col], color=COLORS.get(c), lw=0.8,
-                    label=CONTROLLER_LABELS.get(c, c))
-        ax.set_title(name)
-        ax.set_ylabel(unit)
-        ax.set_xlabel("time (s)")
-        ax.grid(alpha=0.3)
-        if k == 5:
-            ax.legend(fontsize=7, loc="best")
+    _time_panels(fig, logs, shade, panels)
     fig.suptitle(title + f"  (modes of {CONTROLLER_LABELS[PROPOSED]}'s run: green RW, "
                  "purple transition, grey FW)")
     fig.tight_layout()
@@ -135,9 +155,7 @@ def paper_step_figure(rw_dirs: dict[str, Path], fw_dirs: dict[str, Path], path: 
             letter = "abcdef"[3 * row + col]
             if logs:
                 _refs(ax, logs, f"{name}_ref_deg")
-                for c, d in logs.items():
-                    ax.plot(d["t_s"], d[f"{name}_deg"], color=COLORS.get(c), lw=1.1,
-                            label=CONTROLLER_LABELS.get(c, c))
+                _controller_lines(ax, logs, f"{name}_deg", lw=1.1)
             ax.set_title(f"({letter}) {name} in {mode} mode", fontsize=10)
             ax.set_ylabel(f"{name} (deg)")
             ax.grid(alpha=0.3)
@@ -178,36 +196,8 @@ def paper_mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> P
     own = PROPOSED if PROPOSED in logs else next(iter(logs))
     shade = logs[own]
     fig = plt.figure(figsize=(15, 11))
-    ax3 = fig.add_subplot(3, 3, 1, projection="3d")
-    for c, d in logs.items():
-        ax3.plot(d["east_m"], d["north_m"], d["altitude_m"], color=COLORS.get(c), lw=1.0,
-                 label=CONTROLLER_LABELS.get(c, c))
-    ax3.set_xlabel("east (m)")
-    ax3.set_ylabel("north (m)")
-    ax3.set_zlabel("altitude (m)")
-    ax3.set_title("(a) trajectory")
-    ax3.legend(fontsize=7)
-    panels: list[tuple[str, str, str, str | None]] = [
-        ("(b) altitude", "altitude_m", "m", None),
-        ("(c) airspeed", "airspeed_m_s", "m/s", None),
-        ("(d) roll", "roll_deg", "deg", "roll_ref_deg"),
-        ("(e) pitch", "pitch_deg", "deg", "pitch_ref_deg"),
-        ("(f) yaw", "yaw_deg", "deg", "yaw_ref_deg"),
-    ]
-    for k, (name, col, unit, ref) in enumerate(panels, start=2):
-        ax = fig.add_subplot(3, 3, k)
-        shade_modes(ax, shade["t_s"], shade["vtol_state"])
-        if ref is not None:
-            _refs(ax, logs, ref)
-        for c, d in logs.items():
-            ax.plot(d["t_s"], d[col], color=COLORS.get(c), lw=0.8,
-                    label=CONTROLLER_LABELS.get(c, c))
-        ax.set_title(name)
-        ax.set_ylabel(unit)
-        ax.set_xlabel("time (s)")
-        ax.grid(alpha=0.3)
-        if k == 5:
-            ax.legend(fontsize=7, loc="best")
+    _trajectory_panel(fig, logs)
+    _time_panels(fig, logs, shade, _FIGURE5_PANELS)
     t = shade["t_s"]
     thrust = _thrust_commands(run_dirs[own], shade)
     label = CONTROLLER_LABELS.get(own, own)

@@ -138,23 +138,45 @@ def run_task_groups(groups: Sequence[TaskGroup],
                     poll_s: float = 0.2) -> None:
     """:func:`run_tasks` over several clients at once (e.g. one cluster for the CPU-bound
     runs and one whose workers wait on the wall clock): every group is submitted first, then
-    ``on_done`` is called as each task finishes, within ``poll_s`` of it (futures of two
-    clients share no event loop to wait on together; a poll every 0.2 s is nothing next to
-    runs of seconds, and this is not the path of a 1,000-run campaign)."""
-    submitted: list[tuple[Any, list[Any], list[Any]]] = []
+    ``on_done`` is called as each task finishes, within ``poll_s`` of it (a :class:`TaskPool`)."""
+    pool = TaskPool(poll_s)
     try:
         for g in groups:
-            futs = [g.client.submit(g.fn, item, key=key, pure=False, retries=0)
-                    for item, key in zip(g.items, g.keys, strict=True)]
-            submitted.append((g.client, futs, list(g.items)))
-        pending = [(f, item) for _, futs, items in submitted
-                   for f, item in zip(futs, items, strict=True)]
-        while pending:
-            still = []
-            for fut, item in pending:
-                if not fut.done():
-                    still.append((fut, item))
-                elif fut.status == "finished":
+            for item, key in zip(g.items, g.keys, strict=True):
+                pool.submit(g.client, g.fn, item, key, on_done)
+        pool.run()
+    finally:
+        pool.cancel()
+
+
+class TaskPool:
+    """Tasks on one or several clients, each with its own ``on_done(item, result, error)``;
+    a callback may submit more (e.g. the figures of a table once its runs are in). Futures of
+    two clients share no event loop to wait on together, so :meth:`run` looks at them every
+    ``poll_s`` (0.2 s is nothing next to runs of seconds; this is not the path of a
+    1,000-run campaign)."""
+
+    Done = Callable[[Any, Any, BaseException | None], None]
+
+    def __init__(self, poll_s: float = 0.2) -> None:
+        self.poll_s = poll_s
+        self._pending: list[tuple[Any, Any, TaskPool.Done]] = []
+        self._all: list[tuple[Any, Any]] = []
+
+    def submit(self, client: Any, fn: Callable[..., Any], item: Any, key: str,
+               on_done: TaskPool.Done, *args: Any) -> None:
+        """``fn(item, *args)`` under ``key`` (a task submitted twice is one task)."""
+        fut = client.submit(fn, item, *args, key=key, pure=False, retries=0)
+        self._pending.append((fut, item, on_done))
+        self._all.append((client, fut))
+
+    def run(self) -> None:
+        """Until every task (also those submitted by a callback) has been reported."""
+        while self._pending:
+            done = [p for p in self._pending if p[0].done()]
+            self._pending = [p for p in self._pending if not p[0].done()]
+            for fut, item, on_done in done:
+                if fut.status == "finished":
                     on_done(item, fut.result(), None)
                 elif fut.status == "cancelled":  # the scheduler dropped it
                     on_done(item, None, RuntimeError(f"task {fut.key} was cancelled"))
@@ -162,9 +184,14 @@ def run_task_groups(groups: Sequence[TaskGroup],
                     exc = fut.exception()
                     on_done(item, None, exc if isinstance(exc, BaseException)
                             else RuntimeError(str(exc)))
-            pending = still
-            if pending:
-                time.sleep(poll_s)
-    finally:
-        for c, futs, _ in submitted:
-            c.cancel(futs)  # an interrupted command leaves nothing queued on a cluster
+            if self._pending and not done:
+                time.sleep(self.poll_s)
+
+    def cancel(self) -> None:
+        """Cancel what is still queued or running (an interrupted command leaves nothing
+        queued on a cluster)."""
+        by_client: dict[int, tuple[Any, list[Any]]] = {}
+        for c, fut in self._all:
+            by_client.setdefault(id(c), (c, []))[1].append(fut)
+        for c, futs in by_client.values():
+            c.cancel(futs)

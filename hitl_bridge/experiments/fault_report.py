@@ -10,11 +10,15 @@ there only the plant's side is reported.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hitl_bridge.autopilot.guidance import VtolState
+
+if TYPE_CHECKING:
+    from hitl_bridge.autopilot.autopilot import StandInAutopilot
+    from hitl_bridge.sim.plant import Plant
 
 
 def _state_name(v: float) -> str:
@@ -56,7 +60,8 @@ def reaction(log: dict[str, np.ndarray], t0_s: float) -> dict[str, Any]:
     return out
 
 
-def fault_section(plant: Any, autopilot: Any, log: dict[str, np.ndarray]) -> dict[str, Any] | None:
+def fault_section(plant: Plant, autopilot: StandInAutopilot,
+                  log: dict[str, np.ndarray]) -> dict[str, Any] | None:
     """The summary's ``faults`` section, or None when the run had no fault and no failsafe
     fired (a failsafe without a plant fault is reported too: it is a false alarm)."""
     faults = getattr(plant, "faults", None)

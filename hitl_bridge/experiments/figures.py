@@ -7,6 +7,13 @@
   Figure 5: 3-D trajectory, altitude, airspeed, attitude tracking, lift-rotor thrusts, surface
   deflections and pusher thrust, with the flight modes shaded (RW green, transition purple, FW
   grey).
+
+A time series longer than the figure has pixel columns is drawn through :func:`m4_indices`
+(M4, Jugel et al., VLDB 2014: the first, last, smallest and largest sample of each of two
+buckets per pixel column): the drawn line covers the same pixels, and Agg and the legend's
+``loc="best"`` (which tests every vertex against every candidate box) get some 4,000 points
+instead of 75,000 for a 300 s run. It is a reshape and two arg-reductions of numpy; a
+library for it (tsdownsample) would add a compiled dependency for as many lines.
 """
 
 from __future__ import annotations
@@ -34,6 +41,33 @@ MODE_COLORS = {
 }
 
 
+def m4_indices(y: F64, buckets: int) -> NDArray[np.intp]:
+    """The samples of ``y`` (n,) that M4 keeps with ``buckets`` equal buckets of consecutive
+    samples (module doc), in order: each bucket's first, last, smallest and largest, and
+    both samples at every start and end of a run of NaN (the line's gaps stay where they
+    are). All of them when there are fewer than 4 per bucket."""
+    n = y.size
+    k = -(-n // max(buckets, 1))  # samples per bucket
+    if k <= 4:
+        return np.arange(n)
+    m = n // k * k
+    nan = np.isnan(y)
+    low = np.where(nan, np.inf, y)[:m].reshape(-1, k)
+    high = np.where(nan, -np.inf, y)[:m].reshape(-1, k)
+    base = np.arange(0, m, k)
+    keep = [base, base + k - 1, base + low.argmin(axis=1), base + high.argmax(axis=1),
+            np.arange(m, n)]
+    edges = np.flatnonzero(nan[1:] != nan[:-1])
+    keep += [edges, edges + 1]
+    return np.unique(np.concatenate(keep))
+
+
+def _series(t: F64, y: F64, px: int) -> tuple[F64, F64]:
+    """``(t, y)`` through M4 for an axis about ``px`` pixel columns wide."""
+    i = m4_indices(y, 2 * px)
+    return t[i], y[i]
+
+
 def _read(run_dir: Path) -> dict[str, F64]:
     from hitl_bridge.experiments.runlog_io import read_log
 
@@ -52,8 +86,8 @@ def attitude_figure(d: dict[str, F64], path: Path, title: str) -> Path:
     t = d["t_s"]
     for ax, name in zip(axes, ("roll", "pitch", "yaw"), strict=True):
         shade_modes(ax, t, d["vtol_state"])
-        ax.plot(t, d[f"{name}_ref_deg"], "k--", lw=1.0, label="reference")
-        ax.plot(t, d[f"{name}_deg"], lw=1.2, label="actual")
+        ax.plot(*_series(t, d[f"{name}_ref_deg"], 880), "k--", lw=1.0, label="reference")
+        ax.plot(*_series(t, d[f"{name}_deg"], 880), lw=1.2, label="actual")
         ax.set_ylabel(f"{name} (deg)")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best")
@@ -95,10 +129,11 @@ def mission_figure(d: dict[str, F64], path: Path, title: str) -> Path:
         ax = fig.add_subplot(3, 3, k)
         shade_modes(ax, t, vtol)
         for col, label, style in series:
+            tt, yy = _series(t, d[col], 470)
             if style:
-                ax.plot(t, d[col], style, lw=0.9, label=label)
+                ax.plot(tt, yy, style, lw=0.9, label=label)
             else:
-                ax.plot(t, d[col], lw=0.9, label=label)
+                ax.plot(tt, yy, lw=0.9, label=label)
         ax.set_title(name)
         ax.set_ylabel(unit)
         ax.set_xlabel("time (s)")
@@ -112,10 +147,12 @@ def mission_figure(d: dict[str, F64], path: Path, title: str) -> Path:
     return path
 
 
-def run_figures(run_dir: str | Path) -> list[Path]:
-    """Draw the figures of one run directory; returns their paths."""
+def run_figures(run_dir: str | Path, d: dict[str, F64] | None = None) -> list[Path]:
+    """Draw the figures of one run directory (from ``d``, its log's columns, when the caller
+    has read them already); returns their paths."""
     run_dir = Path(run_dir)
-    d = _read(run_dir)
+    if d is None:
+        d = _read(run_dir)
     title = run_dir.name
     paths = [attitude_figure(d, run_dir / "attitude.png", title)]
     if float(np.nanmax(d["altitude_m"]) - np.nanmin(d["altitude_m"])) > 5.0:

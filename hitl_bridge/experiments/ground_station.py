@@ -23,7 +23,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +35,10 @@ from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer, warm_up
 from hitl_bridge.standin.standin_gcs import POLL_INTERVAL_S, PX4_GCS_URLS, StandInGcs
+
+if TYPE_CHECKING:  # imported where used: the run's modules load when a session starts
+    from hitl_bridge.experiments.runner import Run, RunLog
+    from hitl_bridge.experiments.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +75,7 @@ class GroundStationRun:
     ready: threading.Event = dataclasses.field(default_factory=threading.Event)
     snapshot: Snapshot | None = None
     gcs: StandInGcs | None = None
-    run: Any = None
+    run: Run | None = None
     snapshot_every: int = 5
 
 
@@ -107,7 +112,7 @@ class _StreamingLog:
         if lg.n == 0:
             return
         rows = lg.data[: lg.n]
-        write_csv_rows(self._writer, rows)
+        write_csv_rows(self._csv, rows)
         self._raw.write(rows.tobytes())
         self._csv.flush()
         self._raw.flush()
@@ -115,7 +120,7 @@ class _StreamingLog:
         lg.n = 0
         lg.data[:] = np.nan
 
-    def close(self) -> Any:
+    def close(self) -> RunLog:
         """Write what is left and return the whole log as a read-only :class:`RunLog` over
         the mapped scratch file (file-backed pages, not process memory)."""
         from hitl_bridge.experiments.columns import COLUMNS
@@ -137,7 +142,7 @@ class _StreamingLog:
         self._raw_path.unlink(missing_ok=True)
 
 
-def fly_ground_station(sc: Any, out_dir: str | Path, *,
+def fly_ground_station(sc: Scenario, out_dir: str | Path, *,
                        links: Sequence[str] = PX4_GCS_URLS, speed_factor: float | None = 1.0,
                        signing_key: bytes | str | Path | None = None,
                        handle: GroundStationRun | None = None,
@@ -168,12 +173,12 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
     plant, ap = run.plant, run.autopilot
     a, b = memory_pair(f"gcs-{id(h)}", max_bytes=1 << 22)
 
-    def reset(p: Any) -> None:
+    def reset(p: Plant) -> None:
         p.reset(**run.plant_reset)
 
     bridge = SimBridge(plant, a, tlog=out / "link.tlog", reset=reset, speed_factor=speed_factor,
                        status_interval_s=30.0)
-    peer = AutopilotPeer(ap, b, reset_kwargs=run.autopilot_reset)
+    peer = AutopilotPeer(ap, b, reset_kwargs=dict(run.autopilot_reset))
     # Load every compiled kernel now: the ground stations are served from this thread, so a
     # first take-off that compiled the MC loop (seconds, on a cold cache) would let the
     # ground station's command time out.
@@ -194,7 +199,7 @@ def fly_ground_station(sc: Any, out_dir: str | Path, *,
         if install_signals:
             import signal
 
-            def on_signal(signum: int, frame: Any) -> None:
+            def on_signal(signum: int, frame: FrameType | None) -> None:
                 log.info("signal %d: stopping", signum)
                 h.stop_event.set()
 

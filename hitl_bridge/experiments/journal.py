@@ -107,7 +107,7 @@ class RunJournal:
         n = self.runlog.n
         if self._fh is not None:
             if n > self.written:
-                write_csv_rows(self._csv, self.runlog.data[self.written:n])
+                write_csv_rows(self._fh, self.runlog.data[self.written:n])
                 self.written = n
             self._fh.flush()
         if partial:

@@ -30,6 +30,7 @@ import numpy as np
 
 from hitl_bridge.autopilot.autopilot import (
     AutopilotParams,
+    AutopilotReset,
     Commander,
     FixedCommander,
     StandInAutopilot,
@@ -97,7 +98,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
                  codec: bool = True, tlog_path: str | Path | TlogWriter | None = None,
                  on_tick: Callable[[Plant, StandInAutopilot], None] | None = None,
                  reset: Callable[[Plant], None] = reset_on_ground,
-                 autopilot_reset: dict[str, Any] | None = None,
+                 autopilot_reset: AutopilotReset | None = None,
                  stop: Callable[[], bool] | None = None) -> LoopbackResult:
     """Fly ``duration_s`` of sim time in one thread; ``on_tick(plant, autopilot)`` after each
     plant step. The plant is re-initialised by ``reset`` first (as every SITL epoch is).
@@ -111,7 +112,8 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
         a, b = memory_pair("loopback", max_bytes=1 << 22, threaded=False)
         bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, speed_factor=None,
                            status_interval_s=1e9)
-        peer = AutopilotPeer(autopilot, b, reset_kwargs=autopilot_reset)
+        peer = AutopilotPeer(autopilot, b, reset_kwargs=None if autopilot_reset is None
+                             else dict(autopilot_reset))  # the peer takes a plain dict
         t0 = time.perf_counter()
         try:
             bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello

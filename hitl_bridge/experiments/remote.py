@@ -23,6 +23,7 @@ waits longer than ``timeout_s``.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import math
 import signal
@@ -32,7 +33,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +46,9 @@ from hitl_bridge.experiments.runner import Run, RunLog, record
 from hitl_bridge.mavlink.mav import RawFrame
 from hitl_bridge.mavlink.transport import Transport
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
+
+if TYPE_CHECKING:
+    from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +109,7 @@ class LoggingPeer(AutopilotPeer):
     epoch of the bridge, time from 0 again) starts the log afresh."""
 
     def __init__(self, run: Run, link: str | Transport, log_path: str | Path) -> None:
-        super().__init__(run.autopilot, link, reset_kwargs=run.autopilot_reset)
+        super().__init__(run.autopilot, link, reset_kwargs=dict(run.autopilot_reset))
         self.run_ = run
         self.log_path = Path(log_path)
         n = int(round(run.scenario.duration_s * run.sim.physics_rate_hz)) + 16
@@ -148,7 +152,7 @@ def read_autopilot_log(path: str | Path) -> tuple[NDArray[np.int64], F64]:
     return raw[:, 0].astype(np.int64), raw[:, 1:]
 
 
-def run_autopilot(args: Any) -> int:
+def run_autopilot(args: argparse.Namespace) -> int:
     """``hitl-bridge autopilot --scenario FILE [--log PATH]``: the scenario's autopilot and
     commander (the same :func:`build` as an in-process run) as the SITL peer, until SIGTERM;
     the log is written at the end."""
@@ -253,7 +257,7 @@ def merge_logs(bridge_time_us: NDArray[np.int64], bridge: F64, ap_time_us: NDArr
 
 def fly_tcp(run: Run, out: Path, scenario_file: Path, *, progress: bool = False,
             connect_timeout_s: float = 120.0, stop: Callable[[], bool] | None = None,
-            on_progress: Callable[[Any], None] | None = None,
+            on_progress: Callable[[Plant], None] | None = None,
             ) -> tuple[RunLog, dict[str, Any]]:
     """Fly ``run`` with its autopilot in a subprocess over TCP (module doc). Returns the merged
     log and the link summary (the bridge's counters, the pacing, the autopilot's exit code).

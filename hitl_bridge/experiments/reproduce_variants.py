@@ -109,24 +109,47 @@ def other_definition(reference: str | None) -> str:
     return "step" if reference == "shaped" else "shaped"
 
 
+def second_request(out: str | Path, only: Iterable[int] | None, variant: Variant
+                   ) -> rp.SetRequest | None:
+    """The second set of a main set in ``variant`` (module doc): Tables 2-5 (those of
+    ``only``) with the other reference definition, into ``out/second_<definition>/``; None
+    if no step table was chosen."""
+    tables = tuple(n for n in (sorted(set(only)) if only else SECOND_SET_TABLES)
+                   if n in SECOND_SET_TABLES)
+    if not tables:
+        return None
+    definition = other_definition(variant.reference)
+    second = Variant(reference=definition, model=variant.model, baselines=variant.baselines,
+                     tune_file=variant.tune_file)
+    return rp.SetRequest(Path(out) / f"second_{definition}", tables, second, px4=False,
+                         label=" (second set)")
+
+
 def second_set(out: str | Path, main: dict[str, Any], only: Iterable[int] | None,
                jobs: int | None, variant: Variant, progress: bool = True,
                scheduler: str | None = None) -> dict[str, Any] | None:
     """Fly Tables 2-5 (those of ``only``) again with the other reference definition into
     ``out/second_<definition>/``, append the comparison and its tables to ``out/tables.md``
     and add ``second_set`` to ``out/reproduce.json``. ``main``: the main run's report.
-    Returns the entry, or None if no step table was chosen."""
-    tables = [n for n in (sorted(set(only)) if only else SECOND_SET_TABLES)
-              if n in SECOND_SET_TABLES]
-    if not tables:
+    Returns the entry, or None if no step table was chosen. (``hitl-bridge reproduce`` flies
+    the two sets together: :func:`run_reproduce_command`.)"""
+    req = second_request(out, only, variant)
+    if req is None:
         return None
+    rep = rp.reproduce_sets([req], jobs=jobs, progress=progress, scheduler=scheduler)[0]
+    return write_second_set(out, main, variant, req, rep)
+
+
+def write_second_set(out: str | Path, main: dict[str, Any], variant: Variant,
+                     req: rp.SetRequest, rep: dict[str, Any]) -> dict[str, Any]:
+    """The second set's report (``req`` flown, ``rep`` its reproduce.json) appended to the
+    main set's ``out/tables.md`` (the comparison and its tables) and ``out/reproduce.json``
+    (``second_set``); returns that entry. ``main``: the main set's report, ``variant`` its
+    variant."""
     out = Path(out)
-    definition = other_definition(variant.reference)
-    sub = out / f"second_{definition}"
-    second = Variant(reference=definition, model=variant.model, baselines=variant.baselines,
-                     tune_file=variant.tune_file)
-    rep = rp.reproduce(sub, tables, jobs=jobs, progress=progress, px4=False,
-                       scheduler=scheduler, variant=second)
+    sub, second = req.out, req.variant
+    definition = second.reference or "step"
+    tables = list(req.only or SECOND_SET_TABLES)
     main_steps = {n: t for n, t in main["tables"].items() if int(n) in tables}
     label_main = f"main: {variant.label()}"
     label_second = f"second set: {second.label()}"
@@ -164,20 +187,17 @@ def _definition_text(definition: str) -> str:
 
 
 def run_reproduce_command(args: Any) -> int:
-    """``hitl-bridge reproduce``: the main tables (:func:`hitl_bridge.experiments.reproduce.
-    run_reproduce_command`), then the second set unless ``--no-second-set``. Exit 0 if every
-    run flew, 1 if one failed, 2 for bad input."""
-    rc = rp.run_reproduce_command(args)
-    if rc == 2 or getattr(args, "no_second_set", False):
+    """``hitl-bridge reproduce``: the main tables and, unless ``--no-second-set``, the second
+    set, flown together on one engine (:func:`hitl_bridge.experiments.reproduce.
+    reproduce_sets`), then the second set's report. Exit 0 if every run flew, 1 if one
+    failed, 2 for bad input."""
+    main = rp.main_request(args)
+    second = (None if getattr(args, "no_second_set", False)
+              else second_request(args.out, args.only, main.variant))
+    rc, reports = rp.run_sets_command(args, [main] + ([second] if second else []))
+    if rc == 2 or second is None:
         return rc
-    main = json.loads((Path(args.out) / "reproduce.json").read_text())
-    v = main["variant"]
-    variant = Variant(reference=args.reference, model=args.model, baselines=v["baselines"],
-                      tune_file=v["tune_file"])
-    entry = second_set(args.out, main, args.only, args.jobs, variant,
-                       scheduler=getattr(args, "scheduler", None))
-    if entry is None:
-        return rc
+    entry = write_second_set(args.out, reports[0], main.variant, second, reports[1])
     print(f"second set ({entry['reference']}): {Path(args.out) / 'tables.md'} "
           f"({entry['wall_time_s']:.1f} s)")
     return 1 if rc == 1 or entry["failed"] else rc

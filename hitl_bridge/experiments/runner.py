@@ -17,13 +17,13 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hitl_bridge.autopilot.autopilot import (
     AutopilotParams,
+    AutopilotReset,
     Commander,
     MissionCommander,
     StandInAutopilot,
@@ -39,7 +39,7 @@ from hitl_bridge.core.rotations import quat_to_euler
 from hitl_bridge.experiments.columns import COL, COLUMNS
 from hitl_bridge.experiments.scenario import Scenario, controller_for
 from hitl_bridge.model.layout import X_POS, X_Q, X_ROTOR, X_SURF, X_VEL
-from hitl_bridge.sim.plant import Plant
+from hitl_bridge.sim.plant import Plant, PlantReset
 from hitl_bridge.sim.trim import cruise_trim, hover_trim
 
 F64 = NDArray[np.float64]
@@ -100,8 +100,8 @@ class Run:
     commander: Commander | None
     trim_euler_rad: F64
     #: arguments of plant.reset / autopilot.reset that start the scenario (each link epoch)
-    plant_reset: dict[str, Any]
-    autopilot_reset: dict[str, Any]
+    plant_reset: PlantReset
+    autopilot_reset: AutopilotReset
 
 
 def environment_for(sc: Scenario, sim: SimParams) -> SimParams:
@@ -120,7 +120,7 @@ def environment_for(sc: Scenario, sim: SimParams) -> SimParams:
     return dataclasses.replace(sim, wind=wind)
 
 
-def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str, Any], F64]:
+def initial_state(sc: Scenario, plant: Plant) -> tuple[PlantReset, AutopilotReset, F64]:
     """Plant reset arguments, autopilot reset arguments and the trim attitude (rad) of the
     scenario's initial state."""
     init = sc.initial
@@ -149,7 +149,7 @@ def initial_state(sc: Scenario, plant: Plant) -> tuple[dict[str, Any], dict[str,
             np.array([float(eul[0]), float(eul[1]), psi]))
 
 
-def build(sc: Scenario, commander: Any = None) -> Run:
+def build(sc: Scenario, commander: Commander | None = None) -> Run:
     """Plant, autopilot and commander for a scenario, at its initial state."""
     vehicle = config.load(resolve_config(sc.vehicle), VehicleParams)
     if sc.model is not None:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from hitl_bridge.core.paths import REPO_ROOT
+from hitl_bridge.mavlink.mavfile import TransportMavfile
 
 #: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (mission items)
 FRAME_GLOBAL_RELATIVE_ALT_INT = 6
@@ -106,7 +107,10 @@ class BridgeProcess:
 
 class GroundStationClient:
     """A pymavlink ground station (sysid 255, compid 190) listening on UDP ``port`` (where
-    PX4 sends its API link, 14540 + instance) for vehicle ``sysid``.
+    PX4 sends its API link, 14540 + instance) for vehicle ``sysid``; ``port`` 0 binds the
+    port the kernel picks, which ``self.port`` then holds. ``link``: a transport URL to talk
+    on instead (e.g. ``memory://NAME``, the stand-in's server holding the other end; ``port``
+    is then ignored and ``self.port`` is 0).
 
     It keeps what scripted flights wait on (times: the vehicle's ``time_boot_ms``): the last
     HEARTBEAT of component 1 and its armed flag, the relative altitude and position from
@@ -115,11 +119,16 @@ class GroundStationClient:
     ``stage_timeout_s``."""
 
     def __init__(self, port: int, sysid: int, *, error: type[Exception] = RuntimeError,
-                 stage_timeout_s: float = 120.0) -> None:
+                 stage_timeout_s: float = 120.0, link: str | None = None) -> None:
         from pymavlink import mavutil
 
-        self.m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
-                                            source_component=190, dialect="common")
+        if link is not None:
+            self.m: Any = TransportMavfile(link, source_system=255, source_component=190)
+            self.port = 0
+        else:
+            self.m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255,
+                                                source_component=190, dialect="common")
+            self.port = int(self.m.port.getsockname()[1])  #: the bound port (``port`` unless 0)
         self.sysid = sysid
         self.error = error
         self.stage_timeout_s = stage_timeout_s

@@ -2,19 +2,30 @@
 
 Simulator side (encode): HIL_SENSOR (107), HIL_GPS (113), HIL_STATE_QUATERNION (115); decode
 HIL_ACTUATOR_CONTROLS (93). Autopilot side (the stand-in autopilot): the inverse of each.
+(BATTERY_STATUS, the fifth message of the simulator link, is in :mod:`.battery_link`.)
 
-Each message has two encoders with the same field mapping: ``encode_*`` returns a pymavlink
-message object (interoperable, ``msg.pack(mav)`` or :meth:`MavEndpoint.send`), and ``*_payload``
-returns the wire payload packed with pymavlink's own struct for that message, for
-:meth:`MavEndpoint.send_payload` (the per-step fast path, byte-identical on the wire).
-Decoders accept either a :class:`~hitl_bridge.mavlink.mav.RawFrame` (fast: one ``struct.unpack``)
-or a pymavlink message object.
+Each message has two implementations with the same field mapping, and no third:
+
+* **the reference**, pymavlink's message objects: ``encode_*`` returns a message
+  (``msg.pack(mav)`` or :meth:`MavEndpoint.send`: any link, signed or not, any tool), and
+  ``decode_*`` reads a message or a :class:`~hitl_bridge.mavlink.mav.RawFrame` (unpacked with
+  pymavlink's own struct for that message);
+* **the fast path**, one compiled (numba) call per message and side: ``*_frame`` functions
+  (and :meth:`HilSensorEncoder.frame_into`) pack the payload and frame it as an unsigned
+  MAVLink 2 frame (:func:`hitl_bridge.mavlink.wire.finish_frame`) into a preallocated buffer,
+  byte for byte what ``msg.pack(mav)`` gives for the reference's message; the parsers
+  (:class:`HilSensorDecoder`, :func:`parse_hil_actuator_controls`) check and unpack a payload
+  into preallocated float64 arrays. tests/mavlink/test_hil_compiled.py holds the two
+  together over random values, sequence wrap-around and saturated fields.
+
+A signed link takes the reference path (the fast path writes unsigned frames only).
 
 Wire facts (PROTOCOL.md, mavlink common.xml): magnetometer in gauss, pressures in hPa,
 temperature in degC; GPS lat/lon degE7, alt mm MSL, velocities cm/s, cog cdeg (65535 unknown),
 eph/epv cm (PX4 divides by 100 and uses metres); HIL_STATE_QUATERNION accelerations in mG.
 Encoders raise ``ValueError`` for a non-finite value (a NaN must not reach the autopilot) and
-saturate integer fields to their wire type's range.
+saturate integer fields to their wire type's range; both paths raise the same error (the fast
+path, on a value it refuses, runs the reference on the same input to raise it).
 """
 
 from __future__ import annotations
@@ -26,7 +37,6 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.core.constants import G0_M_S2
@@ -41,6 +51,17 @@ from hitl_bridge.core.measurements import (
     SensorFrame,
 )
 from hitl_bridge.mavlink.mav import MAVLinkMessage, RawFrame
+from hitl_bridge.mavlink.wire import (
+    HEADER_LEN_V2,
+    U8,
+    RBuf,
+    finish_frame,
+    get_f32,
+    get_u64,
+    get_uint,
+    put_f32,
+    put_int,
+)
 from hitl_bridge.model.layout import N_OUT, N_RIGID, O_SPECIFIC, O_VA, O_VEL_NED, X_OMEGA, X_Q
 
 HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
@@ -96,6 +117,7 @@ class HilActuatorControlsFlags(enum.IntFlag):
 #: HIL_ACTUATOR_CONTROLS.mode bit PX4 sets while armed (MAV_MODE_FLAG_SAFETY_ARMED)
 MODE_FLAG_SAFETY_ARMED = 128
 N_CONTROLS = 16
+_LOCKSTEP = int(HilActuatorControlsFlags.LOCKSTEP)
 
 
 def _finite(values: tuple[float, ...] | list[float], what: str) -> None:
@@ -103,7 +125,8 @@ def _finite(values: tuple[float, ...] | list[float], what: str) -> None:
     # finite sensor values cannot add up to overflow float64.
     if not math.isfinite(sum(values)):
         bad = [v for v in values if not math.isfinite(v)]
-        raise ValueError(f"{what}: non-finite value {bad[0]!r} cannot be sent")
+        raise ValueError(f"{what}: non-finite value {bad[0] if bad else sum(values)!r} cannot "
+                         "be sent")
 
 
 def _int(x: float, lo: int, hi: int) -> int:
@@ -129,51 +152,198 @@ def _wire(obj: RawFrame | MAVLinkMessage, cls: type[Any]) -> tuple[Any, ...]:
     return tuple(out)
 
 
+# --------------------------------------------------------------------------- compiled helpers
+_I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
+_RAD_TO_DEG = 180.0 / math.pi  # CPython's math.degrees factor, so both paths round alike
+#: fast-path results below zero: a value the reference refuses with ValueError (non-finite,
+#: out of range), or one pymavlink's struct refuses (a field outside its wire type)
+REFUSED, STRUCT_REFUSED = -1, -2
+
+
+@njit(cache=True)
+def _wire_int(x: float, lo: float, hi: float) -> float:
+    # round half to even, as Python's round(); then saturate (as _int)
+    v = np.rint(x)
+    return lo if v < lo else hi if v > hi else v
+
+
+#: integers the kernels take (int64); beyond, the reference packs the frame
+_U64_HALF = 2**63
+
+
+def _reference_into(msg: MAVLinkMessage, buf: U8, off: int, seq: int, sysid: int,
+                    compid: int) -> int:
+    """``msg`` packed by pymavlink with that seq, sysid and compid, copied to ``buf[off]``
+    (the fast path's fallback for what its kernels do not take); the offset past it."""
+    mav = mavlink2.MAVLink(None, sysid, compid)
+    mav.seq = seq & 0xFF
+    frame: bytes = msg.pack(mav)
+    buf[off:off + len(frame)] = np.frombuffer(frame, dtype=np.uint8)
+    return off + len(frame)
+
+
+def _frame_info(cls: type[Any]) -> tuple[int, int, int]:
+    """(message id, full payload length, CRC extra) of a pymavlink message class."""
+    return int(cls.id), int(cls.unpacker.size), int(cls.crc_extra)
+
+
 # --------------------------------------------------------------------------- HIL_SENSOR
+_SENSOR_ID, _SENSOR_LEN, _SENSOR_EXTRA = _frame_info(HIL_SENSOR)
+#: indices in :class:`HilSensorEncoder`'s held values (HIL_SENSOR's float fields in wire order)
+_S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 12
+N_SENSOR_FLOATS = 13
+_NO3 = np.zeros(3)  #: stands in for the arrays of a sensor that did not sample (not read)
+
+
+@njit(cache=True)
+def _hil_sensor_kernel(buf: U8, off: int, held: F64, acc: F64, gyro: F64, mag: F64,
+                       p_hpa: float, alt_m: float, temp_c: float, diff_hpa: float, time_us: int,
+                       flags: int, sensor_id: int, seq: int, sysid: int, compid: int) -> int:
+    """This tick's samples into the held values (13,) as :meth:`HilSensorEncoder._update`
+    takes them (the arguments of a sensor whose bits are clear are not read), then HIL_SENSOR
+    framed at ``buf[off]``; the offset past the frame, or :data:`REFUSED` /
+    :data:`STRUCT_REFUSED`. The finiteness test is the reference's: one sum per group of
+    fields updated this tick (:meth:`HilSensorEncoder.wire`)."""
+    if len(acc) != 3 or len(gyro) != 3 or len(mag) != 3:
+        return STRUCT_REFUSED
+    if (flags & _IMU) != 0:
+        for i in range(3):
+            held[_S_ACC + i] = acc[i]
+            held[_S_GYRO + i] = gyro[i]
+    if (flags & _MAG) != 0:
+        for i in range(3):
+            held[_S_MAG + i] = mag[i]
+    if (flags & _BARO) != 0:
+        held[_S_ABS] = p_hpa
+        held[_S_ALT] = alt_m
+        held[_S_TEMP] = temp_c
+    if (flags & _DIFF) != 0:
+        held[_S_DIFF] = diff_hpa
+    if (flags & _IMU) != 0:
+        s = 0.0
+        for i in range(6):
+            s += held[_S_ACC + i]
+        if not math.isfinite(s):
+            return REFUSED
+    if (flags & _MAG) != 0 and not math.isfinite(held[_S_MAG] + held[_S_MAG + 1]
+                                                 + held[_S_MAG + 2]):
+        return REFUSED
+    if (flags & _BARO) != 0 and not math.isfinite(held[_S_ABS] + held[_S_ALT] + held[_S_TEMP]):
+        return REFUSED
+    if (flags & _DIFF) != 0 and not math.isfinite(held[_S_DIFF]):
+        return REFUSED
+    if time_us < 0:
+        return STRUCT_REFUSED
+    p = off + HEADER_LEN_V2
+    put_int(buf, p, time_us, 8)
+    if not put_f32(buf, p + 8, held, 0, N_SENSOR_FLOATS):
+        return STRUCT_REFUSED
+    put_int(buf, p + 60, flags, 4)
+    buf[p + 64] = sensor_id
+    return finish_frame(buf, off, _SENSOR_LEN, _SENSOR_ID, _SENSOR_EXTRA, seq, sysid, compid)
+
+
+@njit(cache=True)
+def _hil_sensor_parse(p: RBuf, out: F64) -> tuple[int, int, int, bool]:
+    """A HIL_SENSOR payload (65 bytes): its 13 floats into ``out``; returns (time_usec,
+    fields_updated, id, all floats finite)."""
+    ok = get_f32(p, 8, out, 0, N_SENSOR_FLOATS)
+    return get_u64(p, 0), get_uint(p, 60, 4), get_uint(p, 64, 1), ok
+
+
 class HilSensorEncoder:
     """SensorFrame -> HIL_SENSOR. Holds the last sample of each sensor: a sensor that did not
     sample this tick is sent with its previous value and its ``fields_updated`` bits cleared
     (zeros before its first sample). The barometer sets bits 9, 11 and 12 together, the
-    airspeed sensor bit 10. ``sensor_id`` 0 is PX4's lockstep clock."""
+    airspeed sensor bit 10. ``sensor_id`` 0 is PX4's lockstep clock.
+
+    :meth:`encode` is the reference (a pymavlink message), :meth:`frame_into` the fast path
+    (one compiled call: payload and frame into a buffer); both share the held values."""
 
     def __init__(self, sensor_id: int = 0) -> None:
         if not 0 <= sensor_id <= 255:
             raise ValueError(f"HIL_SENSOR id must be 0..255, got {sensor_id}")
         self.sensor_id = sensor_id
-        self._imu = [0.0] * 6
-        self._mag = [0.0] * 3
-        self._baro = [0.0, 0.0, 0.0]  # abs_pressure hPa, pressure_alt m, temperature degC
-        self._diff = 0.0
+        #: xacc..zacc, xgyro..zgyro, xmag..zmag, abs_pressure hPa, diff_pressure hPa,
+        #: pressure_alt m, temperature degC: the last sample of each sensor
+        self._held = np.zeros(N_SENSOR_FLOATS)
+
+    def _update(self, frame: SensorFrame) -> int:
+        """Take this tick's samples into the held values; the ``fields_updated`` bits."""
+        flags = 0
+        h = self._held
+        imu, mag, baro, air = frame.imu, frame.mag, frame.baro, frame.airspeed
+        if imu is not None:
+            h[_S_ACC:_S_ACC + 3] = imu.accel_frd_m_s2
+            h[_S_GYRO:_S_GYRO + 3] = imu.gyro_frd_rad_s
+            flags |= _IMU
+        if mag is not None:
+            h[_S_MAG:_S_MAG + 3] = mag.mag_frd_gauss
+            flags |= _MAG
+        if baro is not None:
+            h[_S_ABS] = baro.pressure_hpa
+            h[_S_ALT] = baro.pressure_alt_m
+            h[_S_TEMP] = baro.temperature_c
+            flags |= _BARO
+        if air is not None:
+            h[_S_DIFF] = air.diff_pressure_hpa
+            flags |= _DIFF
+        return flags
+
+    def _check(self, flags: int) -> None:
+        h = self._held.tolist()
+        if flags & _IMU:
+            _finite(h[_S_ACC:_S_ACC + 6], "HIL_SENSOR imu")
+        if flags & _MAG:
+            _finite(h[_S_MAG:_S_MAG + 3], "HIL_SENSOR mag")
+        if flags & _BARO:
+            _finite([h[_S_ABS], h[_S_ALT], h[_S_TEMP]], "HIL_SENSOR baro")
+        if flags & _DIFF:
+            _finite([h[_S_DIFF]], "HIL_SENSOR diff_pressure")
+
+    def _fields(self, time_us: int, flags: int) -> tuple[Any, ...]:
+        return (time_us, *self._held.tolist(), flags, self.sensor_id)
 
     def wire(self, frame: SensorFrame) -> tuple[Any, ...]:
         """HIL_SENSOR fields in wire (= constructor) order."""
-        flags = 0
-        imu, mag, baro, air = frame.imu, frame.mag, frame.baro, frame.airspeed
-        if imu is not None:
-            self._imu = imu.accel_frd_m_s2.tolist() + imu.gyro_frd_rad_s.tolist()
-            _finite(self._imu, "HIL_SENSOR imu")
-            flags |= _IMU
-        if mag is not None:
-            self._mag = mag.mag_frd_gauss.tolist()
-            _finite(self._mag, "HIL_SENSOR mag")
-            flags |= _MAG
-        if baro is not None:
-            self._baro = [baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c]
-            _finite(self._baro, "HIL_SENSOR baro")
-            flags |= _BARO
-        if air is not None:
-            self._diff = air.diff_pressure_hpa
-            _finite([self._diff], "HIL_SENSOR diff_pressure")
-            flags |= _DIFF
-        b = self._baro
-        return (frame.time_us, *self._imu, *self._mag, b[0], self._diff, b[1], b[2], flags,
-                self.sensor_id)
+        flags = self._update(frame)
+        self._check(flags)
+        return self._fields(frame.time_us, flags)
 
     def encode(self, frame: SensorFrame) -> MAVLinkMessage:
+        """The reference: a pymavlink HIL_SENSOR."""
         return HIL_SENSOR(*self.wire(frame))
 
-    def payload(self, frame: SensorFrame) -> bytes:
-        return bytes(HIL_SENSOR.unpacker.pack(*self.wire(frame)))
+    def frame_into(self, frame: SensorFrame, buf: U8, off: int, seq: int, sysid: int,
+                   compid: int) -> int:
+        """The fast path: ``frame`` as an unsigned MAVLink 2 HIL_SENSOR frame at ``buf[off]``
+        (77 bytes room), the bytes of ``encode(frame).pack(mav)`` for a ``mav`` with that seq,
+        sysid and compid. Returns the offset past the frame; raises as :meth:`encode`."""
+        imu, mag, baro, air = frame.imu, frame.mag, frame.baro, frame.airspeed
+        flags = 0
+        acc = gyro = mag3 = _NO3
+        p_hpa = alt_m = temp_c = diff_hpa = 0.0
+        if imu is not None:
+            acc, gyro = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
+            flags = _IMU
+        if mag is not None:
+            mag3 = mag.mag_frd_gauss
+            flags |= _MAG
+        if baro is not None:
+            p_hpa, alt_m, temp_c = baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c
+            flags |= _BARO
+        if air is not None:
+            diff_hpa = air.diff_pressure_hpa
+            flags |= _DIFF
+        end: int = _hil_sensor_kernel(buf, off, self._held, acc, gyro, mag3, p_hpa, alt_m,
+                                      temp_c, diff_hpa, frame.time_us, flags, self.sensor_id,
+                                      seq, sysid, compid)
+        if end < 0:
+            self._update(frame)  # raises for a sample of the wrong shape
+            self._check(flags)
+            HIL_SENSOR.unpacker.pack(*self._fields(frame.time_us, flags))
+            raise ValueError("HIL_SENSOR: a value cannot be sent")  # pragma: no cover
+        return end
 
 
 def encode_hil_sensor(frame: SensorFrame, id: int = 0,
@@ -201,34 +371,33 @@ def decode_hil_sensor(msg: RawFrame | MAVLinkMessage) -> SensorFrame:
     return out
 
 
-_SENSOR_UNPACK = HIL_SENSOR.unpacker.unpack
-
-
 class HilSensorDecoder:
-    """:func:`decode_hil_sensor` of a :class:`RawFrame` into one reused :class:`SensorFrame`
-    (the autopilot's per-tick fast path): the samples are reused objects whose arrays are
-    views of one flat float64 buffer (9,) filled by one assignment; a sensor whose bits are
-    not all set is None, as in :func:`decode_hil_sensor`, whose values this gives bit for bit.
-    Each :meth:`decode` overwrites the previous frame (``gps`` is reset to None), so a
-    consumer must copy what it keeps (the sensor estimator copies every value it reads)."""
+    """The fast path of :func:`decode_hil_sensor`: one compiled call parses a HIL_SENSOR
+    payload into one reused :class:`SensorFrame` (the autopilot's per-tick path) whose sample
+    arrays are views of one flat float64 buffer (13,); a sensor whose bits are not all set is
+    None, as in :func:`decode_hil_sensor`, whose values this gives bit for bit. Each
+    :meth:`decode` overwrites the previous frame (``gps`` is reset to None), so a consumer must
+    copy what it keeps (the sensor estimator copies every value it reads). After a decode,
+    :attr:`sensor_id` is the frame's id and :attr:`finite` says whether all 13 floats were."""
 
     def __init__(self) -> None:
-        self._buf = np.zeros(9)
+        self._buf = np.zeros(N_SENSOR_FLOATS)
         b = self._buf
         self.frame = SensorFrame(time_us=0)
-        self._imu = ImuSample(0, b[0:3], b[3:6])
-        self._mag = MagSample(0, b[6:9])
+        self._imu = ImuSample(0, b[_S_ACC:_S_ACC + 3], b[_S_GYRO:_S_GYRO + 3])
+        self._mag = MagSample(0, b[_S_MAG:_S_MAG + 3])
         self._baro = BaroSample(0, 0.0, 0.0, 0.0)
         self._air = AirspeedSample(0, 0.0)
+        self.sensor_id = 0
+        self.finite = True
 
     def decode(self, msg: RawFrame) -> SensorFrame:
         """The frame's samples in :attr:`frame` (returned). Raises ``ValueError`` for a frame
         that is not a HIL_SENSOR."""
-        if msg.msg_id != HIL_SENSOR.id:
+        if msg.msg_id != _SENSOR_ID:
             raise ValueError(f"expected a HIL_SENSOR frame, got message id {msg.msg_id}")
-        (t, ax, ay, az, gx, gy, gz, mx, my, mz, p_hpa, dp_hpa, p_alt, temp, flags,
-         _id) = _SENSOR_UNPACK(msg.payload)
-        self._buf[:] = (ax, ay, az, gx, gy, gz, mx, my, mz)
+        b = self._buf
+        t, flags, self.sensor_id, self.finite = _hil_sensor_parse(msg.payload, b)
         out = self.frame
         out.time_us = t
         out.gps = None
@@ -245,15 +414,15 @@ class HilSensorDecoder:
         if flags & _BARO == _BARO:
             out.baro = baro = self._baro
             baro.time_us = t
-            baro.pressure_hpa = p_hpa
-            baro.temperature_c = temp
-            baro.pressure_alt_m = p_alt
+            baro.pressure_hpa = float(b[_S_ABS])
+            baro.temperature_c = float(b[_S_TEMP])
+            baro.pressure_alt_m = float(b[_S_ALT])
         else:
             out.baro = None
         if flags & _DIFF:
             out.airspeed = air = self._air
             air.time_us = t
-            air.diff_pressure_hpa = dp_hpa
+            air.diff_pressure_hpa = float(b[_S_DIFF])
         else:
             out.airspeed = None
         return out
@@ -265,6 +434,9 @@ def hil_sensor_id(msg: RawFrame | MAVLinkMessage) -> int:
 
 
 # --------------------------------------------------------------------------- HIL_GPS
+_GPS_ID, _GPS_LEN, _GPS_EXTRA = _frame_info(HIL_GPS)
+
+
 def _hil_gps_wire(gps: GpsSample, gps_id: int) -> tuple[Any, ...]:
     vn, ve, vd = gps.vel_ned_m_s.tolist()
     values = (gps.lat_deg, gps.lon_deg, gps.alt_msl_m, vn, ve, vd, gps.eph_m, gps.epv_m)
@@ -304,8 +476,56 @@ def encode_hil_gps(gps: GpsSample, id: int = 0) -> MAVLinkMessage:
     return HIL_GPS(w[0], w[11], *w[1:11], w[12], w[13], w[14])
 
 
-def hil_gps_payload(gps: GpsSample, id: int = 0) -> bytes:
-    return bytes(HIL_GPS.unpacker.pack(*_hil_gps_wire(gps, id)))
+@njit(cache=True)
+def _hil_gps_kernel(buf: U8, off: int, seq: int, sysid: int, compid: int, time_us: int,
+                    lat_deg: float, lon_deg: float, alt_m: float, vn: float, ve: float,
+                    vd: float, eph_m: float, epv_m: float, ground_m_s: float, fix_type: int,
+                    sats: int, gps_id: int) -> int:
+    """HIL_GPS framed at ``buf[off]`` with :func:`_hil_gps_wire`'s arithmetic (``ground_m_s``
+    is its ``math.hypot(vn, ve)``, CPython's); the offset past the frame, or < 0 (refused)."""
+    s = lat_deg + lon_deg + alt_m + vn + ve + vd + eph_m + epv_m
+    if not math.isfinite(s):
+        return REFUSED
+    if not -90.0 <= lat_deg <= 90.0 or not -180.0 <= lon_deg <= 180.0:
+        return REFUSED
+    if time_us < 0 or not (0 <= fix_type <= 255 and 0 <= sats <= 255 and 0 <= gps_id <= 255):
+        return STRUCT_REFUSED
+    if ground_m_s >= COG_MIN_GROUND_SPEED_M_S:
+        cog = _wire_int(math.atan2(ve, vn) * _RAD_TO_DEG % 360.0 * 100.0, 0.0, 35999.0)
+    else:
+        cog = float(UINT16_UNKNOWN)
+    p = off + HEADER_LEN_V2
+    put_int(buf, p, time_us, 8)
+    put_int(buf, p + 8, int(_wire_int(lat_deg * 1e7, _I32_MIN, _I32_MAX)), 4)
+    put_int(buf, p + 12, int(_wire_int(lon_deg * 1e7, _I32_MIN, _I32_MAX)), 4)
+    put_int(buf, p + 16, int(_wire_int(alt_m * 1000.0, _I32_MIN, _I32_MAX)), 4)
+    put_int(buf, p + 20, int(_wire_int(eph_m * 100.0, 0.0, UINT16_UNKNOWN - 1.0)), 2)
+    put_int(buf, p + 22, int(_wire_int(epv_m * 100.0, 0.0, UINT16_UNKNOWN - 1.0)), 2)
+    put_int(buf, p + 24, int(_wire_int(ground_m_s * 100.0, 0.0, UINT16_UNKNOWN - 1.0)), 2)
+    put_int(buf, p + 26, int(_wire_int(vn * 100.0, -32767.0, 32767.0)), 2)
+    put_int(buf, p + 28, int(_wire_int(ve * 100.0, -32767.0, 32767.0)), 2)
+    put_int(buf, p + 30, int(_wire_int(vd * 100.0, -32767.0, 32767.0)), 2)
+    put_int(buf, p + 32, int(cog), 2)
+    buf[p + 34] = fix_type
+    buf[p + 35] = sats
+    buf[p + 36] = gps_id
+    put_int(buf, p + 37, 0, 2)  # yaw: 0 = not available
+    return finish_frame(buf, off, _GPS_LEN, _GPS_ID, _GPS_EXTRA, seq, sysid, compid)
+
+
+def hil_gps_frame(gps: GpsSample, buf: U8, off: int, seq: int, sysid: int, compid: int,
+                  id: int = 0) -> int:
+    """The fast path of :func:`encode_hil_gps`: an unsigned MAVLink 2 HIL_GPS frame at
+    ``buf[off]`` (51 bytes room), the bytes of ``encode_hil_gps(gps, id).pack(mav)``. Returns
+    the offset past the frame; raises as :func:`encode_hil_gps`."""
+    vn, ve, vd = gps.vel_ned_m_s.tolist()
+    end: int = _hil_gps_kernel(buf, off, seq, sysid, compid, gps.time_us, gps.lat_deg,
+                               gps.lon_deg, gps.alt_msl_m, vn, ve, vd, gps.eph_m, gps.epv_m,
+                               math.hypot(vn, ve), gps.fix_type, gps.satellites_visible, id)
+    if end < 0:
+        HIL_GPS.unpacker.pack(*_hil_gps_wire(gps, id))  # raises, naming the value
+        raise ValueError("HIL_GPS: a value cannot be sent")  # pragma: no cover
+    return end
 
 
 def decode_hil_gps(msg: RawFrame | MAVLinkMessage) -> GpsSample:
@@ -324,6 +544,9 @@ def hil_gps_cog_cdeg(msg: RawFrame | MAVLinkMessage) -> int:
 
 
 # --------------------------------------------------------------------------- HIL_STATE_QUATERNION
+_STATE_ID, _STATE_LEN, _STATE_EXTRA = _frame_info(HIL_STATE_QUATERNION)
+
+
 @dataclass(slots=True)
 class TruthSample:
     """What HIL_STATE_QUATERNION carries of :class:`GroundTruth` (SI, float32/int precision)."""
@@ -365,82 +588,68 @@ def _hil_state_wire(truth: GroundTruth) -> tuple[Any, ...]:
     )
 
 
-_STATE_SIZE = int(HIL_STATE_QUATERNION.unpacker.size)
-_I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
-
-
-@njit(cache=True)
-def _wire_int(x: float, lo: float, hi: float) -> float:
-    # round half to even, as Python's round(); then saturate (as _int)
-    v = np.rint(x)
-    return lo if v < lo else hi if v > hi else v
-
-
-@njit(cache=True)
-def _state_payload_kernel(snap: F64, ias_m_s: float, time_us: int, buf: NDArray[np.uint8]) -> bool:
-    """HIL_STATE_QUATERNION's wire payload (64 bytes, pymavlink's struct layout
-    ``<Q4f3f3i3h2H3h``) from a plant truth snapshot (``Plant.truth_snapshot``) into ``buf``;
-    the same bytes as ``HIL_STATE_QUATERNION.unpacker.pack(*_hil_state_wire(truth))``.
-    Returns False (``buf`` undefined) if a value is not finite."""
-    b = N_RIGID
-    g = N_RIGID + N_OUT
-    va = snap[b + O_VA]
-    total = ias_m_s + va + snap[g] + snap[g + 1] + snap[g + 2]
-    for i in range(4):
-        total += snap[X_Q + i]
-    for i in range(3):
-        total += snap[X_OMEGA + i] + snap[b + O_VEL_NED + i] + snap[b + O_SPECIFIC + i]
-    if not math.isfinite(total):
-        return False
-    buf[0:8].view(np.uint64)[0] = np.uint64(time_us)
-    f32 = buf[8:36].view(np.float32)
-    for i in range(4):
-        f32[i] = snap[X_Q + i]
-    for i in range(3):
-        f32[4 + i] = snap[X_OMEGA + i]
-    i32 = buf[36:48].view(np.int32)
-    i32[0] = np.int32(_wire_int(snap[g] * 1e7, _I32_MIN, _I32_MAX))
-    i32[1] = np.int32(_wire_int(snap[g + 1] * 1e7, _I32_MIN, _I32_MAX))
-    i32[2] = np.int32(_wire_int(snap[g + 2] * 1000.0, _I32_MIN, _I32_MAX))
-    i16 = buf[48:54].view(np.int16)
-    for i in range(3):
-        i16[i] = np.int16(_wire_int(snap[b + O_VEL_NED + i] * 100.0, -32767.0, 32767.0))
-    u16 = buf[54:58].view(np.uint16)
-    u16[0] = np.uint16(_wire_int(ias_m_s * 100.0, 0.0, 65535.0))
-    u16[1] = np.uint16(_wire_int(va * 100.0, 0.0, 65535.0))
-    mg = 1000.0 / G0_M_S2
-    acc = buf[58:64].view(np.int16)
-    for i in range(3):
-        acc[i] = np.int16(_wire_int(snap[b + O_SPECIFIC + i] * mg, -32767.0, 32767.0))
-    return True
-
-
-class HilStatePacker:
-    """HIL_STATE_QUATERNION payloads straight from the plant's truth snapshot, one compiled
-    call (the simulator's per-tick path when the autopilot asks for the message every tick):
-    byte-identical to :func:`hil_state_quaternion_payload` of ``plant.truth()``, which
-    raises the same ``ValueError`` for a non-finite value."""
-
-    def __init__(self) -> None:
-        self._buf = np.zeros(_STATE_SIZE, dtype=np.uint8)
-
-    def payload(self, snapshot: F64, truth: GroundTruth) -> bytes:
-        """``snapshot``: ``plant.truth_snapshot()`` of the same tick as ``truth``."""
-        if not _state_payload_kernel(snapshot, truth.indicated_airspeed_m_s, truth.time_us,
-                                     self._buf):
-            _hil_state_wire(truth)  # raises, naming the value
-            raise ValueError("HIL_STATE_QUATERNION: non-finite value cannot be sent")
-        return self._buf.tobytes()
-
-
 def encode_hil_state_quaternion(truth: GroundTruth) -> MAVLinkMessage:
     """GroundTruth -> HIL_STATE_QUATERNION (q w,x,y,z; rad/s; degE7; mm; cm/s; mG)."""
     w = _hil_state_wire(truth)
     return HIL_STATE_QUATERNION(w[0], list(w[1:5]), *w[5:])
 
 
-def hil_state_quaternion_payload(truth: GroundTruth) -> bytes:
-    return bytes(HIL_STATE_QUATERNION.unpacker.pack(*_hil_state_wire(truth)))
+@njit(cache=True)
+def _hil_state_kernel(buf: U8, off: int, snap: F64, ias_m_s: float, time_us: int, seq: int,
+                      sysid: int, compid: int) -> int:
+    """HIL_STATE_QUATERNION framed at ``buf[off]`` from a plant truth snapshot
+    (``Plant.truth_snapshot``), with :func:`_hil_state_wire`'s arithmetic (and its finiteness
+    sum, in its order); the offset past the frame, or < 0 (refused)."""
+    b = N_RIGID
+    g = N_RIGID + N_OUT
+    va = snap[b + O_VA]
+    total = 0.0
+    for i in range(4):
+        total += snap[X_Q + i]
+    for i in range(3):
+        total += snap[X_OMEGA + i]
+    for i in range(3):
+        total += snap[b + O_VEL_NED + i]
+    for i in range(3):
+        total += snap[b + O_SPECIFIC + i]
+    for x in (snap[g], snap[g + 1], snap[g + 2], ias_m_s, va):
+        total += x
+    if not math.isfinite(total):
+        return REFUSED
+    if time_us < 0:
+        return STRUCT_REFUSED
+    p = off + HEADER_LEN_V2
+    put_int(buf, p, time_us, 8)
+    if not (put_f32(buf, p + 8, snap, X_Q, 4) and put_f32(buf, p + 24, snap, X_OMEGA, 3)):
+        return STRUCT_REFUSED
+    put_int(buf, p + 36, int(_wire_int(snap[g] * 1e7, _I32_MIN, _I32_MAX)), 4)
+    put_int(buf, p + 40, int(_wire_int(snap[g + 1] * 1e7, _I32_MIN, _I32_MAX)), 4)
+    put_int(buf, p + 44, int(_wire_int(snap[g + 2] * 1000.0, _I32_MIN, _I32_MAX)), 4)
+    for i in range(3):
+        put_int(buf, p + 48 + 2 * i,
+             int(_wire_int(snap[b + O_VEL_NED + i] * 100.0, -32767.0, 32767.0)), 2)
+    put_int(buf, p + 54, int(_wire_int(ias_m_s * 100.0, 0.0, 65535.0)), 2)
+    put_int(buf, p + 56, int(_wire_int(va * 100.0, 0.0, 65535.0)), 2)
+    mg = 1000.0 / G0_M_S2
+    for i in range(3):
+        put_int(buf, p + 58 + 2 * i,
+             int(_wire_int(snap[b + O_SPECIFIC + i] * mg, -32767.0, 32767.0)), 2)
+    return finish_frame(buf, off, _STATE_LEN, _STATE_ID, _STATE_EXTRA, seq, sysid, compid)
+
+
+def hil_state_quaternion_frame(snapshot: F64, truth: GroundTruth, buf: U8, off: int, seq: int,
+                               sysid: int, compid: int) -> int:
+    """The fast path of :func:`encode_hil_state_quaternion`, straight from the plant's truth
+    snapshot (``snapshot``: ``plant.truth_snapshot()`` of the same tick as ``truth``): an
+    unsigned MAVLink 2 frame at ``buf[off]`` (76 bytes room), the bytes of
+    ``encode_hil_state_quaternion(truth).pack(mav)``. Returns the offset past the frame;
+    raises as the reference."""
+    end: int = _hil_state_kernel(buf, off, snapshot, truth.indicated_airspeed_m_s,
+                                 truth.time_us, seq, sysid, compid)
+    if end < 0:
+        HIL_STATE_QUATERNION.unpacker.pack(*_hil_state_wire(truth))  # raises, naming it
+        raise ValueError("HIL_STATE_QUATERNION: non-finite value cannot be sent")
+    return end
 
 
 def decode_hil_state_quaternion(msg: RawFrame | MAVLinkMessage) -> TruthSample:
@@ -457,6 +666,9 @@ def decode_hil_state_quaternion(msg: RawFrame | MAVLinkMessage) -> TruthSample:
 
 
 # --------------------------------------------------------------------------- HIL_ACTUATOR_CONTROLS
+_ACT_ID, _ACT_LEN, _ACT_EXTRA = _frame_info(HIL_ACTUATOR_CONTROLS)
+
+
 @dataclass(slots=True)
 class ActuatorControls:
     """HIL_ACTUATOR_CONTROLS in SI: ``controls`` (16,) PX4 output channels 1..16 (motors 0..1,
@@ -476,14 +688,17 @@ def _actuator_wire(time_us: int, controls: Any, armed: bool, lockstep: bool,
     c = [float(x) for x in controls]
     if len(c) != N_CONTROLS:
         raise ValueError(f"HIL_ACTUATOR_CONTROLS needs {N_CONTROLS} controls, got {len(c)}")
-    if mode is None:
-        mode = MODE_FLAG_SAFETY_ARMED if armed else 0
-    elif armed:
-        mode |= MODE_FLAG_SAFETY_ARMED
+    mode = _actuator_mode(armed, mode)
     flags = int(HilActuatorControlsFlags.LOCKSTEP) if lockstep else 0
     # NaN is passed through on purpose: this is the autopilot side, and the simulator's
     # channel map (outputs.py) has the policy for bad values; tests feed it NaN this way.
     return (time_us, flags, *c, mode)
+
+
+def _actuator_mode(armed: bool, mode: int | None) -> int:
+    if mode is None:
+        return MODE_FLAG_SAFETY_ARMED if armed else 0
+    return mode | MODE_FLAG_SAFETY_ARMED if armed else mode
 
 
 def encode_hil_actuator_controls(time_us: int, controls: Any, armed: bool,
@@ -494,10 +709,52 @@ def encode_hil_actuator_controls(time_us: int, controls: Any, armed: bool,
     return HIL_ACTUATOR_CONTROLS(w[0], list(w[2:18]), w[18], w[1])
 
 
-def hil_actuator_controls_payload(time_us: int, controls: Any, armed: bool,
-                                  lockstep: bool = True, mode: int | None = None) -> bytes:
-    return bytes(HIL_ACTUATOR_CONTROLS.unpacker.pack(
-        *_actuator_wire(time_us, controls, armed, lockstep, mode)))
+@njit(cache=True)
+def _hil_actuator_kernel(buf: U8, off: int, seq: int, sysid: int, compid: int, time_us: int,
+                         controls: F64, mode: int, flags: int) -> int:
+    """HIL_ACTUATOR_CONTROLS framed at ``buf[off]``; the offset past the frame, or < 0."""
+    if time_us < 0 or flags < 0 or not 0 <= mode <= 255 or len(controls) != N_CONTROLS:
+        return STRUCT_REFUSED
+    p = off + HEADER_LEN_V2
+    put_int(buf, p, time_us, 8)
+    put_int(buf, p + 8, flags, 8)
+    if not put_f32(buf, p + 16, controls, 0, N_CONTROLS):
+        return STRUCT_REFUSED
+    buf[p + 80] = mode
+    return finish_frame(buf, off, _ACT_LEN, _ACT_ID, _ACT_EXTRA, seq, sysid, compid)
+
+
+def hil_actuator_controls_frame(time_us: int, controls: F64, armed: bool, buf: U8, off: int,
+                                seq: int, sysid: int, compid: int, lockstep: bool = True,
+                                mode: int | None = None) -> int:
+    """The fast path of :func:`encode_hil_actuator_controls` (``controls``: float64 (16,)):
+    an unsigned MAVLink 2 frame at ``buf[off]`` (93 bytes room), the bytes of the reference's
+    ``msg.pack(mav)``. Returns the offset past the frame; raises as the reference."""
+    if not 0 <= time_us < _U64_HALF:  # the kernel's int64 (a peer may echo any uint64 time)
+        return _reference_into(encode_hil_actuator_controls(time_us, controls, armed, lockstep,
+                                                            mode), buf, off, seq, sysid, compid)
+    m = _actuator_mode(armed, mode)
+    flags = _LOCKSTEP if lockstep else 0
+    end: int = _hil_actuator_kernel(buf, off, seq, sysid, compid, time_us, controls, m, flags)
+    if end < 0:
+        HIL_ACTUATOR_CONTROLS.unpacker.pack(*_actuator_wire(time_us, controls, armed,
+                                                            lockstep, mode))
+        raise ValueError("HIL_ACTUATOR_CONTROLS: a value cannot be sent")  # pragma: no cover
+    return end
+
+
+@njit(cache=True)
+def _hil_actuator_parse(p: RBuf, controls: F64) -> tuple[int, int, int]:
+    get_f32(p, 16, controls, 0, N_CONTROLS)
+    return get_u64(p, 0), get_u64(p, 8), get_uint(p, 80, 1)
+
+
+def parse_hil_actuator_controls(payload: bytes, controls: F64) -> tuple[int, int, int]:
+    """The fast path of :func:`decode_hil_actuator_controls` for a full-length payload
+    (``RawFrame.payload``): the 16 controls into ``controls`` (float64 (16,), the float32 of
+    the wire exactly); returns (time_usec, flags, mode)."""
+    t, flags, mode = _hil_actuator_parse(payload, controls)
+    return int(t), int(flags), int(mode)
 
 
 def decode_hil_actuator_controls(msg: RawFrame | MAVLinkMessage) -> ActuatorControls:

@@ -12,16 +12,19 @@ used for every message that is not on the per-step hot path. What this module ad
   Here a candidate that fails its CRC or has an unknown id is counted and scanning restarts at
   the next byte; an incomplete candidate is not allowed to stall the link when a complete,
   CRC-valid frame follows it (a lockstep peer waits for our answer and sends nothing more).
-* :class:`MavEndpoint`: ``send(msg)`` (pymavlink packing), ``send_payload(cls, payload)`` (the
-  fast path: the caller packs the payload with the class's own ``unpacker`` struct, framing and
-  CRC are done here with fastcrc, byte-identical to pymavlink's output), ``recv_frames`` (raw,
-  CRC-checked :class:`RawFrame`), ``recv_messages`` (pymavlink message objects).
+  The start of a read that is whole unsigned MAVLink 2 frames takes the compiled scanner of
+  :mod:`.wire` first (one call per read).
+* :class:`MavEndpoint`: ``send(msg)`` (pymavlink packing: the reference, and every message off
+  the hot path); the hot path's compiled packers (:mod:`.hil`, :mod:`.battery_link`) build
+  their frames in :attr:`MavEndpoint.txbuf` and :meth:`MavEndpoint.send_built` sends them in
+  one write; ``recv_frames`` (raw, CRC-checked :class:`RawFrame`), ``recv_messages``
+  (pymavlink message objects).
 * :class:`TlogWriter`: each record is an 8-byte big-endian microsecond timestamp followed by the
   raw frame, as MAVProxy writes and ``mavutil.mavlink_connection(path)`` reads.
 
-Measured on the 2-core CI box (``hitl-bridge bench``): the fast path frames a HIL_SENSOR in
-about a quarter of the time of ``msg.pack(mav)`` and unpacks a frame without building a message
-object; see :mod:`hitl_bridge.bench.codec`.
+The CRC of the general scanner is fastcrc's (pymavlink's dependency); the compiled paths use
+:func:`hitl_bridge.mavlink.wire.crc16`, the same CRC. Figures: ``hitl-bridge bench``
+(:mod:`hitl_bridge.bench.codec`).
 """
 
 from __future__ import annotations
@@ -33,8 +36,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any, NamedTuple, TypeAlias
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from hitl_bridge.mavlink import wire
 from hitl_bridge.mavlink.transport import LinkCounters, Transport
 
 try:  # pymavlink depends on fastcrc; keep a fallback so a missing wheel is slow, not broken
@@ -51,6 +56,8 @@ except ImportError:  # pragma: no cover - fastcrc is a pymavlink dependency
 
 
 log = logging.getLogger(__name__)
+#: room for one write of the compiled packers (a lockstep tick needs about 300 bytes)
+_TXBUF_LEN = 2048
 
 STX_V1 = 0xFE
 STX_V2 = 0xFD
@@ -70,6 +77,12 @@ _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC_EXTRA: dict[int, bytes] = {mid: bytes((cls.crc_extra,)) for mid, cls in _MSG_MAP.items()}
 #: full payload size of each message (MAVLink 2 extensions included)
 _PAYLOAD_SIZE: dict[int, int] = {mid: int(cls.unpacker.size) for mid, cls in _MSG_MAP.items()}
+_EXTRA_BY_ID = wire.CRC_EXTRA
+#: frames one compiled scan takes at most (a lockstep tick writes four)
+_MAX_SCAN = 64
+#: zero padding for MAVLink 2's trimmed trailing zeros (a payload is at most 255 bytes)
+_ZERO_PAD = bytes(255)
+_tuple_new = tuple.__new__
 
 
 class RawFrame(NamedTuple):
@@ -105,12 +118,22 @@ class Framer:
 
     The internal buffer holds at most one incomplete frame (< 280 bytes) between calls.
     ``accept_v1=False`` treats MAVLink 1 frames as garbage (a signed link must refuse them).
+
+    Fast path (``compiled=True``, the default): when no partial frame is pending, the whole,
+    CRC-valid, unsigned MAVLink 2 frames at the start of a read (a lockstep peer's one write
+    per tick) are found by one compiled call (:func:`~hitl_bridge.mavlink.wire.scan_frames`);
+    whatever follows the first byte it does not take (a partial frame, noise, v1, signed)
+    goes to the general scanner, so the frames and counters are the same either way
+    (``compiled=False``: the general scanner only; tests compare the two).
     """
 
-    def __init__(self, counters: LinkCounters | None = None, accept_v1: bool = True) -> None:
+    def __init__(self, counters: LinkCounters | None = None, accept_v1: bool = True, *,
+                 compiled: bool = True) -> None:
         self.counters = counters if counters is not None else LinkCounters()
         self.accept_v1 = accept_v1
+        self.compiled = compiled
         self._buf = bytearray()
+        self._meta = np.zeros((_MAX_SCAN, wire.N_META), dtype=np.int64)
 
     def reset(self) -> None:
         """Forget a partial frame (e.g. after a reconnect: the new stream starts afresh)."""
@@ -173,6 +196,34 @@ class Framer:
 
     def feed(self, data: bytes) -> list[RawFrame]:
         """Add received bytes; return the complete valid frames now available, in order."""
+        if self._buf or not data or not self.compiled:
+            return self._feed(data)
+        if type(data) is not bytes:
+            data = bytes(data)
+        k, stop = wire.scan_frames(data, _EXTRA_BY_ID, self._meta)
+        out: list[RawFrame] = []
+        if k:
+            size = _PAYLOAD_SIZE
+            new = _tuple_new
+            for start, plen, msg_id, seq, sysid, compid in self._meta[:k].tolist():
+                p0 = start + HEADER_LEN_V2
+                full = size[msg_id]
+                if plen == full:
+                    payload = data[p0:p0 + plen]
+                elif plen < full:
+                    payload = data[p0:p0 + plen] + _ZERO_PAD[:full - plen]
+                else:
+                    payload = data[p0:p0 + full]  # extension fields newer than our dialect
+                # tuple.__new__ directly: RawFrame's generated __new__ is a Python-level call
+                out.append(new(RawFrame, (msg_id, sysid, compid, seq, payload,
+                                          data[start:p0 + plen + 2])))
+            self.counters.frames_in += k
+        if stop < len(data):
+            out += self._feed(data[stop:])
+        return out
+
+    def _feed(self, data: bytes) -> list[RawFrame]:
+        """The general scanner (module doc)."""
         buf = self._buf
         if data:
             buf += data
@@ -267,7 +318,8 @@ class MavEndpoint:
         self.framer = Framer(self.counters, accept_v1=accept_v1)
         self.tlog = tlog
         self._epoch = transport.epoch
-        self._prefix: dict[type[Any], tuple[bytes, bytes]] = {}
+        #: where the compiled packers build one write's frames (:meth:`send_built`)
+        self.txbuf = np.zeros(_TXBUF_LEN, dtype=np.uint8)
 
     @property
     def src_system(self) -> int:
@@ -283,32 +335,60 @@ class MavEndpoint:
         if self.tlog is not None:
             self.tlog.write(frame)
 
-    def send(self, msg: MAVLinkMessage) -> bytes:
-        """Pack ``msg`` with pymavlink (MAVLink 2, our sysid/compid/seq) and send it; returns
-        the frame. Use for everything off the hot path."""
+    def pack(self, msg: MAVLinkMessage) -> bytes:
+        """``msg`` packed by pymavlink (MAVLink 2, our sysid/compid/seq, signed if the link
+        signs); seq advanced."""
         frame: bytes = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return frame
+
+    def send(self, msg: MAVLinkMessage) -> bytes:
+        """Pack ``msg`` with pymavlink (:meth:`pack`) and send it; returns the frame. Use for
+        everything off the hot path."""
+        frame = self.pack(msg)
         self._write(frame)
         return frame
 
+    @property
+    def fast(self) -> bool:
+        """True if the compiled packers may write this link's frames (it does not sign)."""
+        return not self.mav.signing.sign_outgoing
+
+    def take_seq(self, n: int = 1) -> int:
+        """The sequence number of the next frame, advanced by ``n`` frames (wraps at 256)."""
+        mav = self.mav
+        seq = int(mav.seq)
+        mav.seq = (seq + n) & 0xFF
+        return seq
+
+    def send_built(self, ends: list[int]) -> bytes:
+        """Send the frames the compiled packers built at the start of :attr:`txbuf` (frame i
+        ends at ``ends[i]``) in one write; returns the bytes."""
+        data = self.txbuf[:ends[-1]].tobytes()
+        self.transport.send(data)
+        self.counters.frames_out += len(ends)
+        if self.tlog is not None:
+            start = 0
+            for end in ends:
+                self.tlog.write(data[start:end])
+                start = end
+        return data
+
     def frame_payload(self, msg_cls: type[Any], payload: bytes) -> bytes:
         """Frame a payload packed with ``msg_cls.unpacker`` (full length) as MAVLink 2, exactly
-        as pymavlink's ``pack`` would (trailing zeros trimmed, CRC extra), and advance seq."""
-        prefix = self._prefix.get(msg_cls)
-        if prefix is None:
-            mid = int(msg_cls.id)
-            prefix = (bytes((mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16)), _CRC_EXTRA[mid])
-            self._prefix[msg_cls] = prefix
-        body = payload.rstrip(b"\x00") or b"\x00"
-        mav = self.mav
-        head = bytes((STX_V2, len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent))
-        head += prefix[0]
-        crc = _mcrf4xx(head[1:] + body + prefix[1], 0xFFFF)
-        mav.seq = (mav.seq + 1) & 0xFF
-        return head + body + bytes((crc & 0xFF, crc >> 8))
+        as pymavlink's ``pack`` would (trailing zeros trimmed, CRC extra), and advance seq
+        (the compiled framer; for messages without a compiled packer, e.g. tests' odd
+        payloads)."""
+        n = len(payload)
+        buf = np.zeros(n + wire.OVERHEAD_V2, dtype=np.uint8)
+        buf[HEADER_LEN_V2:HEADER_LEN_V2 + n] = np.frombuffer(payload, dtype=np.uint8)
+        mid = int(msg_cls.id)
+        end = wire.finish_frame(buf, 0, n, mid, int(msg_cls.crc_extra), self.take_seq(),
+                                int(self.mav.srcSystem), int(self.mav.srcComponent))
+        return buf[:end].tobytes()
 
     def send_payload(self, msg_cls: type[Any], payload: bytes) -> bytes:
-        """Fast path of :meth:`send`: frame ``payload`` (see :meth:`frame_payload`), send it."""
+        """:meth:`frame_payload`, then send the frame."""
         frame = self.frame_payload(msg_cls, payload)
         self._write(frame)
         return frame
@@ -352,64 +432,7 @@ class MavEndpoint:
             self.tlog.close()
 
 
-# --------------------------------------------------------------------------- fast framing
-#: per message id: (CRC extra as one byte, full payload length), from pymavlink's dialect
-_FAST_INFO: dict[int, tuple[bytes, int]] = {
-    mid: (_CRC_EXTRA[mid], int(cls.unpacker.size)) for mid, cls in _MSG_MAP.items()}
-#: zero padding for MAVLink 2's trimmed trailing zeros (a payload is at most 255 bytes)
-_ZERO_PAD = bytes(255)
-_MIN_FRAME_V2 = HEADER_LEN_V2 + 2
-_tuple_new = tuple.__new__
-
-
-class FastFramer(Framer):
-    """:class:`Framer` with a fast path for the common case of a lockstep link: the buffer is
-    empty and the bytes read are whole, CRC-valid, unsigned MAVLink 2 frames (one write of the
-    peer per read). Anything else (a partial frame, noise, v1, signed) takes the general
-    scanner, with the same counters and the same result."""
-
-    def feed(self, data: bytes) -> list[RawFrame]:
-        if self._buf or not data:
-            return super().feed(data)
-        out: list[RawFrame] = []
-        n = len(data)
-        i = 0
-        info = _FAST_INFO
-        crc16 = _mcrf4xx
-        new = _tuple_new
-        mv = memoryview(data)
-        while i < n:
-            if data[i] != STX_V2 or n - i < _MIN_FRAME_V2 or data[i + 2]:
-                return self._general(out, data, i)
-            plen = data[i + 1]
-            end = i + HEADER_LEN_V2 + plen
-            msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            entry = info.get(msg_id)
-            if entry is None or end + 2 > n or crc16(entry[0], crc16(mv[i + 1:end], 0xFFFF)) \
-                    != data[end] | (data[end + 1] << 8):
-                return self._general(out, data, i)
-            size = entry[1]
-            if plen == size:
-                payload = data[i + HEADER_LEN_V2:end]
-            elif plen < size:
-                payload = data[i + HEADER_LEN_V2:end] + _ZERO_PAD[:size - plen]
-            else:
-                payload = data[i + HEADER_LEN_V2:i + HEADER_LEN_V2 + size]
-            # tuple.__new__ directly: RawFrame's generated __new__ is a Python-level call
-            out.append(new(RawFrame, (msg_id, data[i + 5], data[i + 6], data[i + 4], payload,
-                                      data[i:end + 2])))
-            i = end + 2
-        self.counters.frames_in += len(out)
-        return out
-
-    def _general(self, out: list[RawFrame], data: bytes, i: int) -> list[RawFrame]:
-        self.counters.frames_in += len(out)
-        return out + super().feed(data[i:])
-
-
 def endpoint(transport: Transport, src_system: int, src_component: int,
              tlog: TlogWriter | None = None) -> MavEndpoint:
-    """A :class:`MavEndpoint` whose framer is a :class:`FastFramer`."""
-    ep = MavEndpoint(transport, src_system, src_component, tlog=tlog)
-    ep.framer = FastFramer(ep.counters)
-    return ep
+    """A :class:`MavEndpoint` (the framer's compiled fast path is on by default)."""
+    return MavEndpoint(transport, src_system, src_component, tlog=tlog)

@@ -97,7 +97,7 @@ class ParamStore:
         self._params.append(param)
         return param
 
-    def add_field(self, name: str, holder: Any, attr: str, field: str, *,
+    def add_field(self, name: str, holder: object, attr: str, field: str, *,
                   description: str = "", **bounds: float) -> Param:
         """Expose field ``field`` of the frozen dataclass at ``holder.<attr>``; a set replaces
         that dataclass (``dataclasses.replace``), so the holder sees the new value on its next

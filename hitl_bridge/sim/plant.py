@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 from numba import njit
@@ -277,6 +277,39 @@ def _vec(value: ArrayLike, n: int, name: str) -> F64:
     return arr.copy()
 
 
+class WindSource(Protocol):
+    """What the plant takes its wind from (:class:`~hitl_bridge.sim.wind.WindModel`,
+    :class:`StillAir`, a test's own): ``step`` returns the (N_WIND,) wind vector of
+    :mod:`hitl_bridge.model.layout` held over the physics step."""
+
+    def reset(self) -> None: ...
+
+    def step(self, time_us: int, airspeed_m_s: float, height_agl_m: float,
+             ground_speed_m_s: float) -> F64: ...
+
+
+class SensorSource(Protocol):
+    """What the plant samples its sensors from (:class:`~hitl_bridge.sim.sensors.SensorSuite`,
+    :class:`NoSensors`): one :class:`SensorFrame` of the truth at ``tick``."""
+
+    def reset(self) -> None: ...
+
+    def sample(self, truth: GroundTruth, tick: int) -> SensorFrame: ...
+
+
+class PlantReset(TypedDict, total=False):
+    """Keyword arguments of :meth:`Plant.reset` (a scenario's initial state, kept by the run
+    to reset the plant on each link epoch)."""
+
+    pos_ned_m: ArrayLike
+    euler_rad: ArrayLike
+    vel_b_m_s: ArrayLike
+    omega_frd_rad_s: ArrayLike
+    on_ground: bool
+    rotor_rad_s: ArrayLike | None
+    surfaces_rad: ArrayLike | None
+
+
 class StillAir:
     """Stand-in wind model (calm air, no disturbance) when none is composed."""
 
@@ -307,7 +340,8 @@ class Plant:
     """
 
     def __init__(self, vehicle: VehicleParams, sim: SimParams, rng: np.random.Generator,
-                 *, substeps: int = 1, wind_model: Any = None, sensor_suite: Any = None):
+                 *, substeps: int = 1, wind_model: WindSource | None = None,
+                 sensor_suite: SensorSource | None = None):
         if substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
         self.vehicle = vehicle
@@ -317,10 +351,10 @@ class Plant:
         self.substeps = int(substeps)
         self.p = pack_params(vehicle, sim, self.dt_s)
         wind_rng, sensor_rng = rng.spawn(2)
-        self._wind = (wind_model if wind_model is not None
-                      else WindModel(sim.wind, sim.physics_rate_hz, wind_rng))
-        self._sensors = sensor_suite if sensor_suite is not None else _make_sensors(sim,
-                                                                                   sensor_rng)
+        self._wind: WindSource = (wind_model if wind_model is not None
+                                  else WindModel(sim.wind, sim.physics_rate_hz, wind_rng))
+        self._sensors: SensorSource = (sensor_suite if sensor_suite is not None
+                                       else _make_sensors(sim, sensor_rng))
         self.x = np.zeros(N_STATE)
         self.outputs = np.zeros(N_OUT)
         self.wind_vector = np.zeros(N_WIND)
@@ -558,7 +592,7 @@ class Plant:
         return frame
 
     @property
-    def sensor_suite(self) -> Any:
+    def sensor_suite(self) -> SensorSource:
         """The sensor suite (what :meth:`sample_sensors` samples)."""
         return self._sensors
 
@@ -587,7 +621,7 @@ class NoSensors:
         return SensorFrame(time_us=truth.time_us)
 
 
-def _make_sensors(sim: SimParams, rng: np.random.Generator) -> Any:
+def _make_sensors(sim: SimParams, rng: np.random.Generator) -> SensorSource:
     try:
         from hitl_bridge.sim.sensors import SensorSuite  # type: ignore[import-not-found]
     except ImportError:
@@ -597,6 +631,6 @@ def _make_sensors(sim: SimParams, rng: np.random.Generator) -> Any:
 
 
 __all__: Sequence[str] = (
-    "Plant", "StillAir", "NoSensors", "check_inputs", "derivatives", "step_kernel",
-    "air_density", "zero_wind",
+    "Plant", "PlantReset", "SensorSource", "WindSource", "StillAir", "NoSensors",
+    "check_inputs", "derivatives", "step_kernel", "air_density", "zero_wind",
 )

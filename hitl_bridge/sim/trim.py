@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from hitl_bridge.core.rotations import euler_to_quat
 from hitl_bridge.model.layout import (
@@ -90,6 +89,8 @@ def hover_trim(p: F64, altitude_m: float = 10.0, tol: float = 1e-12) -> TrimPoin
     def fun(th: F64) -> F64:
         return _residual(state(th), p)
 
+    from scipy.optimize import least_squares  # 1.3 s to import: only when a trim is solved
+
     sol = least_squares(fun, np.full(4, 0.5), bounds=(0.0, 1.0), xtol=1e-15, ftol=1e-15,
                         gtol=1e-15, method="trf")
     res = fun(sol.x)
@@ -130,6 +131,8 @@ def cruise_trim(p: F64, airspeed_m_s: float, altitude_m: float = 50.0,
     lim = float(min(p[P_SURF_MAX:P_SURF_MAX + 3]))
     lo = np.array([-0.4, -0.3, -lim, -lim, -lim, 0.0])
     hi = np.array([0.4, 0.3, lim, lim, lim, 1.0])
+    from scipy.optimize import least_squares
+
     sol = least_squares(fun, np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.3]), bounds=(lo, hi),
                         xtol=1e-15, ftol=1e-15, gtol=1e-15, method="trf", x_scale="jac")
     xs, u = state(sol.x)

@@ -35,13 +35,12 @@ from __future__ import annotations
 import collections
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.autopilot.autopilot import FixedCommander, StandInAutopilot
@@ -59,20 +58,22 @@ from hitl_bridge.core.measurements import (
 from hitl_bridge.mavlink.battery_link import (
     ID_BATTERY_STATUS,
     BatteryReading,
-    decode_battery_status,
+    parse_battery_status,
 )
 from hitl_bridge.mavlink.hil import (
-    HIL_ACTUATOR_CONTROLS,
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
-    MODE_FLAG_SAFETY_ARMED,
     HilSensorDecoder,
     decode_hil_gps,
+    decode_hil_state_quaternion,
+    encode_hil_actuator_controls,
+    hil_actuator_controls_frame,
 )
 from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR, RawFrame, TlogWriter, endpoint
 from hitl_bridge.mavlink.transport import Transport, open_transport
 from hitl_bridge.mavlink.validate import BadField, InputGuard, finite, in_range, int_in
+from hitl_bridge.mavlink.wire import RBuf, get_f32, get_int, get_u64, get_uint
 
 log = logging.getLogger(__name__)
 
@@ -88,8 +89,7 @@ MIN_ALT_MM, MAX_ALT_MM = -1_000_000, 86_000_000
 _ID_SENSOR = int(HIL_SENSOR.id)
 _ID_GPS = int(HIL_GPS.id)
 _ID_STATE = int(HIL_STATE_QUATERNION.id)
-_ACT_PACK = HIL_ACTUATOR_CONTROLS.unpacker.pack
-_ZEROS16 = (0.0,) * 16
+_ZEROS16 = np.zeros(16)
 
 
 @dataclass(slots=True)
@@ -111,7 +111,6 @@ class PeerCounters:
 _STATE_UNPACK = HIL_STATE_QUATERNION.unpacker.unpack
 _SENSOR_UNPACK = HIL_SENSOR.unpacker.unpack
 _GPS_UNPACK = HIL_GPS.unpacker.unpack
-_BATTERY_UNPACK = mavlink2.MAVLink_battery_status_message.unpacker.unpack
 #: (field, index in the unpacked payload) of the floats the stand-in reads
 _SENSOR_FLOATS = tuple((n, i + 1) for i, n in enumerate(
     ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag", "abs_pressure",
@@ -124,24 +123,19 @@ _MG_TO_M_S2 = G0_M_S2 * 1e-3
 
 def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) -> GroundTruth:
     """GroundTruth as far as HIL_STATE_QUATERNION carries it (``home`` = lat deg, lon deg,
-    alt m of the NED origin), the wire units undone as in
-    :func:`~hitl_bridge.mavlink.hil.decode_hil_state_quaternion` (one unpack, no intermediate
-    object: this runs every tick in ideal mode). Fields the message lacks: air velocity = the
-    true airspeed along body x, alpha = beta = 0, ``on_ground`` False."""
-    (t, qw, qx, qy, qz, p, q, r, lat, lon, alt, vx, vy, vz, ias, tas, ax, ay,
-     az) = _STATE_UNPACK(state_frame.payload)
-    lat_deg, lon_deg, alt_m = lat * 1e-7, lon * 1e-7, alt * 1e-3
-    n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, home[0], home[1], home[2])
-    g = _MG_TO_M_S2
-    tas_m_s = tas * 0.01
+    alt m of the NED origin), through the reference decoder
+    :func:`~hitl_bridge.mavlink.hil.decode_hil_state_quaternion` (position from lat/lon/alt
+    about home). Fields the message lacks: air velocity = the true airspeed along body x,
+    alpha = beta = 0, ``on_ground`` False. :class:`TruthDecoder` is its compiled fast path."""
+    s = decode_hil_state_quaternion(state_frame)
+    n, e, d = geodetic_to_ned(s.lat_deg, s.lon_deg, s.alt_msl_m, home[0], home[1], home[2])
     return GroundTruth(
-        time_us=t, pos_ned_m=np.array((n, e, d)),
-        vel_ned_m_s=np.array((vx * 0.01, vy * 0.01, vz * 0.01)),
-        q_wxyz=np.array((qw, qx, qy, qz)), omega_frd_rad_s=np.array((p, q, r)),
-        accel_frd_m_s2=np.array((ax * g, ay * g, az * g)),
-        lat_deg=lat_deg, lon_deg=lon_deg, alt_msl_m=alt_m,
-        air_vel_frd_m_s=np.array((tas_m_s, 0.0, 0.0)), airspeed_m_s=tas_m_s,
-        indicated_airspeed_m_s=ias * 0.01, alpha_rad=0.0, beta_rad=0.0, on_ground=False,
+        time_us=s.time_us, pos_ned_m=np.array((n, e, d)), vel_ned_m_s=s.vel_ned_m_s,
+        q_wxyz=s.q_wxyz, omega_frd_rad_s=s.omega_frd_rad_s, accel_frd_m_s2=s.accel_frd_m_s2,
+        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_msl_m=s.alt_msl_m,
+        air_vel_frd_m_s=np.array((s.airspeed_m_s, 0.0, 0.0)), airspeed_m_s=s.airspeed_m_s,
+        indicated_airspeed_m_s=s.indicated_airspeed_m_s, alpha_rad=0.0, beta_rad=0.0,
+        on_ground=False,
     )
 
 
@@ -171,8 +165,7 @@ class TruthDecoder:
         """The frame's truth in :attr:`truth` (returned), the previous one overwritten."""
         home = self.home
         t, lat_deg, lon_deg, alt_m, tas_m_s, ias_m_s = _truth_kernel(
-            np.frombuffer(state_frame.payload, dtype=np.uint8), home[0], home[1], home[2],
-            self._buf)
+            state_frame.payload, home[0], home[1], home[2], self._buf)
         tr = self.truth
         tr.time_us = t
         tr.lat_deg = lat_deg
@@ -184,31 +177,52 @@ class TruthDecoder:
 
 
 @njit(cache=True)
-def _truth_kernel(payload: NDArray[np.uint8], lat0_deg: float, lon0_deg: float,
+def _truth_kernel(payload: RBuf, lat0_deg: float, lon0_deg: float,
                   alt0_m: float, buf: F64) -> tuple[int, float, float, float, float, float]:
     """HIL_STATE_QUATERNION's payload (64 bytes, ``<Q4f3f3i3h2H3h``) into ``buf`` (the
     :data:`_T_POS` ... slices) in SI; returns (time us, lat deg, lon deg, alt m, true and
     indicated airspeed m/s). The arithmetic of the wire units is :func:`truth_from_state`'s."""
-    t = payload[0:8].view(np.uint64)[0]
-    f32 = payload[8:36].view(np.float32)
-    i32 = payload[36:48].view(np.int32)
-    v16 = payload[48:54].view(np.int16)
-    u16 = payload[54:58].view(np.uint16)
-    a16 = payload[58:64].view(np.int16)
-    lat_deg, lon_deg, alt_m = i32[0] * 1e-7, i32[1] * 1e-7, i32[2] * 1e-3
+    t = get_u64(payload, 0)
+    f = np.empty(7)
+    get_f32(payload, 8, f, 0, 7)
+    lat_deg = get_int(payload, 36, 4) * 1e-7
+    lon_deg = get_int(payload, 40, 4) * 1e-7
+    alt_m = get_int(payload, 44, 4) * 1e-3
     n, e, d = geodetic_to_ned(lat_deg, lon_deg, alt_m, lat0_deg, lon0_deg, alt0_m)
     buf[0], buf[1], buf[2] = n, e, d
     for i in range(3):
-        buf[3 + i] = v16[i] * 0.01
-        buf[10 + i] = f32[4 + i]
-        buf[13 + i] = a16[i] * _MG_TO_M_S2
+        buf[3 + i] = get_int(payload, 48 + 2 * i, 2) * 0.01
+        buf[10 + i] = f[4 + i]
+        buf[13 + i] = get_int(payload, 58 + 2 * i, 2) * _MG_TO_M_S2
     for i in range(4):
-        buf[6 + i] = f32[i]
-    tas_m_s = u16[1] * 0.01
+        buf[6 + i] = f[i]
+    tas_m_s = get_uint(payload, 56, 2) * 0.01
     buf[16] = tas_m_s
     buf[17] = 0.0
     buf[18] = 0.0
-    return int(t), lat_deg, lon_deg, alt_m, tas_m_s, u16[0] * 0.01
+    return t, lat_deg, lon_deg, alt_m, tas_m_s, get_uint(payload, 54, 2) * 0.01
+
+
+@njit(cache=True)
+def _state_ok(p: RBuf, min_alt_mm: int, max_alt_mm: int) -> bool:
+    """The checks of :meth:`AutopilotPeer._state_frame` on a HIL_STATE_QUATERNION payload in
+    one compiled call: attitude and rates finite, the quaternion's norm within 0.5..1.5,
+    lat/lon/alt within range."""
+    f = np.empty(7, dtype=np.float32)
+    b = f.view(np.uint8)
+    for k in range(28):
+        b[k] = p[8 + k]
+    for k in range(7):
+        if not math.isfinite(f[k]):
+            return False
+    qn = math.sqrt(float(f[0]) ** 2 + float(f[1]) ** 2 + float(f[2]) ** 2 + float(f[3]) ** 2)
+    if not 0.5 <= qn <= 1.5:
+        return False
+    lat = get_int(p, 36, 4)
+    lon = get_int(p, 40, 4)
+    alt = get_int(p, 44, 4)
+    return (-900_000_000 <= lat <= 900_000_000 and -1_800_000_000 <= lon <= 1_800_000_000
+            and min_alt_mm <= alt <= max_alt_mm)
 
 
 class AutopilotPeer:
@@ -245,7 +259,7 @@ class AutopilotPeer:
             _ID_SENSOR: self._sensor, _ID_GPS: self._gps_frame, _ID_STATE: self._state_frame,
             ID_BATTERY_STATUS: self._battery_frame}
         self._last_sensor_us = 0
-        self._last_controls: Sequence[float] = _ZEROS16
+        self._last_controls: F64 = _ZEROS16
         self._last_armed = False
         self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
         self._seen_epoch = 0
@@ -324,6 +338,11 @@ class AutopilotPeer:
 
     def _state_frame(self, f: RawFrame) -> int:
         self.counters.state_in += 1
+        if _state_ok(f.payload, MIN_ALT_MM, MAX_ALT_MM):
+            self._state = f
+            self._truth = None
+            return 0
+        # refused: the checks once more, field by field, to name what is wrong
         w = _STATE_UNPACK(f.payload)  # time_usec, q[4], rates[3], lat, lon, alt, ...
         for name, i in _STATE_FLOATS:
             finite("HIL_STATE_QUATERNION", name, w[i])
@@ -333,15 +352,13 @@ class AutopilotPeer:
         int_in("HIL_STATE_QUATERNION", "lat", w[8], -900_000_000, 900_000_000)
         int_in("HIL_STATE_QUATERNION", "lon", w[9], -1_800_000_000, 1_800_000_000)
         int_in("HIL_STATE_QUATERNION", "alt", w[10], MIN_ALT_MM, MAX_ALT_MM)
-        self._state = f
-        self._truth = None
-        return 0
+        raise BadField("HIL_STATE_QUATERNION", "payload", w, "refused")  # pragma: no cover
 
     def _battery_frame(self, f: RawFrame) -> int:
         self.counters.battery_in += 1
-        w = _BATTERY_UNPACK(f.payload)
-        in_range("BATTERY_STATUS", "battery_remaining", w[17], -1, 100)  # -1: unknown
-        self.battery = decode_battery_status(f)
+        reading, remaining = parse_battery_status(f)
+        in_range("BATTERY_STATUS", "battery_remaining", remaining, -1, 100)  # -1: unknown
+        self.battery = reading
         return 0
 
     def _sensor(self, f: RawFrame) -> int:
@@ -361,9 +378,9 @@ class AutopilotPeer:
             self._answer(t, self._last_controls, self._last_armed)
             return 1
         self._last_sensor_us = t
-        w = _SENSOR_UNPACK(f.payload)
-        if not math.isfinite(sum(w[1:14])):
+        if not self._sensor_decoder.finite:
             # counted here; the estimator refuses the non-finite samples (and counts them)
+            w = _SENSOR_UNPACK(f.payload)
             name, v = next((n, w[i]) for n, i in _SENSOR_FLOATS if not math.isfinite(w[i]))
             self.guard.refuse(BadField("HIL_SENSOR", name, v, "not finite"))
         if self._gps is not None:
@@ -377,20 +394,29 @@ class AutopilotPeer:
             truth = self._truth
         if self.ideal and truth is None:
             c.no_truth += 1
-            controls: Sequence[float] = _ZEROS16
+            controls: F64 = _ZEROS16
             armed = False
         else:
             bat = self.battery
             ap.step(t, frame, truth,
                     battery_remaining=None if bat is None else float(bat.remaining))
             armed = ap.armed
-            controls = ap.controls().tolist() if armed else _ZEROS16
+            controls = ap.controls() if armed else _ZEROS16
         self._answer(t, controls, armed)
         return 1
 
-    def _answer(self, t: int, controls: Sequence[float], armed: bool) -> None:
-        payload = _ACT_PACK(t, 1, *controls, MODE_FLAG_SAFETY_ARMED if armed else 0)
-        self.ep.send_payload(HIL_ACTUATOR_CONTROLS, payload)
+    def _answer(self, t: int, controls: F64, armed: bool) -> None:
+        """HIL_ACTUATOR_CONTROLS (LOCKSTEP, mode = the armed bit) stamped ``t``: one compiled
+        call packs and frames it (pymavlink's packing on a signing link)."""
+        ep = self.ep
+        if ep.fast:
+            mav = ep.mav
+            end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, mav.seq,
+                                              mav.srcSystem, mav.srcComponent)
+            mav.seq = (mav.seq + 1) & 0xFF
+            ep.send_built([end])
+        else:
+            ep.send(encode_hil_actuator_controls(t, controls, armed))
         self.counters.actuators_out += 1
         self._last_controls, self._last_armed = controls, armed
 

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.autopilot.allocation import AllocatorParams
 from hitl_bridge.autopilot.autopilot import StandInAutopilot
 from hitl_bridge.autopilot.commander.commander import Commander, CommanderParams, GeoPoint
 from hitl_bridge.autopilot.guidance import VtolState
@@ -183,7 +184,7 @@ def build_param_store(autopilot: StandInAutopilot, commander: Commander,
     # allocator (eq. 57's gamma, the active-set iteration limit)
     alloc = autopilot.allocator
 
-    def put_alloc(params: Any) -> None:
+    def put_alloc(params: AllocatorParams) -> None:
         alloc.set_params(params)
 
     add_gains(store, {(): "CA_WLS_"}, lambda: alloc.params, put_alloc,

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import plant_fixtures
 import pytest
-from pymavlink import mavutil
+from net_helpers import memory_url
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.forward import NEVER_FORWARDED
@@ -22,9 +22,10 @@ from hitl_bridge.mavlink.hil import (
     HIL_ACTUATOR_CONTROLS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
-    hil_actuator_controls_payload,
+    encode_hil_actuator_controls,
 )
 from hitl_bridge.mavlink.mav import MavEndpoint
+from hitl_bridge.mavlink.mavfile import TransportMavfile
 from hitl_bridge.mavlink.transport import memory_pair
 from hitl_bridge.sim.plant import Plant
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
@@ -50,7 +51,7 @@ def sensors(peer: MavEndpoint, timeout_s: float = 0.0) -> list[int]:
 
 def answer(peer: MavEndpoint, t_us: int, controls=None, armed=True) -> None:  # type: ignore[no-untyped-def]
     c = np.zeros(16) if controls is None else controls
-    peer.send_payload(HIL_ACTUATOR_CONTROLS, hil_actuator_controls_payload(t_us, c, armed))
+    peer.send(encode_hil_actuator_controls(t_us, c, armed))
 
 
 def lock(bridge: SimBridge, peer: MavEndpoint) -> int:
@@ -218,16 +219,15 @@ def test_link_noise_is_counted_and_never_stops_the_lockstep() -> None:
 
 
 def test_ground_station_sees_heartbeats_and_reaches_the_autopilot() -> None:
-    """A pymavlink ground station on UDP: the autopilot's HEARTBEAT arrives through the
-    bridge, its COMMAND_LONG reaches the autopilot; no HIL message and no SETUP_SIGNING
-    crosses."""
-    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255,
-                                     source_component=190)
-    port = gcs.port.getsockname()[1]
+    """A pymavlink ground station (on an in-memory link: the forwarding is tested, not a
+    socket): the autopilot's HEARTBEAT arrives through the bridge, its COMMAND_LONG reaches
+    the autopilot; no HIL message and no SETUP_SIGNING crosses."""
+    url = memory_url("forwarded-gcs")
+    gcs = TransportMavfile(url)
     plant = build_plant(seed=0)
     ap = build_autopilot(hover_alt_m=2.0, estimator="ideal")
     a, b = memory_pair("fwd")
-    bridge = SimBridge(plant, a, gcs=[f"udpout://127.0.0.1:{port}"], status_interval_s=1e9)
+    bridge = SimBridge(plant, a, gcs=[url], status_interval_s=1e9)
     peer = AutopilotPeer(ap, b)
     seen: list[str] = []
     try:
@@ -307,38 +307,10 @@ def test_in_process_loopback_is_deterministic_and_hovers() -> None:
     np.testing.assert_allclose(plant.x[0:2], 0.0, atol=0.2)  # no horizontal drift
 
 
-def test_fast_framer_equals_the_general_framer_on_clean_and_noisy_streams() -> None:
-    """The lockstep fast path must give the same frames and counters as Framer, chunk by
-    chunk, whatever the chunking and the noise."""
-    from hitl_bridge.mavlink.mav import FastFramer, Framer
-
-    rng = np.random.default_rng(11)
-    ep = MavEndpoint(memory_pair("ff")[0], 1, 1)
-    chunks = []
-    for k in range(3000):
-        good = ep.frame_payload(HIL_ACTUATOR_CONTROLS, HIL_ACTUATOR_CONTROLS.unpacker.pack(
-            k, 1, *rng.standard_normal(16).tolist(), 128))
-        r = rng.integers(6)
-        if r == 0:
-            good = rng.integers(0, 256, 40, dtype=np.uint8).tobytes() + good
-        elif r == 1:
-            good = good[: rng.integers(1, len(good))]
-        elif r == 2:
-            bad = bytearray(good)
-            bad[rng.integers(len(bad))] ^= 0x10
-            good = bytes(bad)
-        chunks.append(good + (good if r == 3 else b""))
-    a, b = Framer(), FastFramer()
-    for c in chunks:
-        fa, fb = a.feed(c), b.feed(c)
-        assert fa == fb
-    assert a.counters == b.counters
-
-
 def test_truth_from_state_undoes_the_wire_units() -> None:
     """HIL_STATE_QUATERNION -> GroundTruth: quaternion and rates float32-exact, position
     within the 1e-7 deg (1.1 cm) lat/lon and 1 mm alt quantisation, velocity within 1 cm/s."""
-    from hitl_bridge.mavlink.hil import hil_state_quaternion_payload
+    from hitl_bridge.mavlink.hil import hil_state_quaternion_frame
     from hitl_bridge.mavlink.mav import Framer
     from hitl_bridge.standin.autopilot_peer import truth_from_state
 
@@ -346,9 +318,9 @@ def test_truth_from_state_undoes_the_wire_units() -> None:
     plant.reset(pos_ned_m=(120.0, -45.0, -150.0), euler_rad=(0.1, -0.2, 2.0),
                 vel_b_m_s=(20.0, 1.0, -0.5), omega_frd_rad_s=(0.1, 0.2, -0.3))
     truth = plant.truth()
-    ep = MavEndpoint(memory_pair("tq")[0], 1, 1)
-    (f,) = Framer().feed(ep.frame_payload(HIL_STATE_QUATERNION,
-                                          hil_state_quaternion_payload(truth)))
+    buf = np.zeros(128, dtype=np.uint8)
+    end = hil_state_quaternion_frame(plant.truth_snapshot(), truth, buf, 0, 0, 1, 1)
+    (f,) = Framer().feed(buf[:end].tobytes())
     home = plant.sim.home
     got = truth_from_state(f, (home.lat_deg, home.lon_deg, home.alt_msl_m))
     np.testing.assert_allclose(got.q_wxyz, truth.q_wxyz, atol=1e-7)  # float32
@@ -363,22 +335,22 @@ def test_truth_decoder_reuses_one_object_with_the_same_bits() -> None:
     :func:`truth_from_state` (bit for bit: the closed loop must not change), frame after frame."""
     import dataclasses
 
-    from hitl_bridge.mavlink.hil import hil_state_quaternion_payload
+    from hitl_bridge.mavlink.hil import hil_state_quaternion_frame
     from hitl_bridge.mavlink.mav import Framer
     from hitl_bridge.standin.autopilot_peer import TruthDecoder, truth_from_state
 
     plant = plant_fixtures.plant()
     home = plant.sim.home
     home3 = (home.lat_deg, home.lon_deg, home.alt_msl_m)
-    ep = MavEndpoint(memory_pair("td")[0], 1, 1)
+    buf = np.zeros(128, dtype=np.uint8)
     dec = TruthDecoder(home3)
     first = None
     for pos, euler in (((120.0, -45.0, -150.0), (0.1, -0.2, 2.0)),
                        ((-3.0, 7.0, -2.0), (-0.3, 0.05, -1.0))):
         plant.reset(pos_ned_m=pos, euler_rad=euler, vel_b_m_s=(20.0, 1.0, -0.5),
                     omega_frd_rad_s=(0.1, 0.2, -0.3))
-        (f,) = Framer().feed(ep.frame_payload(HIL_STATE_QUATERNION,
-                                              hil_state_quaternion_payload(plant.truth())))
+        end = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf, 0, 0, 1, 1)
+        (f,) = Framer().feed(buf[:end].tobytes())
         want, got = truth_from_state(f, home3), dec.decode(f)
         first = got if first is None else first
         assert got is first  # reused, not rebuilt

@@ -1,5 +1,7 @@
 """The SITL bridge against separate processes over real TCP on loopback: bit-for-bit equality
-with the in-process loopback, and an autopilot killed and restarted ten times."""
+with the in-process loopback, and an autopilot killed and restarted ten times (``network``:
+the process boundary over a socket is the point); the commands' bad arguments, refused before
+any link opens."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import plant_fixtures
 import pytest
-from net_helpers import read_port
+from net_helpers import read_port, reap
 
 from hitl_bridge.bridge.lockstep import SimBridge
 from hitl_bridge.experiments.loopback import (
@@ -24,8 +26,6 @@ from hitl_bridge.experiments.loopback import (
     run_two_processes,
 )
 
-pytestmark = pytest.mark.network
-
 PY = sys.executable
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -34,6 +34,7 @@ def _fds() -> int:
     return len(os.listdir("/proc/self/fd"))
 
 
+@pytest.mark.network
 @pytest.mark.parametrize("estimator", ["ideal", "sensors"])
 def test_two_processes_over_tcp_equal_the_in_process_loopback(tmp_path: Path,
                                                               estimator: str) -> None:
@@ -82,6 +83,7 @@ while True:
 """
 
 
+@pytest.mark.network
 def test_autopilot_killed_and_restarted_ten_times(tmp_path: Path) -> None:
     """Each new connection is a new epoch (time from 0, counted); the bridge never hangs
     (every wait below is bounded) and leaks no descriptor or thread."""
@@ -142,6 +144,7 @@ def test_bad_arguments_are_one_line_and_exit_2(argv: list[str]) -> None:
     assert len(errors) == 1 and "Traceback" not in p.stderr
 
 
+@pytest.mark.network
 def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None:
     """SIGTERM while an autopilot is connected: exit 0, one summary line, and a tlog that
     pymavlink reads back to the last complete record. Tick 0 is held until the peer answers
@@ -167,10 +170,7 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
         sitl.send_signal(signal.SIGTERM)
         out, _ = sitl.communicate(timeout=20)
     finally:
-        for p in (sitl, peer):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        reap(sitl, peer)
     assert sitl.returncode == 0
     assert sum(ln.startswith("sitl: 1 epoch(s)") for ln in out.splitlines()) == 1
     log = mavutil.mavlink_connection(str(tlog))
@@ -183,6 +183,7 @@ def test_sigterm_ends_sitl_cleanly_with_the_tlog_flushed(tmp_path: Path) -> None
     assert n["HIL_SENSOR"] - n["HIL_ACTUATOR_CONTROLS"] in (0, 1)  # lockstep, last in flight
 
 
+@pytest.mark.network
 def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path) -> None:
     """--px4-params: PARAM_SET goes out on its own socket once the autopilot answered, while
     the lockstep keeps running (the fake PX4 API port never echoes: the loop must not wait)."""
@@ -213,10 +214,7 @@ def test_px4_params_are_applied_after_the_first_actuator_message(tmp_path: Path)
         assert sitl.wait(timeout=60) == 0
     finally:
         api.close()
-        for p in (sitl, peer):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        reap(sitl, peer)
     assert [f.msg_id for f in Framer().feed(data)] == [mavlink2.MAVLINK_MSG_ID_PARAM_SET]
     got = json.loads(summary.read_text())
     assert got["bridge"]["steps"] == 1000 and got["bridge"]["timeouts"] == 0

@@ -10,7 +10,6 @@ ignores an unknown one, which is reported as not acknowledged.
 from __future__ import annotations
 
 import math
-import socket
 import struct
 import threading
 from pathlib import Path
@@ -36,6 +35,7 @@ from hitl_bridge.core import config
 from hitl_bridge.core.outputs import OutputMapConfig
 from hitl_bridge.core.params import VehicleParams
 from hitl_bridge.mavlink.param_store import ParamType
+from hitl_bridge.mavlink.transport import memory_pair
 
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "configs" / "px4" / "dual_system_hybrid.params"
@@ -249,19 +249,17 @@ def test_real32_encoding_is_ieee_binary32() -> None:
 # --------------------------------------------------------------------------- fake PX4
 
 class FakePx4:
-    """A tiny PX4 parameter server on UDP loopback: PARAM_SET on a known name stores the raw
-    4 bytes (PX4's param_set(param, &set.param_value)) and echoes PARAM_VALUE; an unknown name
-    gets only a STATUSTEXT, as PX4's mavlink_parameters.cpp; ``read_only`` names echo their
-    old value (a firmware that refuses the change)."""
+    """A tiny PX4 parameter server in a thread, on one end of an in-memory link (``link`` is
+    the other: the parameter protocol is tested, not a socket): PARAM_SET on a known name
+    stores the raw 4 bytes (PX4's param_set(param, &set.param_value)) and echoes PARAM_VALUE;
+    an unknown name gets only a STATUSTEXT, as PX4's mavlink_parameters.cpp; ``read_only``
+    names echo their old value (a firmware that refuses the change)."""
 
     def __init__(self, params: dict[str, tuple[bytes, int]], read_only: set[str]) -> None:
         self.params = dict(params)
         self.read_only = read_only
         self.sets_received: list[str] = []
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port = self.sock.getsockname()[1]
+        self.link, self._end = memory_pair("fake-px4")
         self.mav = mavlink2.MAVLink(None, 1, 1)
         self.mav.robust_parsing = True
         self._stop = threading.Event()
@@ -274,16 +272,12 @@ class FakePx4:
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self.sock.close()
+        self._end.close()
+        self.link.close()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(4096)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
+            data = self._end.recv(0.05)
             for msg in self.mav.parse_buffer(data) or []:
                 if msg.get_type() != "PARAM_SET" or msg.target_system != 1:
                     continue
@@ -294,13 +288,13 @@ class FakePx4:
                 if name not in self.params:
                     txt = mavlink2.MAVLink_statustext_message(6, f"[pm] unknown param: {name}"
                                                               .encode())
-                    self.sock.sendto(txt.pack(self.mav), addr)
+                    self._end.send(txt.pack(self.mav))
                     continue
                 old_raw, ptype = self.params[name]
                 if name not in self.read_only:
                     self.params[name] = (raw, ptype)
                 stored = self.params[name][0]
-                self.sock.sendto(self._param_value(name, stored, ptype), addr)
+                self._end.send(self._param_value(name, stored, ptype))
 
     def _param_value(self, name: str, raw: bytes, ptype: int) -> bytes:
         idx = sorted(self.params).index(name)
@@ -312,10 +306,7 @@ class FakePx4:
         return frame
 
 
-@pytest.mark.network
 def test_apply_params_against_fake_px4() -> None:
-    from hitl_bridge.mavlink.transport import open_transport
-
     i32 = int(ParamType.INT32)
     f32 = int(ParamType.REAL32)
     known = {"VT_TYPE": (struct.pack("<i", 0), i32),
@@ -328,11 +319,7 @@ def test_apply_params_against_fake_px4() -> None:
             Px4Param("CA_SV_CS1_TYPE", 14, ParamType.INT32),
             Px4Param("SYS_AUTOSTART", 4001, ParamType.INT32)]
     with FakePx4(known, read_only={"SYS_AUTOSTART"}) as px4:
-        link = open_transport(f"udpout://127.0.0.1:{px4.port}")
-        try:
-            result = apply_params(link, want, timeout_s=0.2, retries=1)
-        finally:
-            link.close()
+        result = apply_params(px4.link, want, timeout_s=0.2, retries=1)
         stored = dict(px4.params)
         sets = list(px4.sets_received)
     assert result.accepted == ["VT_TYPE", "MPC_THR_HOVER", "CA_SV_CS1_TYPE"]
@@ -349,14 +336,15 @@ def test_apply_params_against_fake_px4() -> None:
     assert "no echo (unknown?): NOT_A_PX4_PARAM" in result.summary()
 
 
-@pytest.mark.network
 def test_apply_params_without_peer_returns_all_unacknowledged() -> None:
-    # a bound UDP socket that never answers: the call must return, not hang
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
-        silent.bind(("127.0.0.1", 0))
-        port = silent.getsockname()[1]
+    # a peer that never answers: the call must return, not hang
+    ours, silent = memory_pair("silent-px4")
+    try:
         params = read_param_file(PARAMS)[:2]
-        result = apply_params(f"udpout://127.0.0.1:{port}", params, timeout_s=0.05, retries=1)
+        result = apply_params(ours, params, timeout_s=0.05, retries=1)
+    finally:
+        ours.close()
+        silent.close()
     assert result.not_acknowledged == [p.name for p in params]
     assert all(o.attempts == 2 for o in result.outcomes)
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import select
-import socket
 import threading
 import time
 import tty
@@ -14,16 +13,16 @@ import tty
 import numpy as np
 import plant_fixtures
 import pytest
+from net_helpers import memory_url
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.realtime import LatenessHistogram, RealtimeBridge
 from hitl_bridge.mavlink.hil import (
-    HIL_ACTUATOR_CONTROLS,
     HIL_SENSOR,
-    hil_actuator_controls_payload,
+    encode_hil_actuator_controls,
 )
 from hitl_bridge.mavlink.mav import Framer, MavEndpoint
-from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.mavlink.transport import memory_pair, open_transport
 from hitl_bridge.sim.plant import Plant
 
 DT_US = 4000
@@ -33,9 +32,8 @@ DT_US = 4000
 def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
     master, slave = os.openpty()
     tty.setraw(master)
-    gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    gcs_sock.bind(("127.0.0.1", 0))
-    gcs_port = gcs_sock.getsockname()[1]
+    gcs_url = memory_url("realtime-gcs")  # a ground-station link to forward to, no socket
+    gcs = open_transport(gcs_url)
     plant = plant_fixtures.plant()
     plant.reset(on_ground=True)
     n_steps = 500  # 2 s at 250 Hz
@@ -46,7 +44,7 @@ def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
             time.sleep(0.03)  # 7.5 periods: this step and the next ones start late
 
     bridge = RealtimeBridge(plant, f"serial://{os.ttyname(slave)}?baud=921600", on_step=late,
-                            gcs=[f"udpout://127.0.0.1:{gcs_port}"], status_interval_s=1e9)
+                            gcs=[gcs_url], status_interval_s=1e9)
     result: dict[str, object] = {}
     worker = threading.Thread(target=lambda: result.update(stats=bridge.run(n_steps * 0.004)))
     # the "flight controller" end: HIL_SENSOR in, one armed command with 0.6 throttle
@@ -55,8 +53,7 @@ def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
     times: list[int] = []
     cmd = np.zeros(16)
     cmd[:4] = 0.6
-    command = fc.frame_payload(HIL_ACTUATOR_CONTROLS,
-                               hil_actuator_controls_payload(0, cmd, True, lockstep=False))
+    command = fc.pack(encode_hil_actuator_controls(0, cmd, True, lockstep=False))
     heartbeat = mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3).pack(fc.mav)
     worker.start()
     try:
@@ -83,10 +80,9 @@ def test_every_step_goes_out_in_order_and_a_late_step_is_caught_up() -> None:
     assert np.all(plant.rotor_speeds_rad_s[:4] > 100.0)
     assert bridge.counters.actuator_in == 1 and bridge.last_flags == 0
     # the flight controller's heartbeat reached the ground station, no HIL traffic did
-    gcs_sock.settimeout(1.0)
-    data, _ = gcs_sock.recvfrom(65536)
+    data = gcs.recv(1.0)
     ids = [f.msg_id for f in Framer().feed(data)]
-    gcs_sock.close()
+    gcs.close()
     assert ids == [mavlink2.MAVLINK_MSG_ID_HEARTBEAT]
     assert bridge.forwarder.counters.to_gcs == 1
 
@@ -129,22 +125,36 @@ def test_a_flight_controller_that_stops_reading_costs_frames_not_real_time() -> 
         link = bridge.transport.counters
         assert stats.steps == 1000 and plant.tick == 1000
         assert link.full > 0 and link.dropped == link.full + link.write_stalls
-        assert link.write_stalls <= 1  # at most the frame that met the full buffer
+        # the kernel moves what the pty took to the master's side on a worker thread: under
+        # load that can come late and free some room once more (at most the line discipline's
+        # 4 kB read buffer, N_TTY_BUF_SIZE, since nobody reads), so a frame or two may still
+        # be taken in part; not one per frame after the buffer filled, as pyserial's wait did
+        assert link.write_stalls <= 3
         got = b""
+        deadline = time.monotonic() + 30.0  # the same worker delivers the bytes: wait on them
+        while len(got) < link.bytes_out and time.monotonic() < deadline:
+            if select.select([master], [], [], 0.1)[0]:
+                got += os.read(master, 65536)
         while select.select([master], [], [], 0.0)[0]:
             got += os.read(master, 65536)
     finally:
         bridge.close()
         os.close(master)
         os.close(slave)
-    # what was counted out arrived, plus at most the part of the one frame that timed out
-    # (pyserial does not say how much of it it wrote; a MAVLink 2 frame is <= 280 bytes)
+    # what was counted out arrived, plus at most the part of the frames that timed out
+    # (pyserial does not say how much of one it wrote; a MAVLink 2 frame is <= 280 bytes)
     assert link.bytes_out <= len(got) < link.bytes_out + 280 * link.write_stalls + 1
     framer = Framer()
-    sensor_times = [int(f.unpack()[0]) for f in framer.feed(got) if f.msg_id == HIL_SENSOR.id]
-    # the first frames, in order from tick 0, then the rest dropped: no frame cut in two
-    # except possibly the one that timed out
-    assert sensor_times == [k * DT_US for k in range(len(sensor_times))]
+    frames = framer.feed(got)
+    sensors = [(i, int(f.unpack()[0])) for i, f in enumerate(frames) if f.msg_id == HIL_SENSOR.id]
+    sensor_times = [t for _, t in sensors]
+    # the first frames, in order from tick 0, then the rest dropped whole; what the late room
+    # let through after the first gap is at most those 4 kB (and a frame's slack for the
+    # kernel's buffer chunks), still in order
+    assert sensor_times[0] == 0 and all(t % DT_US == 0 for t in sensor_times)
+    assert sensor_times == sorted(set(sensor_times))
+    gap = next((i for k, (i, t) in enumerate(sensors) if t != k * DT_US), len(frames))
+    assert sum(len(f.frame) for f in frames[gap:]) <= 4096 + 280
     assert 100 < len(sensor_times) < 1000
     assert framer.counters.bad_crc <= link.write_stalls
 

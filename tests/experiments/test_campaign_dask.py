@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from net_helpers import wait_for
+from net_helpers import reap, wait_for
 
 from hitl_bridge.core.paths import CONFIG_DIR
 from hitl_bridge.experiments.campaign import campaign, run_metrics
@@ -144,9 +144,7 @@ def test_an_interrupted_campaign_resumes_without_flying_a_run_twice(
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=120)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        reap(p)
     before = (out / "results.jsonl").read_bytes()
     stored = _lines(out / "results.jsonl")
     if p.returncode == 0:

@@ -28,6 +28,7 @@ from hitl_bridge.mavlink.hil import HilSensorEncoder
 from hitl_bridge.model.layout import N_ROTORS
 from hitl_bridge.sim.faults import FaultSpec, FaultTarget, FaultType
 from hitl_bridge.sim.plant import Plant, StillAir
+from hitl_bridge.sim.sensors import SensorSuite
 from hitl_bridge.sim.trim import hover_trim
 from hitl_bridge.standin.failure_injection import FailureInjection, FailureType, FailureUnit
 
@@ -186,11 +187,13 @@ def test_noise_factor_scales_the_standard_deviation() -> None:
     nominal = _sensor_plant(seed=9)
     faulty = _sensor_plant(seed=9, faults=(_spec("accelerometer", "noise", noise_factor=k),
                                            _spec("barometer", "noise", noise_factor=k)))
+    suite_n, suite_f = nominal.sensor_suite, faulty.sensor_suite
+    assert isinstance(suite_n, SensorSuite) and isinstance(suite_f, SensorSuite)
     e_nom, e_flt, b_nom, b_flt = [], [], [], []
     for _ in range(1000):
         truth = nominal.truth().accel_frd_m_s2.copy()
-        bias_n = nominal.sensor_suite.imu_bias[:3]
-        bias_f = faulty.sensor_suite.imu_bias[:3]
+        bias_n = suite_n.imu_bias[:3]
+        bias_f = suite_f.imu_bias[:3]
         a, b = nominal.sample_sensors(), faulty.sample_sensors()
         if a.imu is not None and b.imu is not None:
             e_nom.append(a.imu.accel_frd_m_s2 - truth - bias_n)

@@ -119,6 +119,23 @@ def test_verdicts_and_writers_on_synthetic_results() -> None:
     assert "3.456 s" in md and "35.044 s" in md
 
 
+def test_a_run_whose_autopilot_fell_behind_is_flagged() -> None:
+    """A two-process run whose merged log lacks the autopilot's rows for some ticks (it was
+    stopped where it stood, behind real time) says so in the Runs table; a whole one does not."""
+    ver = rp.verdicts(_results(4, {k: dict(v) for k, v in TABLES[4].rows.items()}))
+    link = {"mode": "tcp", "bridge": {"steps": 75_000, "timeouts": 0}}
+    behind = {"name": "7_hitl_mission_ndi", "sim_time_s": 300.0, "wall_s": 310.0,
+              "link": {**link, "rows_without_autopilot": 14_280}}
+    whole = {"name": "7_hitl_mission_fxtdo-fxtismc", "sim_time_s": 300.0, "wall_s": 305.0,
+             "link": {**link, "rows_without_autopilot": 0}}
+    assert rp.autopilot_behind(whole) is None and rp.autopilot_behind({"name": "x"}) is None
+    lines = rp.tables_markdown(ver, runs=[behind, whole]).splitlines()
+    row_b = next(ln for ln in lines if ln.startswith("| 7_hitl_mission_ndi |"))
+    row_w = next(ln for ln in lines if ln.startswith("| 7_hitl_mission_fxtdo-fxtismc |"))
+    assert "no row for 14280 of 75000 ticks" in row_b and "not comparable" in row_b
+    assert "| ok |" in row_w
+
+
 def test_missing_run_gives_nan_not_a_verdict() -> None:
     res = _results(2, {k: dict(v) for k, v in TABLES[2].rows.items()})
     del res[(2, "ndi")]

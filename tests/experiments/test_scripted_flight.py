@@ -1,7 +1,8 @@
 """The scripted-flight ground station (hitl_bridge.experiments.scripted_flight) against the
 stand-in's ground-station server: the client PX4's SITL tests and the PX4 mission use, proven
 here without PX4 on the same protocol (heartbeat, SET_MESSAGE_INTERVAL, the mission upload,
-DO_SET_MODE, arming, EXTENDED_SYS_STATE, GLOBAL_POSITION_INT)."""
+DO_SET_MODE, arming, EXTENDED_SYS_STATE, GLOBAL_POSITION_INT), over an in-memory link: the
+protocol, not the socket (the UDP client is PX4's, tested with PX4)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from net_helpers import free_udp_port
+from net_helpers import memory_url
 from numpy.testing import assert_allclose
 from point_mass_double import PointMassVehicleDouble
 from pymavlink.dialects.v20 import common as mavlink2
@@ -26,8 +27,6 @@ from hitl_bridge.experiments.scripted_flight import GroundStationClient
 from hitl_bridge.mavlink.param_store import ParamStore
 from hitl_bridge.standin.gcs import GcsServer, VehicleView, view_from_state
 
-pytestmark = pytest.mark.network
-
 ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
 M = mavlink2
 
@@ -36,11 +35,10 @@ class Vehicle:
     """The stand-in's commander and server over a kinematic double, ticking 20 ms of sim time
     every ~2 ms of wall time in a thread."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, url: str) -> None:
         self.veh = PointMassVehicleDouble(dt_s=0.02)
         self.cmdr = Commander(CommanderParams(disarm_preflight_s=0.0), ORIGIN)
-        self.server = GcsServer([f"udpout://127.0.0.1:{port}"], self._view(), self.cmdr,
-                                ParamStore())
+        self.server = GcsServer([url], self._view(), self.cmdr, ParamStore())
         self.max_north_m = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -69,9 +67,9 @@ class Vehicle:
 
 
 def test_client_flies_an_uploaded_mission_on_the_standin() -> None:
-    port = free_udp_port()
-    gcs = GroundStationClient(port, 1, error=AssertionError, stage_timeout_s=30.0)
-    vehicle = Vehicle(port)
+    url = memory_url("scripted-flight")
+    gcs = GroundStationClient(0, 1, error=AssertionError, stage_timeout_s=30.0, link=url)
+    vehicle = Vehicle(url)
     try:
         gcs.wait("the heartbeat", lambda: gcs.hb is not None)
         assert gcs.hb.autopilot == M.MAV_AUTOPILOT_PX4 and gcs.armed is False
@@ -112,8 +110,8 @@ def test_client_flies_an_uploaded_mission_on_the_standin() -> None:
 
 
 def test_client_times_out_with_the_callers_error() -> None:
-    port = free_udp_port()
-    gcs = GroundStationClient(port, 7, error=LookupError, stage_timeout_s=0.3)
+    gcs = GroundStationClient(0, 7, error=LookupError, stage_timeout_s=0.3,
+                              link=memory_url("nobody"))  # no vehicle at the other end
     try:
         with pytest.raises(LookupError, match="timed out waiting for a heartbeat"):
             gcs.wait("a heartbeat", lambda: gcs.hb is not None)

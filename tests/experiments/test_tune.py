@@ -113,6 +113,7 @@ def test_the_fair_sweep_on_the_dask_engine_finds_the_shipped_fair_gains(tmp_path
         "runs"] == 36
 
 
+@pytest.mark.network  # a TCP connect to a Dask scheduler, as test_campaign_dask's
 def test_an_unreachable_scheduler_is_one_line(tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str]) -> None:
     from hitl_bridge.cli.main import main

@@ -1,14 +1,17 @@
 """HIL codec: every field round-trips in its wire unit; frame sizes; fields_updated bits; the fast
-payload path is byte-identical to pymavlink's packing; pymavlink decodes what we send."""
+path's frames are byte-identical to pymavlink's packing (here on fixed values; over random values
+in test_hil_compiled.py); pymavlink decodes what we send."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.core.measurements import (
@@ -56,11 +59,34 @@ def truth() -> GroundTruth:
     )
 
 
-def roundtrip(msg_cls: type, payload: bytes) -> tuple[RawFrame, Any, bytes]:
-    """Frame a payload on one endpoint, receive it on another: (raw frame, pymavlink msg, bytes)."""
+def built(pack: Callable[[NDArray[np.uint8], int, int, int, int], int], seq: int = 0,
+          sysid: int = 1, compid: int = 1) -> bytes:
+    """The frame a compiled packer writes: ``pack(buf, off, seq, sysid, compid)``."""
+    buf = np.zeros(256, dtype=np.uint8)
+    end = pack(buf, 0, seq, sysid, compid)
+    return buf[:end].tobytes()
+
+
+def sensor_frame(sf: SensorFrame, sensor_id: int = 0,
+                 enc: HilSensorEncoder | None = None) -> bytes:
+    e = enc if enc is not None else HilSensorEncoder(sensor_id)
+    return built(lambda b, o, s, y, c: e.frame_into(sf, b, o, s, y, c))
+
+
+def gps_frame(g: GpsSample) -> bytes:
+    return built(lambda b, o, s, y, c: hil.hil_gps_frame(g, b, o, s, y, c))
+
+
+def actuator_frame(t_us: int, controls: NDArray[np.float64], armed: bool) -> bytes:
+    return built(lambda b, o, s, y, c: hil.hil_actuator_controls_frame(
+        t_us, controls, armed, b, o, s, y, c))
+
+
+def roundtrip(frame: bytes) -> tuple[RawFrame, Any, bytes]:
+    """Send a frame on one endpoint, receive it on another: (raw frame, pymavlink msg, bytes)."""
     a, b = memory_pair()
-    tx, rx = MavEndpoint(a, 1, 1), MavEndpoint(b, 2, 1)
-    frame = tx.send_payload(msg_cls, payload)
+    rx = MavEndpoint(b, 2, 1)
+    a.send(frame)
     frames = rx.recv_frames(0.1)
     assert len(frames) == 1
     return frames[0], rx.decode(frames[0]), frame
@@ -76,47 +102,38 @@ def test_full_frame_sizes_match_protocol() -> None:
 
 
 def test_hil_sensor_with_nonzero_id_is_77_bytes_and_id0_is_trimmed() -> None:
-    _, _, frame = roundtrip(hil.HIL_SENSOR, HilSensorEncoder(1).payload(full_frame()))
+    _, _, frame = roundtrip(sensor_frame(full_frame(), 1))
     assert len(frame) == 77
     # id = 0 (last byte) and the high bytes of fields_updated are zero: 3 bytes trimmed
-    _, msg, frame = roundtrip(hil.HIL_SENSOR, HilSensorEncoder(0).payload(full_frame()))
+    _, msg, frame = roundtrip(sensor_frame(full_frame(), 0))
     assert len(frame) == 74
     assert msg.id == 0 and msg.fields_updated == 0x1FFF
 
 
 @pytest.mark.parametrize("sensor_id", [0, 3])
-def test_fast_payload_path_is_byte_identical_to_pymavlink_pack(sensor_id: int) -> None:
-    enc = HilSensorEncoder(sensor_id)
-    a, _ = memory_pair()
-    ep = MavEndpoint(a, 7, 1)
+def test_fast_path_is_byte_identical_to_pymavlink_pack(sensor_id: int) -> None:
+    enc, ref = HilSensorEncoder(sensor_id), HilSensorEncoder(sensor_id)
     mav = mavlink2.MAVLink(None, 7, 1)
+    buf = np.zeros(128, dtype=np.uint8)
     for seq in range(3):
         mav.seq = seq
-        expected = enc.encode(full_frame(4000 * seq)).pack(mav)
-        assert ep.frame_payload(hil.HIL_SENSOR, enc.payload(full_frame(4000 * seq))) == expected
-    mav.seq = ep.mav.seq
-    msg = hil.encode_hil_actuator_controls(5, np.linspace(-1, 1, 16), armed=True)
-    payload = hil.hil_actuator_controls_payload(5, np.linspace(-1, 1, 16), armed=True)
-    assert ep.frame_payload(hil.HIL_ACTUATOR_CONTROLS, payload) == msg.pack(mav)
-    # the truth (its integer fields rounded by one kernel call), in range and saturated; GPS
-    fast = truth()
-    sat = truth()
-    sat.vel_ned_m_s = np.array([500.0, -500.0, 0.125])
-    sat.accel_frd_m_s2 = np.array([400.0, -400.0, 0.0])
-    sat.airspeed_m_s = 900.0
-    for tr in (fast, sat):
-        mav.seq = ep.mav.seq
-        expected = hil.encode_hil_state_quaternion(tr).pack(mav)
-        assert ep.frame_payload(hil.HIL_STATE_QUATERNION,
-                                hil.hil_state_quaternion_payload(tr)) == expected
-    mav.seq = ep.mav.seq
+        expected = ref.encode(full_frame(4000 * seq)).pack(mav)
+        assert buf[:enc.frame_into(full_frame(4000 * seq), buf, 0, seq, 7, 1)].tobytes() == \
+            expected
+    mav.seq = 3
+    controls = np.linspace(-1, 1, 16)
+    msg = hil.encode_hil_actuator_controls(5, controls, armed=True)
+    assert built(lambda b, o, s, y, c: hil.hil_actuator_controls_frame(
+        5, controls, True, b, o, s, y, c), 3, 7, 1) == msg.pack(mav)
+    mav.seq = 4
     expected = hil.encode_hil_gps(gps_sample()).pack(mav)
-    assert ep.frame_payload(hil.HIL_GPS, hil.hil_gps_payload(gps_sample())) == expected
+    assert built(lambda b, o, s, y, c: hil.hil_gps_frame(gps_sample(), b, o, s, y, c),
+                 4, 7, 1) == expected
 
 
 def test_hil_sensor_round_trip_every_field() -> None:
     f = full_frame(123_456_000)
-    raw, msg, _ = roundtrip(hil.HIL_SENSOR, HilSensorEncoder(0).payload(f))
+    raw, msg, _ = roundtrip(sensor_frame(f))
     for decoded in (hil.decode_hil_sensor(raw), hil.decode_hil_sensor(msg)):
         assert decoded.time_us == 123_456_000
         assert f.imu is not None and decoded.imu is not None
@@ -191,7 +208,6 @@ def test_reusing_sensor_decoder_equals_decode_hil_sensor() -> None:
     enc = HilSensorEncoder(0)
     dec = hil.HilSensorDecoder()
     framer = Framer()
-    tx = MavEndpoint(memory_pair()[0], 1, 1)
     t = 4000
     frames = [full_frame(t)]
     for imu in (True, False):
@@ -207,12 +223,12 @@ def test_reusing_sensor_decoder_equals_decode_hil_sensor() -> None:
     for i, sf in enumerate(frames):
         if sf.imu is not None:  # different values each tick
             sf.imu.accel_frd_m_s2 = sf.imu.accel_frd_m_s2 + 0.1 * i
-        (raw,) = framer.feed(tx.frame_payload(hil.HIL_SENSOR, enc.payload(sf)))
+        (raw,) = framer.feed(sensor_frame(sf, enc=enc))
         got = dec.decode(raw)
         out = got if out is None else out
         assert got is out
         _same_sensor_frame(got, hil.decode_hil_sensor(raw))
-    (raw,) = framer.feed(tx.frame_payload(hil.HIL_GPS, hil.hil_gps_payload(gps_sample())))
+    (raw,) = framer.feed(gps_frame(gps_sample()))
     with pytest.raises(ValueError, match="HIL_SENSOR"):
         dec.decode(raw)
 
@@ -227,7 +243,7 @@ def test_non_finite_sensor_value_is_refused() -> None:
 
 def test_hil_gps_round_trip_and_units() -> None:
     g = gps_sample()
-    raw, msg, frame = roundtrip(hil.HIL_GPS, hil.hil_gps_payload(g))
+    raw, msg, frame = roundtrip(gps_frame(g))
     assert len(frame) == 48  # id = 0 and yaw = 0 (extension) are the last 3 bytes: trimmed
     assert (msg.lat, msg.lon, msg.alt) == (473977419, 85455938, 488123)  # degE7, mm
     assert (msg.vn, msg.ve, msg.vd) == (321, -456, 78)  # cm/s
@@ -256,7 +272,8 @@ def test_hil_gps_cog_unknown_when_still() -> None:
 
 def test_hil_state_quaternion_round_trip_and_units() -> None:
     t = truth()
-    raw, msg, frame = roundtrip(hil.HIL_STATE_QUATERNION, hil.hil_state_quaternion_payload(t))
+    raw, msg, frame = roundtrip(hil.encode_hil_state_quaternion(t).pack(
+        mavlink2.MAVLink(None, 1, 1)))
     assert len(frame) == 76
     assert_allclose(msg.attitude_quaternion, t.q_wxyz, rtol=F32_RTOL)
     assert (msg.vx, msg.vy, msg.vz) == (1230, -120, 40)  # cm/s
@@ -279,8 +296,7 @@ def test_hil_state_quaternion_round_trip_and_units() -> None:
 
 def test_hil_actuator_controls_round_trip_flags_and_mode() -> None:
     controls = np.array([0.1, 0.2, 0.3, 0.4, 0.5, -1.0, 0.25, -0.75] + [0.0] * 8)
-    raw, msg, frame = roundtrip(hil.HIL_ACTUATOR_CONTROLS,
-                                hil.hil_actuator_controls_payload(64_000, controls, armed=True))
+    raw, msg, frame = roundtrip(actuator_frame(64_000, controls, True))
     assert len(frame) == 93  # mode = 128 is the last byte: nothing trimmed
     assert msg.flags == 1 and msg.mode == 128
     for d in (hil.decode_hil_actuator_controls(raw), hil.decode_hil_actuator_controls(msg)):
@@ -303,42 +319,15 @@ def test_decoder_refuses_the_wrong_message() -> None:
 
 def test_pymavlink_parser_reads_our_frames() -> None:
     # interoperability: pymavlink's own parser (as MAVProxy / mavutil use it) accepts our frames
-    a, _ = memory_pair()
-    ep = MavEndpoint(a, 1, 1)
-    stream = b"".join([
-        ep.frame_payload(hil.HIL_SENSOR, HilSensorEncoder(0).payload(full_frame())),
-        ep.frame_payload(hil.HIL_GPS, hil.hil_gps_payload(gps_sample())),
-        ep.frame_payload(hil.HIL_STATE_QUATERNION, hil.hil_state_quaternion_payload(truth())),
-    ])
+    from hitl_bridge.experiments.loopback import build_plant
+
+    plant = build_plant(seed=0)
+    buf = np.zeros(256, dtype=np.uint8)
+    off = HilSensorEncoder(0).frame_into(full_frame(), buf, 0, 0, 1, 1)
+    off = hil.hil_gps_frame(gps_sample(), buf, off, 1, 1, 1)
+    off = hil.hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf, off, 2, 1, 1)
+    stream = buf[:off].tobytes()
     msgs = mavlink2.MAVLink(None, 2, 1).parse_buffer(stream)
     assert [m.get_type() for m in msgs] == ["HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION"]
     assert [m.get_seq() for m in msgs] == [0, 1, 2]
     assert Framer().feed(stream)[2].msg_id == 115
-
-
-def test_state_packer_from_the_plant_snapshot_is_byte_identical() -> None:
-    """The simulator's per-tick HIL_STATE_QUATERNION (one compiled call on the plant's truth
-    snapshot) gives exactly the bytes of the field-by-field encoder, over random states that
-    include saturated velocities (int16 cm/s) and accelerations (int16 mG), and refuses NaN."""
-    from hitl_bridge.core.measurements import ActuatorInputs
-    from hitl_bridge.experiments.loopback import build_plant
-
-    plant = build_plant(seed=0)
-    packer = hil.HilStatePacker()
-    rng = np.random.default_rng(5)
-    saturated = 0
-    for k in range(200):
-        speed = 400.0 if k % 4 == 0 else 25.0  # > 327.67 m/s saturates vx, vy, vz
-        plant.reset(pos_ned_m=rng.uniform(-2000, 2000, 3), euler_rad=rng.uniform(-3, 3, 3),
-                    vel_b_m_s=rng.uniform(-speed, speed, 3),
-                    omega_frd_rad_s=rng.uniform(-5, 5, 3))
-        tr = plant.truth()
-        payload = packer.payload(plant.truth_snapshot(), tr)
-        assert payload == hil.hil_state_quaternion_payload(tr)
-        fields = hil.HIL_STATE_QUATERNION.unpacker.unpack(payload)
-        saturated += any(abs(v) == 32767 for v in fields[11:14] + fields[16:19])
-    assert saturated >= 10  # the saturation branch was exercised
-    plant.x[0] = math.nan  # a diverged state: a one-line error, nothing sent
-    plant.step(ActuatorInputs.zeros())
-    with pytest.raises(ValueError, match="non-finite"):
-        packer.payload(plant.truth_snapshot(), plant.truth())

@@ -57,11 +57,13 @@ EXAMPLES = 60  # 60 x (1000 valid + ~1000 damaged) frames > 100,000 frames acros
 @settings(max_examples=EXAMPLES, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), chunk=st.integers(1, 700))
 @example(seed=6603, chunk=1)  # a v1 phantom (plen 100 for a 27-byte message) passed the CRC
+@example(seed=87840, chunk=1)  # a v2 phantom: a truncated copy's CRC matched by chance
 def test_interleaved_garbage_never_raises_and_valid_frames_survive(seed: int, chunk: int) -> None:
     rng = random.Random(seed)
     good = valid_frames(FRAMES_PER_EXAMPLE, seed)
     stream = bytearray()
     expected_times = []
+    at = {}  # where each intact frame starts in the stream
     damaged = 0
     for i, f in enumerate(good):
         r = rng.random()
@@ -70,6 +72,7 @@ def test_interleaved_garbage_never_raises_and_valid_frames_survive(seed: int, ch
         elif r < 0.8:
             stream += corrupt(good[(i + 7) % len(good)], rng)
             damaged += 1
+        at[i] = len(stream)
         stream += f
         if i % 5 != 4:
             expected_times.append(i)
@@ -77,14 +80,36 @@ def test_interleaved_garbage_never_raises_and_valid_frames_survive(seed: int, ch
     frames = []
     for k in range(0, len(stream), chunk):  # arbitrary chunking, as a socket delivers it
         frames += framer.feed(bytes(stream[k:k + chunk]))
-    got_times = [f.unpack()[0] for f in frames if f.msg_id == hil.HIL_ACTUATOR_CONTROLS.id]
     # Every intact frame is recovered, whatever precedes it: the framer rescans after each
     # failed candidate. A corrupted copy of an earlier frame can pass only if the damage
-    # missed it entirely (a truncation never does; a rewrite with the same bytes can),
-    # so the recovered set contains all intact frames, in order.
+    # missed it entirely (a rewrite with the same bytes), or, once in 65,536 damaged
+    # candidates, by the 16-bit CRC: a truncated copy whose claimed length runs into the
+    # next intact frame and whose CRC matches by chance is a valid frame to any parser, and
+    # it swallows the frame it overlaps (seed 87840, chunk 1: the first 29 bytes of one
+    # frame and 64 of the next). So: at most 2 such phantoms per example (about 500
+    # candidates each: a third is 2.2e-9), and every intact frame missing is overlapped
+    # by one; all the others recovered, in order.
+    gset = set(good)
+    spans, cursor = [], 0
+    for rf in frames:
+        p = stream.find(rf.frame, cursor)
+        assert p >= 0  # every frame is bytes of the stream, in order
+        cursor = p + len(rf.frame)
+        if rf.frame not in gset:
+            spans.append((p, cursor))
+    assert len(spans) <= 2
+    phantom_times = {f.unpack()[0] for f in frames if f.frame not in gset
+                     and f.msg_id == hil.HIL_ACTUATOR_CONTROLS.id}
+
+    def swallowed(i: int) -> bool:
+        a, b = at[i], at[i] + len(good[i])
+        return any(p < b and a < q for p, q in spans)
+
+    got_times = [f.unpack()[0] for f in frames if f.msg_id == hil.HIL_ACTUATOR_CONTROLS.id
+                 and f.frame in gset]
     it = iter(got_times)
-    assert all(t in it for t in expected_times)
-    assert len(got_times) <= len(expected_times) + damaged
+    assert all(t in it for t in expected_times if not swallowed(t))
+    assert len(got_times) + len(phantom_times) <= len(expected_times) + damaged
     c = framer.counters
     assert c.frames_in == len(frames)
     assert c.garbage_bytes > 0
@@ -141,7 +166,7 @@ def test_endpoint_round_trip_seq_and_decode() -> None:
     sim.send(_MAV.heartbeat_encode(6, 8, 0, 0, 4))
     enc = hil.HilSensorEncoder(0)
     frame = SensorFrame(time_us=4000)
-    sim.send_payload(hil.HIL_SENSOR, enc.payload(frame))
+    sim.send_built([enc.frame_into(frame, sim.txbuf, 0, sim.take_seq(), 1, 1)])
     msgs = ap.recv_messages(0.1)
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HIL_SENSOR"]
     assert [m.get_seq() for m in msgs] == [0, 1]  # one sequence across both send paths
@@ -159,7 +184,8 @@ def test_tlog_is_readable_by_mavutil(tmp_path: Path) -> None:
     ap = MavEndpoint(b, 1, 1)
     enc = hil.HilSensorEncoder(0)
     for tick in range(5):
-        sim.send_payload(hil.HIL_SENSOR, enc.payload(SensorFrame(time_us=tick * 4000)))
+        end = enc.frame_into(SensorFrame(time_us=tick * 4000), sim.txbuf, 0, sim.take_seq(), 1, 1)
+        sim.send_built([end])
         ap.send(hil.encode_hil_actuator_controls(tick * 4000, np.full(16, 0.5), True))
         sim.recv_frames(0.1)  # received frames are logged too
     sim.close()

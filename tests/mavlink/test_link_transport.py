@@ -231,3 +231,39 @@ def test_serial_over_a_pseudo_terminal_pair() -> None:
 def test_serial_missing_device_is_an_oserror() -> None:
     with pytest.raises(OSError, match="ttyDOESNOTEXIST"):
         open_transport("serial:///dev/ttyDOESNOTEXIST?baud=57600")
+
+
+def test_pymavlink_connection_on_a_memory_link() -> None:
+    """TransportMavfile: pymavlink's ground-station API on a ``memory://`` pair. A HEARTBEAT
+    sent by one end is what wait_heartbeat returns at the other, field for field, in
+    MAVLink 2 (the v2 magic 0xFD on the wire) and from the sender's system; a signed frame
+    carries its 13-byte signature; mavutil's process-wide dialect is left alone."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as m2
+
+    from hitl_bridge.mavlink.mavfile import TransportMavfile
+
+    dialect = mavutil.current_dialect
+    a_end, b_end = memory_pair("mavfile")
+    a = TransportMavfile(a_end, source_system=1, source_component=1)
+    b = TransportMavfile(b_end)  # a ground station: 255/190
+    seen: list[bytes] = []
+    try:
+        a.mav.heartbeat_send(m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_PX4, 81, 7, 4, 3)
+        hb = b.wait_heartbeat(timeout=2.0)
+        assert hb is not None and hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+        assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status) == \
+            (m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_PX4, 81, 7, 4)
+        assert hb.get_msgbuf()[0] == 0xFD
+        b.setup_signing(bytes(range(32)), sign_outgoing=True)
+        b.mav.command_long_send(1, 1, m2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        cmd = a.recv_match(type="COMMAND_LONG", blocking=True, timeout=2.0)
+        assert cmd is not None and cmd.get_srcSystem() == 255 and cmd.param1 == 1.0
+        seen.append(bytes(cmd.get_msgbuf()))
+        # signed: the incompat flag and 13 signature bytes after header, payload and CRC
+        assert seen[0][2] & 0x01 and len(seen[0]) == 10 + seen[0][1] + 2 + 13
+        assert b.recv_match(blocking=True, timeout=0.05) is None  # nothing came back
+    finally:
+        a.close()
+        b.close()
+    assert mavutil.current_dialect == dialect

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 import plant_fixtures
 import pytest
-from net_helpers import read_port, wait_for
+from net_helpers import memory_url, read_port, reap, wait_for
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.lockstep import SimBridge
@@ -32,7 +31,7 @@ from hitl_bridge.experiments import fuzz
 from hitl_bridge.experiments.loopback import build_autopilot
 from hitl_bridge.mavlink.hil import HIL_ACTUATOR_CONTROLS, HIL_SENSOR
 from hitl_bridge.mavlink.mav import MavEndpoint
-from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.mavlink.transport import memory_pair, open_transport
 from hitl_bridge.mavlink.validate import BadField
 from hitl_bridge.standin.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
 from hitl_bridge.standin.gcs import COMMAND_RULES, signing_timestamp
@@ -105,10 +104,7 @@ def test_reported_set_message_interval_nan_inf_keeps_sitl_running(tmp_path: Path
         sitl.send_signal(signal.SIGTERM)
         out, err = sitl.communicate(timeout=30)
     finally:
-        for p in (sitl, peer):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        reap(sitl, peer)
     assert line.split() == ["acks", "2", "2", "2", "2", "0"]  # DENIED x4, then ACCEPTED
     assert sitl.returncode == 0, err
     assert "Traceback" not in err
@@ -327,17 +323,15 @@ GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids
 
 
 class GcsClient:
-    """A ground station on a real UDP socket and the stand-in's server, pumped from this
-    thread (the server's one-thread rule) until it has read what was sent."""
+    """A ground station on an in-memory link to the stand-in's server (what is fuzzed is the
+    protocol, not a socket), pumped from this thread (the server's one-thread rule) until it
+    has read what was sent."""
 
     def __init__(self, key: bytes | None = None) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.setblocking(False)
-        port = self.sock.getsockname()[1]
+        url = memory_url("fuzz-gcs")
         self.ap = build_autopilot(hover_alt_m=5.0, estimator="ideal")
-        self.gcs = StandInGcs(self.ap, [f"udpout://127.0.0.1:{port}"], poll_interval_s=0.0,
-                              signing_key=key)
+        self.gcs = StandInGcs(self.ap, [url], poll_interval_s=0.0, signing_key=key)
+        self.link = open_transport(url)
         self.mav = M.MAVLink(None, GCS_SYSID, GCS_COMPID)
         if key is not None:  # every frame we send is signed with the server's key
             self.mav.signing.secret_key = key
@@ -346,7 +340,6 @@ class GcsClient:
         self.parser = M.MAVLink(None, 0, 0)
         self.parser.robust_parsing = True
         self.got: list[Any] = []
-        self.addr: tuple[str, int] | None = None
         wait_for("the first heartbeat", lambda: self.pump() or self._heartbeats() > 0, 10.0)
 
     def _heartbeats(self) -> int:
@@ -355,14 +348,10 @@ class GcsClient:
     def pump(self) -> bool:
         """Serve and receive what arrived; False (so ``pump() or condition`` waits on it)."""
         self.gcs.update()
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except BlockingIOError:
-                return False
-            self.addr = addr
+        while data := self.link.recv(0.0):
             self.got += [m for m in self.parser.parse_buffer(data) or []
                          if m.get_type() != "BAD_DATA"]
+        return False
 
     @property
     def read(self) -> int:
@@ -371,16 +360,15 @@ class GcsClient:
 
     def send(self, *msgs: Any) -> None:
         """Send and pump until the server has decoded all of them."""
-        assert self.addr is not None
         n = self.read + len(msgs)
         for msg in msgs:
-            self.sock.sendto(fuzz.pack(self.mav, msg), self.addr)
+            self.link.send(fuzz.pack(self.mav, msg))
         wait_for("the server to read the frames", lambda: self.pump() or self.read >= n, 5.0,
                  poll_s=0.0002)
 
     def close(self) -> None:
         self.gcs.close()
-        self.sock.close()
+        self.link.close()
 
 
 def _for_us(v: dict[str, Any], mission: bool = False) -> bool:
@@ -421,7 +409,6 @@ def _gcs_expect_bad(mid: int, v: dict[str, Any]) -> bool:
     return False
 
 
-@pytest.mark.network
 @pytest.mark.parametrize("signed", [False, True])
 def test_gcs_server_survives_extreme_values_of_every_handled_message(signed: bool) -> None:
     """Signed too: a correctly signed frame passes the signature and meets the same checks."""

@@ -1,4 +1,5 @@
-"""Ground-station server against a pymavlink ground station over real UDP on 127.0.0.1.
+"""Ground-station server against a pymavlink ground station over an in-memory link (the
+protocol, not the socket: the same bytes a UDP link carries, without a port to find).
 
 The vehicle behind the server is the Commander flying the kinematic test double
 (tests/point_mass_double.py); the real autopilot replaces both later.
@@ -9,8 +10,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import select
-import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from net_helpers import memory_url
 from numpy.testing import assert_allclose
 from point_mass_double import PointMassVehicleDouble
 from pymavlink.dialects.v20 import common as mavlink2
@@ -34,6 +34,7 @@ from hitl_bridge.autopilot.commander.inputs import CommanderInputs
 from hitl_bridge.autopilot.guidance import GuidanceParams
 from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR
 from hitl_bridge.mavlink.param_store import ParamStore, ParamType
+from hitl_bridge.mavlink.transport import open_transport
 from hitl_bridge.standin.gcs import (
     CAPABILITIES,
     GcsServer,
@@ -41,8 +42,6 @@ from hitl_bridge.standin.gcs import (
     signing_timestamp,
     view_from_state,
 )
-
-pytestmark = pytest.mark.network
 
 ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
 M = mavlink2
@@ -56,15 +55,11 @@ class GuidanceHolder:
 
 
 class Bench:
-    """Server + commander + kinematic double; ``pump()`` = one 20 ms sim tick and a poll."""
+    """Server + commander + kinematic double; ``pump()`` = one 20 ms sim tick and a poll.
+    ``link``: the ground stations' end of the server's in-memory link."""
 
     def __init__(self, key: bytes | Path | None = None) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        # the QGroundControl link streams ~20 kB/s (PX4 SITL's 50 Hz streams) and a test may
-        # pump for seconds before it reads: room for a minute of it, so nothing is dropped
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.sock.bind(("127.0.0.1", 0))
-        port = self.sock.getsockname()[1]
+        url = memory_url("gcs-bench")
         self.veh = PointMassVehicleDouble(dt_s=0.02)
         # no preflight auto-disarm: the bench runs many times faster than real time, so a
         # test waiting on the wall clock would see COM_DISARM_PRFLT fire
@@ -79,8 +74,10 @@ class Bench:
         self.store.add("HB_TEST_INT", lambda: float(self.int_value),
                        lambda v: setattr(self, "int_value", int(v)), ptype=ParamType.INT32,
                        min_value=-10, max_value=100)
-        self.server = GcsServer([f"udpout://127.0.0.1:{port}"], self._view(), self.cmdr,
-                                self.store, signing_key=key)
+        self.server = GcsServer([url], self._view(), self.cmdr, self.store, signing_key=key)
+        # the other end; its 1 MiB buffer holds ~50 s of the ~20 kB/s QGroundControl streams,
+        # more than a test pumps without reading
+        self.link = open_transport(url)
 
     def _view(self) -> Any:
         v = self.veh
@@ -103,11 +100,11 @@ class Bench:
 
     def close(self) -> None:
         self.server.close()
-        self.sock.close()
+        self.link.close()
 
 
 class GroundStation:
-    """A pymavlink ground station on the bench's socket (several may share it)."""
+    """A pymavlink ground station on the bench's link (several may share it)."""
 
     def __init__(self, bench: Bench, key: bytes | None = None, sysid: int = 255,
                  compid: int = 190) -> None:
@@ -119,13 +116,9 @@ class GroundStation:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.timestamp = signing_timestamp(time.time())
         self.inbox: list[Any] = []
-        self.peer: tuple[str, int] | None = None
 
     def drain(self) -> None:
-        sock = self.bench.sock
-        while select.select([sock], [], [], 0.0)[0]:
-            data, addr = sock.recvfrom(65536)
-            self.peer = addr
+        while data := self.bench.link.recv(0.0):
             for m in self.mav.parse_buffer(data) or []:
                 if m.get_type() != "BAD_DATA":
                     self.inbox.append(m)
@@ -137,10 +130,7 @@ class GroundStation:
         return buf
 
     def send_raw(self, buf: bytes) -> None:
-        if self.peer is None:
-            assert self.wait("HEARTBEAT") is not None
-        assert self.peer is not None
-        self.bench.sock.sendto(buf, self.peer)
+        self.bench.link.send(buf)
 
     def wait(self, mtype: str, cond: Callable[[Any], bool] | None = None,
              timeout_s: float = 2.0) -> Any:
@@ -503,12 +493,10 @@ def test_signing(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
         hb = signed.wait("HEARTBEAT")
         assert hb._signed  # the vehicle signs what it sends
         unsigned = GroundStation(bench, sysid=254)
-        unsigned.peer = signed.peer
         c = bench.server.counters
         assert unsigned.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=0.5) is None
         assert not bench.cmdr.armed and c.unsigned_refused == 1
         wrong = GroundStation(bench, key=bytes(32), sysid=253)
-        wrong.peer = signed.peer
         assert wrong.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=0.5) is None
         assert not bench.cmdr.armed and c.bad_signature == 1
         v1 = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0,

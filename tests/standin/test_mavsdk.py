@@ -43,9 +43,25 @@ ACCEPTANCE_M = 40.0  # NAV_ACC_RAD, the commander's FW acceptance radius
 
 
 
-def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, int]:
-    """The ground-station scenario as fast as it runs, in a thread, serving one UDP port."""
-    port = free_udp_port()
+def _mavsdk_listening() -> tuple[Any, int]:
+    """A MAVSDK ground station already bound to its UDP port, before any vehicle starts: a
+    port found free and bound later can be taken in between on a loaded machine (the kernel
+    hands it to another socket), so the bind comes first and a taken port is tried again."""
+    from mavsdk import ConnectionResult
+
+    for _ in range(20):
+        port = free_udp_port()
+        ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        result = ms.add_any_connection(f"udpin://0.0.0.0:{port}")
+        if result == ConnectionResult.SUCCESS:
+            return ms, port
+        ms.destroy()
+        assert result == ConnectionResult.BIND_ERROR, result
+    raise AssertionError("no free UDP port for MAVSDK in 20 tries")
+
+
+def _start_standin(tmp_path: Path, port: int) -> tuple[GroundStationRun, threading.Thread]:
+    """The ground-station scenario as fast as it runs, in a thread, sending to UDP ``port``."""
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     th = threading.Thread(target=lambda: fly_ground_station(
@@ -54,30 +70,20 @@ def _start_standin(tmp_path: Path) -> tuple[GroundStationRun, threading.Thread, 
     th.start()
     assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
     wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
-    return h, th, port
+    return h, th
 
 
 
 
 def test_mavsdk_script_flies_the_standin(tmp_path: Path) -> None:
-    port = free_udp_port()
-    sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
-    h = GroundStationRun()
-    result: dict[str, Any] = {}
-
-    def fly() -> None:
-        result["summary"] = fly_ground_station(sc, tmp_path / "run",
-                                               links=[f"udpout://127.0.0.1:{port}"],
-                                               speed_factor=None, handle=h)
-
-    th = threading.Thread(target=fly, daemon=True)
-    th.start()
-    assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
-    # the plant publishes once it steps (after the kernels load: ~20 s on a cold cache)
-    wait_for("the first plant snapshot", lambda: h.snapshot is not None, 300)
-    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    ms, port = _mavsdk_listening()
     try:
-        leg = _fly_with_mavsdk(ms, port, h)
+        h, th = _start_standin(tmp_path, port)
+    except BaseException:
+        ms.destroy()
+        raise
+    try:
+        leg = _fly_with_mavsdk(ms, h)
     finally:
         h.stop_event.set()
         th.join(30)
@@ -108,12 +114,12 @@ def _snap(h: GroundStationRun) -> Snapshot:
     return s
 
 
-def _fly_with_mavsdk(ms: Any, port: int, h: GroundStationRun) -> dict[str, Any]:
+def _fly_with_mavsdk(ms: Any, h: GroundStationRun) -> dict[str, Any]:
     """Fly the whole script; returns the square mission's corners and sim-time window."""
-    ms.add_any_connection(f"udpin://0.0.0.0:{port}")
     system = ms.first_autopilot(10.0)
     assert system is not None
     tel, act, mis = Telemetry(system), Action(system), MissionRaw(system)
+    assert h.run is not None
     home = h.run.sim.home
     origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
 
@@ -199,13 +205,12 @@ def test_mavsdk_manual_control_flies_position_mode(tmp_path: Path) -> None:
     sticks stop and hold; sticks that stop coming put the vehicle in Hold."""
     from mavsdk.plugins.manual_control import ManualControl
 
-    h, th, port = _start_standin(tmp_path)
-    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    ms, port = _mavsdk_listening()
+    h, th = _start_standin(tmp_path, port)
     sticks = [0.0, 0.0, 0.5, 0.0]
     sending = threading.Event()
     done = threading.Event()
     try:
-        ms.add_any_connection(f"udpin://0.0.0.0:{port}")
         system = ms.first_autopilot(10.0)
         assert system is not None
         tel, act, man = Telemetry(system), Action(system), ManualControl(system)
@@ -260,13 +265,13 @@ def test_mavsdk_geofence_upload_download_clear(tmp_path: Path) -> None:
     back down unchanged (to degE7), are enforced by the commander, and clear."""
     from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
 
-    h, th, port = _start_standin(tmp_path)
-    ms = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    ms, port = _mavsdk_listening()
+    h, th = _start_standin(tmp_path, port)
     try:
-        ms.add_any_connection(f"udpin://0.0.0.0:{port}")
         system = ms.first_autopilot(10.0)
         assert system is not None
         gf = Geofence(system)
+        assert h.run is not None
         home = h.run.sim.home
         origin = GeoPoint(home.lat_deg, home.lon_deg, home.alt_msl_m)
 

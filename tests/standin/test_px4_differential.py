@@ -201,7 +201,7 @@ ACCEPTED: dict[tuple[str, str], tuple[Any, Any, str]] = {
         "starts (feasibility check); the stand-in refuses the item at upload "
         "(MAV_MISSION_INVALID_PARAM5_X)"),
     ("param_sets", "NAV_ACC_RAD=-5"): (
-        (-5.0, 9), (12.5, 9), "PX4 stores a value outside the parameter's bounds when it "
+        (-5.0, 9), (40.0, 9), "PX4 stores a value outside the parameter's bounds when it "
         "comes over MAVLink; the stand-in refuses it and echoes the value it keeps"),
     ("params", "NAV_ACC_RAD"): (
         (5.0, 9), (40.0, 9), "the stand-in's FW acceptance radius for 21 m/s cruise"),

@@ -1,7 +1,11 @@
 """The real stand-in (plant + StandInAutopilot over the in-process HIL link, StandInGcs) as a
 ground station sees it: QGroundControl's connect sequence, in-flight PARAM_SET of a controller
 gain, a refused value, MAVLink 2 signing, and SIGINT on ``hitl-bridge fly`` of the
-ground-station scenario. Truth comes from the plant (``GroundStationRun.snapshot``)."""
+ground-station scenario. Truth comes from the plant (``GroundStationRun.snapshot``).
+
+The ground station is pymavlink's on an in-memory link (:class:`TransportMavfile`): what is
+tested is the stand-in's protocol, not a socket. Only the SIGINT test, a process with the
+scenario's UDP links, needs the network."""
 
 from __future__ import annotations
 
@@ -20,17 +24,16 @@ from typing import Any
 
 import numpy as np
 import pytest
-from net_helpers import free_udp_port, wait_for
+from net_helpers import memory_url, reap, wait_for
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as m2
 
-from hitl_bridge.autopilot.attitude.fxtismc import Q_MU
+from hitl_bridge.autopilot.attitude.fxtismc import Q_MU, FxtdoFxtismc
 from hitl_bridge.experiments.ground_station import GroundStationRun, Snapshot, fly_ground_station
 from hitl_bridge.experiments.scenario import load_scenario
-from hitl_bridge.mavlink.battery_link import battery_status_payload, decode_battery_status
-from hitl_bridge.mavlink.mav import RawFrame
-
-pytestmark = pytest.mark.network
+from hitl_bridge.mavlink.battery_link import battery_status_frame, decode_battery_status
+from hitl_bridge.mavlink.mav import Framer
+from hitl_bridge.mavlink.mavfile import TransportMavfile
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
@@ -42,16 +45,12 @@ KEY = bytes(range(32))
 
 def _start(tmp: Path, *, key: bytes | None = None, speed: float | None = None
            ) -> tuple[GroundStationRun, threading.Thread, Any]:
-    # the ground station's socket is bound first, on a port the kernel picks, and stays
-    # bound: a port found free and bound later can be taken in between (a loaded machine
-    # running other tests' sockets did, once: EADDRINUSE)
-    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255,
-                                     source_component=190)
-    port = int(gcs.port.getsockname()[1])
+    url = memory_url("standin-gcs")
+    gcs = TransportMavfile(url)  # sysid 255, compid 190; the stand-in opens the other end
     sc = load_scenario(ROOT / "configs/scenarios/ground_station.yaml")
     h = GroundStationRun()
     th = threading.Thread(target=fly_ground_station, args=(sc, tmp),
-                          kwargs={"links": [f"udpout://127.0.0.1:{port}"], "speed_factor": speed,
+                          kwargs={"links": [url], "speed_factor": speed,
                                   "handle": h, "signing_key": key}, daemon=True)
     th.start()
     assert h.ready.wait(600)  # a cold numba cache compiles first: minutes on a slow machine
@@ -94,8 +93,9 @@ def _ack(gcs: Any, command: int, timeout_s: float = 30.0) -> int:
 
 def _command(gcs: Any, command: int, *params: float, tries: int = 6) -> int:
     """COMMAND_LONG as QGroundControl sends it: re-sent (confirmation + 1) when no COMMAND_ACK
-    answers within 5 s, since a UDP datagram can be lost when a loaded machine lets the
-    receive buffer fill; the first ACK's result. Every command re-sent here is idempotent."""
+    answers within 5 s, since a frame can be lost when a loaded machine lets the receive
+    buffer fill (a UDP socket's, the memory link's 1 MiB); the first ACK's result. Every
+    command re-sent here is idempotent."""
     args = list(params) + [0.0] * (7 - len(params))
     for confirmation in range(tries):
         gcs.mav.command_long_send(1, 1, command, confirmation, *args)
@@ -113,7 +113,7 @@ def _param(gcs: Any, name: str, timeout_s: float = 30.0) -> float:
 
 def _param_set(gcs: Any, name: str, value: float, tries: int = 6) -> float:
     """PARAM_SET as QGroundControl sends it: re-sent when no PARAM_VALUE answers within 5 s
-    (UDP; the set is idempotent); the value echoed."""
+    (a lost frame, see :func:`_command`; the set is idempotent); the value echoed."""
     for _ in range(tries):
         gcs.mav.param_set_send(1, 1, name.encode(), value, m2.MAV_PARAM_TYPE_REAL32)
         try:
@@ -138,8 +138,10 @@ def _take_off(h: GroundStationRun, gcs: Any, alt_m: float) -> float:
 
 def test_battery_status_round_trip() -> None:
     """The simulator-side encoding of a 12S pack decodes to the same pack (mV, cA, mAh, %)."""
-    p = battery_status_payload(48.6, 35.27, 1234.4, 0.834, 12)
-    r = decode_battery_status(RawFrame(m2.MAVLINK_MSG_ID_BATTERY_STATUS, 1, 1, 0, p, b""))
+    buf = np.zeros(128, dtype=np.uint8)
+    end = battery_status_frame(48.6, 35.27, 1234.4, 0.834, 12, buf, 0, 0, 1, 1)
+    (f,) = Framer().feed(buf[:end].tobytes())
+    r = decode_battery_status(f)
     assert r.cells == 12
     np.testing.assert_allclose(r.voltage_v, 48.6, atol=12 * 0.0005)  # 1 mV per cell
     np.testing.assert_allclose(r.current_a, 35.27, atol=0.005)  # cA
@@ -190,12 +192,15 @@ def test_qgc_connect_sequence(standin: tuple[GroundStationRun, Any]) -> None:
 def test_param_set_in_flight_changes_the_controller(
         standin: tuple[GroundStationRun, Any]) -> None:
     h, gcs = standin
+    assert h.run is not None
     ap = h.run.autopilot
+    att = ap.attitude
+    assert isinstance(att, FxtdoFxtismc)  # the scenario's controller, the paper's law
     home_d = _take_off(h, gcs, 15.0)
     # in flight: the sliding-mode reaching gain mu 20 -> 30
     assert _param_set(gcs, "SMC_MU", 30.0) == 30.0
-    assert ap.attitude.gains.controller.mu == 30.0
-    assert ap.attitude._P[Q_MU] == 30.0  # the running kernel's flat parameter array
+    assert att.gains.controller.mu == 30.0
+    assert att._P[Q_MU] == 30.0  # the running kernel's flat parameter array
     t_set = _snap(h).time_s
     wait_for("5 s of flight on the new gain", lambda: _snap(h).time_s > t_set + 5.0, 60)
     s = _snap(h)
@@ -204,7 +209,7 @@ def test_param_set_in_flight_changes_the_controller(
     assert abs((home_d - float(s.pos_ned_m[2])) - 15.0) < 1.5
     # a bad value (sigma must be in (0, 1)) is refused; the old value comes back
     assert _param_set(gcs, "SMC_SIGMA", 1.5) == pytest.approx(0.1)
-    assert ap.attitude.gains.controller.sigma == pytest.approx(0.1)
+    assert att.gains.controller.sigma == pytest.approx(0.1)
     assert h.gcs is not None and h.gcs.server.counters.params_refused >= 1
     # the allocator's gamma goes into its packed parameters too
     assert _param_set(gcs, "CA_WLS_GAMMA", 1e5) == pytest.approx(1e5)
@@ -246,10 +251,10 @@ def test_signing_on_the_standin(tmp_path: Path) -> None:
         gcs.close()
 
 
+@pytest.mark.network
 def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
     out = tmp_path / "gs"
-    port_qgc, port_api = free_udp_port(), free_udp_port()
-    del port_qgc, port_api  # the scenario uses PX4's defaults: udpout only, nothing bound
+    # the scenario uses PX4's defaults (udpout to 14550 and 14540): nothing is bound
     env = dict(os.environ)
     p = subprocess.Popen([sys.executable, "-m", "hitl_bridge", "fly",
                           "configs/scenarios/ground_station.yaml", "--out", str(out),
@@ -264,9 +269,7 @@ def test_sigint_ends_fly_ground_station_cleanly(tmp_path: Path) -> None:
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        reap(p)
     assert p.returncode == 0, err
     assert "Traceback" not in err
     import json
@@ -422,7 +425,7 @@ def test_motor_failure_injected_by_the_ground_station_lands_in_land_mode(
     try:
         _take_off(h, gcs, 10.0)
         one = struct.unpack("<f", struct.pack("<i", 1))[0]  # INT32 bytewise, as PX4
-        for _ in range(6):  # UDP: re-sent like QGroundControl until it is echoed
+        for _ in range(6):  # re-sent like QGroundControl until it is echoed (_command)
             gcs.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", one, m2.MAV_PARAM_TYPE_INT32)
             try:
                 _param(gcs, "SYS_FAILURE_EN", 5.0)

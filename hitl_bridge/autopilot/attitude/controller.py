@@ -40,7 +40,7 @@ from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hitl_bridge.core import config
 from hitl_bridge.core.config import ConfigError, Invalid, register_kind
@@ -250,7 +250,7 @@ class ControllerConfig:
         object.__setattr__(self, "gains", built)
 
 
-def check_inertia(inertia_J: Any) -> F64:
+def check_inertia(inertia_J: ArrayLike) -> F64:
     """(3, 3) float64 copy of a symmetric positive-definite inertia (kg m^2), else ValueError."""
     J = np.array(inertia_J, dtype=np.float64)
     if J.shape != (3, 3) or not np.all(np.isfinite(J)):
@@ -269,7 +269,7 @@ def check_dt(dt_s: float) -> float:
     return float(dt_s)
 
 
-def make_controller(path_or_cfg: str | Path | ControllerConfig, inertia_J: Any,
+def make_controller(path_or_cfg: str | Path | ControllerConfig, inertia_J: ArrayLike,
                     dt_s: float) -> AttitudeController:
     """Build the controller a ``kind: controller`` YAML file (or loaded config) describes.
 

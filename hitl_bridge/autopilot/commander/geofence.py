@@ -25,7 +25,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib.path import Path
 from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
@@ -63,6 +62,10 @@ class Area:
 
     def contains(self, n_m: float, e_m: float) -> bool:
         if self.vertices_ne_m is not None:
+            # matplotlib's point-in-polygon, imported only by a fence that has a polygon
+            # (0.5 s of every autopilot's start otherwise)
+            from matplotlib.path import Path
+
             return bool(Path(self.vertices_ne_m).contains_point((n_m, e_m)))
         assert self.center_ne_m is not None
         return math.hypot(n_m - self.center_ne_m[0], e_m - self.center_ne_m[1]) <= self.radius_m

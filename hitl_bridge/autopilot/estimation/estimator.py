@@ -71,72 +71,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hitl_bridge.autopilot.estimation import layout
 from hitl_bridge.autopilot.estimation.kernels import (
     estimator_step,
     ideal_step,
 )
+
+# the outputs read every tick by name (a module attribute costs ~8 ns a read, measured); the
+# rest of the layout through ``layout.``
 from hitl_bridge.autopilot.estimation.layout import (
     COUNTER_NAMES,
-    N_O,
-    N_P,
-    N_S,
-    N_WORK,
-    NONFINITE_COUNTERS,
-    O_ACC,
     O_AIRSPEED,
     O_ALT,
     O_ATT_OK,
-    O_EULER,
     O_HEAD_OK,
-    O_OMEGA,
-    O_POS,
     O_POS_OK,
-    O_Q,
-    O_VEL,
     OUTPUTS,
-    P_BARO,
-    P_BIAS_FREEZE,
-    P_BIAS_MAX,
-    P_COMP_ON,
-    P_COMP_TAU,
-    P_DECL,
-    P_DT_NOM,
-    P_G,
-    P_GPS_ALT,
-    P_GPS_POS,
-    P_GPS_TIMEOUT,
-    P_GPS_VEL,
-    P_HOME_ALT,
-    P_HOME_ECEF,
-    P_INIT_S,
-    P_KI,
-    P_KI_MAG,
-    P_KP,
-    P_KP_INIT,
-    P_KP_MAG,
-    P_MAG_TIMEOUT,
-    P_MAX_DT,
-    P_NORM_TOL,
-    P_Q_ACC,
-    P_Q_BIAS,
-    P_R_NED_ECEF,
-    P_RHO0,
-    P_STD_BIAS,
-    P_STD_POS,
-    P_STD_VEL,
     PARAMS,
-    S_ACC_WEIGHT,
-    S_ALIGNED,
-    S_BIAS,
-    S_HEAD,
-    S_HEADING_ALIGNED,
-    S_INIT_POS,
-    S_INIT_VEL,
-    S_Q,
-    S_RHO,
-    S_T_ALIGN,
-    S_T_GPS_RX,
-    S_T_MAG,
     STATE,
     WORK,
     EstimatorParams,
@@ -193,49 +144,51 @@ class StateEstimate:
 
 def _estimate_view(o: F64) -> StateEstimate:
     return StateEstimate(
-        0, o[O_Q:O_Q + 4], o[O_EULER:O_EULER + 3], o[O_OMEGA:O_OMEGA + 3], o[O_POS:O_POS + 3],
-        o[O_VEL:O_VEL + 3], o[O_ACC:O_ACC + 3],
+        0, o[layout.O_Q:layout.O_Q + 4], o[layout.O_EULER:layout.O_EULER + 3],
+        o[layout.O_OMEGA:layout.O_OMEGA + 3], o[layout.O_POS:layout.O_POS + 3],
+        o[layout.O_VEL:layout.O_VEL + 3], o[layout.O_ACC:layout.O_ACC + 3],
     )
 
 
 def _param_vector(sim: SimParams, prm: EstimatorParams, imu_rate_hz: float) -> F64:
-    p = np.zeros(N_P)
-    p[P_KP] = prm.attitude_kp_rad_s
-    p[P_KI] = prm.attitude_ki_per_s2
-    p[P_KP_INIT] = prm.attitude_kp_init_rad_s
-    p[P_INIT_S] = prm.attitude_init_duration_s
-    p[P_KP_MAG] = prm.heading_kp_rad_s
-    p[P_KI_MAG] = prm.heading_ki_per_s2
-    p[P_NORM_TOL] = prm.accel_norm_tolerance
-    p[P_BIAS_MAX] = prm.gyro_bias_max_rad_s
-    p[P_COMP_ON] = 1.0 if prm.accel_compensation else 0.0
-    p[P_COMP_TAU] = prm.accel_compensation_tau_s
-    p[P_MAG_TIMEOUT] = prm.mag_timeout_s
-    p[P_GPS_TIMEOUT] = prm.gps_timeout_s
-    p[P_Q_ACC] = prm.accel_noise_m_s2_sqrt_hz
-    p[P_Q_BIAS] = prm.accel_bias_random_walk
-    p[P_GPS_POS] = prm.gps_pos_noise_min_m
-    p[P_GPS_VEL] = prm.gps_vel_noise_m_s
-    p[P_GPS_ALT] = prm.gps_alt_noise_min_m
-    p[P_BARO] = prm.baro_noise_m
-    p[P_MAX_DT] = prm.max_imu_dt_s
-    p[P_DT_NOM] = 1.0 / imu_rate_hz
-    p[P_DECL] = math.radians(sim.magnetic_field.declination_deg)
-    p[P_HOME_ALT] = sim.home.alt_msl_m
-    p[P_G] = G0_M_S2
-    p[P_STD_POS] = prm.initial_pos_std_m
-    p[P_STD_VEL] = prm.initial_vel_std_m_s
-    p[P_STD_BIAS] = prm.initial_accel_bias_std_m_s2
+    p = np.zeros(layout.N_P)
+    p[layout.P_KP] = prm.attitude_kp_rad_s
+    p[layout.P_KI] = prm.attitude_ki_per_s2
+    p[layout.P_KP_INIT] = prm.attitude_kp_init_rad_s
+    p[layout.P_INIT_S] = prm.attitude_init_duration_s
+    p[layout.P_KP_MAG] = prm.heading_kp_rad_s
+    p[layout.P_KI_MAG] = prm.heading_ki_per_s2
+    p[layout.P_NORM_TOL] = prm.accel_norm_tolerance
+    p[layout.P_BIAS_MAX] = prm.gyro_bias_max_rad_s
+    p[layout.P_COMP_ON] = 1.0 if prm.accel_compensation else 0.0
+    p[layout.P_COMP_TAU] = prm.accel_compensation_tau_s
+    p[layout.P_MAG_TIMEOUT] = prm.mag_timeout_s
+    p[layout.P_GPS_TIMEOUT] = prm.gps_timeout_s
+    p[layout.P_Q_ACC] = prm.accel_noise_m_s2_sqrt_hz
+    p[layout.P_Q_BIAS] = prm.accel_bias_random_walk
+    p[layout.P_GPS_POS] = prm.gps_pos_noise_min_m
+    p[layout.P_GPS_VEL] = prm.gps_vel_noise_m_s
+    p[layout.P_GPS_ALT] = prm.gps_alt_noise_min_m
+    p[layout.P_BARO] = prm.baro_noise_m
+    p[layout.P_MAX_DT] = prm.max_imu_dt_s
+    p[layout.P_DT_NOM] = 1.0 / imu_rate_hz
+    p[layout.P_DECL] = math.radians(sim.magnetic_field.declination_deg)
+    p[layout.P_HOME_ALT] = sim.home.alt_msl_m
+    p[layout.P_G] = G0_M_S2
+    p[layout.P_STD_POS] = prm.initial_pos_std_m
+    p[layout.P_STD_VEL] = prm.initial_vel_std_m_s
+    p[layout.P_STD_BIAS] = prm.initial_accel_bias_std_m_s2
     _, _, rho0 = isa(sim.home.alt_msl_m, sim.isa_temperature_offset_k)
-    p[P_RHO0] = rho0
-    p[P_BIAS_FREEZE] = prm.gyro_bias_freeze_error_rad
+    p[layout.P_RHO0] = rho0
+    p[layout.P_BIAS_FREEZE] = prm.gyro_bias_freeze_error_rad
     lat = math.radians(sim.home.lat_deg)
     lon = math.radians(sim.home.lon_deg)
     h = sim.home.alt_msl_m
     sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    p[P_HOME_ECEF:P_HOME_ECEF + 3] = geodetic_to_ecef(sim.home.lat_deg, sim.home.lon_deg, h)
-    p[P_R_NED_ECEF:P_R_NED_ECEF + 9] = [-sl * co, -sl * so, cl, -so, co, 0.0,
-                                        -cl * co, -cl * so, -sl]
+    p[layout.P_HOME_ECEF:layout.P_HOME_ECEF + 3] = geodetic_to_ecef(sim.home.lat_deg,
+                                                                    sim.home.lon_deg, h)
+    p[layout.P_R_NED_ECEF:layout.P_R_NED_ECEF + 9] = [-sl * co, -sl * so, cl, -so, co, 0.0,
+                                                      -cl * co, -cl * so, -sl]
     return p
 
 
@@ -253,14 +206,14 @@ class Estimator:
         self._p = _param_vector(sim, self.params, imu_rate)
         history_s = max(self.params.history_s, sim.sensors.gps.delay_s + 0.1)
         n_ring = int(math.ceil(history_s * imu_rate)) + 2
-        self._s = np.zeros(N_S)
+        self._s = np.zeros(layout.N_S)
         self._ring_t = np.zeros(n_ring)
         self._ring_x = np.zeros((n_ring, 3, 3))
         self._ring_p = np.zeros((n_ring, 3, 3, 3))
         # a_ned (3), dt, baro flag, baro down position, centripetal integral (3)
         self._ring_u = np.zeros((n_ring, 9))
-        self._work = np.zeros(N_WORK)
-        self._o = np.zeros(N_O)
+        self._work = np.zeros(layout.N_WORK)
+        self._o = np.zeros(layout.N_O)
         self._baro = np.zeros(4)
         self._air = np.zeros(2)
         self._gps = np.zeros(7)
@@ -277,27 +230,27 @@ class Estimator:
         non-finite or wrongly shaped argument."""
         s = self._s
         s[:] = 0.0
-        s[S_Q] = 1.0
-        s[S_T_MAG] = -1.0
-        s[S_T_GPS_RX] = -1.0
-        s[S_RHO] = self._p[P_RHO0]
+        s[layout.S_Q] = 1.0
+        s[layout.S_T_MAG] = -1.0
+        s[layout.S_T_GPS_RX] = -1.0
+        s[layout.S_RHO] = self._p[layout.P_RHO0]
         if q_wxyz is not None:
             q = np.asarray(q_wxyz, dtype=np.float64)
             if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
                 raise ValueError(f"q_wxyz must be a finite nonzero (4,) quaternion, got {q!r}")
-            s[S_Q:S_Q + 4] = q / np.linalg.norm(q)
-            s[S_ALIGNED] = 1.0
-            s[S_HEADING_ALIGNED] = 1.0
-            s[S_T_ALIGN] = -1e18  # a given attitude: no raised-gain phase
+            s[layout.S_Q:layout.S_Q + 4] = q / np.linalg.norm(q)
+            s[layout.S_ALIGNED] = 1.0
+            s[layout.S_HEADING_ALIGNED] = 1.0
+            s[layout.S_T_ALIGN] = -1e18  # a given attitude: no raised-gain phase
         if gyro_bias_frd_rad_s is not None:
             b = np.asarray(gyro_bias_frd_rad_s, dtype=np.float64)
             if b.shape != (3,) or not np.all(np.isfinite(b)):
                 raise ValueError(f"gyro_bias_frd_rad_s must be a finite (3,) array, got {b!r}")
-            s[S_BIAS:S_BIAS + 3] = b
+            s[layout.S_BIAS:layout.S_BIAS + 3] = b
         # An in-air start (the simulation's, never a real boot): the position and velocity the
         # filter starts from; the baro height reference is then taken there, not at home.
-        for slot, name, v in ((S_INIT_POS, "pos_ned_m", pos_ned_m),
-                              (S_INIT_VEL, "vel_ned_m_s", vel_ned_m_s)):
+        for slot, name, v in ((layout.S_INIT_POS, "pos_ned_m", pos_ned_m),
+                              (layout.S_INIT_VEL, "vel_ned_m_s", vel_ned_m_s)):
             if v is not None:
                 a = np.asarray(v, dtype=np.float64)
                 if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -308,14 +261,14 @@ class Estimator:
         self._ring_p[:] = 0.0
         self._ring_u[:] = 0.0
         self._o[:] = 0.0
-        self._o[O_Q] = 1.0
+        self._o[layout.O_Q] = 1.0
         self.counters[:] = 0
         self._est.time_us = 0
 
     @property
     def rejected_samples(self) -> int:
         """Samples rejected for a NaN/inf field, all sensors."""
-        return int(sum(self.counters[i] for i in NONFINITE_COUNTERS))
+        return int(sum(self.counters[i] for i in layout.NONFINITE_COUNTERS))
 
     def counter(self, name: str) -> int:
         """One counter by its name in :data:`COUNTER_NAMES`."""
@@ -324,17 +277,17 @@ class Estimator:
     @property
     def gyro_bias_frd_rad_s(self) -> F64:
         """Current gyro bias estimate (3,), rad/s (a copy)."""
-        return self._s[S_BIAS:S_BIAS + 3].copy()
+        return self._s[layout.S_BIAS:layout.S_BIAS + 3].copy()
 
     @property
     def accel_bias_ned_m_s2(self) -> F64:
         """Accelerometer bias estimate of the Kalman filter, NED (3,), m/s^2 (a copy)."""
-        return self._ring_x[int(self._s[S_HEAD]), :, 2].copy()
+        return self._ring_x[int(self._s[layout.S_HEAD]), :, 2].copy()
 
     @property
     def accel_correction_weight(self) -> float:
         """Weight (0..1) of the last accelerometer tilt correction (0: fully distrusted)."""
-        return float(self._s[S_ACC_WEIGHT])
+        return float(self._s[layout.S_ACC_WEIGHT])
 
     def update(self, frame: SensorFrame) -> StateEstimate:
         """Fuse one physics tick's samples; return the (reused, overwritten) estimate."""
@@ -391,12 +344,12 @@ class IdealEstimator:
 
     def __init__(self, sim: SimParams | None = None):
         self.sim = sim
-        self._o = np.zeros(N_O)
+        self._o = np.zeros(layout.N_O)
         self._est = _estimate_view(self._o)
 
     def reset(self) -> None:
         self._o[:] = 0.0
-        self._o[O_Q] = 1.0
+        self._o[layout.O_Q] = 1.0
 
     def update_truth(self, truth: GroundTruth) -> StateEstimate:
         """Copy ``truth`` into the estimate. Raises ValueError if the truth is not finite."""
