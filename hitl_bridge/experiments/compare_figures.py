@@ -10,6 +10,11 @@
   paper's Figure 5: 3-D trajectory, altitude, airspeed, attitude tracking (roll, pitch, yaw)
   and actuator commands (sum of the lift-rotor thrusts, aileron, pusher thrust), the flight
   modes of the proposed controller's run shaded (RW green, transition purple, FW grey).
+
+Time series longer than a panel has pixel columns are drawn through M4 (as the run figures
+are, :func:`~hitl_bridge.experiments.figures.m4_indices`): a 300 s mission's 75,000 samples
+per line become a few thousand spanning the same pixels in each column. Each figure passes
+its panels' width in pixels (an upper bound: figure width x dpi / columns).
 """
 
 from __future__ import annotations
@@ -26,13 +31,15 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from hitl_bridge.experiments.figures import shade_modes  # noqa: E402
+from hitl_bridge.experiments.figures import series, shade_modes  # noqa: E402
 from hitl_bridge.experiments.paper_tables import CONTROLLER_LABELS  # noqa: E402
 from hitl_bridge.experiments.runfiles import read_csv  # noqa: E402
 
 F64 = NDArray[np.float64]
 COLORS = {"ndi": "#1f77b4", "ftdo-ntsmc": "#ff7f0e", "fxtdo-fxtismc": "#d62728"}
 PROPOSED = "fxtdo-fxtismc"
+#: a panel's width in pixels in the 3x3 grid of Figure 5 (15 in at 100 dpi, 3 columns)
+_GRID_PX = 500
 #: Figure 5's panels (b)-(f): (title, column, unit, reference column or None)
 _FIGURE5_PANELS: list[tuple[str, str, str, str | None]] = [
         ("(b) altitude", "altitude_m", "m", None),
@@ -47,25 +54,29 @@ def _load(run_dirs: dict[str, Path]) -> dict[str, dict[str, F64]]:
     return {c: read_csv(p / "log.csv") for c, p in run_dirs.items()}
 
 
-def _refs(ax: Axes, logs: dict[str, dict[str, F64]], col: str) -> None:
+def _refs(ax: Axes, logs: dict[str, dict[str, F64]], col: str, px: int) -> None:
     """One black dashed reference if the controllers share it, else one per controller
-    (the FW yaw reference comes from each run's own coordinated turn)."""
+    (the FW yaw reference comes from each run's own coordinated turn); ``px``: the panel's
+    width in pixels (module doc)."""
     refs = [d[col] for d in logs.values()]
     same = all(r.shape == refs[0].shape and np.allclose(r, refs[0], equal_nan=True, atol=1e-6)
                for r in refs)
     if same:
         d0 = next(iter(logs.values()))
-        ax.plot(d0["t_s"], refs[0], "k--", lw=1.0, label="reference")
+        ax.plot(*series(d0["t_s"], refs[0], px), "k--", lw=1.0, label="reference")
         return
     for c, d in logs.items():
-        ax.plot(d["t_s"], d[col], ":", color=COLORS.get(c, "k"), lw=1.0,
+        ax.plot(*series(d["t_s"], d[col], px), ":", color=COLORS.get(c, "k"), lw=1.0,
                 label=f"reference ({CONTROLLER_LABELS.get(c, c)})")
 
 
-def _controller_lines(ax: Axes, logs: dict[str, dict[str, F64]], col: str, lw: float) -> None:
-    """Column ``col`` against time, one line per controller in its colour and label."""
+def _controller_lines(ax: Axes, logs: dict[str, dict[str, F64]], col: str, lw: float,
+                      px: int) -> None:
+    """Column ``col`` against time, one line per controller in its colour and label
+    (through M4 for a panel ``px`` pixels wide)."""
     for c, d in logs.items():
-        ax.plot(d["t_s"], d[col], color=COLORS.get(c), lw=lw, label=CONTROLLER_LABELS.get(c, c))
+        ax.plot(*series(d["t_s"], d[col], px), color=COLORS.get(c), lw=lw,
+                label=CONTROLLER_LABELS.get(c, c))
 
 
 def _trajectory_panel(fig: Figure, logs: dict[str, dict[str, F64]]) -> None:
@@ -90,8 +101,8 @@ def _time_panels(fig: Figure, logs: dict[str, dict[str, F64]], shade: dict[str, 
         ax = fig.add_subplot(3, 3, k)
         shade_modes(ax, shade["t_s"], shade["vtol_state"])
         if ref is not None:
-            _refs(ax, logs, ref)
-        _controller_lines(ax, logs, col, lw=0.8)
+            _refs(ax, logs, ref, _GRID_PX)
+        _controller_lines(ax, logs, col, lw=0.8, px=_GRID_PX)
         ax.set_title(name)
         ax.set_ylabel(unit)
         ax.set_xlabel("time (s)")
@@ -106,8 +117,8 @@ def step_figure(run_dirs: dict[str, Path], path: Path, title: str) -> Path:
     logs = _load(run_dirs)
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for ax, name, letter in zip(axes, ("roll", "pitch", "yaw"), "abc", strict=True):
-        _refs(ax, logs, f"{name}_ref_deg")
-        _controller_lines(ax, logs, f"{name}_deg", lw=1.1)
+        _refs(ax, logs, f"{name}_ref_deg", 880)  # 8 in at 110 dpi
+        _controller_lines(ax, logs, f"{name}_deg", lw=1.1, px=880)
         ax.set_ylabel(f"({letter}) {name} (deg)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="best")
@@ -154,8 +165,8 @@ def paper_step_figure(rw_dirs: dict[str, Path], fw_dirs: dict[str, Path], path: 
             ax = axes[row, col]
             letter = "abcdef"[3 * row + col]
             if logs:
-                _refs(ax, logs, f"{name}_ref_deg")
-                _controller_lines(ax, logs, f"{name}_deg", lw=1.1)
+                _refs(ax, logs, f"{name}_ref_deg", 470)  # 14 in at 100 dpi, 3 columns
+                _controller_lines(ax, logs, f"{name}_deg", lw=1.1, px=470)
             ax.set_title(f"({letter}) {name} in {mode} mode", fontsize=10)
             ax.set_ylabel(f"{name} (deg)")
             ax.grid(alpha=0.3)
@@ -204,7 +215,7 @@ def paper_mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> P
     ax = fig.add_subplot(3, 3, 7)
     shade_modes(ax, t, shade["vtol_state"])
     for i in range(1, 5):
-        ax.plot(t, thrust[f"T{i}"], lw=0.7, label=f"T{i}")
+        ax.plot(*series(t, thrust[f"T{i}"], _GRID_PX), lw=0.7, label=f"T{i}")
     ax.set_title(f"(g) propeller 1-4 thrust commands ({label})")
     ax.set_ylabel("N")
     ax.legend(fontsize=7, ncol=2)
@@ -212,13 +223,13 @@ def paper_mission_figure(run_dirs: dict[str, Path], path: Path, title: str) -> P
     shade_modes(ax, t, shade["vtol_state"])
     for col, name in (("aileron_deg", "aileron"), ("ruddervator_right_deg", "right ruddervator"),
                       ("ruddervator_left_deg", "left ruddervator")):
-        ax.plot(t, shade[col], lw=0.7, label=name)
+        ax.plot(*series(t, shade[col], _GRID_PX), lw=0.7, label=name)
     ax.set_title(f"(h) control-surface commands ({label})")
     ax.set_ylabel("deg")
     ax.legend(fontsize=7)
     ax = fig.add_subplot(3, 3, 9)
     shade_modes(ax, t, shade["vtol_state"])
-    ax.plot(t, thrust["T5"], lw=0.7, color="k")
+    ax.plot(*series(t, thrust["T5"], _GRID_PX), lw=0.7, color="k")
     ax.set_title(f"(i) propeller 5 thrust command ({label})")
     ax.set_ylabel("N")
     for ax in fig.axes[-3:]:

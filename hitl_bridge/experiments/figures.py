@@ -10,10 +10,13 @@
 
 A time series longer than the figure has pixel columns is drawn through :func:`m4_indices`
 (M4, Jugel et al., VLDB 2014: the first, last, smallest and largest sample of each of two
-buckets per pixel column): the drawn line covers the same pixels, and Agg and the legend's
-``loc="best"`` (which tests every vertex against every candidate box) get some 4,000 points
-instead of 75,000 for a 300 s run. It is a reshape and two arg-reductions of numpy; a
-library for it (tsdownsample) would add a compiled dependency for as many lines.
+buckets per pixel column): in each pixel column the drawn line spans what the whole series
+spans (within 2 px of 330 in 92 % of the columns of a 300 s random walk, at most 7 px:
+tests/experiments/test_figures.py; antialiasing shades the once-drawn line less darkly than
+the overdrawn one), and Agg and the legend's ``loc="best"`` (which tests every vertex against
+every candidate box) get some 4,000 points instead of 75,000 for a 300 s run. It is a reshape
+and two arg-reductions of numpy; a library for it (tsdownsample) would add a compiled
+dependency for as many lines.
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ def m4_indices(y: F64, buckets: int) -> NDArray[np.intp]:
     return np.unique(np.concatenate(keep))
 
 
-def _series(t: F64, y: F64, px: int) -> tuple[F64, F64]:
+def series(t: F64, y: F64, px: int) -> tuple[F64, F64]:
     """``(t, y)`` through M4 for an axis about ``px`` pixel columns wide."""
     i = m4_indices(y, 2 * px)
     return t[i], y[i]
@@ -86,8 +89,8 @@ def attitude_figure(d: dict[str, F64], path: Path, title: str) -> Path:
     t = d["t_s"]
     for ax, name in zip(axes, ("roll", "pitch", "yaw"), strict=True):
         shade_modes(ax, t, d["vtol_state"])
-        ax.plot(*_series(t, d[f"{name}_ref_deg"], 880), "k--", lw=1.0, label="reference")
-        ax.plot(*_series(t, d[f"{name}_deg"], 880), lw=1.2, label="actual")
+        ax.plot(*series(t, d[f"{name}_ref_deg"], 880), "k--", lw=1.0, label="reference")
+        ax.plot(*series(t, d[f"{name}_deg"], 880), lw=1.2, label="actual")
         ax.set_ylabel(f"{name} (deg)")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best")
@@ -125,11 +128,11 @@ def mission_figure(d: dict[str, F64], path: Path, title: str) -> Path:
                                   ("ruddervator_left_deg", "left ruddervator", None)], "deg"),
         ("(i) pusher thrust", [("thrust_pusher_n", "T5", None)], "N"),
     ]
-    for k, (name, series, unit) in enumerate(panels, start=2):
+    for k, (name, lines, unit) in enumerate(panels, start=2):
         ax = fig.add_subplot(3, 3, k)
         shade_modes(ax, t, vtol)
-        for col, label, style in series:
-            tt, yy = _series(t, d[col], 470)
+        for col, label, style in lines:
+            tt, yy = series(t, d[col], 470)
             if style:
                 ax.plot(tt, yy, style, lw=0.9, label=label)
             else:
@@ -138,7 +141,7 @@ def mission_figure(d: dict[str, F64], path: Path, title: str) -> Path:
         ax.set_ylabel(unit)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
-        if len(series) > 1:
+        if len(lines) > 1:
             ax.legend(fontsize=7, loc="best")
     fig.suptitle(title + "  (green: RW, purple: transition, grey: FW)")
     fig.tight_layout()
