@@ -347,9 +347,10 @@ class StandInAutopilot:
 
     def _control(self, est: StateEstimate) -> ActuatorInputs:
         vtol = self.guidance.state
+        landed = self.land_detector.landed  # as of the last tick, until its update below
         cmd = self.commander.step(CommanderInputs(
             t_s=self.time_s, pos_ned_m=est.pos_ned_m, vel_ned_m_s=est.vel_ned_m_s,
-            vtol_state=vtol, landed=self.landed, heading_rad=float(est.euler_rad[2]),
+            vtol_state=vtol, landed=landed, heading_rad=float(est.euler_rad[2]),
             estimator_valid=self.estimate_valid(est),
             battery_remaining=self._battery_remaining))
         self.last_command = cmd
@@ -360,20 +361,20 @@ class StandInAutopilot:
             return ActuatorInputs.zeros()
         self.armed = True
         n_events = len(self.failsafe.events)
-        cmd = self.failsafe.step(self.time_s, est, self.last_frame, cmd, vtol, self.landed,
+        cmd = self.failsafe.step(self.time_s, est, self.last_frame, cmd, vtol, landed,
                                  self.last_inputs, self.estimator is not None)
         if len(self.failsafe.events) != n_events:
             self._on_failsafe(self.failsafe.events[n_events:])
         sp = self.guidance.step(est.pos_ned_m, est.vel_ned_m_s, est.euler_rad, est.airspeed_m_s,
-                                cmd, on_ground=self.landed)
+                                cmd, on_ground=landed)
         self.last_setpoint = sp
-        self.land_detector.update(-float(est.pos_ned_m[2]), float(est.vel_ned_m_s[2]),
-                                  sp.thrust_rw_n, sp.vtol_state)
-        if self.landed or self._controller_reset_pending:
+        landed = self.land_detector.update(-float(est.pos_ned_m[2]), float(est.vel_ned_m_s[2]),
+                                           sp.thrust_rw_n, sp.vtol_state)
+        if landed or self._controller_reset_pending:
             # on the ground the contact holds the attitude: keep the attitude law (and its
             # integrals and observers) from winding up against it
             self.attitude.reset(est.euler_rad, est.omega_frd_rad_s)
-            self._controller_reset_pending = self.landed
+            self._controller_reset_pending = landed
         _, _, rho = isa(est.alt_msl_m, self.sim.isa_temperature_offset_k)
         self.q_bar_pa = aero_moment_estimate(est.vel_ned_m_s, est.q_wxyz, est.omega_frd_rad_s,
                                              rho, self._p_model, self._calm, self._zero3,

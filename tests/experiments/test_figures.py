@@ -82,8 +82,8 @@ def test_the_drawn_line_spans_what_the_whole_series_spans() -> None:
     from hitl_bridge.experiments.figures import series
 
     rng = np.random.default_rng(0)
-    t = np.arange(75_000) * 0.004
-    y = np.cumsum(rng.standard_normal(t.size)) * 0.05 + 3.0 * np.sin(t)
+    t = np.arange(75_000, dtype=np.float64) * 0.004
+    y = np.asarray(np.cumsum(rng.standard_normal(t.size)) * 0.05 + 3.0 * np.sin(t), np.float64)
     ylim = (float(y.min()) - 1.0, float(y.max()) + 1.0)
     top, bottom = _ink_extent(t, y, ylim)
     tt, yy = series(t, y, 880)

@@ -184,6 +184,13 @@ class FailsafeMonitor:
     def _check_motors(self, t_s: float, est: StateEstimate, u: ActuatorInputs) -> None:
         p = self.p
         thr = u.values[0:4].tolist()
+        if max(thr) < p.motor_full_throttle:
+            # no rotor at full throttle (nearly every tick): each timer restarts, none can
+            # reach motor_detect_s (> 0), as in the loop below (a NaN is never full throttle)
+            timer = self._motor_timer
+            if timer[0] or timer[1] or timer[2] or timer[3]:
+                timer[:] = [0.0] * 4
+            return
         # numpy sums four elements left to right: the same total, without four ufunc calls
         total = ((thr[0] + thr[1]) + thr[2]) + thr[3]
         for i in range(4):
@@ -231,8 +238,8 @@ class FailsafeMonitor:
         elif self._air_repeats >= p.airspeed_stuck_samples:
             why = f"airspeed reading repeated {self._air_repeats} times"
         elif est.position_valid:
-            v = est.vel_ned_m_s
-            ground = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+            vn, ve, vd = est.vel_ned_m_s.tolist()  # the same floats as float(v[i])
+            ground = math.sqrt(vn ** 2 + ve ** 2 + vd ** 2)
             excess = abs(float(est.airspeed_m_s) - ground) - p.airspeed_innovation_m_s
             self._air_innov_int = max(self._air_innov_int + excess * self.dt_s, 0.0)
             if self._air_innov_int > p.airspeed_innovation_integral_m:
