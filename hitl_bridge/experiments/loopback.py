@@ -113,7 +113,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
         bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, speed_factor=None,
                            status_interval_s=1e9)
         peer = AutopilotPeer(autopilot, b, reset_kwargs=None if autopilot_reset is None
-                             else dict(autopilot_reset))  # the peer takes a plain dict
+                             else autopilot_reset.copy())
         t0 = time.perf_counter()
         try:
             bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello

@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.autopilot.autopilot import FixedCommander, StandInAutopilot
+from hitl_bridge.autopilot.autopilot import AutopilotReset, FixedCommander, StandInAutopilot
 from hitl_bridge.autopilot.guidance import NavCommand
 from hitl_bridge.core.constants import G0_M_S2
 from hitl_bridge.core.geodesy import geodetic_to_ned
@@ -237,7 +237,7 @@ class AutopilotPeer:
     def __init__(self, autopilot: StandInAutopilot, link: str | Transport, *,
                  src_system: int = 1, state_interval_us: int | None = None,
                  tlog: str | Path | TlogWriter | None = None,
-                 reset_kwargs: dict[str, object] | None = None) -> None:
+                 reset_kwargs: AutopilotReset | None = None) -> None:
         self.autopilot = autopilot
         self.transport = open_transport(link) if isinstance(link, str) else link
         writer = TlogWriter(tlog) if isinstance(tlog, str | Path) else tlog
@@ -250,7 +250,7 @@ class AutopilotPeer:
         self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
         self._truth_decoder = TruthDecoder(self.home)
         self._sensor_decoder = HilSensorDecoder()
-        self.reset_kwargs = reset_kwargs or {}
+        self.reset_kwargs: AutopilotReset = {} if reset_kwargs is None else reset_kwargs
         self.counters = PeerCounters()
         self.guard = InputGuard(f"autopilot {self.transport.url}")
         #: what the peer acts on, by message id (everything else goes to :attr:`received`):
@@ -272,7 +272,7 @@ class AutopilotPeer:
     # ------------------------------------------------------------------ connection
     def _on_connect(self) -> None:
         self.counters.connections += 1
-        self.autopilot.reset(**self.reset_kwargs)  # type: ignore[arg-type]
+        self.autopilot.reset(**self.reset_kwargs)
         self._gps = None
         self._state = None
         self._truth = None
