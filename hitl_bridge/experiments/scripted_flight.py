@@ -10,6 +10,7 @@ waited for.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -137,6 +138,8 @@ class GroundStationClient:
         self.armed: bool | None = None
         self.alt_m = float("nan")  #: altitude above home (GLOBAL_POSITION_INT.relative_alt)
         self.lat_lon: tuple[float, float] | None = None
+        #: horizontal speed over the ground, m/s (GLOBAL_POSITION_INT.vx, vy)
+        self.ground_speed_m_s = float("nan")
         self.vtol: int | None = None  #: MAV_VTOL_STATE
         self.landed: int | None = None  #: MAV_LANDED_STATE
         self.targets: list[tuple[float, float, float, float, float]] = []  # t_s, q_wxyz
@@ -182,6 +185,7 @@ class GroundStationClient:
             self.t_ms = max(self.t_ms, msg.time_boot_ms)
             self.alt_m = msg.relative_alt * 1e-3
             self.lat_lon = (msg.lat * 1e-7, msg.lon * 1e-7)
+            self.ground_speed_m_s = math.hypot(msg.vx, msg.vy) * 0.01
         elif t == "STATUSTEXT":
             self.texts.append(msg.text)
         elif t in ("COMMAND_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):

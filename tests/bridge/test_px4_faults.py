@@ -171,7 +171,13 @@ def test_px4_reacts_to_an_airspeed_failure_in_fw_and_a_gps_loss_in_hover(
         modes_air = gcs.modes_after(ev["airspeed"])
         gcs.until_accepted("back transition", MAV_CMD_DO_VTOL_TRANSITION, VTOL_MC)
         gcs.wait("multicopter", lambda: gcs.vtol == VTOL_MC)
-        _after(gcs, 8.0, "the hover to settle")
+        # after the back transition PX4's Hold flies back to its hold point at about 5 m/s:
+        # the loss is a loss in the hover only once it got there (on 2026-12-22, cut 8 s after
+        # the transition at 5 m/s, the dead-reckoned estimate pitched it to 10.9 deg before
+        # the failsafe)
+        gcs.wait("the hover to settle (ground speed under 0.5 m/s)",
+                 lambda: gcs.ground_speed_m_s < 0.5, 600.0)
+        _after(gcs, 3.0, "3 s of the settled hover")
         ev["gps"] = gcs.t_ms * 1e-3
         assert gcs.command(MAV_CMD_INJECT_FAILURE, UNIT_GPS, TYPE_OFF, 0) == 0
         gcs.wait("landed", lambda: gcs.landed == LANDED_ON_GROUND, 400.0)
