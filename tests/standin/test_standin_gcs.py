@@ -405,11 +405,17 @@ def test_pressure_and_setpoint_streams_follow_the_vehicle(
     at = _recv(gcs, "ATTITUDE_TARGET", lambda m: True, "disarmed setpoint")
     assert list(at.q) == [1.0, 0.0, 0.0, 0.0] and at.thrust == 0.0
     home_d = _take_off(h, gcs, 12.0)
+    # the link kept the messages of the whole climb (the wait above reads the snapshot): skip
+    # them in the stream itself, up to a position in the hover; the first position target of
+    # the climb may still be unset (z ignored, sent as 0): once read as the hover's (CI run of
+    # 2026-12-22 on a quiet machine: z 0.0)
+    _recv(gcs, "GLOBAL_POSITION_INT", lambda m: m.relative_alt * 1e-3 > 11.0, "in the hover")
     at = _recv(gcs, "ATTITUDE_TARGET", lambda m: m.thrust > 0.0, "hover setpoint")
     w, x, y, z = at.q
     assert abs(math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))) < 5.0
     assert abs(math.degrees(math.asin(2 * (w * y - z * x)))) < 5.0
     pt = _recv(gcs, "POSITION_TARGET_LOCAL_NED", lambda m: True, "hover target")
+    assert not pt.type_mask & 0b100  # z is a setpoint
     assert pt.z == pytest.approx(home_d - 12.0, abs=0.01)
 
 
