@@ -81,9 +81,9 @@ from hitl_bridge.mavlink.hil import (
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
+    LOCKSTEP_FLAG,
     MODE_FLAG_SAFETY_ARMED,
     N_CONTROLS,
-    HilActuatorControlsFlags,
     HilSensorEncoder,
     encode_hil_gps,
     encode_hil_state_quaternion,
@@ -116,7 +116,6 @@ _ID_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
 _ID_COMMAND_LONG = mavlink2.MAVLINK_MSG_ID_COMMAND_LONG
 HIL_IDS = frozenset({_ID_SENSOR, _ID_GPS, _ID_STATE, _ID_ACT,
                       mavlink2.MAVLINK_MSG_ID_HIL_CONTROLS})
-_LOCKSTEP = int(HilActuatorControlsFlags.LOCKSTEP)
 _ARMED = MODE_FLAG_SAFETY_ARMED
 
 
@@ -211,9 +210,9 @@ class HilSender:
         if not ep.fast:
             self._send_reference(plant, frame, state, battery)
         else:
-            mav = ep.mav
             buf = ep.txbuf
-            seq, sysid, compid = mav.seq, mav.srcSystem, mav.srcComponent
+            seq = ep.take_seq((gps is not None) + state + battery + 1)
+            sysid, compid = ep.mav.srcSystem, ep.mav.srcComponent
             ends: list[int] = []
             off = 0
             if gps is not None:
@@ -230,7 +229,6 @@ class HilSender:
                 seq += 1
                 ends.append(off)
             off = self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
-            mav.seq = (seq + 1) & 0xFF
             ends.append(off)
             ep.send_built(ends)
         c.gps_out += gps is not None
@@ -534,7 +532,7 @@ class SimBridge:
         time_us, flags, mode = parse_hil_actuator_controls(payload, controls)
         if time_us != self.plant.time_us:
             c.actuator_time_mismatch += 1
-        if not flags & _LOCKSTEP:
+        if not flags & LOCKSTEP_FLAG:
             c.lockstep_flag_missing += 1
         self.last_controls = controls
         self.actuator_hash.update(payload)

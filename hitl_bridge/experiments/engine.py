@@ -29,7 +29,6 @@ import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -123,32 +122,6 @@ def run_tasks(c: Any, fn: Callable[[Any], dict[str, Any]], items: Sequence[Any],
         c.cancel(futures)  # an interrupted campaign leaves nothing queued on a cluster
 
 
-@dataclass(frozen=True)
-class TaskGroup:
-    """Tasks ``fn(item)`` under ``keys`` on one client (:func:`run_task_groups`)."""
-
-    client: Any
-    fn: Callable[[Any], dict[str, Any]]
-    items: Sequence[Any]
-    keys: Sequence[str]
-
-
-def run_task_groups(groups: Sequence[TaskGroup],
-                    on_done: Callable[[Any, dict[str, Any] | None, BaseException | None], None],
-                    poll_s: float = 0.2) -> None:
-    """:func:`run_tasks` over several clients at once (e.g. one cluster for the CPU-bound
-    runs and one whose workers wait on the wall clock): every group is submitted first, then
-    ``on_done`` is called as each task finishes, within ``poll_s`` of it (a :class:`TaskPool`)."""
-    pool = TaskPool(poll_s)
-    try:
-        for g in groups:
-            for item, key in zip(g.items, g.keys, strict=True):
-                pool.submit(g.client, g.fn, item, key, on_done)
-        pool.run()
-    finally:
-        pool.cancel()
-
-
 class TaskPool:
     """Tasks on one or several clients, each with its own ``on_done(item, result, error)``;
     a callback may submit more (e.g. the figures of a table once its runs are in). Futures of
@@ -173,8 +146,13 @@ class TaskPool:
     def run(self) -> None:
         """Until every task (also those submitted by a callback) has been reported."""
         while self._pending:
-            done = [p for p in self._pending if p[0].done()]
-            self._pending = [p for p in self._pending if not p[0].done()]
+            # one look per future: one that finishes between two looks would be in neither
+            # list, its on_done never called
+            done: list[tuple[Any, Any, TaskPool.Done]] = []
+            still: list[tuple[Any, Any, TaskPool.Done]] = []
+            for p in self._pending:
+                (done if p[0].done() else still).append(p)
+            self._pending = still
             for fut, item, on_done in done:
                 if fut.status == "finished":
                     on_done(item, fut.result(), None)

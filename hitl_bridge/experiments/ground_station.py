@@ -178,7 +178,7 @@ def fly_ground_station(sc: Scenario, out_dir: str | Path, *,
 
     bridge = SimBridge(plant, a, tlog=out / "link.tlog", reset=reset, speed_factor=speed_factor,
                        status_interval_s=30.0)
-    peer = AutopilotPeer(ap, b, reset_kwargs=run.autopilot_reset.copy())
+    peer = AutopilotPeer(ap, b, reset_kwargs=run.autopilot_reset)
     # Load every compiled kernel now: the ground stations are served from this thread, so a
     # first take-off that compiled the MC loop (seconds, on a cold cache) would let the
     # ground station's command time out.

@@ -112,8 +112,7 @@ def run_loopback(plant: Plant, autopilot: StandInAutopilot, duration_s: float, *
         a, b = memory_pair("loopback", max_bytes=1 << 22, threaded=False)
         bridge = SimBridge(plant, a, tlog=tlog_path, reset=reset, speed_factor=None,
                            status_interval_s=1e9)
-        peer = AutopilotPeer(autopilot, b, reset_kwargs=None if autopilot_reset is None
-                             else autopilot_reset.copy())
+        peer = AutopilotPeer(autopilot, b, reset_kwargs=autopilot_reset)
         t0 = time.perf_counter()
         try:
             bridge.service(0.0)  # sees the connection: epoch 1, waits for the hello

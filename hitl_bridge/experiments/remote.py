@@ -109,7 +109,7 @@ class LoggingPeer(AutopilotPeer):
     epoch of the bridge, time from 0 again) starts the log afresh."""
 
     def __init__(self, run: Run, link: str | Transport, log_path: str | Path) -> None:
-        super().__init__(run.autopilot, link, reset_kwargs=run.autopilot_reset.copy())
+        super().__init__(run.autopilot, link, reset_kwargs=run.autopilot_reset)
         self.run_ = run
         self.log_path = Path(log_path)
         n = int(round(run.scenario.duration_s * run.sim.physics_rate_hz)) + 16

@@ -117,7 +117,8 @@ class HilActuatorControlsFlags(enum.IntFlag):
 #: HIL_ACTUATOR_CONTROLS.mode bit PX4 sets while armed (MAV_MODE_FLAG_SAFETY_ARMED)
 MODE_FLAG_SAFETY_ARMED = 128
 N_CONTROLS = 16
-_LOCKSTEP = int(HilActuatorControlsFlags.LOCKSTEP)
+#: HIL_ACTUATOR_CONTROLS.flags bit: the autopilot runs in lockstep with the simulator
+LOCKSTEP_FLAG = int(HilActuatorControlsFlags.LOCKSTEP)
 
 
 def _finite(values: tuple[float, ...] | list[float], what: str) -> None:
@@ -734,7 +735,7 @@ def hil_actuator_controls_frame(time_us: int, controls: F64, armed: bool, buf: U
         return _reference_into(encode_hil_actuator_controls(time_us, controls, armed, lockstep,
                                                             mode), buf, off, seq, sysid, compid)
     m = _actuator_mode(armed, mode)
-    flags = _LOCKSTEP if lockstep else 0
+    flags = LOCKSTEP_FLAG if lockstep else 0
     end: int = _hil_actuator_kernel(buf, off, seq, sysid, compid, time_us, controls, m, flags)
     if end < 0:
         HIL_ACTUATOR_CONTROLS.unpacker.pack(*_actuator_wire(time_us, controls, armed,

@@ -387,12 +387,6 @@ class MavEndpoint:
                                 int(self.mav.srcSystem), int(self.mav.srcComponent))
         return buf[:end].tobytes()
 
-    def send_payload(self, msg_cls: type[Any], payload: bytes) -> bytes:
-        """:meth:`frame_payload`, then send the frame."""
-        frame = self.frame_payload(msg_cls, payload)
-        self._write(frame)
-        return frame
-
     def recv_frames(self, timeout_s: float) -> list[RawFrame]:
         """Wait at most ``timeout_s`` for bytes; return the valid frames they complete (maybe
         none). Garbage, bad CRCs and unknown ids are counted and skipped, never raised."""

@@ -208,14 +208,10 @@ def _state_ok(p: RBuf, min_alt_mm: int, max_alt_mm: int) -> bool:
     """The checks of :meth:`AutopilotPeer._state_frame` on a HIL_STATE_QUATERNION payload in
     one compiled call: attitude and rates finite, the quaternion's norm within 0.5..1.5,
     lat/lon/alt within range."""
-    f = np.empty(7, dtype=np.float32)
-    b = f.view(np.uint8)
-    for k in range(28):
-        b[k] = p[8 + k]
-    for k in range(7):
-        if not math.isfinite(f[k]):
-            return False
-    qn = math.sqrt(float(f[0]) ** 2 + float(f[1]) ** 2 + float(f[2]) ** 2 + float(f[3]) ** 2)
+    f = np.empty(7)
+    if not get_f32(p, 8, f, 0, 7):  # the quaternion and the rates, exact in float64
+        return False
+    qn = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2 + f[3] ** 2)
     if not 0.5 <= qn <= 1.5:
         return False
     lat = get_int(p, 36, 4)
@@ -279,17 +275,13 @@ class AutopilotPeer:
         self.battery = None
         self._last_sensor_us = 0
         self._last_controls, self._last_armed = _ZEROS16, False
-        mav = self.ep.mav
         hb = mavlink2.MAVLink_heartbeat_message(
             MAV_TYPE_VTOL_FIXEDROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0,
             mavlink2.MAV_STATE_BOOT, 3)
         cmd = mavlink2.MAVLink_command_long_message(
             0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(_ID_STATE),
             float(self.state_interval_us), 0, 0, 0, 0, 0)
-        frames = []
-        for msg in (hb, cmd):
-            frames.append(msg.pack(mav))
-            mav.seq = (mav.seq + 1) & 0xFF
+        frames = [self.ep.pack(msg) for msg in (hb, cmd)]
         self.transport.send(b"".join(frames))  # one write: the bridge sees both at once
         self.ep.counters.frames_out += 2
         if self.ep.tlog is not None:
@@ -411,9 +403,8 @@ class AutopilotPeer:
         ep = self.ep
         if ep.fast:
             mav = ep.mav
-            end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, mav.seq,
+            end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, ep.take_seq(),
                                               mav.srcSystem, mav.srcComponent)
-            mav.seq = (mav.seq + 1) & 0xFF
             ep.send_built([end])
         else:
             ep.send(encode_hil_actuator_controls(t, controls, armed))
