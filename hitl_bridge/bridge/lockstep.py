@@ -77,6 +77,7 @@ from hitl_bridge.mavlink.battery_link import (
     plant_battery_frame,
 )
 from hitl_bridge.mavlink.hil import (
+    ACTUATOR_PAYLOAD_LEN,
     HIL_ACTUATOR_CONTROLS,
     HIL_GPS,
     HIL_SENSOR,
@@ -90,6 +91,7 @@ from hitl_bridge.mavlink.hil import (
     hil_gps_frame,
     hil_state_quaternion_frame,
     parse_hil_actuator_controls,
+    read_actuator_frame,
 )
 from hitl_bridge.mavlink.mav import (
     MavEndpoint,
@@ -99,6 +101,7 @@ from hitl_bridge.mavlink.mav import (
 )
 from hitl_bridge.mavlink.transport import Transport, open_transport
 from hitl_bridge.mavlink.validate import LOG_INTERVAL_S, BadField, InputGuard, in_range, int_in
+from hitl_bridge.mavlink.wire import N_META
 from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
@@ -148,6 +151,8 @@ class BridgeCounters:
     non_hil_in: int = 0  #: frames from the autopilot that are not HIL traffic
     unexpected_hil: int = 0  #: HIL_SENSOR/GPS/STATE/CONTROLS from the peer (ignored)
     timeouts: int = 0  #: locked waits for the actuator message that ran past timeout_s
+    #: reads that were the awaited HIL_ACTUATOR_CONTROLS alone, taken by one compiled call
+    fast_reads: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -367,6 +372,14 @@ class SimBridge:
         self.handlers: dict[int, Callable[[RawFrame, float], int]] = {
             _ID_ACT: self._actuators, _ID_HEARTBEAT: self._heartbeat,
             _ID_COMMAND_LONG: self._command_long}
+        #: take a read that is the awaited actuator message alone by one compiled call
+        #: (:func:`read_actuator_frame`); False: the framer and :attr:`handlers` for every
+        #: read (tests compare the two)
+        self.fast_read = True
+        #: the compiled actuator reader's buffers
+        self._meta = np.zeros((1, N_META), dtype=np.int64)
+        self._act_payload = np.zeros(ACTUATOR_PAYLOAD_LEN, dtype=np.uint8)
+        self._act_controls = np.empty(N_CONTROLS)
         self.dt_us = plant.dt_us
         self.dt_s = plant.dt_s
         #: SHA-256 over every HIL_ACTUATOR_CONTROLS payload applied (the actuator stream)
@@ -441,7 +454,8 @@ class SimBridge:
                 wait = min(wait, deadline - now)
             else:
                 wait = min(wait, self._send_at - now)
-        frames = self.ep.recv_frames(max(0.0, wait))
+        ep = self.ep
+        data = ep.recv_data(max(0.0, wait))
         tr = self.transport
         now = time.monotonic()
         if tr.epoch != self._seen_epoch:
@@ -450,9 +464,27 @@ class SimBridge:
         elif self._phase != _IDLE and not tr.connected:
             self._lost()
             return 0
-        for f in frames:
-            steps += self._handle(f, now)
-        if self._phase == _HELLO and (frames or now >= self._hello_deadline):
+        got = False
+        if data:
+            # the awaited answer alone in its read: one compiled call (else the framer)
+            taken = None
+            if self._awaiting and self._phase == _RUN and self.fast_read and ep.framer.idle:
+                taken = read_actuator_frame(data, self._meta, self._act_payload,
+                                            self._act_controls)
+            if taken is not None:
+                ep.took_frames(data, self._meta, 1)
+                got = True
+                self.counters.fast_reads += 1
+                self.counters.actuator_in += 1
+                controls, self._act_controls = self._act_controls, np.empty(N_CONTROLS)
+                time_us, flags, mode = taken
+                steps += self._apply_actuators(controls, time_us, flags, mode,
+                                               self._act_payload.data, now)
+            else:
+                for f in ep.frames_of(data):
+                    got = True
+                    steps += self._handle(f, now)
+        if self._phase == _HELLO and (got or now >= self._hello_deadline):
             self._start_run(now)
         if self._phase == _RUN:
             if self._awaiting:
@@ -530,6 +562,13 @@ class SimBridge:
         payload = f.payload
         controls = np.empty(N_CONTROLS)
         time_us, flags, mode = parse_hil_actuator_controls(payload, controls)
+        return self._apply_actuators(controls, time_us, flags, mode, payload, now)
+
+    def _apply_actuators(self, controls: F64, time_us: int, flags: int, mode: int,
+                         payload: bytes | memoryview, now: float) -> int:
+        """The awaited HIL_ACTUATOR_CONTROLS, parsed (``payload``: its full 81 bytes): one
+        plant step, and the next tick scheduled."""
+        c = self.counters
         if time_us != self.plant.time_us:
             c.actuator_time_mismatch += 1
         if not flags & LOCKSTEP_FLAG:

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.core.constants import G0_M_S2
@@ -52,15 +53,20 @@ from hitl_bridge.core.measurements import (
 )
 from hitl_bridge.mavlink.mav import MAVLinkMessage, RawFrame
 from hitl_bridge.mavlink.wire import (
+    CRC_EXTRA,
     HEADER_LEN_V2,
+    I64,
+    M_ID,
     U8,
     RBuf,
     finish_frame,
     get_f32,
     get_u64,
     get_uint,
+    padded_payload,
     put_f32,
     put_int,
+    scan_frames,
 )
 from hitl_bridge.model.layout import N_OUT, N_RIGID, O_SPECIFIC, O_VA, O_VEL_NED, X_OMEGA, X_Q
 
@@ -190,6 +196,8 @@ def _frame_info(cls: type[Any]) -> tuple[int, int, int]:
 
 # --------------------------------------------------------------------------- HIL_SENSOR
 _SENSOR_ID, _SENSOR_LEN, _SENSOR_EXTRA = _frame_info(HIL_SENSOR)
+#: HIL_SENSOR's message id and full payload length (65 bytes; the id is its last byte)
+SENSOR_MSG_ID, SENSOR_PAYLOAD_LEN = _SENSOR_ID, _SENSOR_LEN
 #: indices in :class:`HilSensorEncoder`'s held values (HIL_SENSOR's float fields in wire order)
 _S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 12
 N_SENSOR_FLOATS = 13
@@ -392,13 +400,24 @@ class HilSensorDecoder:
         self.sensor_id = 0
         self.finite = True
 
+    @property
+    def buffer(self) -> F64:
+        """The 13 floats behind :attr:`frame`'s samples (HIL_SENSOR's, in wire order), for a
+        compiled reader that parses straight into them and then calls :meth:`fill`."""
+        return self._buf
+
     def decode(self, msg: RawFrame) -> SensorFrame:
         """The frame's samples in :attr:`frame` (returned). Raises ``ValueError`` for a frame
         that is not a HIL_SENSOR."""
         if msg.msg_id != _SENSOR_ID:
             raise ValueError(f"expected a HIL_SENSOR frame, got message id {msg.msg_id}")
+        t, flags, self.sensor_id, self.finite = _hil_sensor_parse(msg.payload, self._buf)
+        return self.fill(t, flags)
+
+    def fill(self, t: int, flags: int) -> SensorFrame:
+        """:attr:`frame` for a HIL_SENSOR with that ``time_usec`` and ``fields_updated`` whose
+        floats are in :attr:`buffer` (returned)."""
         b = self._buf
-        t, flags, self.sensor_id, self.finite = _hil_sensor_parse(msg.payload, b)
         out = self.frame
         out.time_us = t
         out.gps = None
@@ -668,6 +687,8 @@ def decode_hil_state_quaternion(msg: RawFrame | MAVLinkMessage) -> TruthSample:
 
 # --------------------------------------------------------------------------- HIL_ACTUATOR_CONTROLS
 _ACT_ID, _ACT_LEN, _ACT_EXTRA = _frame_info(HIL_ACTUATOR_CONTROLS)
+#: HIL_ACTUATOR_CONTROLS' full payload length (81 bytes)
+ACTUATOR_PAYLOAD_LEN = _ACT_LEN
 
 
 @dataclass(slots=True)
@@ -748,6 +769,31 @@ def hil_actuator_controls_frame(time_us: int, controls: F64, armed: bool, buf: U
 def _hil_actuator_parse(p: RBuf, controls: F64) -> tuple[int, int, int]:
     get_f32(p, 16, controls, 0, N_CONTROLS)
     return get_u64(p, 0), get_u64(p, 8), get_uint(p, 80, 1)
+
+
+@njit(cache=True)
+def _actuator_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, payload: U8,
+                   controls: F64) -> tuple[int, Any, Any, int]:
+    k, stop = scan_frames(data, crc_extra, meta)
+    if k != 1 or stop != len(data) or meta[0, M_ID] != _ACT_ID:
+        return -1, np.uint64(0), np.uint64(0), 0  # the types of the parse's (numba unifies)
+    padded_payload(data, meta, 0, _ACT_LEN, payload, 0)
+    t, flags, mode = _hil_actuator_parse(payload, controls)
+    return 1, t, flags, mode
+
+
+def read_actuator_frame(data: bytes, meta: I64, payload: U8,
+                        controls: F64) -> tuple[int, int, int] | None:
+    """The simulator's per-tick read in one compiled call: if ``data`` is exactly one whole,
+    CRC-valid, unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frame, its payload (zero-padded to its
+    81 bytes, as ``RawFrame.payload``) into ``payload`` (uint8 (81,)), its controls into
+    ``controls`` and (time_usec, flags, mode) returned, the frame's row in ``meta``
+    (:func:`~hitl_bridge.mavlink.wire.scan_frames`); None for any other read (the framer takes
+    it)."""
+    ok, t, flags, mode = _actuator_read(data, CRC_EXTRA, meta, payload, controls)
+    if ok < 0:
+        return None
+    return int(t), int(flags), int(mode)
 
 
 def parse_hil_actuator_controls(payload: bytes, controls: F64) -> tuple[int, int, int]:

@@ -139,6 +139,34 @@ class Framer:
         """Forget a partial frame (e.g. after a reconnect: the new stream starts afresh)."""
         self._buf.clear()
 
+    @property
+    def idle(self) -> bool:
+        """True if no partial frame is held and the compiled scanner is on: a read may then be
+        taken whole by a compiled per-tick reader (:meth:`MavEndpoint.took_frames`)."""
+        return self.compiled and not self._buf
+
+    @staticmethod
+    def frames_at(data: bytes, meta: wire.I64, k: int) -> list[RawFrame]:
+        """The :class:`RawFrame` of each of the first ``k`` rows of ``meta``
+        (:func:`~hitl_bridge.mavlink.wire.scan_frames`' rows over ``data``), payloads padded
+        (or cut) to their message's full length."""
+        out: list[RawFrame] = []
+        size = _PAYLOAD_SIZE
+        new = _tuple_new
+        for start, plen, msg_id, seq, sysid, compid in meta[:k].tolist():
+            p0 = start + HEADER_LEN_V2
+            full = size[msg_id]
+            if plen == full:
+                payload = data[p0:p0 + plen]
+            elif plen < full:
+                payload = data[p0:p0 + plen] + _ZERO_PAD[:full - plen]
+            else:
+                payload = data[p0:p0 + full]  # extension fields newer than our dialect
+            # tuple.__new__ directly: RawFrame's generated __new__ is a Python-level call
+            out.append(new(RawFrame, (msg_id, sysid, compid, seq, payload,
+                                      data[start:p0 + plen + 2])))
+        return out
+
     def _check(self, buf: bytearray, i: int, n: int) -> tuple[int, int]:
         """Classify the candidate frame at ``buf[i]`` (a start marker): (status, length)."""
         if buf[i] == STX_V2:
@@ -203,20 +231,7 @@ class Framer:
         k, stop = wire.scan_frames(data, _EXTRA_BY_ID, self._meta)
         out: list[RawFrame] = []
         if k:
-            size = _PAYLOAD_SIZE
-            new = _tuple_new
-            for start, plen, msg_id, seq, sysid, compid in self._meta[:k].tolist():
-                p0 = start + HEADER_LEN_V2
-                full = size[msg_id]
-                if plen == full:
-                    payload = data[p0:p0 + plen]
-                elif plen < full:
-                    payload = data[p0:p0 + plen] + _ZERO_PAD[:full - plen]
-                else:
-                    payload = data[p0:p0 + full]  # extension fields newer than our dialect
-                # tuple.__new__ directly: RawFrame's generated __new__ is a Python-level call
-                out.append(new(RawFrame, (msg_id, sysid, compid, seq, payload,
-                                          data[start:p0 + plen + 2])))
+            out = self.frames_at(data, self._meta, k)
             self.counters.frames_in += k
         if stop < len(data):
             out += self._feed(data[stop:])
@@ -390,17 +405,38 @@ class MavEndpoint:
     def recv_frames(self, timeout_s: float) -> list[RawFrame]:
         """Wait at most ``timeout_s`` for bytes; return the valid frames they complete (maybe
         none). Garbage, bad CRCs and unknown ids are counted and skipped, never raised."""
+        data = self.recv_data(timeout_s)
+        return self.frames_of(data) if data else []
+
+    def recv_data(self, timeout_s: float) -> bytes:
+        """The first half of :meth:`recv_frames`: wait at most ``timeout_s`` for bytes and
+        return them unframed (b"" if none); the framer forgets a partial frame when the
+        transport has a new peer. Pass them to :meth:`frames_of`, or, if a compiled per-tick
+        reader takes the whole read, account for its frames with :meth:`took_frames`."""
         data = self.transport.recv(timeout_s)
         if self.transport.epoch != self._epoch:
             self._epoch = self.transport.epoch
             self.framer.reset()  # a new peer: a partial frame of the old one is garbage
-        if not data:
-            return []
+        return data
+
+    def frames_of(self, data: bytes) -> list[RawFrame]:
+        """The frames ``data`` (from :meth:`recv_data`) completes, through the framer (counted
+        there), each written to the tlog."""
         frames = self.framer.feed(data)
         if self.tlog is not None:
             for f in frames:
                 self.tlog.write(f.frame)
         return frames
+
+    def took_frames(self, data: bytes, meta: wire.I64, k: int) -> None:
+        """What :meth:`frames_of` would have done besides framing, for a read a compiled
+        reader took whole (``data`` = the ``k`` frames of ``meta``'s rows, back to back, with
+        the framer :attr:`~Framer.idle`): the frames counted and written to the tlog."""
+        self.counters.frames_in += k
+        tlog = self.tlog
+        if tlog is not None:
+            for start, plen in meta[:k, :2].tolist():
+                tlog.write(data[start:start + plen + wire.OVERHEAD_V2])
 
     def decode(self, frame: RawFrame) -> MAVLinkMessage:
         """pymavlink message object of a frame (already CRC-checked by the framer)."""

@@ -216,3 +216,16 @@ def scan_frames(data: RBuf, crc_extra: NDArray[np.int16], meta: I64) -> tuple[in
         k += 1
         i = end + 2
     return k, i
+
+
+@njit(cache=True)
+def padded_payload(data: RBuf, meta: I64, row: int, full: int, out: U8, off: int) -> None:
+    """The payload of :func:`scan_frames`' row ``row`` over ``data`` at ``out[off:off + full]``,
+    as :class:`~hitl_bridge.mavlink.mav.RawFrame` holds it: the trailing zeros MAVLink 2 trims
+    put back, or the extension bytes beyond ``full`` (newer than our dialect) cut."""
+    p0 = meta[row, M_START] + HEADER_LEN_V2
+    n = min(meta[row, M_LEN], full)
+    for k in range(n):
+        out[off + k] = data[p0 + k]
+    for k in range(n, full):
+        out[off + k] = 0

@@ -38,9 +38,11 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.autopilot.autopilot import AutopilotReset, FixedCommander, StandInAutopilot
@@ -64,16 +66,38 @@ from hitl_bridge.mavlink.hil import (
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
+    N_SENSOR_FLOATS,
+    SENSOR_MSG_ID,
+    SENSOR_PAYLOAD_LEN,
     HilSensorDecoder,
     decode_hil_gps,
     decode_hil_state_quaternion,
     encode_hil_actuator_controls,
     hil_actuator_controls_frame,
 )
-from hitl_bridge.mavlink.mav import MAV_TYPE_VTOL_FIXEDROTOR, RawFrame, TlogWriter, endpoint
+from hitl_bridge.mavlink.mav import (
+    MAV_TYPE_VTOL_FIXEDROTOR,
+    Framer,
+    RawFrame,
+    TlogWriter,
+    endpoint,
+)
 from hitl_bridge.mavlink.transport import Transport, open_transport
 from hitl_bridge.mavlink.validate import BadField, InputGuard, finite, in_range, int_in
-from hitl_bridge.mavlink.wire import RBuf, get_f32, get_int, get_u64, get_uint
+from hitl_bridge.mavlink.wire import (
+    CRC_EXTRA,
+    I64,
+    M_ID,
+    N_META,
+    U8,
+    RBuf,
+    get_f32,
+    get_int,
+    get_u64,
+    get_uint,
+    padded_payload,
+    scan_frames,
+)
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +127,8 @@ class PeerCounters:
     no_truth: int = 0
     battery_in: int = 0  #: BATTERY_STATUS from the simulator (the plant's pack)
     other_in: int = 0  #: non-HIL frames (commands, heartbeats, acks)
+    #: reads taken whole by the compiled per-tick reader (:meth:`AutopilotPeer.service`)
+    fast_reads: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -161,11 +187,21 @@ class TruthDecoder:
             alt_msl_m=0.0, air_vel_frd_m_s=b[_T_AIR], airspeed_m_s=0.0,
             indicated_airspeed_m_s=0.0, alpha_rad=0.0, beta_rad=0.0, on_ground=False)
 
+    @property
+    def buffer(self) -> F64:
+        """The flat buffer behind :attr:`truth`'s arrays (for :func:`_peer_read`)."""
+        return self._buf
+
     def decode(self, state_frame: RawFrame) -> GroundTruth:
         """The frame's truth in :attr:`truth` (returned), the previous one overwritten."""
         home = self.home
-        t, lat_deg, lon_deg, alt_m, tas_m_s, ias_m_s = _truth_kernel(
-            state_frame.payload, home[0], home[1], home[2], self._buf)
+        return self.fill(*_truth_kernel(state_frame.payload, home[0], home[1], home[2],
+                                        self._buf))
+
+    def fill(self, t: int, lat_deg: float, lon_deg: float, alt_m: float, tas_m_s: float,
+             ias_m_s: float) -> GroundTruth:
+        """:attr:`truth` (returned) with its arrays already in :attr:`buffer` and these
+        scalars (what :func:`_truth_kernel` returns)."""
         tr = self.truth
         tr.time_us = t
         tr.lat_deg = lat_deg
@@ -221,6 +257,56 @@ def _state_ok(p: RBuf, min_alt_mm: int, max_alt_mm: int) -> bool:
             and min_alt_mm <= alt <= max_alt_mm)
 
 
+_STATE_LEN = int(HIL_STATE_QUATERNION.unpacker.size)
+#: where :func:`_peer_read` pads the sensor's and the state's payloads in its scratch buffer
+_SCRATCH_STATE = 80
+_SCRATCH_LEN = _SCRATCH_STATE + _STATE_LEN
+#: the uint64 zero of :func:`_peer_read`'s time fields (one type on every return: numba
+#: would otherwise unify int64 and uint64 into float64)
+_U0: Any = np.uint64(0)
+
+
+@njit(cache=True)
+def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
+               sensor_out: F64, truth_buf: F64, truth_out: F64, lat0_deg: float,
+               lon0_deg: float, alt0_m: float, last_us: int, max_gap_us: int, min_alt_mm: int,
+               max_alt_mm: int) -> tuple[int, int, Any, int, Any]:
+    """The usual lockstep read of the stand-in (module doc of :meth:`AutopilotPeer.service`)
+    checked and parsed in one call. Returns (frames k, row of the HIL_STATE_QUATERNION or -1,
+    the HIL_SENSOR's time_usec and fields_updated, the state's time_usec); k = -1 when the
+    read is anything else, before anything is written."""
+    k, stop = scan_frames(data, crc_extra, meta)
+    last = k - 1
+    if k == 0 or stop != len(data) or meta[last, M_ID] != SENSOR_MSG_ID:
+        return -1, -1, _U0, 0, _U0
+    state_row = -1
+    for i in range(last):
+        mid = meta[i, M_ID]
+        if mid == SENSOR_MSG_ID or (mid == _ID_STATE and state_row >= 0):
+            return -1, -1, _U0, 0, _U0
+        if mid == _ID_STATE:
+            state_row = i
+    padded_payload(data, meta, last, SENSOR_PAYLOAD_LEN, scratch, 0)
+    sensor = scratch[:SENSOR_PAYLOAD_LEN]
+    t = get_u64(sensor, 0)
+    if sensor[SENSOR_PAYLOAD_LEN - 1] != 0 or not last_us <= t <= last_us + max_gap_us:
+        return -1, -1, _U0, 0, _U0
+    state = scratch[_SCRATCH_STATE:_SCRATCH_STATE + _STATE_LEN]
+    if state_row >= 0:
+        padded_payload(data, meta, state_row, _STATE_LEN, scratch, _SCRATCH_STATE)
+        if not _state_ok(state, min_alt_mm, max_alt_mm):
+            return -1, -1, _U0, 0, _U0
+    f = np.empty(N_SENSOR_FLOATS)
+    if not get_f32(sensor, 8, f, 0, N_SENSOR_FLOATS):
+        return -1, -1, _U0, 0, _U0
+    sensor_out[:] = f
+    state_t = _U0
+    if state_row >= 0:
+        state_t, truth_out[0], truth_out[1], truth_out[2], truth_out[3], truth_out[4] = \
+            _truth_kernel(state, lat0_deg, lon0_deg, alt0_m, truth_buf)
+    return k, state_row, t, get_uint(sensor, 60, 4), state_t
+
+
 class AutopilotPeer:
     """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
 
@@ -258,6 +344,12 @@ class AutopilotPeer:
         self._last_controls: F64 = _ZEROS16
         self._last_armed = False
         self.received: collections.deque[RawFrame] = collections.deque(maxlen=256)
+        #: take the usual lockstep read by one compiled call (:meth:`service`); False: the
+        #: framer and the handlers for every read (tests compare the two)
+        self.fast_read = True
+        self._meta = np.zeros((64, N_META), dtype=np.int64)
+        self._scratch = np.zeros(_SCRATCH_LEN, dtype=np.uint8)
+        self._truth_out = np.zeros(5)
         self._seen_epoch = 0
         self._gps: GpsSample | None = None
         self._state: RawFrame | None = None
@@ -300,24 +392,70 @@ class AutopilotPeer:
     # ------------------------------------------------------------------ the loop
     def service(self, timeout_s: float) -> int:
         """Read what arrived within ``timeout_s`` and answer every clock HIL_SENSOR. Returns
-        the number of control steps run."""
-        frames = self.ep.recv_frames(timeout_s)
+        the number of control steps run.
+
+        The usual lockstep read, whole unsigned frames ending in the tick's one clock
+        HIL_SENSOR (in time, all floats finite) with at most one valid HIL_STATE_QUATERNION
+        before it, is checked and parsed by one compiled call (:func:`_peer_read`) straight
+        into the decoders' buffers; the read's other frames (HIL_GPS, BATTERY_STATUS, ...) go
+        to their handlers in order, then the sensor steps the autopilot. Every other read
+        takes the framer and the handlers frame by frame, which give the same result for the
+        usual read (tests/standin/test_peer_fast_read.py holds the two together)."""
+        ep = self.ep
+        data = ep.recv_data(timeout_s)
         if self.transport.epoch != self._seen_epoch:
             self._seen_epoch = self.transport.epoch
             self._on_connect()
+        if not data:
+            return 0
+        if ep.framer.idle and self.fast_read:
+            steps = self._fast_read(data)
+            if steps >= 0:
+                return steps
         steps = 0
-        handlers = self.handlers
-        for f in frames:
-            handler = handlers.get(f.msg_id)
-            if handler is not None:
-                try:
-                    steps += handler(f)
-                except BadField as exc:  # the frame is ignored (module doc)
-                    self.guard.refuse(exc)
-            else:
-                self.counters.other_in += 1
-                self.received.append(f)
+        for f in ep.frames_of(data):
+            steps += self._dispatch(f)
         return steps
+
+    def _dispatch(self, f: RawFrame) -> int:
+        handler = self.handlers.get(f.msg_id)
+        if handler is None:
+            self.counters.other_in += 1
+            self.received.append(f)
+            return 0
+        try:
+            return handler(f)
+        except BadField as exc:  # the frame is ignored (module doc)
+            self.guard.refuse(exc)
+            return 0
+
+    def _fast_read(self, data: bytes) -> int:
+        """:meth:`service`'s compiled path; -1 if ``data`` is not the usual read (nothing
+        changed then)."""
+        home = self.home
+        meta = self._meta
+        k, state_row, t, flags, state_t = _peer_read(
+            data, CRC_EXTRA, meta, self._scratch, self._sensor_decoder.buffer,
+            self._truth_decoder.buffer, self._truth_out, home[0], home[1], home[2],
+            self._last_sensor_us, MAX_SENSOR_GAP_US, MIN_ALT_MM, MAX_ALT_MM)
+        if k < 0:
+            return -1
+        self.ep.took_frames(data, meta, k)
+        c = self.counters
+        c.fast_reads += 1
+        if state_row >= 0:
+            c.state_in += 1
+            lat, lon, alt, tas, ias = self._truth_out.tolist()
+            self._truth = self._truth_decoder.fill(state_t, lat, lon, alt, tas, ias)
+            self._state = None  # decoded already
+        if k > 1 + (state_row >= 0):  # HIL_GPS, BATTERY_STATUS, ...: in order, before the step
+            for i, f in enumerate(Framer.frames_at(data, meta, k - 1)):
+                if i != state_row:
+                    self._dispatch(f)
+        c.sensors_in += 1
+        self._last_sensor_us = t
+        self._step(self._sensor_decoder.fill(t, flags), t)
+        return 1
 
     def _gps_frame(self, f: RawFrame) -> int:
         self.counters.gps_in += 1
@@ -375,6 +513,12 @@ class AutopilotPeer:
             w = _SENSOR_UNPACK(f.payload)
             name, v = next((n, w[i]) for n, i in _SENSOR_FLOATS if not math.isfinite(w[i]))
             self.guard.refuse(BadField("HIL_SENSOR", name, v, "not finite"))
+        self._step(frame, t)
+        return 1
+
+    def _step(self, frame: SensorFrame, t: int) -> None:
+        """One control step on a clock HIL_SENSOR's samples, answered."""
+        c = self.counters
         if self._gps is not None:
             frame.gps = self._gps
             self._gps = None
@@ -395,7 +539,6 @@ class AutopilotPeer:
             armed = ap.armed
             controls = ap.controls() if armed else _ZEROS16
         self._answer(t, controls, armed)
-        return 1
 
     def _answer(self, t: int, controls: F64, armed: bool) -> None:
         """HIL_ACTUATOR_CONTROLS (LOCKSTEP, mode = the armed bit) stamped ``t``: one compiled

@@ -1,0 +1,264 @@
+"""The per-tick compiled readers give what the framer and the handlers give (issue 13, item 1).
+
+:meth:`AutopilotPeer.service` takes the usual lockstep read (whole frames ending in the one
+clock HIL_SENSOR, at most one HIL_STATE_QUATERNION before it) by one compiled call, and
+:meth:`SimBridge.service` the awaited HIL_ACTUATOR_CONTROLS alone the same way; every other read
+takes the framer and the handlers. Here the same reads go to a peer (or bridge) with the fast
+path and to one without it: recorded simulator traffic with, in between, each kind of read the
+fast path must hand over (non-finite sensor, another sensor id, a clock running backwards, a
+refused state, two sensors in a read, a frame split over two reads, garbage, a frame after the
+sensor, a refused HIL_GPS, a command). The answers must be the same bytes, and every counter,
+refusal and kept frame the same, except the count of fast reads, which must be what the
+traffic allows."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.experiments.loopback import build_autopilot, build_plant
+from hitl_bridge.mavlink.hil import (
+    ACTUATOR_PAYLOAD_LEN,
+    HIL_ACTUATOR_CONTROLS,
+    HIL_GPS,
+    HIL_SENSOR,
+    HIL_STATE_QUATERNION,
+    encode_hil_actuator_controls,
+    parse_hil_actuator_controls,
+    read_actuator_frame,
+)
+from hitl_bridge.mavlink.mav import Framer, MavEndpoint
+from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.mavlink.wire import N_META
+from hitl_bridge.standin.autopilot_peer import AutopilotPeer
+
+TICK_US = 4000
+
+
+def record_simulator_reads(n_ticks: int) -> list[bytes]:
+    """What a SimBridge writes per tick (GPS, truth every tick, battery, sensor), answered
+    with zero controls by a bare endpoint: one entry per write."""
+    plant = build_plant(seed=2)
+    a, b = memory_pair("rec", max_bytes=1 << 24, threaded=False)
+    bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
+    far = MavEndpoint(b, 1, 1)
+    cmd = mavlink2.MAVLink_command_long_message(0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                float(HIL_STATE_QUATERNION.id), 4000.0, 0, 0,
+                                                0, 0, 0)
+    bridge.service(0.0)
+    far.send(cmd)
+    reads: list[bytes] = []
+    while len(reads) < n_ticks:
+        bridge.service(0.0)
+        data = b.recv(0.0)
+        frames = Framer().feed(data)
+        sensor = [f for f in frames if f.msg_id == HIL_SENSOR.id]
+        if not sensor:
+            continue  # the COMMAND_ACK
+        reads.append(data)
+        far.send(encode_hil_actuator_controls(int(sensor[0].unpack()[0]), np.zeros(16), False))
+    bridge.close()
+    return reads
+
+
+def frames_of(data: bytes) -> list[Any]:
+    mav = mavlink2.MAVLink(None, 1, 51)
+    return [mav.decode(bytearray(f.frame)) for f in Framer().feed(data)]
+
+
+def pack(*msgs: Any, seq: int = 0) -> bytes:
+    mav = mavlink2.MAVLink(None, 1, 51)
+    mav.seq = seq
+    return b"".join(m.pack(mav) for m in msgs)
+
+
+def with_sensor(data: bytes, **fields: Any) -> bytes:
+    """The read with its HIL_SENSOR's fields changed."""
+    msgs = frames_of(data)
+    for m in msgs:
+        if m.get_msgId() == HIL_SENSOR.id:
+            for k, v in fields.items():
+                setattr(m, k, v)
+    return pack(*msgs)
+
+
+def with_state(data: bytes, **fields: Any) -> bytes:
+    msgs = frames_of(data)
+    for m in msgs:
+        if m.get_msgId() == HIL_STATE_QUATERNION.id:
+            for k, v in fields.items():
+                setattr(m, k, v)
+    return pack(*msgs)
+
+
+def sensor_of(data: bytes) -> Any:
+    return next(m for m in frames_of(data) if m.get_msgId() == HIL_SENSOR.id)
+
+
+#: (what, build(read of the tick, previous read) -> list of writes, fast reads it allows)
+Variant = tuple[str, Callable[[bytes, bytes], list[bytes]], int]
+VARIANTS: list[Variant] = [
+    ("non-finite accel", lambda d, p: [with_sensor(d, xacc=math.nan)], 0),
+    ("another sensor id after the clock", lambda d, p: [d + pack(
+        sensor_of(d).__class__(*[getattr(sensor_of(d), n) for n in
+                                 HIL_SENSOR.fieldnames[:-1]], 1))], 0),
+    ("another sensor id alone", lambda d, p: [with_sensor(d, id=1)], 0),
+    ("clock backwards", lambda d, p: [with_sensor(d, time_usec=sensor_of(p).time_usec - TICK_US)],
+     0),
+    ("clock a day ahead", lambda d, p: [with_sensor(d, time_usec=86_400 * 10**6)], 0),
+    ("state not a unit quaternion", lambda d, p: [with_state(d, attitude_quaternion=[0.0] * 4)],
+     0),
+    ("two clock sensors in one read", lambda d, p: [p + d], 0),
+    ("split over two reads", lambda d, p: [d[:37], d[37:]], 0),
+    ("garbage first", lambda d, p: [b"\x00\x55" + d], 0),
+    ("a heartbeat after the sensor", lambda d, p: [d + pack(
+        mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))], 0),
+    ("a command before the sensor", lambda d, p: [pack(mavlink2.MAVLink_command_long_message(
+        1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)) + d], 1),
+    ("a refused HIL_GPS before the sensor", lambda d, p: [pack(HIL_GPS(
+        0, 3, 950_000_000, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)) + d], 1),
+]
+
+
+def build_traffic() -> tuple[list[bytes], int]:
+    """Recorded reads with each variant in place of one tick; the fast reads they allow."""
+    reads = record_simulator_reads(400)
+    out = reads[:50]
+    fast = 50
+    for i, (_, build, allowed) in enumerate(VARIANTS):
+        k = 50 + 20 * i
+        out += build(reads[k], reads[k - 1])
+        fast += allowed
+        out += reads[k + 1:k + 20]
+        fast += 19
+    return out, fast
+
+
+def serve(reads: list[bytes], fast: bool, estimator: str) -> dict[str, Any]:
+    ap = build_autopilot(hover_alt_m=5.0, estimator=estimator)
+    a, b = memory_pair("peer", max_bytes=1 << 24, threaded=False)
+    peer = AutopilotPeer(ap, b)
+    peer.fast_read = fast
+    peer.service(0.0)  # connects: the hello
+    hello = a.recv(0.0)
+    answers = []
+    for data in reads:
+        a.send(data)
+        peer.service(0.0)
+        answers.append(a.recv(0.0))
+    counters = peer.counters.as_dict()
+    return {"hello": hello, "answers": answers, "counters": counters,
+            "link": peer.transport.counters.as_dict(), "refused": peer.guard.as_dict(),
+            "received": [f.frame for f in peer.received], "battery": peer.battery}
+
+
+@pytest.fixture(scope="module")
+def traffic() -> tuple[list[bytes], int]:
+    return build_traffic()
+
+
+@pytest.mark.parametrize("estimator", ["ideal", "sensors"])
+def test_peer_fast_read_answers_as_the_framer_and_handlers_do(
+        traffic: tuple[list[bytes], int], estimator: str) -> None:
+    reads, fast_allowed = traffic
+    fast = serve(reads, True, estimator)
+    slow = serve(reads, False, estimator)
+    assert fast["hello"] == slow["hello"]
+    assert len(fast["answers"]) == len(reads)
+    for i, (x, y) in enumerate(zip(fast["answers"], slow["answers"], strict=True)):
+        assert x == y, f"answer to write {i} differs"
+    n_fast = fast["counters"].pop("fast_reads")
+    assert slow["counters"].pop("fast_reads") == 0
+    assert n_fast == fast_allowed
+    assert fast["counters"] == slow["counters"]
+    assert fast["link"] == slow["link"]
+    assert fast["refused"] == slow["refused"]
+    assert fast["received"] == slow["received"]
+    assert fast["battery"] == slow["battery"]
+    # the variants did reach the checks they were made for
+    by_field = fast["refused"]["by_field"]
+    for key in ("HIL_SENSOR.xacc", "HIL_SENSOR.time_usec",
+                "HIL_STATE_QUATERNION.attitude_quaternion", "HIL_GPS.lat"):
+        assert by_field.get(key, 0) >= 1, key
+    assert fast["counters"]["other_sensor_ids"] == 2
+    # one clock sensor per write, but one in the two halves of the split, two in the pair and
+    # none in the write of another id alone
+    assert fast["counters"]["sensors_in"] == len(reads) - 1 + 1 - 1
+    assert fast["link"]["garbage_bytes"] == 2
+
+
+def test_read_actuator_frame_is_the_framer_and_parser_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    meta = np.zeros((1, N_META), dtype=np.int64)
+    payload = np.zeros(ACTUATOR_PAYLOAD_LEN, dtype=np.uint8)
+    for i in range(300):
+        controls = rng.uniform(-1, 1, 16).astype(np.float32).astype(np.float64)
+        controls[rng.integers(0, 17):] = 0.0  # trailing zeros: a trimmed payload
+        t = int(rng.integers(0, 2**64, dtype=np.uint64)) if i % 7 == 0 else 4000 * i
+        armed = bool(i % 2)
+        data = pack(encode_hil_actuator_controls(t, controls, armed, lockstep=bool(i % 3)),
+                    seq=i % 256)
+        (f,) = Framer().feed(data)
+        want = np.empty(16)
+        expected = parse_hil_actuator_controls(f.payload, want)
+        got = np.empty(16)
+        assert read_actuator_frame(data, meta, payload, got) == expected
+        assert payload.tobytes() == f.payload
+        assert got.tobytes() == want.tobytes()
+        assert meta[0].tolist()[:3] == [0, len(data) - 12, HIL_ACTUATOR_CONTROLS.id]
+        # anything but that one frame alone is the framer's
+        hb = pack(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))
+        for other in (data + hb, hb + data, data[:-1], b"\x00" + data, hb, data + data):
+            assert read_actuator_frame(other, meta, payload, got) is None
+
+
+def test_bridge_fast_read_steps_as_the_framer_and_handlers_do() -> None:
+    """The bridge with and without its compiled actuator reader, answered the same way, with
+    a heartbeat beside some answers and one answer split over two writes: the same plant, the
+    same hashes and counters."""
+    results = []
+    for fast in (True, False):
+        plant = build_plant(seed=4)
+        a, b = memory_pair("br", max_bytes=1 << 24, threaded=False)
+        bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
+        bridge.fast_read = fast
+        far = MavEndpoint(b, 1, 1)
+        bridge.service(0.0)
+        far.send(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))
+        rng = np.random.default_rng(9)
+        for k in range(300):
+            bridge.service(0.0)
+            (sensor,) = [f for f in far.recv_frames(0.0) if f.msg_id == HIL_SENSOR.id]
+            t = int(sensor.unpack()[0])
+            controls = np.zeros(16)
+            controls[:4] = 0.55 + 0.01 * rng.standard_normal(4)
+            if k == 120:
+                controls[0] = math.nan  # a channel in use: held, counted
+            frame = far.pack(encode_hil_actuator_controls(t, controls, True))
+            if k % 25 == 3:
+                frame += far.pack(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))
+            if k % 40 == 7:
+                b.send(frame[:20])
+                bridge.service(0.0)
+                frame = frame[20:]
+            b.send(frame)
+        bridge.service(0.0)
+        s = bridge.summary()
+        results.append((s, plant.x.copy()))
+        bridge.close()
+    (fs, fx), (ss, sx) = results
+    assert fx.tobytes() == sx.tobytes()
+    assert fs["actuator_sha256"] == ss["actuator_sha256"]
+    assert ss["bridge"].pop("fast_reads") == 0
+    # 300 answers: 12 with a heartbeat, 8 split, the rest alone
+    assert fs["bridge"].pop("fast_reads") == 300 - 12 - 8
+    assert fs["bridge"] == ss["bridge"]
+    assert fs["link"] == ss["link"]
+    assert fs["outputs"] == ss["outputs"] and fs["outputs"]["nonfinite"] == 1
+    assert fs["bad_fields"] == ss["bad_fields"]
