@@ -5,7 +5,12 @@ sampling — in a hover at trim.
 ``plant_kernel_us`` is :meth:`Plant.step` alone (wind, physics, battery; no sensors),
 ``plant_physics_kernel_us`` the compiled physics kernel :func:`step_kernel` alone, called
 with the plant's own arrays (its dispatch included), ``plant_wrapper_ratio`` the first over
-the second: what the Python shell around the compiled physics costs. ``plant_sensors_us``:
+the second: what the Python shell around the compiled physics costs, and what the wind and
+battery models compute beside it, which are in :meth:`Plant.step`'s compiled call too.
+``plant_tick_kernel_us`` is that call alone, :func:`~hitl_bridge.sim.plant.plant_tick` (wind,
+physics, battery) with the plant's own arrays (its dispatch of 17 arguments included), and
+``plant_wrapper_ratio_tick`` = ``plant_kernel_us`` / ``plant_tick_kernel_us``: the Python shell
+alone. ``plant_sensors_us``:
 ``plant_step_us`` - ``plant_kernel_us``, what :meth:`Plant.sample_sensors` adds per tick (truth
 snapshot, IMU, magnetometer, barometer, airspeed, GPS at their rates).
 """
@@ -21,14 +26,15 @@ from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.core.params import SimParams, VehicleParams
 from hitl_bridge.model.layout import X_ROTOR
 from hitl_bridge.sim.demo import DEFAULT_SIM, DEFAULT_VEHICLE
-from hitl_bridge.sim.plant import Plant, step_kernel
+from hitl_bridge.sim.plant import Plant, plant_tick, step_kernel
 from hitl_bridge.sim.trim import hover_trim
 
 
 def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int]:
     """Figures: plant_step_us (median over batches of the mean per step), plant_step_us_min,
     plant_kernel_us (plant.step alone, no sensors), plant_physics_kernel_us,
-    plant_wrapper_ratio, plant_sensors_us (see the module doc)."""
+    plant_wrapper_ratio, plant_tick_kernel_us, plant_wrapper_ratio_tick, plant_sensors_us
+    (see the module doc)."""
     vehicle = config.load(DEFAULT_VEHICLE, VehicleParams)
     sim = config.replace_path(config.load(DEFAULT_SIM, SimParams), "wind.dryden.enabled", True)
     plant = Plant(vehicle, sim, np.random.default_rng(0))
@@ -66,13 +72,30 @@ def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int
         for _ in range(steps_per_batch):
             step_kernel(x, vals, wind, p, dt_s, n_sub, ws, out, 1.0)
         physics.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
+    tick = []
+    for _ in range(batches):
+        reset()
+        wind_model = plant._wind
+        w_state, w_p, w_noise, w_k, w_out = wind_model.kernel_step_args()
+        b_pb, b_st = plant.battery.arrays()
+        x, vals, p, dt_s, n_sub = plant.x, u.values, plant.p, plant.dt_s, plant.substeps
+        ws, out, c_m, v_ref = plant._ws_flat, plant.outputs, plant._c_m, plant._speed_reference_v
+        t0 = time.perf_counter()
+        for k in range(steps_per_batch):
+            # the noise row stays the first of its block: the wind model is not advanced
+            plant_tick(x, vals, p, dt_s, n_sub, ws, out, w_state, w_p, w_noise, w_k, 4000 * k,
+                       w_out, b_pb, b_st, c_m, v_ref)
+        tick.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
     step_us = float(np.median(kernel))
     physics_us = float(np.median(physics))
+    tick_us = float(np.median(tick))
     return {
         "plant_step_us": float(np.median(full)),
         "plant_step_us_min": float(np.min(full)),
         "plant_kernel_us": step_us,
         "plant_physics_kernel_us": physics_us,
         "plant_wrapper_ratio": step_us / physics_us,
+        "plant_tick_kernel_us": tick_us,
+        "plant_wrapper_ratio_tick": step_us / tick_us,
         "plant_sensors_us": float(np.median(full)) - step_us,
     }
