@@ -20,9 +20,11 @@ robust implementation; matplotlib is already a dependency for the figures).
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,13 +62,17 @@ class Area:
     center_ne_m: F64 | None = None
     radius_m: float = 0.0
 
+    @functools.cached_property
+    def _polygon(self) -> Any:
+        # matplotlib's point-in-polygon, imported only by a fence that has a polygon (0.5 s
+        # of every autopilot's start otherwise); built once per area, not once per tick
+        from matplotlib.path import Path
+
+        return Path(self.vertices_ne_m)
+
     def contains(self, n_m: float, e_m: float) -> bool:
         if self.vertices_ne_m is not None:
-            # matplotlib's point-in-polygon, imported only by a fence that has a polygon
-            # (0.5 s of every autopilot's start otherwise)
-            from matplotlib.path import Path
-
-            return bool(Path(self.vertices_ne_m).contains_point((n_m, e_m)))
+            return bool(self._polygon.contains_point((n_m, e_m)))
         assert self.center_ne_m is not None
         return math.hypot(n_m - self.center_ne_m[0], e_m - self.center_ne_m[1]) <= self.radius_m
 
