@@ -28,6 +28,7 @@ from hitl_bridge.model.layout import X_ROTOR
 from hitl_bridge.sim.demo import DEFAULT_SIM, DEFAULT_VEHICLE
 from hitl_bridge.sim.plant import Plant, plant_tick, step_kernel
 from hitl_bridge.sim.trim import hover_trim
+from hitl_bridge.sim.wind import WindModel
 
 
 def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int]:
@@ -76,14 +77,16 @@ def run(batches: int = 21, steps_per_batch: int = 1000) -> dict[str, float | int
     for _ in range(batches):
         reset()
         wind_model = plant._wind
+        assert isinstance(wind_model, WindModel)  # the default: what Plant.step compiles
         w_state, w_p, w_noise, w_k, w_out = wind_model.kernel_step_args()
         b_pb, b_st = plant.battery.arrays()
         x, vals, p, dt_s, n_sub = plant.x, u.values, plant.p, plant.dt_s, plant.substeps
-        ws, out, c_m, v_ref = plant._ws_flat, plant.outputs, plant._c_m, plant._speed_reference_v
+        ws_flat, c_m, v_ref = plant._ws_flat, plant._c_m, plant._speed_reference_v
+        out = plant.outputs
         t0 = time.perf_counter()
         for k in range(steps_per_batch):
             # the noise row stays the first of its block: the wind model is not advanced
-            plant_tick(x, vals, p, dt_s, n_sub, ws, out, w_state, w_p, w_noise, w_k, 4000 * k,
+            plant_tick(x, vals, p, dt_s, n_sub, ws_flat, out, w_state, w_p, w_noise, w_k, 4000 * k,
                        w_out, b_pb, b_st, c_m, v_ref)
         tick.append((time.perf_counter() - t0) / steps_per_batch * 1e6)
     step_us = float(np.median(kernel))

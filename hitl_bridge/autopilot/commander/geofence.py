@@ -68,6 +68,7 @@ class Area:
         # of every autopilot's start otherwise); built once per area, not once per tick
         from matplotlib.path import Path
 
+        assert self.vertices_ne_m is not None
         return Path(self.vertices_ne_m)
 
     def contains(self, n_m: float, e_m: float) -> bool:
