@@ -43,7 +43,6 @@ from hitl_bridge.core.measurements import ActuatorInputs, GroundTruth
 from hitl_bridge.core.paths import REPO_ROOT
 from hitl_bridge.experiments.columns import COL, COLUMNS
 from hitl_bridge.experiments.runner import Run, RunLog, record
-from hitl_bridge.mavlink.mav import RawFrame
 from hitl_bridge.mavlink.transport import Transport
 from hitl_bridge.standin.autopilot_peer import AutopilotPeer
 
@@ -105,7 +104,8 @@ def _dummy_truth(time_us: int) -> GroundTruth:
 # ---------------------------------------------------------------------- autopilot process
 class LoggingPeer(AutopilotPeer):
     """:class:`AutopilotPeer` around ``run.autopilot`` that logs :data:`AUTOPILOT_COLUMNS`
-    after every control step, keyed by the HIL_SENSOR ``time_usec``. A new connection (a new
+    after every control step (:meth:`AutopilotPeer._stepped`), keyed by the HIL_SENSOR
+    ``time_usec``. A new connection (a new
     epoch of the bridge, time from 0 again) starts the log afresh."""
 
     def __init__(self, run: Run, link: str | Transport, log_path: str | Path) -> None:
@@ -121,18 +121,12 @@ class LoggingPeer(AutopilotPeer):
         super()._on_connect()
         self._fresh = True  # cleared at the epoch's first step: an idle reconnect keeps it
 
-    def _sensor(self, f: RawFrame) -> int:
-        no_truth = self.counters.no_truth
-        steps = super()._sensor(f)
-        if steps and self.counters.no_truth == no_truth:
-            if self._fresh:
-                self._fresh = False
-                self.rows.clear()
-            t_us = int.from_bytes(f.payload[0:8], "little")  # time_usec: the first field
-            self._log_truth.time_us = t_us
-            record(self.rows.next_row(t_us), self.run_, self._log_truth,
-                   self.autopilot.last_inputs)
-        return steps
+    def _stepped(self, t: int) -> None:
+        if self._fresh:
+            self._fresh = False
+            self.rows.clear()
+        self._log_truth.time_us = t
+        record(self.rows.next_row(t), self.run_, self._log_truth, self.autopilot.last_inputs)
 
     def write_log(self) -> None:
         """``time_us`` and the autopilot columns as CSV (9 significant digits)."""

@@ -539,6 +539,13 @@ class AutopilotPeer:
             armed = ap.armed
             controls = ap.controls() if armed else _ZEROS16
         self._answer(t, controls, armed)
+        if truth is not None or not self.ideal:
+            self._stepped(t)
+
+    def _stepped(self, t: int) -> None:
+        """Called after each control step the autopilot ran (at the clock HIL_SENSOR's
+        ``time_usec`` ``t``), whichever path read it: a subclass's hook (the TCP runs'
+        :class:`~hitl_bridge.experiments.remote.LoggingPeer` logs there)."""
 
     def _answer(self, t: int, controls: F64, armed: bool) -> None:
         """HIL_ACTUATOR_CONTROLS (LOCKSTEP, mode = the armed bit) stamped ``t``: one compiled
