@@ -4,7 +4,10 @@ Each entry is ``(name, "module:function")``; the function takes no arguments and
 dict of figures (float or int) whose keys are stable contracts for other tools. Add yours to
 :data:`BENCHMARKS`. Imports are lazy so that one broken benchmark names itself. After the
 benchmarks, :func:`derived` adds the ratios of :data:`RATIOS` (and ``machine_ref_us``) and the
-text output lists every ratio with its goal.
+text output lists every ratio with its goal. When the codec benchmark ran, the machine
+reference is measured once more at the end (``machine_ref_us_end``, ``machine_ref_drift`` =
+end / start), and a drift outside :data:`DRIFT_OK` is warned: the machine changed under the
+run.
 """
 
 from __future__ import annotations
@@ -61,6 +64,11 @@ OWN_RATIOS: list[tuple[str, str, str]] = [
 ]
 
 
+#: ``machine_ref_drift`` (the reference at the end over the one at the start) within which a
+#: run counts as undisturbed: the reference's own spread between quiet runs is about 5 %
+DRIFT_OK = (0.8, 1.25)
+
+
 def derived(figures: dict[str, float | int]) -> dict[str, float]:
     """The ratios of :data:`RATIOS` whose two figures are in ``figures``, and
     ``machine_ref_us``: pymavlink's own HIL_SENSOR pack time on this machine, the yardstick
@@ -104,12 +112,26 @@ def run(selected: list[str] | None = None, as_json: bool = False) -> int:
                 print(f"{key:40s} {text}")
     extra = derived(figures)
     figures.update(extra)
+    if "machine_ref_us" in figures:
+        # measured again at the end: a run whose machine changed speed in between (a
+        # neighbour's load, frequency scaling) says so, instead of passing for a quiet one
+        from hitl_bridge.bench.codec import machine_reference_us
+
+        end = machine_reference_us()
+        figures["machine_ref_us_end"] = end
+        figures["machine_ref_drift"] = end / float(figures["machine_ref_us"])
     if as_json:
         print(json.dumps(figures, sort_keys=True))
         return 0
     if "machine_ref_us" in figures:
         print(f"\n[ratios] machine reference: pymavlink packs a HIL_SENSOR in "
-              f"{figures['machine_ref_us']:.3g} us here")
+              f"{figures['machine_ref_us']:.3g} us here ({figures['machine_ref_us_end']:.3g} "
+              "us at the end)")
+        drift = float(figures["machine_ref_drift"])
+        if not DRIFT_OK[0] <= drift <= DRIFT_OK[1]:
+            print(f"WARNING: the machine reference moved by a factor {drift:.2f} during the "
+                  "run: the machine's load or speed changed, so this run's figures are not "
+                  "comparable with a quiet run's; rerun before quoting them")
     rows = [(k, g, w) for k, _, _, g, w in RATIOS] + OWN_RATIOS
     for key, goal, what in rows:
         if key in figures:

@@ -50,6 +50,15 @@ def _us_per_call(fn: Callable[[], object], n: int = 20000) -> float:
     return best / n * 1e6
 
 
+def machine_reference_us() -> float:
+    """The machine reference alone: pymavlink packing one HIL_SENSOR (the message of
+    ``codec_pack_hil_sensor_pymavlink_us``), microseconds per call."""
+    frame, _, _ = _samples()
+    msg = hil.HilSensorEncoder(0).encode(frame)
+    mav = mavlink2.MAVLink(None, 1, 1)
+    return _us_per_call(lambda: msg.pack(mav))
+
+
 def _samples() -> tuple[SensorFrame, GpsSample, GroundTruth]:
     t = 4000
     frame = SensorFrame(

@@ -1,0 +1,46 @@
+"""``hitl-bridge bench``'s report: the machine reference measured again at the end, and a run
+whose machine changed speed in between flagged (issue 13, item 5)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import pytest
+
+import hitl_bridge.bench as bench
+import hitl_bridge.bench.codec as bench_codec
+
+
+def _fake(monkeypatch: pytest.MonkeyPatch, start_us: float, end_us: float) -> None:
+    # a benchmark module of one function, as BENCHMARKS names them ("module:function")
+    monkeypatch.setitem(sys.modules, "_fake_bench", types.SimpleNamespace(figures=_figures))
+    monkeypatch.setattr(bench, "BENCHMARKS", [("fake", "_fake_bench:figures")])
+    monkeypatch.setitem(_FIGURES, "codec_pack_hil_sensor_pymavlink_us", start_us)
+    monkeypatch.setattr(bench_codec, "machine_reference_us", lambda: end_us)
+
+
+_FIGURES: dict[str, float] = {"loopback_realtime_factor": 40.0,
+                              "loopback_realtime_factor_nocodec": 64.0}
+
+
+def _figures() -> dict[str, float]:
+    return dict(_FIGURES)
+
+
+@pytest.mark.parametrize(("end_us", "warned"), [(4.7, False), (3.7, False), (6.0, True),
+                                                (3.5, True)])
+def test_a_drifting_machine_reference_is_reported_and_warned(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], end_us: float,
+        warned: bool) -> None:
+    _fake(monkeypatch, 4.5, end_us)
+    assert bench.run(as_json=True) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["machine_ref_us"] == 4.5 and got["machine_ref_us_end"] == end_us
+    assert got["machine_ref_drift"] == pytest.approx(end_us / 4.5, rel=1e-12)
+    assert got["loopback_codec_ratio"] == pytest.approx(40.0 / 64.0, rel=1e-12)
+    assert bench.run(as_json=False) == 0
+    text = capsys.readouterr().out
+    assert f"({end_us:.3g} us at the end)" in text
+    assert ("WARNING: the machine reference moved by a factor" in text) is warned
