@@ -78,23 +78,22 @@ def pack(*msgs: Any, seq: int = 0) -> bytes:
     return b"".join(m.pack(mav) for m in msgs)
 
 
-def with_sensor(data: bytes, **fields: Any) -> bytes:
-    """The read with its HIL_SENSOR's fields changed."""
+def with_fields(data: bytes, msg_id: int, **fields: Any) -> bytes:
+    """The read with these fields of its message ``msg_id`` changed."""
     msgs = frames_of(data)
     for m in msgs:
-        if m.get_msgId() == HIL_SENSOR.id:
+        if m.get_msgId() == msg_id:
             for k, v in fields.items():
                 setattr(m, k, v)
     return pack(*msgs)
+
+
+def with_sensor(data: bytes, **fields: Any) -> bytes:
+    return with_fields(data, HIL_SENSOR.id, **fields)
 
 
 def with_state(data: bytes, **fields: Any) -> bytes:
-    msgs = frames_of(data)
-    for m in msgs:
-        if m.get_msgId() == HIL_STATE_QUATERNION.id:
-            for k, v in fields.items():
-                setattr(m, k, v)
-    return pack(*msgs)
+    return with_fields(data, HIL_STATE_QUATERNION.id, **fields)
 
 
 def sensor_of(data: bytes) -> Any:
