@@ -11,7 +11,8 @@ it answers (PX4 cannot be handed from one simulator to another: it does not reco
 2. **bridge**: :class:`~hitl_bridge.bridge.lockstep.SimBridge` with the plant, ``--speed max``.
 
 Each phase waits for PX4's first actuator message, lets ``settle_s`` of wall time pass (PX4's
-start-up work), then counts lockstep steps over ``window_s``. Figures:
+start-up work), then counts lockstep steps over ``window_s``. The two phases run twice, in
+turn (``run(repeats=2)``), and the faster run of each counts (``*_min``: the slower). Figures:
 ``px4_lockstep_steps_per_s`` (bridge), ``px4_lockstep_bare_steps_per_s``,
 ``px4_lockstep_ratio_to_bare`` (goal >= 0.9) and ``px4_lockstep_bridge_cpu_us_per_step`` (this
 process's CPU time per step in the bridge window: the bridge's share of a step; the rest of
@@ -259,7 +260,13 @@ def bridge_phase(build_path: Path, k: int, work: Path, settle_s: float, window_s
         bridge.close()
 
 
-def run(settle_s: float = 3.0, window_s: float = 10.0) -> dict[str, float | int]:
+def run(settle_s: float = 3.0, window_s: float = 10.0,
+        repeats: int = 2) -> dict[str, float | int]:
+    """The module doc's figures; each phase runs ``repeats`` times (bare, bridge, bare, ...)
+    and the fastest run of each counts, as the loopback bench takes its best of five: the bare
+    peer alone runs in one of two modes here, about 4,900 or about 6,900 steps/s from one
+    fresh PX4 to the next, so one run of each gave ratios from 0.53 to 0.96 for the same
+    code. ``*_min`` are the slowest runs, to show that spread."""
     path = find_default_px4()
     if path is None:
         print("[px4] no PX4 SITL build (HITL_BRIDGE_PX4, ../shared/px4-sitl): skipped",
@@ -267,14 +274,22 @@ def run(settle_s: float = 3.0, window_s: float = 10.0) -> dict[str, float | int]
         return {}
     k = _free_instance()
     work = Path(tempfile.mkdtemp(prefix="hitl-bridge-bench-px4-"))
+    bares: list[float] = []
+    bridged: list[tuple[float, float]] = []
     try:
-        bare = bare_phase(path, k, work, settle_s, window_s)
-        bridged, cpu_us = bridge_phase(path, k, work, settle_s, window_s)
+        for _ in range(max(1, repeats)):
+            bares.append(bare_phase(path, k, work, settle_s, window_s))
+            bridged.append(bridge_phase(path, k, work, settle_s, window_s))
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    bare = max(bares)
+    best, cpu_us = max(bridged)
     return {
-        "px4_lockstep_steps_per_s": bridged,
+        "px4_lockstep_steps_per_s": best,
         "px4_lockstep_bare_steps_per_s": bare,
-        "px4_lockstep_ratio_to_bare": bridged / bare if bare > 0 else math.nan,
+        "px4_lockstep_ratio_to_bare": best / bare if bare > 0 else math.nan,
         "px4_lockstep_bridge_cpu_us_per_step": cpu_us,
+        "px4_lockstep_steps_per_s_min": min(b for b, _ in bridged),
+        "px4_lockstep_bare_steps_per_s_min": min(bares),
+        "px4_lockstep_repeats": len(bares),
     }

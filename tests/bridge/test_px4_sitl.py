@@ -488,9 +488,15 @@ def test_bench_reports_lockstep_speed_against_px4_and_a_bare_peer() -> None:
     PX4 (the figures themselves depend on the machine's load; README has the measured ones)."""
     from hitl_bridge.bench import px4 as bench_px4
 
-    got = bench_px4.run(settle_s=2.0, window_s=4.0)
+    got = bench_px4.run(settle_s=2.0, window_s=4.0, repeats=1)
     assert set(got) == {"px4_lockstep_steps_per_s", "px4_lockstep_bare_steps_per_s",
-                        "px4_lockstep_ratio_to_bare", "px4_lockstep_bridge_cpu_us_per_step"}
+                        "px4_lockstep_ratio_to_bare", "px4_lockstep_bridge_cpu_us_per_step",
+                        "px4_lockstep_steps_per_s_min", "px4_lockstep_bare_steps_per_s_min",
+                        "px4_lockstep_repeats"}
     assert got["px4_lockstep_steps_per_s"] > 50 and got["px4_lockstep_bare_steps_per_s"] > 50
     assert 0 < got["px4_lockstep_ratio_to_bare"] < 10
+    # one run of each: the best is the slowest
+    assert got["px4_lockstep_repeats"] == 1
+    assert got["px4_lockstep_steps_per_s_min"] == got["px4_lockstep_steps_per_s"]
+    assert got["px4_lockstep_bare_steps_per_s_min"] == got["px4_lockstep_bare_steps_per_s"]
     _no_px4_left("hitl-bridge-bench-px4-")
