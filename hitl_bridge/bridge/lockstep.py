@@ -462,13 +462,17 @@ class SimBridge:
             self._seen_epoch = tr.epoch
             self._new_epoch(now)
         elif self._phase != _IDLE and not tr.connected:
+            if data:
+                ep.frames_of(data)  # counted and logged, not acted on
             self._lost()
             return 0
         got = False
         if data:
             # the awaited answer alone in its read: one compiled call (else the framer)
             taken = None
-            if self._awaiting and self._phase == _RUN and self.fast_read and ep.framer.idle:
+            if (self._awaiting and self._phase == _RUN and self.fast_read and ep.framer.idle
+                    and getattr(self.handlers.get(_ID_ACT), "__func__", None)
+                    is SimBridge._actuators):
                 taken = read_actuator_frame(data, self._meta, self._act_payload,
                                             self._act_controls)
             if taken is not None:
@@ -478,6 +482,7 @@ class SimBridge:
                 self.counters.actuator_in += 1
                 controls, self._act_controls = self._act_controls, np.empty(N_CONTROLS)
                 time_us, flags, mode = taken
+                self._actuator_arrived(mode)
                 steps += self._apply_actuators(controls, time_us, flags, mode,
                                                self._act_payload.data, now)
             else:
@@ -553,9 +558,17 @@ class SimBridge:
             self.forwarder.to_gcs(f)  # commands for the ground station's side
         return 0
 
+    def _actuator_arrived(self, mode: int) -> None:
+        """Called for every HIL_ACTUATOR_CONTROLS received, awaited or not, with its mode
+        byte, whichever read path took it: a subclass's hook (``hitl-bridge sitl``'s
+        :class:`~hitl_bridge.bridge.sitl_run.RecordingBridge` keeps the armed state there).
+        Override this, not :meth:`_actuators`: an overridden handler turns the compiled
+        read path off."""
+
     def _actuators(self, f: RawFrame, now: float) -> int:
         c = self.counters
         c.actuator_in += 1
+        self._actuator_arrived(f.payload[80])  # the mode: the payload's last byte
         if self._phase != _RUN or not self._awaiting:
             c.actuator_unexpected += 1
             return 0

@@ -54,7 +54,6 @@ from hitl_bridge.bridge.px4_params import Px4Param
 from hitl_bridge.core.measurements import ActuatorInputs
 from hitl_bridge.mavlink.battery_link import plant_battery_frame
 from hitl_bridge.mavlink.hil import HilSensorEncoder, hil_gps_frame, hil_state_quaternion_frame
-from hitl_bridge.mavlink.mav import RawFrame
 from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
@@ -83,10 +82,8 @@ class RecordingBridge(SimBridge):
         self.armed = False
         self._was_on_ground = None
 
-    def _actuators(self, f: RawFrame, now: float) -> int:
-        if len(f.payload) > 80:
-            self.armed = bool(f.payload[80] & _MODE_ARMED)
-        return super()._actuators(f, now)
+    def _actuator_arrived(self, mode: int) -> None:
+        self.armed = bool(mode & _MODE_ARMED)
 
     def _step(self, u: ActuatorInputs) -> None:
         super()._step(u)

@@ -386,8 +386,9 @@ class HilSensorDecoder:
     arrays are views of one flat float64 buffer (13,); a sensor whose bits are not all set is
     None, as in :func:`decode_hil_sensor`, whose values this gives bit for bit. Each
     :meth:`decode` overwrites the previous frame (``gps`` is reset to None), so a consumer must
-    copy what it keeps (the sensor estimator copies every value it reads). After a decode,
-    :attr:`sensor_id` is the frame's id and :attr:`finite` says whether all 13 floats were."""
+    copy what it keeps (the sensor estimator copies every value it reads). After a
+    :meth:`decode` (not a :meth:`fill`), :attr:`sensor_id` is the frame's id and
+    :attr:`finite` says whether all 13 floats were."""
 
     def __init__(self) -> None:
         self._buf = np.zeros(N_SENSOR_FLOATS)

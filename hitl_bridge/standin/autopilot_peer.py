@@ -264,6 +264,7 @@ _SCRATCH_LEN = _SCRATCH_STATE + _STATE_LEN
 #: the uint64 zero of :func:`_peer_read`'s time fields (one type on every return: numba
 #: would otherwise unify int64 and uint64 into float64)
 _U0: Any = np.uint64(0)
+_U63: Any = np.uint64(1 << 63)
 
 
 @njit(cache=True)
@@ -289,7 +290,10 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
     padded_payload(data, meta, last, SENSOR_PAYLOAD_LEN, scratch, 0)
     sensor = scratch[:SENSOR_PAYLOAD_LEN]
     t = get_u64(sensor, 0)
-    if sensor[SENSOR_PAYLOAD_LEN - 1] != 0 or not last_us <= t <= last_us + max_gap_us:
+    if sensor[SENSOR_PAYLOAD_LEN - 1] != 0 or t >= _U63:
+        return -1, -1, _U0, 0, _U0
+    ti = np.int64(t)  # compared as int64: uint64 against int64 would compare in float64
+    if not last_us <= ti <= last_us + max_gap_us:
         return -1, -1, _U0, 0, _U0
     state = scratch[_SCRATCH_STATE:_SCRATCH_STATE + _STATE_LEN]
     if state_row >= 0:
@@ -404,11 +408,15 @@ class AutopilotPeer:
         ep = self.ep
         data = ep.recv_data(timeout_s)
         if self.transport.epoch != self._seen_epoch:
+            # a connection's first read: framed (and logged) before the hello goes out, as
+            # its frames arrived before it, then handled after the reset
+            frames = ep.frames_of(data) if data else []
             self._seen_epoch = self.transport.epoch
             self._on_connect()
+            return sum(self._dispatch(f) for f in frames)
         if not data:
             return 0
-        if ep.framer.idle and self.fast_read:
+        if ep.framer.idle and self.fast_read and self._stock_handlers():
             steps = self._fast_read(data)
             if steps >= 0:
                 return steps
@@ -416,6 +424,14 @@ class AutopilotPeer:
         for f in ep.frames_of(data):
             steps += self._dispatch(f)
         return steps
+
+    def _stock_handlers(self) -> bool:
+        """Whether the sensor and state handlers are this class's own: the compiled path
+        does their work, so a subclass or a test that replaced either must not be bypassed
+        (hook :meth:`_stepped` instead)."""
+        h = self.handlers
+        return (getattr(h.get(_ID_SENSOR), "__func__", None) is AutopilotPeer._sensor
+                and getattr(h.get(_ID_STATE), "__func__", None) is AutopilotPeer._state_frame)
 
     def _dispatch(self, f: RawFrame) -> int:
         handler = self.handlers.get(f.msg_id)
@@ -598,3 +614,11 @@ def warm_up(autopilot: StandInAutopilot) -> None:
     geodetic_to_ned(truth.lat_deg, truth.lon_deg, truth.alt_msl_m, truth.lat_deg,
                     truth.lon_deg, truth.alt_msl_m)
     assert math.isfinite(float(spare.last_inputs.values.sum()))
+    # the compiled per-tick reader, on a read of one clock HIL_SENSOR
+    mav = mavlink2.MAVLink(None, 1, 51)
+    read = HIL_SENSOR(0, *([0.0] * 13), 0, 0).pack(mav)
+    k = _peer_read(read, CRC_EXTRA, np.zeros((64, N_META), dtype=np.int64),
+                   np.zeros(_SCRATCH_LEN, dtype=np.uint8), np.zeros(N_SENSOR_FLOATS),
+                   np.zeros(19), np.zeros(5), truth.lat_deg, truth.lon_deg, truth.alt_msl_m, 0,
+                   MAX_SENSOR_GAP_US, MIN_ALT_MM, MAX_ALT_MM)[0]
+    assert k == 1

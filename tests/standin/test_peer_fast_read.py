@@ -13,15 +13,19 @@ traffic allows."""
 
 from __future__ import annotations
 
+import csv
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from net_helpers import memory_url
 from pymavlink.dialects.v20 import common as mavlink2
 
 from hitl_bridge.bridge.lockstep import SimBridge
+from hitl_bridge.bridge.sitl_run import RecordingBridge
 from hitl_bridge.experiments.loopback import build_autopilot, build_plant
 from hitl_bridge.mavlink.hil import (
     ACTUATOR_PAYLOAD_LEN,
@@ -33,24 +37,24 @@ from hitl_bridge.mavlink.hil import (
     parse_hil_actuator_controls,
     read_actuator_frame,
 )
-from hitl_bridge.mavlink.mav import Framer, MavEndpoint
-from hitl_bridge.mavlink.transport import memory_pair
+from hitl_bridge.mavlink.mav import Framer, MavEndpoint, TlogWriter
+from hitl_bridge.mavlink.transport import memory_pair, open_transport
 from hitl_bridge.mavlink.wire import N_META
-from hitl_bridge.standin.autopilot_peer import AutopilotPeer
+from hitl_bridge.standin.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
 
 TICK_US = 4000
 
 
-def record_simulator_reads(n_ticks: int) -> list[bytes]:
-    """What a SimBridge writes per tick (GPS, truth every tick, battery, sensor), answered
-    with zero controls by a bare endpoint: one entry per write."""
+def record_simulator_reads(n_ticks: int, state_interval_us: int) -> list[bytes]:
+    """What a SimBridge writes per tick (GPS, truth at ``state_interval_us``, battery,
+    sensor), answered with zero controls by a bare endpoint: one entry per write."""
     plant = build_plant(seed=2)
     a, b = memory_pair("rec", max_bytes=1 << 24, threaded=False)
     bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
     far = MavEndpoint(b, 1, 1)
     cmd = mavlink2.MAVLink_command_long_message(0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                float(HIL_STATE_QUATERNION.id), 4000.0, 0, 0,
-                                                0, 0, 0)
+                                                float(HIL_STATE_QUATERNION.id),
+                                                float(state_interval_us), 0, 0, 0, 0, 0)
     bridge.service(0.0)
     far.send(cmd)
     reads: list[bytes] = []
@@ -122,12 +126,33 @@ VARIANTS: list[Variant] = [
         1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)) + d], 1),
     ("a refused HIL_GPS before the sensor", lambda d, p: [pack(HIL_GPS(
         0, 3, 950_000_000, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)) + d], 1),
+    ("two states in one read", lambda d, p: [two_states(d, p)], 0),
+    ("a state alone, then the sensor alone", lambda d, p: split_state(d), 1),
+    ("the clock one past the largest step", lambda d, p: [with_sensor(
+        d, time_usec=sensor_of(p).time_usec + MAX_SENSOR_GAP_US + 1)], 0),
 ]
+#: the last write: the clock at the largest step it may take (every later write would be
+#: behind it)
+LAST: Variant = ("the clock at the largest step", lambda d, p: [with_sensor(
+    d, time_usec=sensor_of(p).time_usec + MAX_SENSOR_GAP_US)], 1)
 
 
-def build_traffic() -> tuple[list[bytes], int]:
+def two_states(d: bytes, p: bytes) -> bytes:
+    """The read with the previous read's HIL_STATE_QUATERNION (or its own) put first."""
+    state = [m for m in frames_of(p) + frames_of(d)
+             if m.get_msgId() == HIL_STATE_QUATERNION.id][:1]
+    return pack(*state, *frames_of(d))
+
+
+def split_state(d: bytes) -> list[bytes]:
+    """The read as two writes: everything but the sensor, then the sensor alone."""
+    msgs = frames_of(d)
+    return [pack(*msgs[:-1]), pack(msgs[-1])]
+
+
+def build_traffic(state_interval_us: int) -> tuple[list[bytes], int]:
     """Recorded reads with each variant in place of one tick; the fast reads they allow."""
-    reads = record_simulator_reads(400)
+    reads = record_simulator_reads(400, state_interval_us)
     out = reads[:50]
     fast = 50
     for i, (_, build, allowed) in enumerate(VARIANTS):
@@ -136,13 +161,15 @@ def build_traffic() -> tuple[list[bytes], int]:
         fast += allowed
         out += reads[k + 1:k + 20]
         fast += 19
-    return out, fast
+    k = 50 + 20 * len(VARIANTS)
+    out += LAST[1](reads[k], reads[k - 1])
+    return out, fast + LAST[2]
 
 
-def serve(reads: list[bytes], fast: bool, estimator: str) -> dict[str, Any]:
+def serve(reads: list[bytes], fast: bool, estimator: str, tlog: Path) -> dict[str, Any]:
     ap = build_autopilot(hover_alt_m=5.0, estimator=estimator)
     a, b = memory_pair("peer", max_bytes=1 << 24, threaded=False)
-    peer = AutopilotPeer(ap, b)
+    peer = AutopilotPeer(ap, b, tlog=TlogWriter(tlog, clock_us=lambda: 0))
     peer.fast_read = fast
     peer.service(0.0)  # connects: the hello
     hello = a.recv(0.0)
@@ -152,23 +179,25 @@ def serve(reads: list[bytes], fast: bool, estimator: str) -> dict[str, Any]:
         peer.service(0.0)
         answers.append(a.recv(0.0))
     counters = peer.counters.as_dict()
-    return {"hello": hello, "answers": answers, "counters": counters,
+    peer.close()
+    return {"hello": hello, "answers": answers, "counters": counters, "tlog": tlog.read_bytes(),
             "link": peer.transport.counters.as_dict(), "refused": peer.guard.as_dict(),
             "received": [f.frame for f in peer.received], "battery": peer.battery}
 
 
-@pytest.fixture(scope="module")
-def traffic() -> tuple[list[bytes], int]:
-    return build_traffic()
+@pytest.fixture(scope="module", params=[4000, 5000], ids=["truth every tick", "PX4's 5 ms"])
+def traffic(request: pytest.FixtureRequest) -> tuple[list[bytes], int]:
+    return build_traffic(request.param)
 
 
 @pytest.mark.parametrize("estimator", ["ideal", "sensors"])
 def test_peer_fast_read_answers_as_the_framer_and_handlers_do(
-        traffic: tuple[list[bytes], int], estimator: str) -> None:
+        traffic: tuple[list[bytes], int], estimator: str, tmp_path: Path) -> None:
     reads, fast_allowed = traffic
-    fast = serve(reads, True, estimator)
-    slow = serve(reads, False, estimator)
+    fast = serve(reads, True, estimator, tmp_path / "fast.tlog")
+    slow = serve(reads, False, estimator, tmp_path / "slow.tlog")
     assert fast["hello"] == slow["hello"]
+    assert fast["tlog"] == slow["tlog"] and len(fast["tlog"]) > 50_000
     assert len(fast["answers"]) == len(reads)
     for i, (x, y) in enumerate(zip(fast["answers"], slow["answers"], strict=True)):
         assert x == y, f"answer to write {i} differs"
@@ -185,10 +214,11 @@ def test_peer_fast_read_answers_as_the_framer_and_handlers_do(
     for key in ("HIL_SENSOR.xacc", "HIL_SENSOR.time_usec",
                 "HIL_STATE_QUATERNION.attitude_quaternion", "HIL_GPS.lat"):
         assert by_field.get(key, 0) >= 1, key
+    assert by_field["HIL_SENSOR.time_usec"] == 3  # backwards, a day ahead, one past
     assert fast["counters"]["other_sensor_ids"] == 2
-    # one clock sensor per write, but one in the two halves of the split, two in the pair and
-    # none in the write of another id alone
-    assert fast["counters"]["sensors_in"] == len(reads) - 1 + 1 - 1
+    # one clock sensor per write, but one in the two halves of each split, two in the pair
+    # and none in the write of another id alone
+    assert fast["counters"]["sensors_in"] == len(reads) - 2 + 1 - 1
     assert fast["link"]["garbage_bytes"] == 2
 
 
@@ -217,15 +247,22 @@ def test_read_actuator_frame_is_the_framer_and_parser_bit_for_bit() -> None:
             assert read_actuator_frame(other, meta, payload, got) is None
 
 
-def test_bridge_fast_read_steps_as_the_framer_and_handlers_do() -> None:
+@pytest.mark.parametrize("recording", [False, True], ids=["SimBridge", "RecordingBridge"])
+def test_bridge_fast_read_steps_as_the_framer_and_handlers_do(recording: bool,
+                                                              tmp_path: Path) -> None:
     """The bridge with and without its compiled actuator reader, answered the same way, with
     a heartbeat beside some answers and one answer split over two writes: the same plant, the
-    same hashes and counters."""
+    same hashes and counters. ``hitl-bridge sitl``'s RecordingBridge keeps the armed state
+    through a hook both paths call: the same truth.csv, armed in it."""
     results = []
     for fast in (True, False):
         plant = build_plant(seed=4)
-        a, b = memory_pair("br", max_bytes=1 << 24, threaded=False)
-        bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
+        url = memory_url(f"br-{fast}")
+        truth_csv = tmp_path / f"truth-{fast}.csv"
+        bridge = (RecordingBridge(plant, url, truth_csv, status_interval_s=1e9, prelock_speed=0)
+                  if recording else SimBridge(plant, url, status_interval_s=1e9,
+                                              prelock_speed=0))
+        b = open_transport(url)
         bridge.fast_read = fast
         far = MavEndpoint(b, 1, 1)
         bridge.service(0.0)
@@ -249,9 +286,13 @@ def test_bridge_fast_read_steps_as_the_framer_and_handlers_do() -> None:
             b.send(frame)
         bridge.service(0.0)
         s = bridge.summary()
-        results.append((s, plant.x.copy()))
         bridge.close()
-    (fs, fx), (ss, sx) = results
+        results.append((s, plant.x.copy(), truth_csv.read_text() if recording else ""))
+    (fs, fx, ftruth), (ss, sx, struth) = results
+    assert ftruth == struth
+    if recording:
+        rows = list(csv.DictReader(ftruth.splitlines()))
+        assert len(rows) >= 60 and rows[-1]["armed"] == "1"
     assert fx.tobytes() == sx.tobytes()
     assert fs["actuator_sha256"] == ss["actuator_sha256"]
     assert ss["bridge"].pop("fast_reads") == 0
