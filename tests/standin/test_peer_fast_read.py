@@ -130,7 +130,29 @@ VARIANTS: list[Variant] = [
     ("a state alone, then the sensor alone", lambda d, p: split_state(d), 1),
     ("the clock one past the largest step", lambda d, p: [with_sensor(
         d, time_usec=sensor_of(p).time_usec + MAX_SENSOR_GAP_US + 1)], 0),
+    ("a refused BATTERY_STATUS before the sensor", lambda d, p: [pack(
+        mavlink2.MAVLink_battery_status_message(0, 0, 0, 2000, [4000] * 10, 100, 10, -1,
+                                                120)) + d], 1),
+    ("64 frames ending in the sensor", lambda d, p: [padded_to(d, 64)], 1),
+    ("65 frames ending in the sensor", lambda d, p: [padded_to(d, 65)], 0),
+    ("a sensor longer than our dialect", lambda d, p: [longer_sensor(d)], 1),
 ]
+
+
+def padded_to(d: bytes, n: int) -> bytes:
+    """The read with heartbeats before it, ``n`` frames in all (the compiled scan takes at
+    most 64 frames a read)."""
+    hb = mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3)
+    return pack(*[hb] * (n - len(frames_of(d)))) + d
+
+
+def longer_sensor(d: bytes) -> bytes:
+    """The read with its HIL_SENSOR carrying three bytes past its 65 (a newer dialect's
+    extension fields): framed by hand, CRC included."""
+    msgs = frames_of(d)
+    (raw,) = [f for f in Framer().feed(pack(msgs[-1]))]
+    ep = MavEndpoint(memory_pair("x", threaded=False)[0], 1, 51)
+    return pack(*msgs[:-1]) + ep.frame_payload(HIL_SENSOR, raw.payload + b"\x07\x07\x07")
 #: the last write: the clock at the largest step it may take (every later write would be
 #: behind it)
 LAST: Variant = ("the clock at the largest step", lambda d, p: [with_sensor(
@@ -152,7 +174,7 @@ def split_state(d: bytes) -> list[bytes]:
 
 def build_traffic(state_interval_us: int) -> tuple[list[bytes], int]:
     """Recorded reads with each variant in place of one tick; the fast reads they allow."""
-    reads = record_simulator_reads(400, state_interval_us)
+    reads = record_simulator_reads(60 + 20 * len(VARIANTS), state_interval_us)
     out = reads[:50]
     fast = 50
     for i, (_, build, allowed) in enumerate(VARIANTS):
@@ -212,7 +234,8 @@ def test_peer_fast_read_answers_as_the_framer_and_handlers_do(
     # the variants did reach the checks they were made for
     by_field = fast["refused"]["by_field"]
     for key in ("HIL_SENSOR.xacc", "HIL_SENSOR.time_usec",
-                "HIL_STATE_QUATERNION.attitude_quaternion", "HIL_GPS.lat"):
+                "HIL_STATE_QUATERNION.attitude_quaternion", "HIL_GPS.lat",
+                "BATTERY_STATUS.battery_remaining"):
         assert by_field.get(key, 0) >= 1, key
     assert by_field["HIL_SENSOR.time_usec"] == 3  # backwards, a day ahead, one past
     assert fast["counters"]["other_sensor_ids"] == 2
