@@ -196,8 +196,6 @@ def _frame_info(cls: type[Any]) -> tuple[int, int, int]:
 
 # --------------------------------------------------------------------------- HIL_SENSOR
 _SENSOR_ID, _SENSOR_LEN, _SENSOR_EXTRA = _frame_info(HIL_SENSOR)
-#: HIL_SENSOR's message id and full payload length (65 bytes; the id is its last byte)
-SENSOR_MSG_ID, SENSOR_PAYLOAD_LEN = _SENSOR_ID, _SENSOR_LEN
 #: indices in :class:`HilSensorEncoder`'s held values (HIL_SENSOR's float fields in wire order)
 _S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 12
 N_SENSOR_FLOATS = 13
@@ -253,9 +251,10 @@ def _hil_sensor_kernel(buf: U8, off: int, held: F64, acc: F64, gyro: F64, mag: F
 
 
 @njit(cache=True)
-def _hil_sensor_parse(p: RBuf, out: F64) -> tuple[int, int, int, bool]:
+def hil_sensor_parse(p: RBuf, out: F64) -> tuple[int, int, int, bool]:
     """A HIL_SENSOR payload (65 bytes): its 13 floats into ``out``; returns (time_usec,
-    fields_updated, id, all floats finite)."""
+    fields_updated, id, all floats finite). Compiled: callable from other kernels (the
+    stand-in's per-tick reader)."""
     ok = get_f32(p, 8, out, 0, N_SENSOR_FLOATS)
     return get_u64(p, 0), get_uint(p, 60, 4), get_uint(p, 64, 1), ok
 
@@ -412,7 +411,7 @@ class HilSensorDecoder:
         that is not a HIL_SENSOR."""
         if msg.msg_id != _SENSOR_ID:
             raise ValueError(f"expected a HIL_SENSOR frame, got message id {msg.msg_id}")
-        t, flags, self.sensor_id, self.finite = _hil_sensor_parse(msg.payload, self._buf)
+        t, flags, self.sensor_id, self.finite = hil_sensor_parse(msg.payload, self._buf)
         return self.fill(t, flags)
 
     def fill(self, t: int, flags: int) -> SensorFrame:

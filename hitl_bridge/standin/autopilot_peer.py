@@ -67,13 +67,12 @@ from hitl_bridge.mavlink.hil import (
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
     N_SENSOR_FLOATS,
-    SENSOR_MSG_ID,
-    SENSOR_PAYLOAD_LEN,
     HilSensorDecoder,
     decode_hil_gps,
     decode_hil_state_quaternion,
     encode_hil_actuator_controls,
     hil_actuator_controls_frame,
+    hil_sensor_parse,
 )
 from hitl_bridge.mavlink.mav import (
     MAV_TYPE_VTOL_FIXEDROTOR,
@@ -257,6 +256,7 @@ def _state_ok(p: RBuf, min_alt_mm: int, max_alt_mm: int) -> bool:
             and min_alt_mm <= alt <= max_alt_mm)
 
 
+_SENSOR_LEN = int(HIL_SENSOR.unpacker.size)
 _STATE_LEN = int(HIL_STATE_QUATERNION.unpacker.size)
 #: where :func:`_peer_read` pads the sensor's and the state's payloads in its scratch buffer
 _SCRATCH_STATE = 80
@@ -278,19 +278,19 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
     read is anything else, before anything is written."""
     k, stop = scan_frames(data, crc_extra, meta)
     last = k - 1
-    if k == 0 or stop != len(data) or meta[last, M_ID] != SENSOR_MSG_ID:
+    if k == 0 or stop != len(data) or meta[last, M_ID] != _ID_SENSOR:
         return -1, -1, _U0, 0, _U0
     state_row = -1
     for i in range(last):
         mid = meta[i, M_ID]
-        if mid == SENSOR_MSG_ID or (mid == _ID_STATE and state_row >= 0):
+        if mid == _ID_SENSOR or (mid == _ID_STATE and state_row >= 0):
             return -1, -1, _U0, 0, _U0
         if mid == _ID_STATE:
             state_row = i
-    padded_payload(data, meta, last, SENSOR_PAYLOAD_LEN, scratch, 0)
-    sensor = scratch[:SENSOR_PAYLOAD_LEN]
-    t = get_u64(sensor, 0)
-    if sensor[SENSOR_PAYLOAD_LEN - 1] != 0 or t >= _U63:
+    padded_payload(data, meta, last, _SENSOR_LEN, scratch, 0)
+    f = np.empty(N_SENSOR_FLOATS)  # not yet the decoder's: nothing is written before the end
+    t, flags, sensor_id, finite = hil_sensor_parse(scratch[:_SENSOR_LEN], f)
+    if sensor_id != 0 or not finite or t >= _U63:
         return -1, -1, _U0, 0, _U0
     ti = np.int64(t)  # compared as int64: uint64 against int64 would compare in float64
     if not last_us <= ti <= last_us + max_gap_us:
@@ -300,15 +300,12 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
         padded_payload(data, meta, state_row, _STATE_LEN, scratch, _SCRATCH_STATE)
         if not _state_ok(state, min_alt_mm, max_alt_mm):
             return -1, -1, _U0, 0, _U0
-    f = np.empty(N_SENSOR_FLOATS)
-    if not get_f32(sensor, 8, f, 0, N_SENSOR_FLOATS):
-        return -1, -1, _U0, 0, _U0
     sensor_out[:] = f
     state_t = _U0
     if state_row >= 0:
         state_t, truth_out[0], truth_out[1], truth_out[2], truth_out[3], truth_out[4] = \
             _truth_kernel(state, lat0_deg, lon0_deg, alt0_m, truth_buf)
-    return k, state_row, t, get_uint(sensor, 60, 4), state_t
+    return k, state_row, t, flags, state_t
 
 
 class AutopilotPeer:
