@@ -59,7 +59,10 @@ OWN_RATIOS: list[tuple[str, str, str]] = [
     ("plant_wrapper_ratio", "<= 1.5", "Plant.step / its compiled physics kernel"),
     ("plant_wrapper_ratio_tick", "<= 1.5",
      "Plant.step / the compiled call it makes (wind, physics, battery)"),
-    ("autopilot_wrapper_ratio", "<= 1.5", "autopilot tick / the time inside its stages"),
+    ("autopilot_wrapper_ratio", "<= 1.5",
+     "autopilot step / the time inside its stages (the timers' own cost taken out)"),
+    ("autopilot_wrapper_ratio_instrumented", "",
+     "the instrumented tick / the time inside its stages (timers included)"),
     ("px4_lockstep_ratio_to_bare", ">= 0.9", "the bridge against PX4 / a bare peer"),
 ]
 

@@ -8,14 +8,23 @@ HIL_SENSOR) with the sensor estimator, over a realistic sequence: the closed loo
 each at 250 Hz; only the autopilot's calls are timed. ``autopilot_step_us_ideal``: the same
 with the ideal (ground-truth) estimator. ``_rw`` / ``_fw``: each segment alone (sensors).
 
-``autopilot_stage_us_<stage>``: the median per tick of each stage, measured in a separate,
-instrumented pass (a timing wrapper costs ~0.1 us per call, so the stages' sum exceeds the
-uninstrumented step a little): ``estimator``, ``guidance``, ``attitude``, ``allocation``,
-``model`` (ISA density and the aerodynamic-moment estimate NDI uses), ``output`` (the
-allocator's shortfall B u - M_c, throttle conversion and the channel map), ``other`` (the
-rest: commander, land detector, failsafe checks, AttitudeInput, finiteness check).
-``autopilot_wrapper_ratio``: the median instrumented tick over the median time inside the
-named stages: what the autopilot's own glue costs on top of its stages (1.0: none).
+``autopilot_stage_us_<stage>``: the median per tick of each named stage, measured in a
+separate, instrumented pass over the same ticks, less the timer's own cost inside its span
+(``estimator``, ``guidance``, ``attitude``, ``allocation``, ``model`` (ISA density and the
+aerodynamic-moment estimate NDI uses), ``output`` (the allocator's shortfall B u - M_c,
+throttle conversion and the channel map)); ``other`` = ``autopilot_step_us`` less the named
+stages' medians: the rest (commander, land detector, failsafe checks, AttitudeInput,
+finiteness check), the uninstrumented step's own glue.
+``autopilot_wrapper_ratio``: ``autopilot_step_us`` over the sum of the named stages' medians:
+what the autopilot's glue costs on top of its stages (1.0: none).
+
+The timers are not the autopilot's glue: each wrapped call costs
+``autopilot_timer_ns_per_call`` (a probe, best of five), ``autopilot_timer_ns_inside`` of it
+inside the span it times, and the instrumented tick runs slower than the plain one by
+``autopilot_timer_us_per_tick`` (the medians' difference, same ticks). The pass as measured
+is kept: ``autopilot_stage_us_other_instrumented`` (instrumented tick less the stages, timers
+included) and ``autopilot_wrapper_ratio_instrumented`` (the instrumented tick over the time
+inside the stages), the definition of these keys before the timers were taken out.
 """
 
 from __future__ import annotations
@@ -46,9 +55,12 @@ class _Timer:
 
     def __init__(self) -> None:
         self.acc = dict.fromkeys(STAGES, 0)
+        #: timed calls per stage (since the counts were last zeroed)
+        self.calls = dict.fromkeys(STAGES, 0)
 
     def wrap(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         acc = self.acc
+        calls = self.calls
         clock = time.perf_counter_ns
 
         def timed(*args: Any, **kwargs: Any) -> Any:
@@ -57,8 +69,37 @@ class _Timer:
                 return fn(*args, **kwargs)
             finally:
                 acc[stage] += clock() - t0
+                calls[stage] += 1
 
         return timed
+
+
+def timer_cost_ns() -> tuple[float, float]:
+    """(what one timed call adds in all, the part of it inside the span it times), ns: a
+    function of one argument called bare and through :meth:`_Timer.wrap`, best of five."""
+
+    def f(x: int) -> int:
+        return x
+
+    timer = _Timer()
+    timed = timer.wrap("other", f)
+    clock = time.perf_counter_ns
+    n = 100_000
+    best = (float("inf"), 0.0)
+    for _ in range(5):
+        timer.acc["other"] = 0
+        t0 = clock()
+        for _ in range(n):
+            f(1)
+        bare = (clock() - t0) / n
+        t0 = clock()
+        for _ in range(n):
+            timed(1)
+        whole = (clock() - t0) / n
+        added = whole - bare
+        if added < best[0]:
+            best = (added, timer.acc["other"] / n - bare)
+    return best
 
 
 def _instrument(ap: StandInAutopilot, timer: _Timer) -> None:
@@ -80,7 +121,8 @@ def _instrument(ap: StandInAutopilot, timer: _Timer) -> None:
 
 def _fly(segment: str, estimator: Literal["sensors", "ideal"], seconds: float,
          timer: _Timer | None = None) -> tuple[list[int], dict[str, list[int]]]:
-    """Closed loop of one segment; (ns per autopilot tick, per-stage ns per tick)."""
+    """Closed loop of one segment; (ns per autopilot tick, per-stage ns per tick and, under
+    ``n_<stage>``, the stage's timed calls per tick)."""
     sc = dataclasses.replace(load_scenario(SEGMENTS[segment]), estimator=estimator)
     run = build(sc)
     plant, ap = run.plant, run.autopilot
@@ -90,12 +132,14 @@ def _fly(segment: str, estimator: Literal["sensors", "ideal"], seconds: float,
     clock = time.perf_counter_ns
     ticks: list[int] = []
     stages: dict[str, list[int]] = {s: [] for s in STAGES}
+    calls: dict[str, list[int]] = {s: [] for s in STAGES}
     for _ in range(n):
         frame = plant.sample_sensors()
         truth = plant.truth()
         if timer is not None:
             for s in STAGES:
                 timer.acc[s] = 0
+                timer.calls[s] = 0
         t0 = clock()
         u = ap.step(plant.time_us, frame, truth)
         if ap.armed:
@@ -107,7 +151,9 @@ def _fly(segment: str, estimator: Literal["sensors", "ideal"], seconds: float,
             timer.acc["other"] = dt - inner
             for s in STAGES:
                 stages[s].append(timer.acc[s])
+                calls[s].append(timer.calls[s])
         plant.step(u)
+    stages.update({f"n_{s}": calls[s] for s in STAGES})  # timed calls per tick
     return ticks, stages
 
 
@@ -146,18 +192,33 @@ def run(repeats: int = 2) -> dict[str, float | int]:
     for name, fn in saved.items():
         setattr(autopilot_module, name, timer.wrap(MODULE_FUNCTIONS[name], fn))
     try:
-        stages: dict[str, list[int]] = {s: [] for s in STAGES}
+        stages: dict[str, list[int]] = {}
+        ticks: list[int] = []
         for seg in SEGMENTS:
-            _, st = _fly(seg, "sensors", SEGMENT_S, timer)
-            for s in STAGES:
-                stages[s] += st[s]
+            tk, st = _fly(seg, "sensors", SEGMENT_S, timer)
+            ticks += tk
+            for key, values in st.items():
+                stages.setdefault(key, []).extend(values)
     finally:
         for name, fn in saved.items():
             setattr(autopilot_module, name, fn)
-    for s in STAGES:
-        figures[f"autopilot_stage_us_{s}"] = _median_us(stages[s])
-    # the whole instrumented tick over the part spent inside the named stages
+    added_ns, inside_ns = timer_cost_ns()
+    figures["autopilot_timer_ns_per_call"] = added_ns
+    figures["autopilot_timer_ns_inside"] = inside_ns
+    named = STAGES[:-1]
+    figures["autopilot_timer_calls_per_tick"] = float(
+        np.mean(np.sum([stages[f"n_{s}"] for s in named], axis=0)))
+    for s in named:  # each stage less what its own timers spent inside their spans
+        net = np.asarray(stages[s], float) - inside_ns * np.asarray(stages[f"n_{s}"], float)
+        figures[f"autopilot_stage_us_{s}"] = float(np.median(net)) * 1e-3
+    step = float(figures["autopilot_step_us"])
+    inside = sum(float(figures[f"autopilot_stage_us_{s}"]) for s in named)
+    figures["autopilot_stage_us_other"] = step - inside
+    figures["autopilot_wrapper_ratio"] = step / inside
+    # the instrumented pass as it was measured: the timers' cost lands in "other"
+    figures["autopilot_stage_us_other_instrumented"] = _median_us(stages["other"])
     total = [sum(stages[s][i] for s in STAGES) for i in range(len(stages["other"]))]
     staged = [t - o for t, o in zip(total, stages["other"], strict=True)]
-    figures["autopilot_wrapper_ratio"] = _median_us(total) / _median_us(staged)
+    figures["autopilot_wrapper_ratio_instrumented"] = _median_us(total) / _median_us(staged)
+    figures["autopilot_timer_us_per_tick"] = _median_us(ticks) - step
     return figures

@@ -44,3 +44,24 @@ def test_a_drifting_machine_reference_is_reported_and_warned(
     text = capsys.readouterr().out
     assert f"({end_us:.3g} us at the end)" in text
     assert ("WARNING: the machine reference moved by a factor" in text) is warned
+
+
+def test_the_autopilot_benchs_timer_counts_its_calls_and_costs_less_inside_than_in_all() -> None:
+    # the autopilot bench takes its timers' cost out of the stages (inside their spans) and
+    # out of the step ("other"): the counts must be per stage and the probe's two figures
+    # ordered (a timer adds more than it spends inside the span it times)
+    from hitl_bridge.bench.autopilot import _Timer, timer_cost_ns
+
+    timer = _Timer()
+    seen: list[int] = []
+    model = timer.wrap("model", seen.append)
+    output = timer.wrap("output", len)
+    for i in range(3):
+        model(i)
+    assert output([1, 2]) == 2
+    assert seen == [0, 1, 2]
+    assert timer.calls["model"] == 3 and timer.calls["output"] == 1
+    assert timer.calls["estimator"] == 0 and timer.acc["estimator"] == 0
+    assert timer.acc["model"] > 0
+    added, inside = timer_cost_ns()
+    assert 0.0 < added < 1e5 and inside < added  # ns (1e5: no timer costs 100 us)
