@@ -193,10 +193,10 @@ def run(repeats: int = 2) -> dict[str, float | int]:
         setattr(autopilot_module, name, timer.wrap(MODULE_FUNCTIONS[name], fn))
     try:
         stages: dict[str, list[int]] = {}
-        ticks: list[int] = []
+        timed_ticks: list[int] = []
         for seg in SEGMENTS:
             tk, st = _fly(seg, "sensors", SEGMENT_S, timer)
-            ticks += tk
+            timed_ticks += tk
             for key, values in st.items():
                 stages.setdefault(key, []).extend(values)
     finally:
@@ -220,5 +220,5 @@ def run(repeats: int = 2) -> dict[str, float | int]:
     total = [sum(stages[s][i] for s in STAGES) for i in range(len(stages["other"]))]
     staged = [t - o for t, o in zip(total, stages["other"], strict=True)]
     figures["autopilot_wrapper_ratio_instrumented"] = _median_us(total) / _median_us(staged)
-    figures["autopilot_timer_us_per_tick"] = _median_us(ticks) - step
+    figures["autopilot_timer_us_per_tick"] = _median_us(timed_ticks) - step
     return figures

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import csv
 import math
+import socket
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -136,6 +138,7 @@ VARIANTS: list[Variant] = [
     ("64 frames ending in the sensor", lambda d, p: [padded_to(d, 64)], 1),
     ("65 frames ending in the sensor", lambda d, p: [padded_to(d, 65)], 0),
     ("a sensor longer than our dialect", lambda d, p: [longer_sensor(d)], 1),
+    ("a state longer than our dialect", lambda d, p: [longer_state(d)], 1),
 ]
 
 
@@ -153,6 +156,21 @@ def longer_sensor(d: bytes) -> bytes:
     (raw,) = [f for f in Framer().feed(pack(msgs[-1]))]
     ep = MavEndpoint(memory_pair("x", threaded=False)[0], 1, 51)
     return pack(*msgs[:-1]) + ep.frame_payload(HIL_SENSOR, raw.payload + b"\x07\x07\x07")
+
+
+def longer_state(d: bytes) -> bytes:
+    """The read with a HIL_STATE_QUATERNION (its own, or one built from its sensor's time)
+    carrying three bytes past its 64, before the sensor: framed by hand, CRC included."""
+    msgs = frames_of(d)
+    states = [m for m in msgs if m.get_msgId() == HIL_STATE_QUATERNION.id]
+    state = states[0] if states else HIL_STATE_QUATERNION(
+        msgs[-1].time_usec, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 473_977_000, 85_456_000,
+        488_000, 0, 0, 0, 0, 0, 0, 0, 0)
+    (raw,) = Framer().feed(pack(state))
+    ep = MavEndpoint(memory_pair("x", threaded=False)[0], 1, 51)
+    rest = [m for m in msgs if m.get_msgId() != HIL_STATE_QUATERNION.id]
+    return (pack(*rest[:-1]) + ep.frame_payload(HIL_STATE_QUATERNION, raw.payload + b"\x05" * 3)
+            + pack(rest[-1]))
 #: the last write: the clock at the largest step it may take (every later write would be
 #: behind it)
 LAST: Variant = ("the clock at the largest step", lambda d, p: [with_sensor(
@@ -274,8 +292,9 @@ def test_read_actuator_frame_is_the_framer_and_parser_bit_for_bit() -> None:
 def test_bridge_fast_read_steps_as_the_framer_and_handlers_do(recording: bool,
                                                               tmp_path: Path) -> None:
     """The bridge with and without its compiled actuator reader, answered the same way, with
-    a heartbeat beside some answers and one answer split over two writes: the same plant, the
-    same hashes and counters. ``hitl-bridge sitl``'s RecordingBridge keeps the armed state
+    a heartbeat beside some answers, some answers split over two writes, some in MAVLink 1
+    and some signed (neither is the compiled reader's): the same plant, the same hashes and
+    counters. ``hitl-bridge sitl``'s RecordingBridge keeps the armed state
     through a hook both paths call: the same truth.csv, armed in it."""
     results = []
     for fast in (True, False):
@@ -288,6 +307,12 @@ def test_bridge_fast_read_steps_as_the_framer_and_handlers_do(recording: bool,
         b = open_transport(url)
         bridge.fast_read = fast
         far = MavEndpoint(b, 1, 1)
+        v1 = mavlink2.MAVLink(None, 1, 1)
+        signer = mavlink2.MAVLink(None, 1, 1)
+        signer.signing.secret_key = bytes(range(32))
+        signer.signing.link_id = 1
+        signer.signing.timestamp = 1
+        signer.signing.sign_outgoing = True
         bridge.service(0.0)
         far.send(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))
         rng = np.random.default_rng(9)
@@ -300,6 +325,11 @@ def test_bridge_fast_read_steps_as_the_framer_and_handlers_do(recording: bool,
             if k == 120:
                 controls[0] = math.nan  # a channel in use: held, counted
             frame = far.pack(encode_hil_actuator_controls(t, controls, True))
+            if k % 50 == 11:  # MAVLink 1, and a signed MAVLink 2 frame: the framer's
+                frame = encode_hil_actuator_controls(t, controls, True).pack(
+                    v1, force_mavlink1=True)
+            elif k % 50 == 19:
+                frame = encode_hil_actuator_controls(t, controls, True).pack(signer)
             if k % 25 == 3:
                 frame += far.pack(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3))
             if k % 40 == 7:
@@ -319,9 +349,95 @@ def test_bridge_fast_read_steps_as_the_framer_and_handlers_do(recording: bool,
     assert fx.tobytes() == sx.tobytes()
     assert fs["actuator_sha256"] == ss["actuator_sha256"]
     assert ss["bridge"].pop("fast_reads") == 0
-    # 300 answers: 12 with a heartbeat, 8 split, the rest alone
-    assert fs["bridge"].pop("fast_reads") == 300 - 12 - 8
+    # 300 answers: 12 with a heartbeat, 8 split, 6 MAVLink 1, 6 signed, the rest alone
+    assert fs["bridge"].pop("fast_reads") == 300 - 12 - 8 - 6 - 6
+    assert fs["bridge"]["actuator_in"] == 300 and fs["bridge"]["steps"] >= 300
     assert fs["bridge"] == ss["bridge"]
     assert fs["link"] == ss["link"]
     assert fs["outputs"] == ss["outputs"] and fs["outputs"]["nonfinite"] == 1
     assert fs["bad_fields"] == ss["bad_fields"]
+
+
+def _answer_ticks(bridge: SimBridge, sock: socket.socket, n: int, mav: Any,
+                  partial_last: bool = False) -> int:
+    """Answer ``n`` of the bridge's ticks on ``sock`` (armed, a little thrust), serving the
+    bridge in this thread; with ``partial_last`` the last answer is only its first half,
+    served until the bridge has read it. Returns the answers written whole."""
+    framer = Framer()
+    done = 0
+    deadline = time.monotonic() + 30.0
+    while done < n:
+        assert time.monotonic() < deadline, "no tick from the bridge"
+        bridge.service(0.01)
+        try:
+            data = sock.recv(65536)
+        except BlockingIOError:
+            continue
+        for f in framer.feed(data):
+            if f.msg_id != HIL_SENSOR.id:
+                continue
+            controls = np.zeros(16)
+            controls[:4] = 0.5 + 0.001 * done
+            frame = encode_hil_actuator_controls(int(f.unpack()[0]), controls, True).pack(mav)
+            if partial_last and done == n - 1:
+                half = frame[:len(frame) // 2]
+                want = bridge.transport.counters.bytes_in + len(half)
+                sock.sendall(half)
+                while bridge.transport.counters.bytes_in < want:  # read: the framer holds it
+                    assert time.monotonic() < deadline, "the half answer did not arrive"
+                    bridge.service(0.01)
+                return done
+            sock.sendall(frame)
+            done += 1
+    return done
+
+
+def _client(port: int, mav: Any) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", port))
+    sock.setblocking(False)
+    sock.sendall(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3).pack(mav))
+    return sock
+
+
+@pytest.mark.parametrize("how", ["closed", "replaced"])
+def test_bridge_fast_read_after_a_reconnect_with_a_partial_frame_pending(how: str) -> None:
+    """A PX4 that goes away with half an answer written (its socket closed, or a restarted
+    PX4 that connects before the old socket is seen dead): the half is the old peer's and
+    is dropped with it, and the new peer's whole answers are the compiled reader's again;
+    the same plant and counters with the reader and without it, over real TCP."""
+    results = []
+    for fast in (True, False):
+        plant = build_plant(seed=4)
+        bridge = SimBridge(plant, "tcpin://127.0.0.1:0", status_interval_s=1e9,
+                           prelock_speed=0, timeout_s=30.0)
+        bridge.fast_read = fast
+        port = bridge.transport.port  # type: ignore[attr-defined]
+        mav = mavlink2.MAVLink(None, 1, 1)
+        first = _client(port, mav)
+        try:
+            assert _answer_ticks(bridge, first, 21, mav, partial_last=True) == 20
+            if how == "closed":
+                first.close()
+            second = _client(port, mavlink2.MAVLink(None, 1, 1))
+            try:
+                assert _answer_ticks(bridge, second, 30, mav) == 30
+                deadline = time.monotonic() + 30.0
+                while bridge.counters.steps < 50 and time.monotonic() < deadline:
+                    bridge.service(0.01)
+            finally:
+                second.close()
+        finally:
+            first.close()
+            s = bridge.summary()
+            bridge.close()
+        results.append((s, plant.x.copy()))
+    (fs, fx), (ss, sx) = results
+    assert fs["bridge"]["epochs"] == ss["bridge"]["epochs"] == 2
+    assert fs["bridge"]["steps"] == ss["bridge"]["steps"] == 50  # 20, then 30 from tick 0
+    assert fx.tobytes() == sx.tobytes()
+    assert fs["actuator_sha256"] == ss["actuator_sha256"]
+    assert ss["bridge"].pop("fast_reads") == 0
+    assert fs["bridge"].pop("fast_reads") == 50
+    assert fs["bridge"] == ss["bridge"]
+    assert fs["link"]["bad_crc"] == ss["link"]["bad_crc"] == 0
+    assert fs["link"]["garbage_bytes"] == ss["link"]["garbage_bytes"] == 0
