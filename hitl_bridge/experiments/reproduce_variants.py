@@ -125,21 +125,6 @@ def second_request(out: str | Path, only: Iterable[int] | None, variant: Variant
                          label=" (second set)")
 
 
-def second_set(out: str | Path, main: dict[str, Any], only: Iterable[int] | None,
-               jobs: int | None, variant: Variant, progress: bool = True,
-               scheduler: str | None = None) -> dict[str, Any] | None:
-    """Fly Tables 2-5 (those of ``only``) again with the other reference definition into
-    ``out/second_<definition>/``, append the comparison and its tables to ``out/tables.md``
-    and add ``second_set`` to ``out/reproduce.json``. ``main``: the main run's report.
-    Returns the entry, or None if no step table was chosen. (``hitl-bridge reproduce`` flies
-    the two sets together: :func:`run_reproduce_command`.)"""
-    req = second_request(out, only, variant)
-    if req is None:
-        return None
-    rep = rp.reproduce_sets([req], jobs=jobs, progress=progress, scheduler=scheduler)[0]
-    return write_second_set(out, main, variant, req, rep)
-
-
 def write_second_set(out: str | Path, main: dict[str, Any], variant: Variant,
                      req: rp.SetRequest, rep: dict[str, Any]) -> dict[str, Any]:
     """The second set's report (``req`` flown, ``rep`` its reproduce.json) appended to the
