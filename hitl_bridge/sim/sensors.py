@@ -24,6 +24,13 @@ Scheduling: sensor ``s`` samples when ``tick % (physics_rate_hz // s.rate_hz) ==
 are None in the frame. The accelerometer and gyroscope share one :class:`ImuSample`, so their
 rates must be equal. Noise is drawn from the injected generator in blocks of 1024 samples per
 sensor: the same seed and the same calls give the same frames bit for bit.
+
+Speed: one compiled call per tick (:func:`sample_kernel`) samples the IMU, magnetometer,
+barometer and airspeed sensor (those due) and walks their biases; the GPS and its delay line
+stay in Python (10 Hz). It replaced one call per sensor and the barometer's and airspeed
+sensor's Python arithmetic with the same operations in the same order: the same samples bit
+for bit (``scripts/run_hashes.py``: 7 of 7 runs equal), ``sensors_sample_us_per_tick`` 5.5 ->
+4.5 us on the development machine (machine reference 4.5 us).
 """
 
 from __future__ import annotations
@@ -108,6 +115,108 @@ def mag_kernel(q_wxyz: F64, field_ned_gauss: F64, bias: F64, noise: F64, k: int,
     return out
 
 
+#: :func:`sample_kernel`'s state vector ``st``: the IMU's parameters (as :func:`imu_kernel`
+#: takes them), the magnetometer's 3 (as :func:`mag_kernel`), the barometer's white-noise
+#: std (hPa, noise factor applied), bias random walk sqrt(dt) and temperature std, the
+#: airspeed sensor's white-noise std and bias random walk, the ISA temperature offset (K), the
+#: NED field (gauss); then the walking biases: IMU (6), magnetometer (3), barometer and
+#: airspeed sensor (hPa)
+P_IMU, P_MAG, P_BARO_STD, P_BARO_RW, P_TEMP_STD, P_AIR_STD, P_AIR_RW, P_ISA_DT, P_FIELD = (
+    0, 6, 9, 10, 11, 12, 13, 14, 15)
+S_IMU_BIAS, S_MAG_BIAS, S_BARO_BIAS, S_AIR_BIAS = 18, 24, 27, 28
+N_ST = 29
+#: :func:`sample_kernel`'s ``ints``: the next noise row of each sensor's block (``R_*``; GPS's
+#: is drawn in Python), then each sensor's rate divisor (``D_*``: it samples at the ticks it
+#: divides)
+R_IMU, R_MAG, R_BARO, R_AIR, R_GPS = range(5)
+D_IMU, D_MAG, D_BARO, D_AIR = 5, 6, 7, 8
+N_INTS = 9
+#: the columns of each sensor's block in :func:`sample_kernel`'s ``noise`` (BLOCK, 23)
+C_IMU, C_MAG, C_BARO, C_AIR, N_COLS = 0, 12, 18, 21, 23
+#: :func:`sample_kernel`'s output: accel, gyro, mag, then pressure hPa, temperature degC,
+#: pressure altitude m, differential pressure hPa, and the status (``O_STATUS``): 0, a
+#: ``BAD_*`` code, or -(r + 1): sensor r's block is used up (nothing was sampled)
+O_ACC, O_GYRO, O_MAG, O_P_HPA, O_TEMP_C, O_PALT_M, O_DP_HPA, O_STATUS = (
+    0, 3, 6, 9, 10, 11, 12, 13)
+N_SAMPLE = 14
+#: the truth a due sensor could not use
+BAD_IMU, BAD_QUATERNION, BAD_ALTITUDE, BAD_AIR_VELOCITY = 1, 2, 3, 4
+
+
+@njit(cache=True)
+def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: float,
+                  air_u_m_s: float, noise: F64, ints: NDArray[np.int64], st: F64) -> F64:
+    """The IMU, magnetometer, barometer and airspeed samples due at ``tick``, in one call: a
+    fresh (:data:`N_SAMPLE`,) array (``O_*``), its status in ``O_STATUS``.
+
+    The same operations in the same order as the per-sensor code it replaced, so the same
+    samples bit for bit: the IMU and magnetometer by :func:`imu_kernel` and
+    :func:`mag_kernel`; the barometer p = ISA(alt) hPa + bias + std z0, bias += rw z1,
+    temperature = T - 273.15 + std z2, altitude of p; the airspeed sensor
+    0.5 rho max(u, 0)^2 hPa + bias + std z0, bias += rw z1. Each due sensor takes the next
+    row of its block (``ints[R_*]``) and advances it; the biases in ``st`` walk in place. A
+    due sensor whose block is used up stops the call first, with nothing changed: the
+    caller draws that block and calls again (the blocks are drawn in the sensors' order). A
+    sensor after a bad truth is not sampled."""
+    out = np.zeros(N_SAMPLE)
+    imu = tick % ints[D_IMU] == 0
+    mag = tick % ints[D_MAG] == 0
+    baro = tick % ints[D_BARO] == 0
+    air = tick % ints[D_AIR] == 0
+    for r, due in ((R_IMU, imu), (R_MAG, mag), (R_BARO, baro), (R_AIR, air)):
+        if due and ints[r] == BLOCK:
+            out[O_STATUS] = -(r + 1)
+            return out
+    if imu:
+        k = ints[R_IMU]
+        ints[R_IMU] = k + 1
+        meas = imu_kernel(accel, omega, st[S_IMU_BIAS:S_IMU_BIAS + 6],
+                          noise[:, C_IMU:C_IMU + 12], k, st[P_IMU:P_IMU + 6])
+        if math.isnan(meas[0]):
+            out[O_STATUS] = BAD_IMU
+            return out
+        out[O_ACC:O_ACC + 6] = meas
+    if mag:
+        k = ints[R_MAG]
+        ints[R_MAG] = k + 1
+        m = mag_kernel(q_wxyz, st[P_FIELD:P_FIELD + 3], st[S_MAG_BIAS:S_MAG_BIAS + 3],
+                       noise[:, C_MAG:C_MAG + 6], k, st[P_MAG:P_MAG + 3])
+        if math.isnan(m[0]):
+            out[O_STATUS] = BAD_QUATERNION
+            return out
+        out[O_MAG:O_MAG + 3] = m
+    if baro or air:
+        if not math.isfinite(alt_msl_m):
+            out[O_STATUS] = BAD_ALTITUDE
+            return out
+        t_k, p_pa, rho = isa(alt_msl_m, st[P_ISA_DT])
+        if baro:
+            k = ints[R_BARO]
+            ints[R_BARO] = k + 1
+            z = noise[k, C_BARO:C_BARO + 3]
+            p_hpa = p_pa * 0.01 + st[S_BARO_BIAS] + st[P_BARO_STD] * z[0]
+            st[S_BARO_BIAS] += st[P_BARO_RW] * z[1]
+            out[O_P_HPA] = p_hpa
+            out[O_TEMP_C] = t_k - KELVIN_C + st[P_TEMP_STD] * z[2]
+            out[O_PALT_M] = pressure_altitude_m(p_hpa * 100.0)
+        if air:
+            if not math.isfinite(air_u_m_s):
+                out[O_STATUS] = BAD_AIR_VELOCITY
+                return out
+            k = ints[R_AIR]
+            ints[R_AIR] = k + 1
+            z = noise[k, C_AIR:C_AIR + 2]
+            u_fwd = air_u_m_s if air_u_m_s > 0.0 else 0.0
+            out[O_DP_HPA] = (0.5 * rho * u_fwd * u_fwd * 0.01 + st[S_AIR_BIAS]
+                             + st[P_AIR_STD] * z[0])
+            st[S_AIR_BIAS] += st[P_AIR_RW] * z[1]
+    return out
+
+
+_COLUMNS = {R_IMU: (C_IMU, C_MAG), R_MAG: (C_MAG, C_BARO), R_BARO: (C_BARO, C_AIR),
+            R_AIR: (C_AIR, N_COLS)}
+
+
 class SensorError(ValueError):
     """The ground truth handed to :meth:`SensorSuite.sample` is not usable (non-finite)."""
 
@@ -150,34 +259,48 @@ class SensorSuite:
 
         a, g = s.accelerometer, s.gyroscope
         dt_imu = 1.0 / a.rate_hz
-        self._p_imu = np.array([a.noise_std, a.bias_random_walk * math.sqrt(dt_imu),
-                                a.saturation, g.noise_std,
-                                g.bias_random_walk * math.sqrt(dt_imu), g.saturation])
         m = s.magnetometer
-        self._p_mag = np.array([m.noise_std_gauss,
-                                m.bias_random_walk_gauss * math.sqrt(1.0 / m.rate_hz),
-                                m.saturation_gauss])
         mf = sim.magnetic_field
         dec, inc = math.radians(mf.declination_deg), math.radians(mf.inclination_deg)
         self.field_ned_gauss = mf.strength_gauss * np.array(
             [math.cos(inc) * math.cos(dec), math.cos(inc) * math.sin(dec), math.sin(inc)])
-        self._baro_rw = s.barometer.bias_random_walk_hpa * math.sqrt(1.0 / s.barometer.rate_hz)
-        self._air_rw = s.airspeed.bias_random_walk_hpa * math.sqrt(1.0 / s.airspeed.rate_hz)
+        #: the parameters and walking biases :func:`sample_kernel` takes (``P_*``, ``S_*``);
+        #: the IMU's and the magnetometer's parts are the views below
+        st = self._st = np.zeros(N_ST)
+        self._p_imu = st[P_IMU:P_IMU + 6]
+        self._p_imu[:] = [a.noise_std, a.bias_random_walk * math.sqrt(dt_imu), a.saturation,
+                          g.noise_std, g.bias_random_walk * math.sqrt(dt_imu), g.saturation]
+        self._p_mag = st[P_MAG:P_MAG + 3]
+        self._p_mag[:] = [m.noise_std_gauss,
+                          m.bias_random_walk_gauss * math.sqrt(1.0 / m.rate_hz),
+                          m.saturation_gauss]
+        st[P_BARO_RW] = s.barometer.bias_random_walk_hpa * math.sqrt(1.0 / s.barometer.rate_hz)
+        st[P_TEMP_STD] = s.barometer.temperature_noise_std_c
+        st[P_AIR_RW] = s.airspeed.bias_random_walk_hpa * math.sqrt(1.0 / s.airspeed.rate_hz)
+        st[P_ISA_DT] = sim.isa_temperature_offset_k
+        st[P_FIELD:P_FIELD + 3] = self.field_ned_gauss
+        self._imu_bias = st[S_IMU_BIAS:S_IMU_BIAS + 6]
+        self._mag_bias = st[S_MAG_BIAS:S_MAG_BIAS + 3]
 
         #: white-noise multipliers (a sensor-noise fault, :mod:`hitl_bridge.sim.faults`);
         #: 1.0 multiplies exactly, so the default changes no sample
         self._nf_baro = 1.0
         self._nf_air = 1.0
         self._nf_gps = 1.0
-        self._imu_bias = np.zeros(6)
-        self._mag_bias = np.zeros(3)
-        self._baro_bias_hpa = 0.0
-        self._air_bias_hpa = 0.0
+        self._set_scalar_noise()
         self._gps_pending: dict[int, tuple[F64, F64]] = {}
-        self._noise: dict[str, F64] = {}
-        self._k: dict[str, int] = {}
-        self._widths = {"imu": 12, "mag": 6, "baro": 3, "air": 2, "gps": 6}
+        self._ints = np.zeros(N_INTS, dtype=np.int64)
+        self._ints[D_IMU:D_AIR + 1] = [self._div_imu, self._div_mag, self._div_baro,
+                                       self._div_air]
+        #: one noise block per sensor, side by side (``C_*``), and the GPS's
+        self._noise = np.empty((BLOCK, N_COLS))
+        self._gps_noise = np.empty((BLOCK, 6))
         self.reset()
+
+    def _set_scalar_noise(self) -> None:
+        s = self.sim.sensors
+        self._st[P_BARO_STD] = s.barometer.noise_std_hpa * self._nf_baro
+        self._st[P_AIR_STD] = s.airspeed.noise_std_hpa * self._nf_air
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self) -> None:
@@ -187,12 +310,9 @@ class SensorSuite:
         self._imu_bias[:3] = a.initial_bias_std * n[:3]
         self._imu_bias[3:] = g.initial_bias_std * n[3:]
         self._mag_bias[:] = 0.0
-        self._baro_bias_hpa = 0.0
-        self._air_bias_hpa = 0.0
+        self._st[S_BARO_BIAS] = self._st[S_AIR_BIAS] = 0.0
         self._gps_pending.clear()
-        for name, width in self._widths.items():
-            self._noise[name] = np.empty((BLOCK, width))
-            self._k[name] = BLOCK
+        self._ints[R_IMU:R_GPS + 1] = BLOCK  # each block drawn at its first use
 
     def set_noise_factor(self, sensor: str, factor: float) -> None:
         """Scale the white-noise standard deviation of ``sensor`` (accelerometer, gyroscope,
@@ -208,20 +328,23 @@ class SensorSuite:
             self._p_mag[0] = s.magnetometer.noise_std_gauss * factor
         elif sensor == "barometer":
             self._nf_baro = factor
+            self._set_scalar_noise()
         elif sensor == "airspeed":
             self._nf_air = factor
+            self._set_scalar_noise()
         elif sensor == "gps":
             self._nf_gps = factor
         else:
             raise ValueError(f"unknown sensor {sensor!r}")
 
-    def _row(self, name: str) -> int:
-        k = self._k[name]
-        if k == BLOCK:
-            self._noise[name] = self._rng.standard_normal((BLOCK, self._widths[name]))
-            k = 0
-        self._k[name] = k + 1
-        return k
+    def _fresh_block(self, r: int) -> None:
+        """Sensor ``r``'s (``R_*``) next noise block, drawn now, its first row next."""
+        if r == R_GPS:
+            self._gps_noise = self._rng.standard_normal((BLOCK, 6))
+        else:
+            c0, c1 = _COLUMNS[r]
+            self._noise[:, c0:c1] = self._rng.standard_normal((BLOCK, c1 - c0))
+        self._ints[r] = 0
 
     @property
     def imu_bias(self) -> F64:
@@ -237,55 +360,41 @@ class SensorSuite:
         """
         time_us = tick * self.dt_us
         frame = SensorFrame(time_us)
+        while True:
+            out = sample_kernel(tick, truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz,
+                                truth.alt_msl_m, truth.air_vel_frd_m_s[0], self._noise,
+                                self._ints, self._st)
+            status = out[O_STATUS]
+            if status == 0.0:
+                break
+            if status > 0.0:
+                raise SensorError(self._bad_truth(int(status), truth, tick))
+            self._fresh_block(-int(status) - 1)  # then sample again
         if tick % self._div_imu == 0:
-            k = self._row("imu")
-            meas = imu_kernel(truth.accel_frd_m_s2, truth.omega_frd_rad_s, self._imu_bias,
-                              self._noise["imu"], k, self._p_imu)
-            acc, gyr = meas[0:3], meas[3:6]
-            if math.isnan(acc[0]):
-                raise SensorError(f"non-finite IMU truth at tick {tick}: accel "
-                                  f"{truth.accel_frd_m_s2}, omega {truth.omega_frd_rad_s}")
-            frame.imu = ImuSample(time_us, acc, gyr)
+            frame.imu = ImuSample(time_us, out[O_ACC:O_ACC + 3], out[O_GYRO:O_GYRO + 3])
         if tick % self._div_mag == 0:
-            k = self._row("mag")
-            mag = mag_kernel(truth.q_wxyz, self.field_ned_gauss, self._mag_bias,
-                             self._noise["mag"], k, self._p_mag)
-            if math.isnan(mag[0]):
-                raise SensorError(f"unusable attitude quaternion at tick {tick}: {truth.q_wxyz}")
-            frame.mag = MagSample(time_us, mag)
-        if tick % self._div_baro == 0 or tick % self._div_air == 0:
-            if not math.isfinite(truth.alt_msl_m):
-                raise SensorError(f"non-finite altitude at tick {tick}: {truth.alt_msl_m}")
-            t_k, p_pa, rho = isa(truth.alt_msl_m, self.sim.isa_temperature_offset_k)
-            if tick % self._div_baro == 0:
-                frame.baro = self._baro(time_us, t_k, p_pa)
-            if tick % self._div_air == 0:
-                frame.airspeed = self._airspeed(time_us, rho, truth, tick)
+            frame.mag = MagSample(time_us, out[O_MAG:O_MAG + 3])
+        baro = tick % self._div_baro == 0
+        air = tick % self._div_air == 0
+        if baro or air:
+            o = out.tolist()
+            if baro:
+                frame.baro = BaroSample(time_us, o[O_P_HPA], o[O_TEMP_C], o[O_PALT_M])
+            if air:
+                frame.airspeed = AirspeedSample(time_us, o[O_DP_HPA])
         self._gps(frame, truth, tick)
         return frame
 
-    def _baro(self, time_us: int, t_k: float, p_pa: float) -> BaroSample:
-        c = self.sim.sensors.barometer
-        k = self._row("baro")  # first: it may draw a new block
-        nz = self._noise["baro"][k]
-        p_hpa = p_pa * 0.01 + self._baro_bias_hpa + (c.noise_std_hpa * self._nf_baro) * nz[0]
-        self._baro_bias_hpa += self._baro_rw * nz[1]
-        temp_c = t_k - KELVIN_C + c.temperature_noise_std_c * nz[2]
-        return BaroSample(time_us, float(p_hpa), float(temp_c),
-                          float(pressure_altitude_m(p_hpa * 100.0)))
-
-    def _airspeed(self, time_us: int, rho: float, truth: GroundTruth, tick: int) -> AirspeedSample:
-        c = self.sim.sensors.airspeed
-        u = float(truth.air_vel_frd_m_s[0])
-        if not math.isfinite(u):
-            raise SensorError(f"non-finite air velocity at tick {tick}: {truth.air_vel_frd_m_s}")
-        k = self._row("air")  # first: it may draw a new block
-        nz = self._noise["air"][k]
-        u_fwd = max(u, 0.0)
-        dp_hpa = (0.5 * rho * u_fwd * u_fwd * 0.01 + self._air_bias_hpa
-                  + (c.noise_std_hpa * self._nf_air) * nz[0])
-        self._air_bias_hpa += self._air_rw * nz[1]
-        return AirspeedSample(time_us, float(dp_hpa))
+    @staticmethod
+    def _bad_truth(bad: int, truth: GroundTruth, tick: int) -> str:
+        if bad == BAD_IMU:
+            return (f"non-finite IMU truth at tick {tick}: accel {truth.accel_frd_m_s2}, "
+                    f"omega {truth.omega_frd_rad_s}")
+        if bad == BAD_QUATERNION:
+            return f"unusable attitude quaternion at tick {tick}: {truth.q_wxyz}"
+        if bad == BAD_ALTITUDE:
+            return f"non-finite altitude at tick {tick}: {truth.alt_msl_m}"
+        return f"non-finite air velocity at tick {tick}: {truth.air_vel_frd_m_s}"
 
     def _gps(self, frame: SensorFrame, truth: GroundTruth, tick: int) -> None:
         delay = self._gps_delay_ticks
@@ -309,8 +418,12 @@ class SensorSuite:
             return
         c = self.sim.sensors.gps
         home = self.sim.home
-        k = self._row("gps")  # first: it may draw a new block
-        nz = self._noise["gps"][k]
+        k = int(self._ints[R_GPS])
+        if k == BLOCK:
+            self._fresh_block(R_GPS)
+            k = 0
+        self._ints[R_GPS] = k + 1
+        nz = self._gps_noise[k]
         pos, vel = fix
         h_std = c.horizontal_noise_std_m * self._nf_gps
         lat, lon, alt = ned_to_geodetic(

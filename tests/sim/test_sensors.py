@@ -254,5 +254,34 @@ def test_bad_truth_raises() -> None:
         suite.sample(_truth(accel_frd_m_s2=np.array([np.nan, 0.0, 0.0])), 0)
     with pytest.raises(SensorError, match="quaternion"):
         suite.sample(_truth(q_wxyz=np.zeros(4)), 0)
+    # tick 0 is the barometer's and the airspeed sensor's too
+    with pytest.raises(SensorError, match="altitude"):
+        suite.sample(_truth(alt_msl_m=math.inf), 0)
+    with pytest.raises(SensorError, match="air velocity"):
+        suite.sample(_truth(air_vel_frd_m_s=np.array([np.nan, 0.0, 0.0])), 0)
+    # a refused tick leaves the suite usable: the next good truth samples
+    frame = suite.sample(_truth(), 5)
+    assert frame.baro is not None and frame.airspeed is not None and frame.imu is not None
+
+
+def test_each_tick_has_its_own_sample_arrays() -> None:
+    # one compiled call fills a tick's IMU and magnetometer samples: the arrays a frame holds
+    # must still be its own (a consumer keeps frames, e.g. a log or these tests)
+    suite = SensorSuite(SIM, np.random.default_rng(0))
+    truth = _truth()
+    frames = [suite.sample(truth, tick) for tick in range(2 * 1024 + 10)]  # blocks redrawn
+    first = frames[0]
+    assert first.imu is not None and first.mag is not None
+    acc0, mag0 = first.imu.accel_frd_m_s2.copy(), first.mag.mag_frd_gauss.copy()
+    later = frames[-2]
+    assert later.imu is not None and later.mag is not None
+    assert not np.shares_memory(first.imu.accel_frd_m_s2, later.imu.accel_frd_m_s2)
+    assert not np.shares_memory(first.mag.mag_frd_gauss, later.mag.mag_frd_gauss)
+    assert np.array_equal(first.imu.accel_frd_m_s2, acc0)
+    assert np.array_equal(first.mag.mag_frd_gauss, mag0)
+    # noise on every IMU sample (no repeated row across a block's end): PX4 marks a
+    # repeating value stale
+    xs = [f.imu.accel_frd_m_s2[0] for f in frames if f.imu is not None]
+    assert len(set(xs)) == len(xs)
     with pytest.raises(ValueError, match="whole number"):
         SensorSuite(_replace_sensor(SIM, gps={"delay_s": 0.001}), np.random.default_rng(0))
