@@ -9,7 +9,8 @@ each at 250 Hz; only the autopilot's calls are timed. ``autopilot_step_us_ideal`
 with the ideal (ground-truth) estimator. ``_rw`` / ``_fw``: each segment alone (sensors).
 
 ``autopilot_stage_us_<stage>``: the median per tick of each named stage, measured in a
-separate, instrumented pass over the same ticks, less the timer's own cost inside its span
+separate, instrumented pass over the same ticks (best of ``repeats`` passes by their median
+tick, as the plain step is), less the timer's own cost inside its span
 (``estimator``, ``guidance``, ``attitude``, ``allocation``, ``model`` (ISA density and the
 aerodynamic-moment estimate NDI uses), ``output`` (the allocator's shortfall B u - M_c,
 throttle conversion and the channel map)); ``other`` = ``autopilot_step_us`` less the named
@@ -191,17 +192,21 @@ def run(repeats: int = 2) -> dict[str, float | int]:
     timer = _Timer()
     for name, fn in saved.items():
         setattr(autopilot_module, name, timer.wrap(MODULE_FUNCTIONS[name], fn))
+    passes: list[tuple[list[int], dict[str, list[int]]]] = []
     try:
-        stages: dict[str, list[int]] = {}
-        timed_ticks: list[int] = []
-        for seg in SEGMENTS:
-            tk, st = _fly(seg, "sensors", SEGMENT_S, timer)
-            timed_ticks += tk
-            for key, values in st.items():
-                stages.setdefault(key, []).extend(values)
+        for _ in range(repeats):  # as the plain step: the best pass counts (a shared box)
+            stages: dict[str, list[int]] = {}
+            timed_ticks: list[int] = []
+            for seg in SEGMENTS:
+                tk, st = _fly(seg, "sensors", SEGMENT_S, timer)
+                timed_ticks += tk
+                for key, values in st.items():
+                    stages.setdefault(key, []).extend(values)
+            passes.append((timed_ticks, stages))
     finally:
         for name, fn in saved.items():
             setattr(autopilot_module, name, fn)
+    timed_ticks, stages = min(passes, key=lambda p: _median_us(p[0]))
     added_ns, inside_ns = timer_cost_ns()
     figures["autopilot_timer_ns_per_call"] = added_ns
     figures["autopilot_timer_ns_inside"] = inside_ns
