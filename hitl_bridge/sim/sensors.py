@@ -62,61 +62,8 @@ BLOCK = 1024
 KELVIN_C = 273.15
 
 
-@njit(cache=True)
-def imu_kernel(accel_frd_m_s2: F64, omega_frd_rad_s: F64, bias: F64, noise: F64, k: int,
-               p: F64) -> F64:
-    """Measured (6,): accel [0:3] m/s^2, gyro [3:6] rad/s; walks ``bias`` (6,) in place.
-
-    ``noise`` (BLOCK, 12): row k = 6 white, 6 random-walk draws. ``p`` (8,) = [accel std,
-    accel rw sqrt(dt), accel sat, gyro std, gyro rw sqrt(dt), gyro sat]. Non-finite truth gives
-    NaN in [0], which the caller rejects."""
-    meas = np.empty(6)
-    acc = meas[0:3]
-    gyr = meas[3:6]
-    for i in range(3):
-        a = accel_frd_m_s2[i] + bias[i] + p[0] * noise[k, i]
-        acc[i] = min(max(a, -p[2]), p[2])
-        g = omega_frd_rad_s[i] + bias[3 + i] + p[3] * noise[k, 3 + i]
-        gyr[i] = min(max(g, -p[5]), p[5])
-        bias[i] += p[1] * noise[k, 6 + i]
-        bias[3 + i] += p[4] * noise[k, 9 + i]
-    if not (math.isfinite(accel_frd_m_s2[0] + accel_frd_m_s2[1] + accel_frd_m_s2[2])
-            and math.isfinite(omega_frd_rad_s[0] + omega_frd_rad_s[1] + omega_frd_rad_s[2])):
-        acc[0] = math.nan
-    return meas
-
-
-@njit(cache=True)
-def mag_kernel(q_wxyz: F64, field_ned_gauss: F64, bias: F64, noise: F64, k: int,
-               p: F64) -> F64:
-    """Measured field (3,) gauss FRD: R(q)^T field + bias + noise, clipped; walks ``bias``.
-
-    ``q_wxyz`` (4,) body FRD -> NED, normalised here; ``p`` = [std, rw sqrt(dt), saturation].
-    A zero or non-finite quaternion gives NaN, which the caller rejects."""
-    w, x, y, z = q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]
-    n2 = w * w + x * x + y * y + z * z
-    out = np.empty(3)
-    if not (n2 > 1e-12 and math.isfinite(n2)):
-        out[:] = math.nan
-        return out
-    s = 2.0 / n2
-    # R_ned_frd columns; the body vector is R^T m, i.e. the dot products with each column
-    r00, r01, r02 = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
-    r10, r11, r12 = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
-    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
-    mn, me, md = field_ned_gauss[0], field_ned_gauss[1], field_ned_gauss[2]
-    b0 = r00 * mn + r10 * me + r20 * md
-    b1 = r01 * mn + r11 * me + r21 * md
-    b2 = r02 * mn + r12 * me + r22 * md
-    for i, bi in enumerate((b0, b1, b2)):
-        m = bi + bias[i] + p[0] * noise[k, i]
-        out[i] = min(max(m, -p[2]), p[2])
-        bias[i] += p[1] * noise[k, 3 + i]
-    return out
-
-
 #: :func:`sample_kernel`'s state vector ``st``: the IMU's parameters (as :func:`imu_kernel`
-#: takes them), the magnetometer's 3 (as :func:`mag_kernel`), the barometer's white-noise
+#: reads them), the magnetometer's 3 (as :func:`mag_kernel`), the barometer's white-noise
 #: std (hPa, noise factor applied), bias random walk sqrt(dt) and temperature std, the
 #: airspeed sensor's white-noise std and bias random walk, the ISA temperature offset (K), the
 #: NED field (gauss); then the walking biases: IMU (6), magnetometer (3), barometer and
@@ -144,6 +91,53 @@ BAD_IMU, BAD_QUATERNION, BAD_ALTITUDE, BAD_AIR_VELOCITY = 1, 2, 3, 4
 
 
 @njit(cache=True)
+def imu_kernel(accel_frd_m_s2: F64, omega_frd_rad_s: F64, st: F64, noise: F64, k: int,
+               out: F64) -> bool:
+    """The IMU's sample into ``out[O_ACC:O_ACC + 6]``: accel m/s^2, then gyro rad/s, each
+    truth + bias + std z, clipped at the saturation; walks the biases ``st[S_IMU_BIAS:+6]``
+    (bias += rw sqrt(dt) z). ``noise[k, C_IMU:C_IMU + 12]``: 6 white, 6 random-walk draws;
+    the parameters are ``st[P_IMU:P_IMU + 6]`` = [accel std, accel rw sqrt(dt), accel sat,
+    gyro std, gyro rw sqrt(dt), gyro sat]. False for non-finite truth."""
+    p, b, c = P_IMU, S_IMU_BIAS, C_IMU
+    for i in range(3):
+        a = accel_frd_m_s2[i] + st[b + i] + st[p] * noise[k, c + i]
+        out[O_ACC + i] = min(max(a, -st[p + 2]), st[p + 2])
+        g = omega_frd_rad_s[i] + st[b + 3 + i] + st[p + 3] * noise[k, c + 3 + i]
+        out[O_GYRO + i] = min(max(g, -st[p + 5]), st[p + 5])
+        st[b + i] += st[p + 1] * noise[k, c + 6 + i]
+        st[b + 3 + i] += st[p + 4] * noise[k, c + 9 + i]
+    return (math.isfinite(accel_frd_m_s2[0] + accel_frd_m_s2[1] + accel_frd_m_s2[2])
+            and math.isfinite(omega_frd_rad_s[0] + omega_frd_rad_s[1] + omega_frd_rad_s[2]))
+
+
+@njit(cache=True)
+def mag_kernel(q_wxyz: F64, st: F64, noise: F64, k: int, out: F64) -> bool:
+    """The magnetometer's sample into ``out[O_MAG:O_MAG + 3]``, gauss FRD: R(q)^T field +
+    bias + std z, clipped; walks the biases ``st[S_MAG_BIAS:+3]``. ``q_wxyz`` (4,) body FRD ->
+    NED, normalised here; the field is ``st[P_FIELD:+3]`` (NED), the parameters
+    ``st[P_MAG:+3]`` = [std, rw sqrt(dt), saturation], the draws ``noise[k, C_MAG:+6]``.
+    False (nothing written) for a zero or non-finite quaternion."""
+    w, x, y, z = q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]
+    n2 = w * w + x * x + y * y + z * z
+    if not (n2 > 1e-12 and math.isfinite(n2)):
+        return False
+    s = 2.0 / n2
+    # R_ned_frd columns; the body vector is R^T m, i.e. the dot products with each column
+    r00, r01, r02 = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
+    r10, r11, r12 = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
+    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
+    mn, me, md = st[P_FIELD], st[P_FIELD + 1], st[P_FIELD + 2]
+    body = (r00 * mn + r10 * me + r20 * md, r01 * mn + r11 * me + r21 * md,
+            r02 * mn + r12 * me + r22 * md)
+    p, b, c = P_MAG, S_MAG_BIAS, C_MAG
+    for i in range(3):
+        m = body[i] + st[b + i] + st[p] * noise[k, c + i]
+        out[O_MAG + i] = min(max(m, -st[p + 2]), st[p + 2])
+        st[b + i] += st[p + 1] * noise[k, c + 3 + i]
+    return True
+
+
+@njit(cache=True)
 def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: float,
                   air_u_m_s: float, noise: F64, ints: NDArray[np.int64], st: F64) -> F64:
     """The IMU, magnetometer, barometer and airspeed samples due at ``tick``, in one call: a
@@ -163,28 +157,26 @@ def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: flo
     mag = tick % ints[D_MAG] == 0
     baro = tick % ints[D_BARO] == 0
     air = tick % ints[D_AIR] == 0
-    for r, due in ((R_IMU, imu), (R_MAG, mag), (R_BARO, baro), (R_AIR, air)):
-        if due and ints[r] == BLOCK:
-            out[O_STATUS] = -(r + 1)
-            return out
+    # a used-up block stops the call before anything changes, in the sensors' order
+    used_up = (-1 - R_IMU if imu and ints[R_IMU] == BLOCK else
+               -1 - R_MAG if mag and ints[R_MAG] == BLOCK else
+               -1 - R_BARO if baro and ints[R_BARO] == BLOCK else
+               -1 - R_AIR if air and ints[R_AIR] == BLOCK else 0)
+    if used_up:
+        out[O_STATUS] = used_up
+        return out
     if imu:
         k = ints[R_IMU]
         ints[R_IMU] = k + 1
-        meas = imu_kernel(accel, omega, st[S_IMU_BIAS:S_IMU_BIAS + 6],
-                          noise[:, C_IMU:C_IMU + 12], k, st[P_IMU:P_IMU + 6])
-        if math.isnan(meas[0]):
+        if not imu_kernel(accel, omega, st, noise, k, out):
             out[O_STATUS] = BAD_IMU
             return out
-        out[O_ACC:O_ACC + 6] = meas
     if mag:
         k = ints[R_MAG]
         ints[R_MAG] = k + 1
-        m = mag_kernel(q_wxyz, st[P_FIELD:P_FIELD + 3], st[S_MAG_BIAS:S_MAG_BIAS + 3],
-                       noise[:, C_MAG:C_MAG + 6], k, st[P_MAG:P_MAG + 3])
-        if math.isnan(m[0]):
+        if not mag_kernel(q_wxyz, st, noise, k, out):
             out[O_STATUS] = BAD_QUATERNION
             return out
-        out[O_MAG:O_MAG + 3] = m
     if baro or air:
         if not math.isfinite(alt_msl_m):
             out[O_STATUS] = BAD_ALTITUDE
