@@ -108,7 +108,7 @@ def fly_run(scenario: str | Path | Scenario, out_dir: str | Path, *,
                           "needs link.mode: tcp)", True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    run = build(sc)
+    run = _build_compiled(sc, in_process=not (codec and sc.link.mode == "tcp"))
     write_config(sc, run, out)
     t0 = time.perf_counter()
     link: dict[str, Any]
@@ -169,6 +169,28 @@ def fly_run(scenario: str | Path | Scenario, out_dir: str | Path, *,
         journal.write_s += time.perf_counter() - tw
     journal.finish(summary)
     return summary, runlog
+
+
+def _build_compiled(sc: Scenario, in_process: bool) -> Run:
+    """:func:`build`, and on a cold numba cache (the first run of a source tree) the kernels
+    compiled on both cores: the plant's in a second process, the autopilot's here
+    (:mod:`~hitl_bridge.experiments.precompile`), before the flight's clock starts."""
+    from hitl_bridge.experiments import precompile
+
+    helper = precompile.start() if in_process else None
+    try:
+        run = build(sc)
+        if helper is not None:
+            from hitl_bridge.standin.autopilot_peer import warm_up
+
+            warm_up(run.autopilot)
+    except BaseException:
+        if helper is not None:
+            helper.kill()
+            helper.wait()
+        raise
+    precompile.finish(helper)
+    return run
 
 
 def _log_metadata(sc: Scenario) -> dict[str, str]:
