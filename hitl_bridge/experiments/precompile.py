@@ -6,8 +6,9 @@ speed: the plant's (physics, wind, battery, sensors, the bridge's HIL encoders; 
 and the stand-in autopilot's (estimator, guidance, attitude laws, allocation; about 22 s).
 They do not depend on each other, so :func:`start` compiles the plant's in a second process
 (``python -m hitl_bridge.experiments.precompile``: :func:`~hitl_bridge.bridge.sitl_run.
-warm_up_plant` on a plant of the default configuration; numba compiles by type, not by
-value, so its machine code is the one any configuration uses) while this process compiles
+warm_up_plant` on a plant of the default configuration, then a few lockstep ticks of a bridge
+answered by the stand-in's packer; numba compiles by type, not by value, so its machine code
+is the one any configuration uses) while this process compiles
 the autopilot's (:func:`~hitl_bridge.standin.autopilot_peer.warm_up`); :func:`finish` waits
 for it, and the run then loads the plant's kernels from the cache. numba writes its cache
 files by a rename, so two processes compiling into one cache do not corrupt it; a kernel
@@ -78,10 +79,33 @@ def finish(proc: subprocess.Popen[bytes] | None, timeout_s: float = TIMEOUT_S) -
 
 
 def _compile_plant() -> None:
+    """The plant's kernels, then the link's: a bridge over an in-process pair answered by
+    the stand-in's own answer packer for a few ticks (its reader, channel map, framer)."""
+    import numpy as np
+
+    from hitl_bridge.bridge.lockstep import SimBridge
     from hitl_bridge.bridge.sitl_run import warm_up_plant
     from hitl_bridge.experiments.loopback import build_plant
+    from hitl_bridge.mavlink.hil import HIL_SENSOR, hil_actuator_controls_frame
+    from hitl_bridge.mavlink.mav import Framer
+    from hitl_bridge.mavlink.transport import memory_pair
 
-    warm_up_plant(build_plant())
+    plant = build_plant()
+    warm_up_plant(plant)
+    a, b = memory_pair("precompile", threaded=False)
+    bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
+    buf = np.zeros(128, dtype=np.uint8)
+    controls = np.zeros(16)
+    bridge.service(0.0)
+    framer = Framer()
+    for seq in range(20):
+        bridge.service(0.0)
+        for f in framer.feed(b.recv(0.0)):
+            if f.msg_id == HIL_SENSOR.id:
+                end = hil_actuator_controls_frame(int(f.unpack()[0]), controls, seq > 10, buf,
+                                                  0, seq, 1, 1)
+                b.send(buf[:end].tobytes())
+    bridge.close()
 
 
 if __name__ == "__main__":
