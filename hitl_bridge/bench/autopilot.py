@@ -21,8 +21,9 @@ what the autopilot's glue costs on top of its stages (1.0: none).
 
 The timers are not the autopilot's glue: each wrapped call costs
 ``autopilot_timer_ns_per_call`` (a probe, best of five), ``autopilot_timer_ns_inside`` of it
-inside the span it times, and the instrumented tick runs slower than the plain one by
-``autopilot_timer_us_per_tick`` (the medians' difference, same ticks). The pass as measured
+inside the span it times, ``autopilot_timer_calls_per_tick`` calls a tick (8), and the
+instrumented tick runs slower than the plain one by ``autopilot_timer_us_per_tick`` (the
+medians' difference, same ticks). The pass as measured
 is kept: ``autopilot_stage_us_other_instrumented`` (instrumented tick less the stages, timers
 included) and ``autopilot_wrapper_ratio_instrumented`` (the instrumented tick over the time
 inside the stages), the definition of these keys before the timers were taken out.
@@ -77,7 +78,8 @@ class _Timer:
 
 def timer_cost_ns() -> tuple[float, float]:
     """(what one timed call adds in all, the part of it inside the span it times), ns: a
-    function of one argument called bare and through :meth:`_Timer.wrap`, best of five."""
+    function of one argument called bare and through :meth:`_Timer.wrap`, each figure the
+    least of five runs on its own (a disturbed run can only read high)."""
 
     def f(x: int) -> int:
         return x
@@ -86,21 +88,19 @@ def timer_cost_ns() -> tuple[float, float]:
     timed = timer.wrap("other", f)
     clock = time.perf_counter_ns
     n = 100_000
-    best = (float("inf"), 0.0)
+    bare = whole = inside = float("inf")
     for _ in range(5):
         timer.acc["other"] = 0
         t0 = clock()
         for _ in range(n):
             f(1)
-        bare = (clock() - t0) / n
+        bare = min(bare, (clock() - t0) / n)
         t0 = clock()
         for _ in range(n):
             timed(1)
-        whole = (clock() - t0) / n
-        added = whole - bare
-        if added < best[0]:
-            best = (added, timer.acc["other"] / n - bare)
-    return best
+        whole = min(whole, (clock() - t0) / n)
+        inside = min(inside, timer.acc["other"] / n)
+    return whole - bare, inside - bare
 
 
 def _instrument(ap: StandInAutopilot, timer: _Timer) -> None:

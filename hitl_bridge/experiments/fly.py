@@ -185,11 +185,9 @@ def _build_compiled(sc: Scenario, in_process: bool) -> Run:
 
             warm_up(run.autopilot)
     except BaseException:
-        if helper is not None:
-            helper.kill()
-            helper.wait()
+        precompile.stop(helper)
         raise
-    precompile.finish(helper)
+    precompile.finish(helper)  # (ends it, too, if the wait is interrupted)
     return run
 
 

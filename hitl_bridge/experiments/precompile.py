@@ -18,6 +18,7 @@ nothing but what the run would have compiled itself.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import subprocess
@@ -27,8 +28,13 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-#: what :func:`finish` waits at most for the second process (then the run compiles itself)
-TIMEOUT_S = 180.0
+#: what :func:`finish` waits at most for the second process (then the run compiles itself;
+#: the second process takes about 22 s on the 2-core development machine)
+TIMEOUT_S = 120.0
+#: the file in the cache directory that says a second process is compiling into it: a run
+#: that finds it (younger than :data:`TIMEOUT_S`) compiles on its own, so that parallel runs
+#: on a cold cache (a campaign's workers, pytest-xdist) start one second process, not one each
+LOCK = "precompile.lock"
 
 
 def cache_is_cold() -> bool:
@@ -40,21 +46,68 @@ def cache_is_cold() -> bool:
     return next(Path(cache).rglob("plant.*.nbi"), None) is None
 
 
+def _take_lock(cache: Path) -> bool:
+    """Create :data:`LOCK` (True), unless another run holds it; a lock older than
+    :data:`TIMEOUT_S` is a dead run's and is taken over."""
+    lock = cache / LOCK
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                if time.time() - lock.stat().st_mtime < TIMEOUT_S:
+                    return False
+                lock.unlink()
+            except FileNotFoundError:
+                pass
+            continue
+        except OSError:
+            return False
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        return True
+    return False
+
+
 def start() -> subprocess.Popen[bytes] | None:
-    """On a cold cache, start compiling the plant's kernels in a second process; None on a
-    warm one (or if the process cannot start)."""
-    if not cache_is_cold():
+    """On a cold cache, on a machine of two cores or more, start compiling the plant's
+    kernels in a second process; None on a warm cache, one core, while another run's second
+    process compiles (:data:`LOCK`), or if the process cannot start."""
+    if (os.cpu_count() or 1) < 2 or not cache_is_cold():
+        return None
+    cache = Path(os.environ["NUMBA_CACHE_DIR"])
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    if not _take_lock(cache):
         return None
     try:
         proc = subprocess.Popen([sys.executable, "-m", "hitl_bridge.experiments.precompile"],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     except OSError as exc:
+        _release(cache)
         log.info("precompile: no second process (%s): compiling in this one", exc)
         return None
     print("numba cache cold: compiling the plant's kernels in a second process, the "
           "autopilot's in this one (once per source tree)", file=sys.stderr, flush=True)
     return proc
+
+
+def _release(cache: Path) -> None:
+    with contextlib.suppress(OSError):
+        (cache / LOCK).unlink()
+
+
+def stop(proc: subprocess.Popen[bytes] | None) -> None:
+    """End :func:`start`'s process now (the run failed or was interrupted)."""
+    if proc is None:
+        return
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait()
+    _release(Path(os.environ.get("NUMBA_CACHE_DIR", ".")))
 
 
 def finish(proc: subprocess.Popen[bytes] | None, timeout_s: float = TIMEOUT_S) -> None:
@@ -66,10 +119,13 @@ def finish(proc: subprocess.Popen[bytes] | None, timeout_s: float = TIMEOUT_S) -
     try:
         rc = proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        stop(proc)
         log.warning("precompile: the second process took over %.0f s; ended", timeout_s)
         return
+    except BaseException:
+        stop(proc)
+        raise
+    _release(Path(os.environ.get("NUMBA_CACHE_DIR", ".")))
     if rc != 0:
         log.warning("precompile: the second process failed (exit %d); the run compiles "
                     "the plant's kernels itself", rc)

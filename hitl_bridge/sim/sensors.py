@@ -151,7 +151,10 @@ def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: flo
     row of its block (``ints[R_*]``) and advances it; the biases in ``st`` walk in place. A
     due sensor whose block is used up stops the call first, with nothing changed: the
     caller draws that block and calls again (the blocks are drawn in the sensors' order). A
-    sensor after a bad truth is not sampled."""
+    sensor after a bad truth is not sampled. One difference from the per-sensor code: on a
+    tick whose truth is refused (a ``BAD_*`` code: :class:`SensorError`, which ends the run),
+    the blocks of every sensor due that tick have been drawn, where the per-sensor code drew
+    those up to the refused one only."""
     out = np.zeros(N_SAMPLE)
     imu = tick % ints[D_IMU] == 0
     mag = tick % ints[D_MAG] == 0

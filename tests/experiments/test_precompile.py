@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -40,3 +41,54 @@ def test_the_second_process_compiles_the_plant_into_the_cache() -> None:
                           env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not precompile.cache_is_cold()
+
+
+def test_one_second_process_at_a_time(monkeypatch: pytest.MonkeyPatch,
+                                      tmp_path: Path) -> None:
+    # parallel runs on a cold cache (a campaign's workers, pytest-xdist): the first takes
+    # the lock and starts the second process, the others compile on their own
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    lock = tmp_path / precompile.LOCK
+    lock.write_text("1")
+    assert precompile.start() is None
+    old = time.time() - precompile.TIMEOUT_S - 10  # a dead run's lock: taken over
+    os.utime(lock, (old, old))
+    assert precompile._take_lock(tmp_path)
+    assert not precompile._take_lock(tmp_path)  # now held
+    precompile._release(tmp_path)
+    assert not lock.exists()
+
+
+def test_a_failed_build_ends_the_second_process(monkeypatch: pytest.MonkeyPatch,
+                                                tmp_path: Path) -> None:
+    import hitl_bridge.experiments.fly as fly
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        monkeypatch.setattr(precompile, "start", lambda: sleeper)
+
+        def broken(sc: object) -> object:
+            raise ValueError("a broken scenario")
+
+        monkeypatch.setattr(fly, "build", broken)
+        with pytest.raises(ValueError, match="a broken scenario"):
+            fly._build_compiled(object(), in_process=True)  # type: ignore[arg-type]
+        assert sleeper.poll() is not None  # ended and reaped, not left compiling
+    finally:
+        if sleeper.poll() is None:
+            sleeper.kill()
+            sleeper.wait()
+
+
+def test_a_tcp_run_starts_no_second_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    # over TCP the autopilot compiles in its own process: nothing to share the work with
+    import hitl_bridge.experiments.fly as fly
+
+    def no_start() -> None:
+        raise AssertionError("started")
+
+    monkeypatch.setattr(precompile, "start", no_start)
+    built = object()
+    monkeypatch.setattr(fly, "build", lambda sc: built)
+    assert fly._build_compiled(object(), in_process=False) is built  # type: ignore[arg-type]

@@ -262,6 +262,8 @@ def test_bad_truth_raises() -> None:
     # a refused tick leaves the suite usable: the next good truth samples
     frame = suite.sample(_truth(), 5)
     assert frame.baro is not None and frame.airspeed is not None and frame.imu is not None
+    with pytest.raises(ValueError, match="whole number"):
+        SensorSuite(_replace_sensor(SIM, gps={"delay_s": 0.001}), np.random.default_rng(0))
 
 
 def test_each_tick_has_its_own_sample_arrays() -> None:
@@ -283,5 +285,3 @@ def test_each_tick_has_its_own_sample_arrays() -> None:
     # repeating value stale
     xs = [f.imu.accel_frd_m_s2[0] for f in frames if f.imu is not None]
     assert len(set(xs)) == len(xs)
-    with pytest.raises(ValueError, match="whole number"):
-        SensorSuite(_replace_sensor(SIM, gps={"delay_s": 0.001}), np.random.default_rng(0))
