@@ -50,7 +50,11 @@ MAV_CMD_INJECT_FAILURE = 420
 UNIT_GPS, UNIT_AIRSPEED = 4, 8
 TYPE_OK, TYPE_OFF = 0, 1
 ALT_M = 30.0
-MOTOR_AT_S = 40.0  # PX4 reaches 30 m about 24 s after boot here
+#: PX4 reaches 30 m and settles about 24 s of sim time after boot on a quiet machine; on one
+#: running two test suites at once, 45.7 s (the arm and take-off commands go out on the
+#: ground station's wall clock while the sim runs at full speed): the fault comes at 70 s,
+#: whatever the machine, and the hover holds until then
+MOTOR_AT_S = 70.0
 NAV_DESCEND = 12  # vehicle_status NAVIGATION_STATE_DESCEND
 NAV_LOITER = 4  # NAVIGATION_STATE_AUTO_LOITER (Hold)
 
