@@ -1,9 +1,10 @@
 """A cold numba cache compiled on both cores (issue 13, item 3).
 
 On a cache that holds no compiled kernel of this tree yet (a fresh clone, an upgrade), the
-first in-process run compiles about 40 s of kernels on a 2-core machine before it flies at
-speed: the plant's (physics, wind, battery, sensors, the bridge's HIL encoders; about 16 s)
-and the stand-in autopilot's (estimator, guidance, attitude laws, allocation; about 22 s).
+first in-process run compiles about 42 s of kernels on a 2-core machine before it flies at
+speed: the plant's (physics, wind, battery, sensors, the bridge's HIL encoders; about 16 s;
+22 s with the link's reader, framer and channel map) and the stand-in autopilot's
+(estimator, guidance, attitude laws, allocation; about 22 s).
 They do not depend on each other, so :func:`start` compiles the plant's in a second process
 (``python -m hitl_bridge.experiments.precompile``: :func:`~hitl_bridge.bridge.sitl_run.
 warm_up_plant` on a plant of the default configuration, then a few lockstep ticks of a bridge
