@@ -81,11 +81,13 @@ N_INTS = 9
 #: the columns of each sensor's block in :func:`sample_kernel`'s ``noise`` (BLOCK, 23)
 C_IMU, C_MAG, C_BARO, C_AIR, N_COLS = 0, 12, 18, 21, 23
 #: :func:`sample_kernel`'s output: accel, gyro, mag, then pressure hPa, temperature degC,
-#: pressure altitude m, differential pressure hPa, and the status (``O_STATUS``): 0, a
-#: ``BAD_*`` code, or -(r + 1): sensor r's block is used up (nothing was sampled)
-O_ACC, O_GYRO, O_MAG, O_P_HPA, O_TEMP_C, O_PALT_M, O_DP_HPA, O_STATUS = (
-    0, 3, 6, 9, 10, 11, 12, 13)
-N_SAMPLE = 14
+#: pressure altitude m, differential pressure hPa, the status (``O_STATUS``): 0, a ``BAD_*``
+#: code, or -(r + 1): sensor r's block is used up (nothing was sampled), and the ``DUE_*``
+#: bits of the sensors that sampled (``O_DUE``)
+O_ACC, O_GYRO, O_MAG, O_P_HPA, O_TEMP_C, O_PALT_M, O_DP_HPA, O_STATUS, O_DUE = (
+    0, 3, 6, 9, 10, 11, 12, 13, 14)
+N_SAMPLE = 15
+DUE_IMU, DUE_MAG, DUE_BARO, DUE_AIR = 1, 2, 4, 8
 #: the truth a due sensor could not use
 BAD_IMU, BAD_QUATERNION, BAD_ALTITUDE, BAD_AIR_VELOCITY = 1, 2, 3, 4
 
@@ -160,6 +162,7 @@ def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: flo
     mag = tick % ints[D_MAG] == 0
     baro = tick % ints[D_BARO] == 0
     air = tick % ints[D_AIR] == 0
+    out[O_DUE] = DUE_IMU * imu + DUE_MAG * mag + DUE_BARO * baro + DUE_AIR * air
     # a used-up block stops the call before anything changes, in the sensors' order
     used_up = (-1 - R_IMU if imu and ints[R_IMU] == BLOCK else
                -1 - R_MAG if mag and ints[R_MAG] == BLOCK else
@@ -241,10 +244,9 @@ class SensorSuite:
         if s.accelerometer.rate_hz != s.gyroscope.rate_hz:
             raise ValueError("accelerometer and gyroscope rates must be equal (one ImuSample), "
                              f"got {s.accelerometer.rate_hz} and {s.gyroscope.rate_hz}")
-        self._div_imu = rate // s.accelerometer.rate_hz
-        self._div_mag = rate // s.magnetometer.rate_hz
-        self._div_baro = rate // s.barometer.rate_hz
-        self._div_air = rate // s.airspeed.rate_hz
+        self._ints = np.zeros(N_INTS, dtype=np.int64)  # R_* set by reset()
+        self._ints[D_IMU:D_AIR + 1] = [rate // getattr(s, name).rate_hz for name in (
+            "accelerometer", "magnetometer", "barometer", "airspeed")]
         self._div_gps = rate // s.gps.rate_hz
         delay = s.gps.delay_s * rate
         self._gps_delay_ticks = round(delay)
@@ -257,11 +259,12 @@ class SensorSuite:
         m = s.magnetometer
         mf = sim.magnetic_field
         dec, inc = math.radians(mf.declination_deg), math.radians(mf.inclination_deg)
-        self.field_ned_gauss = mf.strength_gauss * np.array(
-            [math.cos(inc) * math.cos(dec), math.cos(inc) * math.sin(dec), math.sin(inc)])
         #: the parameters and walking biases :func:`sample_kernel` takes (``P_*``, ``S_*``);
-        #: the IMU's and the magnetometer's parts are the views below
+        #: the IMU's, the magnetometer's and the field are the views below
         st = self._st = np.zeros(N_ST)
+        self.field_ned_gauss = st[P_FIELD:P_FIELD + 3]
+        self.field_ned_gauss[:] = mf.strength_gauss * np.array(
+            [math.cos(inc) * math.cos(dec), math.cos(inc) * math.sin(dec), math.sin(inc)])
         self._p_imu = st[P_IMU:P_IMU + 6]
         self._p_imu[:] = [a.noise_std, a.bias_random_walk * math.sqrt(dt_imu), a.saturation,
                           g.noise_std, g.bias_random_walk * math.sqrt(dt_imu), g.saturation]
@@ -273,7 +276,6 @@ class SensorSuite:
         st[P_TEMP_STD] = s.barometer.temperature_noise_std_c
         st[P_AIR_RW] = s.airspeed.bias_random_walk_hpa * math.sqrt(1.0 / s.airspeed.rate_hz)
         st[P_ISA_DT] = sim.isa_temperature_offset_k
-        st[P_FIELD:P_FIELD + 3] = self.field_ned_gauss
         self._imu_bias = st[S_IMU_BIAS:S_IMU_BIAS + 6]
         self._mag_bias = st[S_MAG_BIAS:S_MAG_BIAS + 3]
 
@@ -284,9 +286,6 @@ class SensorSuite:
         self._nf_gps = 1.0
         self._set_scalar_noise()
         self._gps_pending: dict[int, tuple[F64, F64]] = {}
-        self._ints = np.zeros(N_INTS, dtype=np.int64)
-        self._ints[D_IMU:D_AIR + 1] = [self._div_imu, self._div_mag, self._div_baro,
-                                       self._div_air]
         #: one noise block per sensor, side by side (``C_*``), and the GPS's
         self._noise = np.empty((BLOCK, N_COLS))
         self._gps_noise = np.empty((BLOCK, 6))
@@ -359,24 +358,22 @@ class SensorSuite:
             out = sample_kernel(tick, truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz,
                                 truth.alt_msl_m, truth.air_vel_frd_m_s[0], self._noise,
                                 self._ints, self._st)
-            status = out[O_STATUS]
+            o = out.tolist()  # the scalars as Python floats, one call
+            status = o[O_STATUS]
             if status == 0.0:
                 break
             if status > 0.0:
                 raise SensorError(self._bad_truth(int(status), truth, tick))
             self._fresh_block(-int(status) - 1)  # then sample again
-        if tick % self._div_imu == 0:
+        due = int(o[O_DUE])  # the kernel's schedule: one place decides who samples
+        if due & DUE_IMU:
             frame.imu = ImuSample(time_us, out[O_ACC:O_ACC + 3], out[O_GYRO:O_GYRO + 3])
-        if tick % self._div_mag == 0:
+        if due & DUE_MAG:
             frame.mag = MagSample(time_us, out[O_MAG:O_MAG + 3])
-        baro = tick % self._div_baro == 0
-        air = tick % self._div_air == 0
-        if baro or air:
-            o = out.tolist()
-            if baro:
-                frame.baro = BaroSample(time_us, o[O_P_HPA], o[O_TEMP_C], o[O_PALT_M])
-            if air:
-                frame.airspeed = AirspeedSample(time_us, o[O_DP_HPA])
+        if due & DUE_BARO:
+            frame.baro = BaroSample(time_us, o[O_P_HPA], o[O_TEMP_C], o[O_PALT_M])
+        if due & DUE_AIR:
+            frame.airspeed = AirspeedSample(time_us, o[O_DP_HPA])
         self._gps(frame, truth, tick)
         return frame
 
