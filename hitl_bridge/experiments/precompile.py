@@ -139,6 +139,7 @@ def _compile_plant() -> None:
     """The plant's kernels, then the link's: a bridge over an in-process pair answered by
     the stand-in's own answer packer for a few ticks (its reader, channel map, framer)."""
     import numpy as np
+    from pymavlink.dialects.v20 import common as mavlink2
 
     from hitl_bridge.bridge.lockstep import SimBridge
     from hitl_bridge.bridge.sitl_run import warm_up_plant
@@ -151,19 +152,23 @@ def _compile_plant() -> None:
     warm_up_plant(plant)
     a, b = memory_pair("precompile", threaded=False)
     bridge = SimBridge(plant, a, status_interval_s=1e9, prelock_speed=0)
+    mav = mavlink2.MAVLink(None, 1, 1)
     buf = np.zeros(128, dtype=np.uint8)
-    controls = np.zeros(16)
+    controls = np.full(16, 0.1)
     bridge.service(0.0)
+    b.send(mavlink2.MAVLink_heartbeat_message(22, 12, 0, 0, 4, 3).pack(mav))  # the hello
     framer = Framer()
     for seq in range(20):
         bridge.service(0.0)
         for f in framer.feed(b.recv(0.0)):
-            if f.msg_id == HIL_SENSOR.id:
+            if f.msg_id == HIL_SENSOR.id:  # answered disarmed, then armed
                 end = hil_actuator_controls_frame(int(f.unpack()[0]), controls, seq > 10, buf,
                                                   0, seq, 1, 1)
                 b.send(buf[:end].tobytes())
+    steps = bridge.counters.steps
     bridge.close()
-
+    if steps < 15:  # the link's kernels were not all reached: say so (exit 1)
+        raise RuntimeError(f"precompile: the bridge stepped {steps} times of 19")
 
 if __name__ == "__main__":
     _compile_plant()

@@ -32,15 +32,21 @@ def test_a_cache_without_a_compiled_plant_is_cold(monkeypatch: pytest.MonkeyPatc
     assert not precompile.cache_is_cold()  # numba's default place: not judged
 
 
-def test_the_second_process_compiles_the_plant_into_the_cache() -> None:
-    # the package's own cache (set on import): the process loads what earlier tests compiled
-    # (or compiles it, the first time), flies its lockstep ticks and exits 0; after it the
-    # cache holds the plant's kernels
-    env = dict(os.environ)
+def test_the_second_process_compiles_the_plant_into_the_cache(tmp_path: Path) -> None:
+    # an empty cache of its own (about 20 s of compiling on 2 cores): cold before, and after
+    # the second process's run the plant's and the link's kernels are in it
+    cache = tmp_path / "numba"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    assert next(cache.rglob("*.nbi"), None) is None
     proc = subprocess.run([sys.executable, "-m", "hitl_bridge.experiments.precompile"],
-                          env=env, capture_output=True, text=True, timeout=600)
+                          env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert not precompile.cache_is_cold()
+    names = {f.name.split("-")[0] for f in cache.rglob("*.nbi")}
+    # the plant's, then the link's: the bridge's actuator reader, its framer's scan, the
+    # channel map, and the stand-in's answer packer (a bridge that never stepped has none)
+    for kernel in ("plant.plant_tick", "sensors.sample_kernel", "hil._actuator_read",
+                   "wire.scan_frames", "outputs.decode_kernel", "hil._hil_actuator_kernel"):
+        assert kernel in names, (kernel, sorted(names))
 
 
 def test_one_second_process_at_a_time(monkeypatch: pytest.MonkeyPatch,
