@@ -91,7 +91,7 @@ from hitl_bridge.mavlink.hil import (
     hil_gps_frame,
     hil_state_quaternion_frame,
     parse_hil_actuator_controls,
-    read_actuator_frame,
+    read_actuator_kernel,
 )
 from hitl_bridge.mavlink.mav import (
     MavEndpoint,
@@ -101,7 +101,7 @@ from hitl_bridge.mavlink.mav import (
 )
 from hitl_bridge.mavlink.transport import Transport, open_transport
 from hitl_bridge.mavlink.validate import LOG_INTERVAL_S, BadField, InputGuard, in_range, int_in
-from hitl_bridge.mavlink.wire import N_META
+from hitl_bridge.mavlink.wire import CRC_EXTRA, N_META
 from hitl_bridge.sim.plant import Plant
 
 log = logging.getLogger(__name__)
@@ -224,16 +224,29 @@ class HilSender:
                 off = hil_gps_frame(gps, buf, off, seq, sysid, compid)
                 seq += 1
                 ends.append(off)
-            if state:
-                off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf, off,
-                                                 seq, sysid, compid)
-                seq += 1
-                ends.append(off)
-            if battery:
+            if battery:  # GPS, truth, battery, sensor: the battery between the two
+                if state:
+                    off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf,
+                                                     off, seq, sysid, compid)
+                    seq += 1
+                    ends.append(off)
                 off = plant_battery_frame(plant, buf, off, seq, sysid, compid)
                 seq += 1
                 ends.append(off)
-            off = self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
+                off = self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
+            else:  # the usual tick: truth (at its interval) and sensor by one compiled call
+                both = self.encoder.frames_into(frame, buf, off, seq, sysid, compid,
+                                                plant.truth_snapshot() if state else None, t)
+                if both is None:  # a value cannot be sent: the references raise, naming it
+                    if state:
+                        off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(),
+                                                         buf, off, seq, sysid, compid)
+                        seq += 1
+                    self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
+                    raise ValueError("HIL_SENSOR: a value cannot be sent")  # pragma: no cover
+                if state:
+                    ends.append(both[0])
+                off = both[1]
             ends.append(off)
             ep.send_built(ends)
         c.gps_out += gps is not None
@@ -372,8 +385,13 @@ class SimBridge:
         self.handlers: dict[int, Callable[[RawFrame, float], int]] = {
             _ID_ACT: self._actuators, _ID_HEARTBEAT: self._heartbeat,
             _ID_COMMAND_LONG: self._command_long}
+        #: the actuator handler :attr:`handlers` holds while the compiled read may stand in
+        #: for it (None if a subclass overrides :meth:`_actuators`)
+        self._stock_act_handler = (self.handlers[_ID_ACT] if getattr(
+            self.handlers[_ID_ACT], "__func__", None) is SimBridge._actuators else None)
         #: take a read that is the awaited actuator message alone by one compiled call
-        #: (:func:`read_actuator_frame`); False: the framer and :attr:`handlers` for every
+        #: (:data:`~hitl_bridge.mavlink.hil.read_actuator_kernel`); False: the framer and
+        #: :attr:`handlers` for every
         #: read (tests compare the two)
         self.fast_read = True
         #: the compiled actuator reader's buffers
@@ -469,21 +487,21 @@ class SimBridge:
         got = False
         if data:
             # the awaited answer alone in its read: one compiled call (else the framer)
-            taken = None
+            ok = -1
             if (self._awaiting and self._phase == _RUN and self.fast_read and ep.framer.idle
-                    and getattr(self.handlers.get(_ID_ACT), "__func__", None)
-                    is SimBridge._actuators):
-                taken = read_actuator_frame(data, self._meta, self._act_payload,
-                                            self._act_controls)
-            if taken is not None:
+                    and self.handlers.get(_ID_ACT) is self._stock_act_handler):
+                ok, t, flags, mode = read_actuator_kernel(data, CRC_EXTRA, self._meta,
+                                                    self._act_payload, self._act_controls)
+            if ok >= 0:
                 ep.took_frames(data, self._meta, 1)
                 got = True
-                self.counters.fast_reads += 1
-                self.counters.actuator_in += 1
+                c = self.counters
+                c.fast_reads += 1
+                c.actuator_in += 1
                 controls, self._act_controls = self._act_controls, np.empty(N_CONTROLS)
-                time_us, flags, mode = taken
+                mode = int(mode)
                 self._actuator_arrived(mode)
-                steps += self._apply_actuators(controls, time_us, flags, mode,
+                steps += self._apply_actuators(controls, int(t), int(flags), mode,
                                                self._act_payload.data, now)
             else:
                 for f in ep.frames_of(data):

@@ -40,7 +40,7 @@ from numba import njit
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hitl_bridge.core.constants import G0_M_S2
+from hitl_bridge.core.constants import G0_M_S2, RHO0_KG_M3
 from hitl_bridge.core.measurements import (
     F64,
     AirspeedSample,
@@ -68,7 +68,16 @@ from hitl_bridge.mavlink.wire import (
     put_int,
     scan_frames,
 )
-from hitl_bridge.model.layout import N_OUT, N_RIGID, O_SPECIFIC, O_VA, O_VEL_NED, X_OMEGA, X_Q
+from hitl_bridge.model.layout import (
+    N_OUT,
+    N_RIGID,
+    O_RHO,
+    O_SPECIFIC,
+    O_VA,
+    O_VEL_NED,
+    X_OMEGA,
+    X_Q,
+)
 
 HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
 HIL_GPS = mavlink2.MAVLink_hil_gps_message
@@ -200,6 +209,16 @@ _SENSOR_ID, _SENSOR_LEN, _SENSOR_EXTRA = _frame_info(HIL_SENSOR)
 _S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 12
 N_SENSOR_FLOATS = 13
 _NO3 = np.zeros(3)  #: stands in for the arrays of a sensor that did not sample (not read)
+_NO_SNAPSHOT = np.zeros(1)  #: stands in for the truth snapshot of a tick without the state
+#: :func:`_hil_frames_kernel`'s float arguments: barometer (hPa, m, degC), pitot (hPa)
+_SC_P, _SC_ALT, _SC_TEMP, _SC_DIFF = range(4)
+_N_SC = 4
+#: its integer arguments: where the write starts, the sensor's time_usec, fields_updated and
+#: id, the first frame's seq, sysid, compid, the state's time_usec (-1: no state frame); and
+#: out, the offset past the state frame (-1: the state was refused)
+(_IV_OFF, _IV_TIME, _IV_FLAGS, _IV_ID, _IV_SEQ, _IV_SYSID, _IV_COMPID, _IV_STATE_TIME,
+ _IV_STATE_END) = range(9)
+_N_IV = 9
 
 
 @njit(cache=True)
@@ -275,6 +294,10 @@ class HilSensorEncoder:
         #: xacc..zacc, xgyro..zgyro, xmag..zmag, abs_pressure hPa, diff_pressure hPa,
         #: pressure_alt m, temperature degC: the last sample of each sensor
         self._held = np.zeros(N_SENSOR_FLOATS)
+        #: the compiled packer's scalar arguments (:data:`_SC_P` ..., :data:`_IV_OFF` ...),
+        #: passed in two arrays: numba's call costs about as much per argument as a line
+        self._sc = np.zeros(_N_SC)
+        self._iv = np.zeros(_N_IV, dtype=np.int64)
 
     def _update(self, frame: SensorFrame) -> int:
         """Take this tick's samples into the held values; the ``fields_updated`` bits."""
@@ -322,15 +345,22 @@ class HilSensorEncoder:
         """The reference: a pymavlink HIL_SENSOR."""
         return HIL_SENSOR(*self.wire(frame))
 
-    def frame_into(self, frame: SensorFrame, buf: U8, off: int, seq: int, sysid: int,
-                   compid: int) -> int:
-        """The fast path: ``frame`` as an unsigned MAVLink 2 HIL_SENSOR frame at ``buf[off]``
-        (77 bytes room), the bytes of ``encode(frame).pack(mav)`` for a ``mav`` with that seq,
-        sysid and compid. Returns the offset past the frame; raises as :meth:`encode`."""
+    def frames_into(self, frame: SensorFrame, buf: U8, off: int, seq: int, sysid: int,
+                    compid: int, snapshot: F64 | None = None,
+                    state_time_us: int = -1) -> tuple[int, int] | None:
+        """:meth:`frame_into`, after a HIL_STATE_QUATERNION of the plant's truth when
+        ``snapshot`` (``Plant.truth_snapshot()``) is given, stamped ``state_time_us`` (the
+        bytes :func:`hil_state_quaternion_frame` makes of that tick's truth, at ``buf[off]``
+        with ``seq``; the sensor after it with ``seq + 1``), both by one compiled call: the
+        simulator's per-tick write. Returns (offset past the state frame, ``off`` without
+        one; offset past the sensor frame), or None if a value cannot be sent: then call the
+        references (:func:`hil_state_quaternion_frame`, :meth:`frame_into`), which raise
+        naming it."""
         imu, mag, baro, air = frame.imu, frame.mag, frame.baro, frame.airspeed
+        sc = self._sc
+        iv = self._iv
         flags = 0
         acc = gyro = mag3 = _NO3
-        p_hpa = alt_m = temp_c = diff_hpa = 0.0
         if imu is not None:
             acc, gyro = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
             flags = _IMU
@@ -338,20 +368,44 @@ class HilSensorEncoder:
             mag3 = mag.mag_frd_gauss
             flags |= _MAG
         if baro is not None:
-            p_hpa, alt_m, temp_c = baro.pressure_hpa, baro.pressure_alt_m, baro.temperature_c
+            sc[_SC_P] = baro.pressure_hpa
+            sc[_SC_ALT] = baro.pressure_alt_m
+            sc[_SC_TEMP] = baro.temperature_c
             flags |= _BARO
         if air is not None:
-            diff_hpa = air.diff_pressure_hpa
+            sc[_SC_DIFF] = air.diff_pressure_hpa
             flags |= _DIFF
-        end: int = _hil_sensor_kernel(buf, off, self._held, acc, gyro, mag3, p_hpa, alt_m,
-                                      temp_c, diff_hpa, frame.time_us, flags, self.sensor_id,
-                                      seq, sysid, compid)
+        if not (0 <= frame.time_us < _U64_HALF and -1 <= state_time_us < _U64_HALF):
+            return None  # beyond the kernel's int64
+        iv[_IV_OFF] = off
+        iv[_IV_TIME] = frame.time_us
+        iv[_IV_FLAGS] = flags
+        iv[_IV_ID] = self.sensor_id
+        iv[_IV_SEQ] = seq
+        iv[_IV_SYSID] = sysid
+        iv[_IV_COMPID] = compid
+        if snapshot is None:
+            iv[_IV_STATE_TIME] = -1
+            snapshot = _NO_SNAPSHOT
+        else:
+            iv[_IV_STATE_TIME] = state_time_us
+        end: int = _hil_frames_kernel(buf, self._held, acc, gyro, mag3, sc, iv, snapshot)
         if end < 0:
-            self._update(frame)  # raises for a sample of the wrong shape
+            return None
+        return int(iv[_IV_STATE_END]), end
+
+    def frame_into(self, frame: SensorFrame, buf: U8, off: int, seq: int, sysid: int,
+                   compid: int) -> int:
+        """The fast path: ``frame`` as an unsigned MAVLink 2 HIL_SENSOR frame at ``buf[off]``
+        (77 bytes room), the bytes of ``encode(frame).pack(mav)`` for a ``mav`` with that seq,
+        sysid and compid. Returns the offset past the frame; raises as :meth:`encode`."""
+        ends = self.frames_into(frame, buf, off, seq, sysid, compid)
+        if ends is None:
+            flags = self._update(frame)  # raises for a sample of the wrong shape
             self._check(flags)
             HIL_SENSOR.unpacker.pack(*self._fields(frame.time_us, flags))
             raise ValueError("HIL_SENSOR: a value cannot be sent")  # pragma: no cover
-        return end
+        return ends[1]
 
 
 def encode_hil_sensor(frame: SensorFrame, id: int = 0,
@@ -389,8 +443,12 @@ class HilSensorDecoder:
     :meth:`decode` (not a :meth:`fill`), :attr:`sensor_id` is the frame's id and
     :attr:`finite` says whether all 13 floats were."""
 
-    def __init__(self) -> None:
-        self._buf = np.zeros(N_SENSOR_FLOATS)
+    def __init__(self, buffer: F64 | None = None) -> None:
+        """``buffer``: the float64 (13,) to parse into (a view of a caller's larger array, say),
+        else one of its own."""
+        self._buf = np.zeros(N_SENSOR_FLOATS) if buffer is None else buffer
+        if self._buf.shape != (N_SENSOR_FLOATS,) or self._buf.dtype != np.float64:
+            raise ValueError(f"HilSensorDecoder's buffer must be float64 ({N_SENSOR_FLOATS},)")
         b = self._buf
         self.frame = SensorFrame(time_us=0)
         self._imu = ImuSample(0, b[_S_ACC:_S_ACC + 3], b[_S_GYRO:_S_GYRO + 3])
@@ -657,6 +715,33 @@ def _hil_state_kernel(buf: U8, off: int, snap: F64, ias_m_s: float, time_us: int
     return finish_frame(buf, off, _STATE_LEN, _STATE_ID, _STATE_EXTRA, seq, sysid, compid)
 
 
+@njit(cache=True)
+def _hil_frames_kernel(buf: U8, held: F64, acc: F64, gyro: F64, mag: F64, sc: F64, iv: I64,
+                       snap: F64) -> int:
+    """The simulator's per-tick write in one call: HIL_STATE_QUATERNION from ``snap`` when
+    ``iv[_IV_STATE_TIME] >= 0`` (:func:`_hil_state_kernel`), then HIL_SENSOR
+    (:func:`_hil_sensor_kernel`) after it with the next seq. Arguments in ``sc`` and ``iv``
+    (:data:`_SC_P` ..., :data:`_IV_OFF` ...). Returns the offset past the sensor frame or < 0
+    (``iv[_IV_STATE_END]`` = -1 if the state was refused, before the held values change)."""
+    off = iv[_IV_OFF]
+    seq = iv[_IV_SEQ]
+    sysid = iv[_IV_SYSID]
+    compid = iv[_IV_COMPID]
+    if iv[_IV_STATE_TIME] >= 0:
+        # the indicated airspeed as Plant.truth computes it
+        va = snap[N_RIGID + O_VA]
+        ias = va * math.sqrt(snap[N_RIGID + O_RHO] / RHO0_KG_M3)
+        off = _hil_state_kernel(buf, off, snap, ias, iv[_IV_STATE_TIME], seq, sysid, compid)
+        if off < 0:
+            iv[_IV_STATE_END] = -1
+            return off
+        seq += 1
+    iv[_IV_STATE_END] = off
+    return _hil_sensor_kernel(buf, off, held, acc, gyro, mag, sc[_SC_P], sc[_SC_ALT],
+                              sc[_SC_TEMP], sc[_SC_DIFF], iv[_IV_TIME], iv[_IV_FLAGS],
+                              iv[_IV_ID], seq, sysid, compid)
+
+
 def hil_state_quaternion_frame(snapshot: F64, truth: GroundTruth, buf: U8, off: int, seq: int,
                                sysid: int, compid: int) -> int:
     """The fast path of :func:`encode_hil_state_quaternion`, straight from the plant's truth
@@ -780,6 +865,12 @@ def _actuator_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, payload:
     padded_payload(data, meta, 0, _ACT_LEN, payload, 0)
     t, flags, mode = _hil_actuator_parse(payload, controls)
     return 1, t, flags, mode
+
+
+#: :func:`read_actuator_frame`'s kernel, for a caller that calls it straight: ``(data,
+#: CRC_EXTRA, meta, payload, controls)`` -> (1, time_usec, flags, mode) for the usual read,
+#: (-1, 0, 0, 0) for any other (the uint64 fields as numpy integers)
+read_actuator_kernel = _actuator_read
 
 
 def read_actuator_frame(data: bytes, meta: I64, payload: U8,

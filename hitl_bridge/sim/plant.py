@@ -23,6 +23,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from hitl_bridge.core.atmosphere import isa
+from hitl_bridge.core.constants import RHO0_KG_M3
 from hitl_bridge.core.geodesy import ned_to_geodetic
 from hitl_bridge.core.measurements import (
     N_ACTUATORS,
@@ -88,6 +89,7 @@ from hitl_bridge.sim.battery import LIPO_OCV_V, S_VOLTAGE, Battery, step_rotors_
 from hitl_bridge.sim.ground import ground_forces
 from hitl_bridge.sim.propulsion import motor_update, propulsion_forces
 from hitl_bridge.sim.rigid_body import rigid_body_derivatives
+from hitl_bridge.sim.sensors import SensorSuite
 from hitl_bridge.sim.wind import OK as WIND_OK
 from hitl_bridge.sim.wind import WindModel, wind_step
 
@@ -97,7 +99,6 @@ if TYPE_CHECKING:
 F64 = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-RHO0_KG_M3 = 1.225  # ISA sea-level density, for indicated airspeed
 
 
 # --------------------------------------------------------------------------- kernels
@@ -364,6 +365,7 @@ class Plant:
         self._xdot = np.zeros(N_STATE)
         self.tick = 0
         self._truth: GroundTruth | None = None
+        self._snap: F64 | None = None  #: :meth:`truth_snapshot` of this tick, once built
         self.battery = Battery(vehicle.battery, vehicle.powertrain)
         self._c_m = np.array([self.p[P_ROTOR + i * R_STRIDE + R_CM] for i in range(N_ROTORS)])
         self._speed_reference_v = (0.0 if vehicle.model == "paper"  # eq. 3 as written
@@ -422,6 +424,7 @@ class Plant:
         rho = air_density(self.x, self.p, self.outputs)
         derivatives(self.x, self.wind_vector, rho, self.p, self._xdot, self.outputs)
         self._truth = None
+        self._snap = None
 
     def step(self, u: ActuatorInputs) -> None:
         """Advance one physics step (dt_us) with the inputs held (zero-order hold).
@@ -461,6 +464,7 @@ class Plant:
         self.battery.step_rotors(x[X_ROTOR:X_ROTOR + N_ROTORS], self._c_m, self.dt_s)
         self.tick += 1
         self._truth = None
+        self._snap = None
 
     def _fast_step(self, vals: F64, wind_model: WindModel) -> None:
         """:meth:`step` as one compiled call (:func:`plant_tick`): the default wind model and
@@ -482,6 +486,7 @@ class Plant:
         self.wind_vector = w_out  # held over the step; kept for logging
         self.tick += 1
         self._truth = None
+        self._snap = None
 
     def _raise_input(self, index: int, value: float) -> None:
         if index < N_ROTORS:
@@ -544,21 +549,24 @@ class Plant:
     def truth(self) -> GroundTruth:
         """The true state at the current tick (built once per tick, arrays are copies)."""
         if self._truth is None:
-            self._truth = self._build_truth()
+            self._truth = self._build_truth(self.truth_snapshot())
         return self._truth
 
     def truth_snapshot(self) -> F64:
         """The flat array behind :meth:`truth`'s arrays (13 + 40 + 3,): the state x, the
-        outputs, then (lat deg, lon deg, alt m); see :func:`truth_snapshot`. Do not modify."""
-        self.truth()
-        return self._truth_snap
+        outputs, then (lat deg, lon deg, alt m); see :func:`truth_snapshot`. Built once per
+        tick, before and without the :class:`GroundTruth` (the simulator's link and the
+        sensors read only this). Do not modify."""
+        snap = self._snap
+        if snap is None:
+            home = self.sim.home
+            # one numba call, one allocation; the truth's array fields are views of it
+            snap = self._snap = truth_snapshot(self.x, self.outputs, home.lat_deg,
+                                               home.lon_deg, home.alt_msl_m)
+        return snap
 
-    def _build_truth(self) -> GroundTruth:
+    def _build_truth(self, snap: F64) -> GroundTruth:
         o = self.outputs
-        home = self.sim.home
-        # one numba call, one allocation; the array fields are views of that fresh snapshot
-        snap = truth_snapshot(self.x, o, home.lat_deg, home.lon_deg, home.alt_msl_m)
-        self._truth_snap = snap
         b = N_RIGID
         g = N_RIGID + N_OUT
         va = float(o[O_VA])
@@ -586,7 +594,10 @@ class Plant:
         faults = self.faults
         if faults is not None:
             faults.update(self.tick * self.dt_us)  # before: a noise fault acts inside
-        frame: SensorFrame = self._sensors.sample(self.truth(), self.tick)
+        sensors = self._sensors
+        frame: SensorFrame = (sensors.sample_snapshot(self.truth_snapshot(), self.tick)
+                              if type(sensors) is SensorSuite
+                              else sensors.sample(self.truth(), self.tick))
         if faults is not None:
             faults.sensors(frame)
         return frame
@@ -622,11 +633,6 @@ class NoSensors:
 
 
 def _make_sensors(sim: SimParams, rng: np.random.Generator) -> SensorSource:
-    try:
-        from hitl_bridge.sim.sensors import SensorSuite  # type: ignore[import-not-found]
-    except ImportError:
-        log.warning("hitl_bridge.sim.sensors not available: no sensor samples")
-        return NoSensors()
     return SensorSuite(sim, rng)
 
 

@@ -54,6 +54,16 @@ from hitl_bridge.core.measurements import (
     SensorFrame,
 )
 from hitl_bridge.core.params import SimParams
+from hitl_bridge.model.layout import (
+    N_OUT,
+    N_RIGID,
+    O_AIR_VEL,
+    O_SPECIFIC,
+    O_VEL_NED,
+    X_OMEGA,
+    X_POS,
+    X_Q,
+)
 
 F64 = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -211,12 +221,40 @@ def sample_kernel(tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: flo
     return out
 
 
+@njit(cache=True)
+def sample_snapshot_kernel(tick: int, snap: F64, noise: F64, ints: NDArray[np.int64],
+                           st: F64) -> F64:
+    """:func:`sample_kernel` of the truth in a plant's truth snapshot (``Plant.truth_snapshot``:
+    the state, the outputs, then lat, lon, alt), read where :class:`GroundTruth`'s fields are
+    views of it: the same samples, without the GroundTruth (and half the arguments)."""
+    b = N_RIGID
+    return sample_kernel(tick, snap[b + O_SPECIFIC:b + O_SPECIFIC + 3],
+                         snap[X_OMEGA:X_OMEGA + 3], snap[X_Q:X_Q + 4], snap[N_RIGID + N_OUT + 2],
+                         snap[b + O_AIR_VEL], noise, ints, st)
+
+
 _COLUMNS = {R_IMU: (C_IMU, C_MAG), R_MAG: (C_MAG, C_BARO), R_BARO: (C_BARO, C_AIR),
             R_AIR: (C_AIR, N_COLS)}
 
 
 class SensorError(ValueError):
     """The ground truth handed to :meth:`SensorSuite.sample` is not usable (non-finite)."""
+
+
+
+def _truth_fields(truth: GroundTruth) -> tuple[F64, F64, F64, float, F64]:
+    """What the sensors read of ``truth``: accel, omega, q, altitude, air velocity."""
+    return (truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz, truth.alt_msl_m,
+            truth.air_vel_frd_m_s)
+
+
+def _snapshot_fields(snap: F64 | None) -> tuple[F64, F64, F64, float, F64]:
+    """:func:`_truth_fields` of a plant's truth snapshot."""
+    assert snap is not None
+    b = N_RIGID
+    return (snap[b + O_SPECIFIC:b + O_SPECIFIC + 3], snap[X_OMEGA:X_OMEGA + 3],
+            snap[X_Q:X_Q + 4], float(snap[N_RIGID + N_OUT + 2]),
+            snap[b + O_AIR_VEL:b + O_AIR_VEL + 3])
 
 
 class SensorSuite:
@@ -352,18 +390,32 @@ class SensorSuite:
         Call it for every consecutive tick: the GPS delay line records the true fixes the
         delayed output will need. Raises :class:`SensorError` on non-finite truth.
         """
+        return self._sample(tick, truth, None)
+
+    def sample_snapshot(self, snap: F64, tick: int) -> SensorFrame:
+        """:meth:`sample` of the truth a plant's truth snapshot holds (``snap``:
+        ``Plant.truth_snapshot()``, whose views :meth:`Plant.truth` is built of): the same
+        samples bit for bit, without building the :class:`GroundTruth`."""
+        return self._sample(tick, None, snap)
+
+    def _sample(self, tick: int, truth: GroundTruth | None, snap: F64 | None) -> SensorFrame:
         time_us = tick * self.dt_us
         frame = SensorFrame(time_us)
         while True:
-            out = sample_kernel(tick, truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz,
-                                truth.alt_msl_m, truth.air_vel_frd_m_s[0], self._noise,
-                                self._ints, self._st)
+            if snap is not None:
+                out = sample_snapshot_kernel(tick, snap, self._noise, self._ints, self._st)
+            else:
+                assert truth is not None
+                out = sample_kernel(tick, truth.accel_frd_m_s2, truth.omega_frd_rad_s,
+                                    truth.q_wxyz, truth.alt_msl_m, truth.air_vel_frd_m_s[0],
+                                    self._noise, self._ints, self._st)
             o = out.tolist()  # the scalars as Python floats, one call
             status = o[O_STATUS]
             if status == 0.0:
                 break
             if status > 0.0:
-                raise SensorError(self._bad_truth(int(status), truth, tick))
+                raise SensorError(self._bad_truth(int(status), tick, *(
+                    _truth_fields(truth) if truth is not None else _snapshot_fields(snap))))
             self._fresh_block(-int(status) - 1)  # then sample again
         due = int(o[O_DUE])  # the kernel's schedule: one place decides who samples
         if due & DUE_IMU:
@@ -374,26 +426,32 @@ class SensorSuite:
             frame.baro = BaroSample(time_us, o[O_P_HPA], o[O_TEMP_C], o[O_PALT_M])
         if due & DUE_AIR:
             frame.airspeed = AirspeedSample(time_us, o[O_DP_HPA])
-        self._gps(frame, truth, tick)
+        self._gps(frame, tick, truth, snap)
         return frame
 
     @staticmethod
-    def _bad_truth(bad: int, truth: GroundTruth, tick: int) -> str:
+    def _bad_truth(bad: int, tick: int, accel: F64, omega: F64, q_wxyz: F64, alt_msl_m: float,
+                   air_vel: F64) -> str:
         if bad == BAD_IMU:
-            return (f"non-finite IMU truth at tick {tick}: accel {truth.accel_frd_m_s2}, "
-                    f"omega {truth.omega_frd_rad_s}")
+            return f"non-finite IMU truth at tick {tick}: accel {accel}, omega {omega}"
         if bad == BAD_QUATERNION:
-            return f"unusable attitude quaternion at tick {tick}: {truth.q_wxyz}"
+            return f"unusable attitude quaternion at tick {tick}: {q_wxyz}"
         if bad == BAD_ALTITUDE:
-            return f"non-finite altitude at tick {tick}: {truth.alt_msl_m}"
-        return f"non-finite air velocity at tick {tick}: {truth.air_vel_frd_m_s}"
+            return f"non-finite altitude at tick {tick}: {alt_msl_m}"
+        return f"non-finite air velocity at tick {tick}: {air_vel}"
 
-    def _gps(self, frame: SensorFrame, truth: GroundTruth, tick: int) -> None:
+    def _gps(self, frame: SensorFrame, tick: int, truth: GroundTruth | None,
+             snap: F64 | None) -> None:
         delay = self._gps_delay_ticks
         if (tick + delay) % self._div_gps == 0:
             # this tick's true fix is the one sent `delay` ticks from now
-            pos = np.array(truth.pos_ned_m, dtype=np.float64)
-            vel = np.array(truth.vel_ned_m_s, dtype=np.float64)
+            if truth is not None:
+                pos = np.array(truth.pos_ned_m, dtype=np.float64)
+                vel = np.array(truth.vel_ned_m_s, dtype=np.float64)
+            else:
+                assert snap is not None
+                pos = snap[X_POS:X_POS + 3].copy()
+                vel = snap[N_RIGID + O_VEL_NED:N_RIGID + O_VEL_NED + 3].copy()
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
                 raise SensorError(f"non-finite GPS truth at tick {tick}: {pos}, {vel}")
             self._gps_pending[tick] = (pos, vel)

@@ -167,6 +167,7 @@ def truth_from_state(state_frame: RawFrame, home: tuple[float, float, float]) ->
 #: slices of :class:`TruthDecoder`'s flat buffer, one per GroundTruth array
 _T_POS, _T_VEL, _T_Q, _T_OMEGA, _T_ACCEL, _T_AIR = (slice(0, 3), slice(3, 6), slice(6, 10),
                                                     slice(10, 13), slice(13, 16), slice(16, 19))
+_N_TRUTH = 19
 
 
 class TruthDecoder:
@@ -176,9 +177,13 @@ class TruthDecoder:
     :meth:`decode` overwrites the previous result, so a consumer must copy what it keeps (the
     ideal estimator copies every field it reads)."""
 
-    def __init__(self, home: tuple[float, float, float]) -> None:
+    def __init__(self, home: tuple[float, float, float], buffer: F64 | None = None) -> None:
+        """``buffer``: the float64 (19,) to decode into (a view of a caller's larger array,
+        say), else one of its own."""
         self.home = home
-        self._buf = np.zeros(19)
+        self._buf = np.zeros(_N_TRUTH) if buffer is None else buffer
+        if self._buf.shape != (_N_TRUTH,) or self._buf.dtype != np.float64:
+            raise ValueError(f"TruthDecoder's buffer must be float64 ({_N_TRUTH},)")
         b = self._buf
         self.truth = GroundTruth(
             time_us=0, pos_ned_m=b[_T_POS], vel_ned_m_s=b[_T_VEL], q_wxyz=b[_T_Q],
@@ -308,6 +313,37 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
     return k, state_row, t, flags, state_t
 
 
+
+#: :func:`_peer_read_ws`'s float64 workspace: the sensor decoder's 13 floats, the truth
+#: decoder's 19, the truth's scalars (lat, lon, alt, tas, ias), home (lat, lon, alt)
+_F_SENSOR, _F_TRUTH, _F_TRUTH_OUT, _F_HOME = 0, N_SENSOR_FLOATS, N_SENSOR_FLOATS + _N_TRUTH, \
+    N_SENSOR_FLOATS + _N_TRUTH + 5
+_N_F = _F_HOME + 3
+#: its int64 workspace: in, the last clock time, the largest gap, the altitude range (mm);
+#: out, the state's row, the sensor's time_usec and fields_updated, the state's time_usec
+#: (as int64: a time from 2**63 on reads negative)
+_I_LAST, _I_GAP, _I_MIN_ALT, _I_MAX_ALT, _I_STATE_ROW, _I_T, _I_FLAGS, _I_STATE_T = range(8)
+_N_I = 8
+
+
+@njit(cache=True)
+def _peer_read_ws(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8, fbuf: F64,
+                  ibuf: I64) -> int:
+    """:func:`_peer_read` with its arguments and results in two workspaces (:data:`_F_SENSOR`
+    ..., :data:`_I_LAST` ...): a numba call costs about as much per argument as the parse
+    itself. Returns the frames k (-1: not the usual read)."""
+    k, state_row, t, flags, state_t = _peer_read(
+        data, crc_extra, meta, scratch, fbuf[_F_SENSOR:_F_SENSOR + N_SENSOR_FLOATS],
+        fbuf[_F_TRUTH:_F_TRUTH + _N_TRUTH], fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5],
+        fbuf[_F_HOME], fbuf[_F_HOME + 1], fbuf[_F_HOME + 2], ibuf[_I_LAST], ibuf[_I_GAP],
+        ibuf[_I_MIN_ALT], ibuf[_I_MAX_ALT])
+    if k >= 0:
+        ibuf[_I_STATE_ROW] = state_row
+        ibuf[_I_T] = np.int64(t)
+        ibuf[_I_FLAGS] = flags
+        ibuf[_I_STATE_T] = np.int64(state_t)
+    return k
+
 class AutopilotPeer:
     """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
 
@@ -331,8 +367,17 @@ class AutopilotPeer:
         self.state_interval_us = state_interval_us
         home = autopilot.sim.home
         self.home = (home.lat_deg, home.lon_deg, home.alt_msl_m)
-        self._truth_decoder = TruthDecoder(self.home)
-        self._sensor_decoder = HilSensorDecoder()
+        #: the compiled reader's workspaces (:func:`_peer_read_ws`): the decoders parse into
+        #: views of the float one
+        self._fbuf = np.zeros(_N_F)
+        self._fbuf[_F_HOME:_F_HOME + 3] = self.home
+        self._ibuf = np.zeros(_N_I, dtype=np.int64)
+        self._ibuf[_I_GAP] = MAX_SENSOR_GAP_US
+        self._ibuf[_I_MIN_ALT] = MIN_ALT_MM
+        self._ibuf[_I_MAX_ALT] = MAX_ALT_MM
+        self._truth_decoder = TruthDecoder(self.home, self._fbuf[_F_TRUTH:_F_TRUTH + _N_TRUTH])
+        self._sensor_decoder = HilSensorDecoder(
+            self._fbuf[_F_SENSOR:_F_SENSOR + N_SENSOR_FLOATS])
         self.reset_kwargs: AutopilotReset = {} if reset_kwargs is None else reset_kwargs
         self.counters = PeerCounters()
         self.guard = InputGuard(f"autopilot {self.transport.url}")
@@ -350,7 +395,6 @@ class AutopilotPeer:
         self.fast_read = True
         self._meta = np.zeros((64, N_META), dtype=np.int64)
         self._scratch = np.zeros(_SCRATCH_LEN, dtype=np.uint8)
-        self._truth_out = np.zeros(5)
         self._seen_epoch = 0
         self._gps: GpsSample | None = None
         self._state: RawFrame | None = None
@@ -445,21 +489,21 @@ class AutopilotPeer:
     def _fast_read(self, data: bytes) -> int:
         """:meth:`service`'s compiled path; -1 if ``data`` is not the usual read (nothing
         changed then)."""
-        home = self.home
         meta = self._meta
-        k, state_row, t, flags, state_t = _peer_read(
-            data, CRC_EXTRA, meta, self._scratch, self._sensor_decoder.buffer,
-            self._truth_decoder.buffer, self._truth_out, home[0], home[1], home[2],
-            self._last_sensor_us, MAX_SENSOR_GAP_US, MIN_ALT_MM, MAX_ALT_MM)
+        ibuf = self._ibuf
+        ibuf[_I_LAST] = self._last_sensor_us
+        k = _peer_read_ws(data, CRC_EXTRA, meta, self._scratch, self._fbuf, ibuf)
         if k < 0:
             return -1
+        _, _, _, _, state_row, t, flags, state_t = ibuf.tolist()
         self.ep.took_frames(data, meta, k)
         c = self.counters
         c.fast_reads += 1
         if state_row >= 0:
             c.state_in += 1
-            lat, lon, alt, tas, ias = self._truth_out.tolist()
-            self._truth = self._truth_decoder.fill(state_t, lat, lon, alt, tas, ias)
+            lat, lon, alt, tas, ias = self._fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5].tolist()
+            self._truth = self._truth_decoder.fill(state_t if state_t >= 0 else state_t + 2**64,
+                                                   lat, lon, alt, tas, ias)
             self._state = None  # decoded already
         if k > 1 + (state_row >= 0):  # HIL_GPS, BATTERY_STATUS, ...: in order, before the step
             for i, f in enumerate(Framer.frames_at(data, meta, k - 1)):
@@ -614,8 +658,8 @@ def warm_up(autopilot: StandInAutopilot) -> None:
     # the compiled per-tick reader, on a read of one clock HIL_SENSOR
     mav = mavlink2.MAVLink(None, 1, 51)
     read = HIL_SENSOR(0, *([0.0] * 13), 0, 0).pack(mav)
-    k = _peer_read(read, CRC_EXTRA, np.zeros((64, N_META), dtype=np.int64),
-                   np.zeros(_SCRATCH_LEN, dtype=np.uint8), np.zeros(N_SENSOR_FLOATS),
-                   np.zeros(19), np.zeros(5), truth.lat_deg, truth.lon_deg, truth.alt_msl_m, 0,
-                   MAX_SENSOR_GAP_US, MIN_ALT_MM, MAX_ALT_MM)[0]
+    ibuf = np.zeros(_N_I, dtype=np.int64)
+    ibuf[_I_GAP], ibuf[_I_MIN_ALT], ibuf[_I_MAX_ALT] = MAX_SENSOR_GAP_US, MIN_ALT_MM, MAX_ALT_MM
+    k = _peer_read_ws(read, CRC_EXTRA, np.zeros((64, N_META), dtype=np.int64),
+                      np.zeros(_SCRATCH_LEN, dtype=np.uint8), np.zeros(_N_F), ibuf)
     assert k == 1
