@@ -192,9 +192,10 @@ class HilSender:
                 if self.state_interval_us is None else f"{self.state_interval_us} us")
 
     def send_tick(self, plant: Plant) -> None:
-        """Sample the plant's sensors at its current tick and send them: each message packed
-        and framed by one compiled call into the endpoint's buffer, all in one write (on a
-        signing link, pymavlink's packing instead: the same messages)."""
+        """Sample the plant's sensors at its current tick and send them: the messages packed
+        and framed by compiled calls into the endpoint's buffer (the usual tick's truth and
+        sensor by one), all in one write (on a signing link, pymavlink's packing instead: the
+        same messages)."""
         frame = plant.sample_sensors()
         t = plant.time_us
         ep = self.ep
@@ -224,29 +225,25 @@ class HilSender:
                 off = hil_gps_frame(gps, buf, off, seq, sysid, compid)
                 seq += 1
                 ends.append(off)
-            if battery:  # GPS, truth, battery, sensor: the battery between the two
+            # the usual tick: the truth (at its interval) and the sensor by one compiled call
+            both = None if battery else self.encoder.frames_into(
+                frame, buf, off, seq, sysid, compid, plant.truth_snapshot() if state else None, t)
+            if both is not None:
+                if state:
+                    ends.append(both[0])
+                off = both[1]
+            else:  # the battery between the two, or a value the compiled call refused: frame
+                # by frame (the references raise naming what cannot be sent, or send it)
                 if state:
                     off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(), buf,
                                                      off, seq, sysid, compid)
                     seq += 1
                     ends.append(off)
-                off = plant_battery_frame(plant, buf, off, seq, sysid, compid)
-                seq += 1
-                ends.append(off)
+                if battery:
+                    off = plant_battery_frame(plant, buf, off, seq, sysid, compid)
+                    seq += 1
+                    ends.append(off)
                 off = self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
-            else:  # the usual tick: truth (at its interval) and sensor by one compiled call
-                both = self.encoder.frames_into(frame, buf, off, seq, sysid, compid,
-                                                plant.truth_snapshot() if state else None, t)
-                if both is None:  # a value cannot be sent: the references raise, naming it
-                    if state:
-                        off = hil_state_quaternion_frame(plant.truth_snapshot(), plant.truth(),
-                                                         buf, off, seq, sysid, compid)
-                        seq += 1
-                    self.encoder.frame_into(frame, buf, off, seq, sysid, compid)
-                    raise ValueError("HIL_SENSOR: a value cannot be sent")  # pragma: no cover
-                if state:
-                    ends.append(both[0])
-                off = both[1]
             ends.append(off)
             ep.send_built(ends)
         c.gps_out += gps is not None
@@ -325,6 +322,7 @@ def decode_checked(channel_map: ChannelMap, controls: F64, armed: bool,
 
 
 _IDLE, _HELLO, _RUN = range(3)
+_NOT_STOCK = object()  #: matches no handler
 
 
 class SimBridge:
@@ -386,13 +384,12 @@ class SimBridge:
             _ID_ACT: self._actuators, _ID_HEARTBEAT: self._heartbeat,
             _ID_COMMAND_LONG: self._command_long}
         #: the actuator handler :attr:`handlers` holds while the compiled read may stand in
-        #: for it (None if a subclass overrides :meth:`_actuators`)
-        self._stock_act_handler = (self.handlers[_ID_ACT] if getattr(
-            self.handlers[_ID_ACT], "__func__", None) is SimBridge._actuators else None)
+        #: for it (one that matches nothing if a subclass overrides :meth:`_actuators`)
+        self._stock_act_handler: object = (self.handlers[_ID_ACT] if getattr(
+            self.handlers[_ID_ACT], "__func__", None) is SimBridge._actuators else _NOT_STOCK)
         #: take a read that is the awaited actuator message alone by one compiled call
         #: (:data:`~hitl_bridge.mavlink.hil.read_actuator_kernel`); False: the framer and
-        #: :attr:`handlers` for every
-        #: read (tests compare the two)
+        #: :attr:`handlers` for every read (tests compare the two)
         self.fast_read = True
         #: the compiled actuator reader's buffers
         self._meta = np.zeros((1, N_META), dtype=np.int64)

@@ -210,6 +210,7 @@ _S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 
 N_SENSOR_FLOATS = 13
 _NO3 = np.zeros(3)  #: stands in for the arrays of a sensor that did not sample (not read)
 _NO_SNAPSHOT = np.zeros(1)  #: stands in for the truth snapshot of a tick without the state
+_SNAPSHOT_SHAPE = (N_RIGID + N_OUT + 3,)  #: a plant's truth snapshot (``Plant.truth_snapshot``)
 #: :func:`_hil_frames_kernel`'s float arguments: barometer (hPa, m, degC), pitot (hPa)
 _SC_P, _SC_ALT, _SC_TEMP, _SC_DIFF = range(4)
 _N_SC = 4
@@ -377,6 +378,9 @@ class HilSensorEncoder:
             flags |= _DIFF
         if not (0 <= frame.time_us < _U64_HALF and -1 <= state_time_us < _U64_HALF):
             return None  # beyond the kernel's int64
+        if snapshot is not None and (state_time_us < 0 or snapshot.shape != _SNAPSHOT_SHAPE):
+            raise ValueError(f"a truth snapshot needs its time and shape {_SNAPSHOT_SHAPE}, "
+                             f"got {state_time_us} and {snapshot.shape}")
         iv[_IV_OFF] = off
         iv[_IV_TIME] = frame.time_us
         iv[_IV_FLAGS] = flags
@@ -400,11 +404,9 @@ class HilSensorEncoder:
         (77 bytes room), the bytes of ``encode(frame).pack(mav)`` for a ``mav`` with that seq,
         sysid and compid. Returns the offset past the frame; raises as :meth:`encode`."""
         ends = self.frames_into(frame, buf, off, seq, sysid, compid)
-        if ends is None:
-            flags = self._update(frame)  # raises for a sample of the wrong shape
-            self._check(flags)
-            HIL_SENSOR.unpacker.pack(*self._fields(frame.time_us, flags))
-            raise ValueError("HIL_SENSOR: a value cannot be sent")  # pragma: no cover
+        if ends is None:  # the reference: it raises naming the value, or packs what the
+            # kernel's int64 cannot hold (a time from 2**63 on)
+            return _reference_into(self.encode(frame), buf, off, seq, sysid, compid)
         return ends[1]
 
 

@@ -13,7 +13,6 @@ Shell: :class:`Plant`.  Integer time, ``time_us = tick * dt_us``.
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol, TypedDict
@@ -97,8 +96,6 @@ if TYPE_CHECKING:
     from hitl_bridge.sim.faults import FaultInjector, FaultSpec
 
 F64 = NDArray[np.float64]
-log = logging.getLogger(__name__)
-
 
 
 # --------------------------------------------------------------------------- kernels
@@ -589,7 +586,8 @@ class Plant:
         )
 
     def sample_sensors(self) -> SensorFrame:
-        """The sensor suite's samples for the current tick (from :meth:`truth`), with the
+        """The sensor suite's samples for the current tick (of :meth:`truth_snapshot` for the
+        stock :class:`~hitl_bridge.sim.sensors.SensorSuite`, else of :meth:`truth`), with the
         active sensor faults applied."""
         faults = self.faults
         if faults is not None:

@@ -242,6 +242,9 @@ class SensorError(ValueError):
 
 
 
+_SNAPSHOT_SHAPE = (N_RIGID + N_OUT + 3,)  #: a plant's truth snapshot (``Plant.truth_snapshot``)
+
+
 def _truth_fields(truth: GroundTruth) -> tuple[F64, F64, F64, float, F64]:
     """What the sensors read of ``truth``: accel, omega, q, altitude, air velocity."""
     return (truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz, truth.alt_msl_m,
@@ -396,6 +399,9 @@ class SensorSuite:
         """:meth:`sample` of the truth a plant's truth snapshot holds (``snap``:
         ``Plant.truth_snapshot()``, whose views :meth:`Plant.truth` is built of): the same
         samples bit for bit, without building the :class:`GroundTruth`."""
+        if snap.shape != _SNAPSHOT_SHAPE or snap.dtype != np.float64:
+            raise ValueError(f"a truth snapshot is float64 {_SNAPSHOT_SHAPE}, got {snap.dtype} "
+                             f"{snap.shape}")
         return self._sample(tick, None, snap)
 
     def _sample(self, tick: int, truth: GroundTruth | None, snap: F64 | None) -> SensorFrame:

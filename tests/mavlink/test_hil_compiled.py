@@ -386,3 +386,64 @@ def test_bad_crc_and_truncated_frames_are_counted_and_skipped() -> None:
     assert framer.feed(good[:30]) == []  # truncated: held until the rest arrives
     (f,) = framer.feed(good[30:])
     assert f.frame == good and framer.counters.frames_in == 2 and framer.counters.bad_crc == 1
+
+
+def test_the_simulator_tick_refuses_a_bad_truth_or_sample_and_sends_nothing() -> None:
+    """The usual tick (truth and sensor framed by one compiled call) refuses what the
+    references refuse, with their one-line cause, and writes nothing to the link."""
+    from hitl_bridge.model.layout import O_VEL_NED
+
+    plant = build_plant(seed=1)
+    plant.step(ActuatorInputs.zeros())
+    a, b = memory_pair("refuse", threaded=False)
+
+    def sender() -> HilSender:
+        s = HilSender(MavEndpoint(a, 1, 51), BridgeCounters())
+        s.set_state_interval(plant.dt_us)  # the truth due at the first tick sent
+        return s
+
+    sender().send_tick(plant)
+    assert [f.msg_id for f in Framer().feed(b.recv(0.0))] == [hil.HIL_STATE_QUATERNION.id,
+                                                               hil.HIL_SENSOR.id]
+    plant.outputs[O_VEL_NED] = math.nan  # a diverged velocity: no sensor reads it this tick
+    plant._truth = plant._snap = None  # the same tick's truth, built again
+    with pytest.raises(ValueError, match="HIL_STATE_QUATERNION: non-finite"):
+        sender().send_tick(plant)
+    assert b.recv(0.0) == b""
+    plant.outputs[O_VEL_NED] = 0.0
+    plant._truth = plant._snap = None
+    t = plant.time_us
+    bad = SensorFrame(t, imu=ImuSample(t, np.array([0.0, math.inf, -9.8]), np.zeros(3)))
+    plant.sample_sensors = lambda: bad  # type: ignore[method-assign]
+    with pytest.raises(ValueError, match="HIL_SENSOR imu: non-finite"):
+        sender().send_tick(plant)
+    assert b.recv(0.0) == b""
+    # times the compiled packer's int64 cannot hold: the reference packs a uint64 one and
+    # refuses one beyond it, and so does the fast path
+    buf = _junk()
+    late = SensorFrame(2**63 + 12345, imu=ImuSample(0, np.ones(3), np.zeros(3)))
+    assert hil.HilSensorEncoder(0).frames_into(late, buf, 0, 0, 1, 1) is None
+    end = hil.HilSensorEncoder(0).frame_into(late, buf, 0, 7, 1, 1)
+    mav = mavlink2.MAVLink(None, 1, 1)
+    mav.seq = 7
+    assert buf[:end].tobytes() == hil.HilSensorEncoder(0).encode(late).pack(mav)
+    far = SensorFrame(2**64, imu=ImuSample(0, np.zeros(3), np.zeros(3)))
+    with pytest.raises(Exception) as ref:  # noqa: PT011 - whatever struct raises
+        hil.HilSensorEncoder(0).encode(far).pack(mavlink2.MAVLink(None))
+    with pytest.raises(type(ref.value)):
+        hil.HilSensorEncoder(0).frame_into(far, buf, 0, 0, 1, 1)
+    with pytest.raises(ValueError, match="truth snapshot needs its time"):
+        hil.HilSensorEncoder(0).frames_into(SensorFrame(4000), buf, 0, 0, 1, 1,
+                                            plant.truth_snapshot())
+
+
+def test_decoders_parse_into_a_given_buffer_of_the_right_shape() -> None:
+    from hitl_bridge.standin.autopilot_peer import TruthDecoder
+
+    ws = np.zeros(40)
+    dec = hil.HilSensorDecoder(ws[3:16])
+    assert np.shares_memory(dec.buffer, ws)
+    with pytest.raises(ValueError, match=r"float64 \(13,\)"):
+        hil.HilSensorDecoder(np.zeros(12))
+    with pytest.raises(ValueError, match=r"float64 \(19,\)"):
+        TruthDecoder((47.0, 8.0, 400.0), np.zeros(19, dtype=np.float32))

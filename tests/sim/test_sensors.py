@@ -285,3 +285,59 @@ def test_each_tick_has_its_own_sample_arrays() -> None:
     # repeating value stale
     xs = [f.imu.accel_frd_m_s2[0] for f in frames if f.imu is not None]
     assert len(set(xs)) == len(xs)
+
+
+def test_the_snapshot_path_samples_what_the_truth_path_samples() -> None:
+    """``sample_snapshot`` (the plant's: no GroundTruth built) gives the samples ``sample``
+    gives of the same tick's truth, bit for bit, GPS and its delay line included, over a
+    moving plant (1300 ticks: every sensor's noise block redrawn at least once)."""
+    from hitl_bridge.core.measurements import ActuatorInputs
+    from hitl_bridge.experiments.loopback import build_plant
+
+    plant = build_plant(seed=4)
+    plant.reset(pos_ned_m=(10.0, -5.0, -80.0), euler_rad=(0.1, -0.05, 1.0),
+                vel_b_m_s=(18.0, 0.5, 0.0), omega_frd_rad_s=(0.02, 0.01, -0.03))
+    by_truth = SensorSuite(SIM, np.random.default_rng(9))
+    by_snapshot = SensorSuite(SIM, np.random.default_rng(9))
+    u = ActuatorInputs(np.array([0.3, 0.3, 0.3, 0.3, 0.6, 0.0, 0.0, 0.0]))
+    n_gps = 0
+    for tick in range(1300):
+        a = by_truth.sample(plant.truth(), tick)
+        b = by_snapshot.sample_snapshot(plant.truth_snapshot(), tick)
+        for s in ("imu", "mag", "baro", "airspeed", "gps"):
+            sa, sb = getattr(a, s), getattr(b, s)
+            assert (sa is None) == (sb is None), (tick, s)
+            if sa is not None:  # every field exact: arrays by their bytes
+                assert [v.tobytes() if isinstance(v, np.ndarray) else v
+                        for v in dataclasses.astuple(sa)] == \
+                    [v.tobytes() if isinstance(v, np.ndarray) else v
+                     for v in dataclasses.astuple(sb)], (tick, s)
+        n_gps += a.gps is not None
+        plant.step(u)
+    assert n_gps >= 45  # 10 Hz GPS over 5.2 s, less its delay
+
+
+def test_a_bad_snapshot_is_named_as_a_bad_truth_is() -> None:
+    """The snapshot path refuses what the truth path refuses, with the same one-line cause."""
+    from hitl_bridge.experiments.loopback import build_plant
+    from hitl_bridge.model.layout import N_OUT, N_RIGID, O_AIR_VEL, O_SPECIFIC, X_Q
+
+    plant = build_plant(seed=0)
+    cases = ((slice(N_RIGID + O_SPECIFIC + 1, N_RIGID + O_SPECIFIC + 2), math.nan, "IMU"),
+             (slice(X_Q, X_Q + 4), 0.0, "quaternion"),
+             (slice(N_RIGID + N_OUT + 2, N_RIGID + N_OUT + 3), math.inf, "altitude"),
+             (slice(N_RIGID + O_AIR_VEL, N_RIGID + O_AIR_VEL + 1), math.nan, "air velocity"))
+    for where, value, cause in cases:
+        plant._truth = plant._snap = None
+        snap = plant.truth_snapshot()
+        snap[where] = value  # the truth built from it below is its views
+        with pytest.raises(SensorError, match=cause) as by_snapshot:
+            SensorSuite(SIM, np.random.default_rng(0)).sample_snapshot(snap, 0)
+        with pytest.raises(SensorError, match=cause) as by_truth:
+            SensorSuite(SIM, np.random.default_rng(0)).sample(plant.truth(), 0)
+        assert str(by_snapshot.value) == str(by_truth.value)
+    plant._truth = plant._snap = None
+    suite = SensorSuite(SIM, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="truth snapshot is float64"):
+        suite.sample_snapshot(plant.truth_snapshot()[:-1], 0)
+    assert suite.sample_snapshot(plant.truth_snapshot(), 5).imu is not None
