@@ -296,7 +296,7 @@ class HilSensorEncoder:
         #: pressure_alt m, temperature degC: the last sample of each sensor
         self._held = np.zeros(N_SENSOR_FLOATS)
         #: the compiled packer's scalar arguments (:data:`_SC_P` ..., :data:`_IV_OFF` ...),
-        #: passed in two arrays: numba's call costs about as much per argument as a line
+        #: passed in two arrays (one call frames the truth and the sensor: 19 arguments else)
         self._sc = np.zeros(_N_SC)
         self._iv = np.zeros(_N_IV, dtype=np.int64)
 

@@ -313,7 +313,6 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
     return k, state_row, t, flags, state_t
 
 
-
 #: :func:`_peer_read_ws`'s float64 workspace: the sensor decoder's 13 floats, the truth
 #: decoder's 19, the truth's scalars (lat, lon, alt, tas, ias), home (lat, lon, alt)
 _F_SENSOR, _F_TRUTH, _F_TRUTH_OUT, _F_HOME = 0, N_SENSOR_FLOATS, N_SENSOR_FLOATS + _N_TRUTH, \
@@ -330,8 +329,8 @@ _N_I = 8
 def _peer_read_ws(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8, fbuf: F64,
                   ibuf: I64) -> int:
     """:func:`_peer_read` with its arguments and results in two workspaces (:data:`_F_SENSOR`
-    ..., :data:`_I_LAST` ...): a numba call costs about as much per argument as the parse
-    itself. Returns the frames k (-1: not the usual read)."""
+    ..., :data:`_I_LAST` ...): fewer arguments for numba to unbox (0.2 of the 1.1 us the
+    call took). Returns the frames k (-1: not the usual read)."""
     k, state_row, t, flags, state_t = _peer_read(
         data, crc_extra, meta, scratch, fbuf[_F_SENSOR:_F_SENSOR + N_SENSOR_FLOATS],
         fbuf[_F_TRUTH:_F_TRUTH + _N_TRUTH], fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5],
@@ -343,6 +342,7 @@ def _peer_read_ws(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: 
         ibuf[_I_FLAGS] = flags
         ibuf[_I_STATE_T] = np.int64(state_t)
     return k
+
 
 class AutopilotPeer:
     """PX4's side of the SITL link around a :class:`StandInAutopilot` (module doc).
