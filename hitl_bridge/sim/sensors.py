@@ -241,7 +241,6 @@ class SensorError(ValueError):
     """The ground truth handed to :meth:`SensorSuite.sample` is not usable (non-finite)."""
 
 
-
 _SNAPSHOT_SHAPE = (N_RIGID + N_OUT + 3,)  #: a plant's truth snapshot (``Plant.truth_snapshot``)
 
 
