@@ -69,12 +69,13 @@ from hitl_bridge.mavlink.wire import (
     scan_frames,
 )
 from hitl_bridge.model.layout import (
-    N_OUT,
-    N_RIGID,
+    N_SNAP,
     O_RHO,
     O_SPECIFIC,
     O_VA,
     O_VEL_NED,
+    SNAP_LAT,
+    SNAP_OUT,
     X_OMEGA,
     X_Q,
 )
@@ -210,7 +211,6 @@ _S_ACC, _S_GYRO, _S_MAG, _S_ABS, _S_DIFF, _S_ALT, _S_TEMP = 0, 3, 6, 9, 10, 11, 
 N_SENSOR_FLOATS = 13
 _NO3 = np.zeros(3)  #: stands in for the arrays of a sensor that did not sample (not read)
 _NO_SNAPSHOT = np.zeros(1)  #: stands in for the truth snapshot of a tick without the state
-_SNAPSHOT_SHAPE = (N_RIGID + N_OUT + 3,)  #: a plant's truth snapshot (``Plant.truth_snapshot``)
 #: :func:`_hil_frames_kernel`'s float arguments: barometer (hPa, m, degC), pitot (hPa)
 _SC_P, _SC_ALT, _SC_TEMP, _SC_DIFF = range(4)
 _N_SC = 4
@@ -378,8 +378,8 @@ class HilSensorEncoder:
             flags |= _DIFF
         if not (0 <= frame.time_us < _U64_HALF and -1 <= state_time_us < _U64_HALF):
             return None  # beyond the kernel's int64
-        if snapshot is not None and (state_time_us < 0 or snapshot.shape != _SNAPSHOT_SHAPE):
-            raise ValueError(f"a truth snapshot needs its time and shape {_SNAPSHOT_SHAPE}, "
+        if snapshot is not None and (state_time_us < 0 or snapshot.shape != (N_SNAP,)):
+            raise ValueError(f"a truth snapshot needs its time and shape ({N_SNAP},), "
                              f"got {state_time_us} and {snapshot.shape}")
         iv[_IV_OFF] = off
         iv[_IV_TIME] = frame.time_us
@@ -680,8 +680,8 @@ def _hil_state_kernel(buf: U8, off: int, snap: F64, ias_m_s: float, time_us: int
     """HIL_STATE_QUATERNION framed at ``buf[off]`` from a plant truth snapshot
     (``Plant.truth_snapshot``), with :func:`_hil_state_wire`'s arithmetic (and its finiteness
     sum, in its order); the offset past the frame, or < 0 (refused)."""
-    b = N_RIGID
-    g = N_RIGID + N_OUT
+    b = SNAP_OUT
+    g = SNAP_LAT
     va = snap[b + O_VA]
     total = 0.0
     for i in range(4):
@@ -731,8 +731,8 @@ def _hil_frames_kernel(buf: U8, held: F64, acc: F64, gyro: F64, mag: F64, sc: F6
     compid = iv[_IV_COMPID]
     if iv[_IV_STATE_TIME] >= 0:
         # the indicated airspeed as Plant.truth computes it
-        va = snap[N_RIGID + O_VA]
-        ias = va * math.sqrt(snap[N_RIGID + O_RHO] / RHO0_KG_M3)
+        va = snap[SNAP_OUT + O_VA]
+        ias = va * math.sqrt(snap[SNAP_OUT + O_RHO] / RHO0_KG_M3)
         off = _hil_state_kernel(buf, off, snap, ias, iv[_IV_STATE_TIME], seq, sysid, compid)
         if off < 0:
             iv[_IV_STATE_END] = -1

@@ -246,6 +246,16 @@ O_TEMP_K: Final = OUTPUTS.offset("temp_k")
 O_PRESS_PA: Final = OUTPUTS.offset("press_pa")
 N_OUT: Final = OUTPUTS.size
 
+#: the plant's truth snapshot (``Plant.truth_snapshot``): x[0:N_RIGID], the outputs at
+#: ``SNAP_OUT + O_*``, then the geodetic position at :data:`SNAP_LAT`, ``SNAP_LON``,
+#: ``SNAP_ALT`` (deg, deg, m); :class:`~hitl_bridge.core.measurements.GroundTruth`'s arrays are
+#: views of it
+SNAP_OUT: Final = N_RIGID
+SNAP_LAT: Final = N_RIGID + N_OUT
+SNAP_LON: Final = SNAP_LAT + 1
+SNAP_ALT: Final = SNAP_LAT + 2
+N_SNAP: Final = SNAP_LAT + 3
+
 
 def zero_wind() -> F64:
     """Calm-air wind vector (13,): no wind, turbulence or disturbance, coefficient scale 1."""

@@ -38,6 +38,7 @@ from hitl_bridge.model.layout import (
     N_OUT,
     N_RIGID,
     N_ROTORS,
+    N_SNAP,
     N_STATE,
     N_WIND,
     O_AIR_VEL,
@@ -73,6 +74,10 @@ from hitl_bridge.model.layout import (
     P_SURF_RATE,
     R_CM,
     R_STRIDE,
+    SNAP_ALT,
+    SNAP_LAT,
+    SNAP_LON,
+    SNAP_OUT,
     W_MOMENT,
     W_SCALE,
     X_OMEGA,
@@ -254,16 +259,16 @@ def plant_tick(x: F64, u: F64, p: F64, dt_s: float, n_sub: int, ws_flat: F64, ou
 def truth_snapshot(x: F64, out: F64, lat0_deg: float, lon0_deg: float, alt0_m: float) -> F64:
     """Fresh array (13 + 40 + 3,): x[0:13], ``out``, then (lat deg, lon deg, alt m) of the
     position via the WGS-84 NED -> geodetic conversion about home."""
-    snap = np.empty(N_RIGID + N_OUT + 3)
+    snap = np.empty(N_SNAP)
     for i in range(N_RIGID):
         snap[i] = x[i]
     for i in range(N_OUT):
-        snap[N_RIGID + i] = out[i]
+        snap[SNAP_OUT + i] = out[i]
     lat, lon, alt = ned_to_geodetic(x[X_POS], x[X_POS + 1], x[X_POS + 2], lat0_deg, lon0_deg,
                                     alt0_m)
-    snap[N_RIGID + N_OUT] = lat
-    snap[N_RIGID + N_OUT + 1] = lon
-    snap[N_RIGID + N_OUT + 2] = alt
+    snap[SNAP_LAT] = lat
+    snap[SNAP_LON] = lon
+    snap[SNAP_ALT] = alt
     return snap
 
 
@@ -563,10 +568,8 @@ class Plant:
         return snap
 
     def _build_truth(self, snap: F64) -> GroundTruth:
-        o = self.outputs
-        b = N_RIGID
-        g = N_RIGID + N_OUT
-        va = float(o[O_VA])
+        b = SNAP_OUT
+        va = float(snap[b + O_VA])
         return GroundTruth(
             time_us=self.tick * self.dt_us,
             pos_ned_m=snap[X_POS:X_POS + 3],
@@ -574,15 +577,15 @@ class Plant:
             q_wxyz=snap[X_Q:X_Q + 4],
             omega_frd_rad_s=snap[X_OMEGA:X_OMEGA + 3],
             accel_frd_m_s2=snap[b + O_SPECIFIC:b + O_SPECIFIC + 3],
-            lat_deg=float(snap[g]),
-            lon_deg=float(snap[g + 1]),
-            alt_msl_m=float(snap[g + 2]),
+            lat_deg=float(snap[SNAP_LAT]),
+            lon_deg=float(snap[SNAP_LON]),
+            alt_msl_m=float(snap[SNAP_ALT]),
             air_vel_frd_m_s=snap[b + O_AIR_VEL:b + O_AIR_VEL + 3],
             airspeed_m_s=va,
-            indicated_airspeed_m_s=va * math.sqrt(float(o[O_RHO]) / RHO0_KG_M3),
-            alpha_rad=float(o[O_ALPHA]),
-            beta_rad=float(o[O_BETA]),
-            on_ground=bool(o[O_N_CONTACT] > 0),
+            indicated_airspeed_m_s=va * math.sqrt(float(snap[b + O_RHO]) / RHO0_KG_M3),
+            alpha_rad=float(snap[b + O_ALPHA]),
+            beta_rad=float(snap[b + O_BETA]),
+            on_ground=bool(snap[b + O_N_CONTACT] > 0),
         )
 
     def sample_sensors(self) -> SensorFrame:

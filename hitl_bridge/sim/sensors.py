@@ -55,11 +55,12 @@ from hitl_bridge.core.measurements import (
 )
 from hitl_bridge.core.params import SimParams
 from hitl_bridge.model.layout import (
-    N_OUT,
-    N_RIGID,
+    N_SNAP,
     O_AIR_VEL,
     O_SPECIFIC,
     O_VEL_NED,
+    SNAP_ALT,
+    SNAP_OUT,
     X_OMEGA,
     X_POS,
     X_Q,
@@ -227,9 +228,9 @@ def sample_snapshot_kernel(tick: int, snap: F64, noise: F64, ints: NDArray[np.in
     """:func:`sample_kernel` of the truth in a plant's truth snapshot (``Plant.truth_snapshot``:
     the state, the outputs, then lat, lon, alt), read where :class:`GroundTruth`'s fields are
     views of it: the same samples, without the GroundTruth (and half the arguments)."""
-    b = N_RIGID
+    b = SNAP_OUT
     return sample_kernel(tick, snap[b + O_SPECIFIC:b + O_SPECIFIC + 3],
-                         snap[X_OMEGA:X_OMEGA + 3], snap[X_Q:X_Q + 4], snap[N_RIGID + N_OUT + 2],
+                         snap[X_OMEGA:X_OMEGA + 3], snap[X_Q:X_Q + 4], snap[SNAP_ALT],
                          snap[b + O_AIR_VEL], noise, ints, st)
 
 
@@ -241,9 +242,6 @@ class SensorError(ValueError):
     """The ground truth handed to :meth:`SensorSuite.sample` is not usable (non-finite)."""
 
 
-_SNAPSHOT_SHAPE = (N_RIGID + N_OUT + 3,)  #: a plant's truth snapshot (``Plant.truth_snapshot``)
-
-
 def _truth_fields(truth: GroundTruth) -> tuple[F64, F64, F64, float, F64]:
     """What the sensors read of ``truth``: accel, omega, q, altitude, air velocity."""
     return (truth.accel_frd_m_s2, truth.omega_frd_rad_s, truth.q_wxyz, truth.alt_msl_m,
@@ -253,10 +251,9 @@ def _truth_fields(truth: GroundTruth) -> tuple[F64, F64, F64, float, F64]:
 def _snapshot_fields(snap: F64 | None) -> tuple[F64, F64, F64, float, F64]:
     """:func:`_truth_fields` of a plant's truth snapshot."""
     assert snap is not None
-    b = N_RIGID
+    b = SNAP_OUT
     return (snap[b + O_SPECIFIC:b + O_SPECIFIC + 3], snap[X_OMEGA:X_OMEGA + 3],
-            snap[X_Q:X_Q + 4], float(snap[N_RIGID + N_OUT + 2]),
-            snap[b + O_AIR_VEL:b + O_AIR_VEL + 3])
+            snap[X_Q:X_Q + 4], float(snap[SNAP_ALT]), snap[b + O_AIR_VEL:b + O_AIR_VEL + 3])
 
 
 class SensorSuite:
@@ -398,8 +395,8 @@ class SensorSuite:
         """:meth:`sample` of the truth a plant's truth snapshot holds (``snap``:
         ``Plant.truth_snapshot()``, whose views :meth:`Plant.truth` is built of): the same
         samples bit for bit, without building the :class:`GroundTruth`."""
-        if snap.shape != _SNAPSHOT_SHAPE or snap.dtype != np.float64:
-            raise ValueError(f"a truth snapshot is float64 {_SNAPSHOT_SHAPE}, got {snap.dtype} "
+        if snap.shape != (N_SNAP,) or snap.dtype != np.float64:
+            raise ValueError(f"a truth snapshot is float64 ({N_SNAP},), got {snap.dtype} "
                              f"{snap.shape}")
         return self._sample(tick, None, snap)
 
@@ -456,7 +453,7 @@ class SensorSuite:
             else:
                 assert snap is not None
                 pos = snap[X_POS:X_POS + 3].copy()
-                vel = snap[N_RIGID + O_VEL_NED:N_RIGID + O_VEL_NED + 3].copy()
+                vel = snap[SNAP_OUT + O_VEL_NED:SNAP_OUT + O_VEL_NED + 3].copy()
             if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
                 raise SensorError(f"non-finite GPS truth at tick {tick}: {pos}, {vel}")
             self._gps_pending[tick] = (pos, vel)

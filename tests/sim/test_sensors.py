@@ -320,12 +320,12 @@ def test_the_snapshot_path_samples_what_the_truth_path_samples() -> None:
 def test_a_bad_snapshot_is_named_as_a_bad_truth_is() -> None:
     """The snapshot path refuses what the truth path refuses, with the same one-line cause."""
     from hitl_bridge.experiments.loopback import build_plant
-    from hitl_bridge.model.layout import N_OUT, N_RIGID, O_AIR_VEL, O_SPECIFIC, X_Q
+    from hitl_bridge.model.layout import N_RIGID, O_AIR_VEL, O_SPECIFIC, SNAP_ALT, X_Q
 
     plant = build_plant(seed=0)
     cases = ((slice(N_RIGID + O_SPECIFIC + 1, N_RIGID + O_SPECIFIC + 2), math.nan, "IMU"),
              (slice(X_Q, X_Q + 4), 0.0, "quaternion"),
-             (slice(N_RIGID + N_OUT + 2, N_RIGID + N_OUT + 3), math.inf, "altitude"),
+             (slice(SNAP_ALT, SNAP_ALT + 1), math.inf, "altitude"),
              (slice(N_RIGID + O_AIR_VEL, N_RIGID + O_AIR_VEL + 1), math.nan, "air velocity"))
     for where, value, cause in cases:
         plant._truth = plant._snap = None
