@@ -456,7 +456,8 @@ class SimBridge:
     def service(self, timeout_s: float) -> int:
         """One pass of the scheduler, waiting at most ``timeout_s`` s for input (0: poll).
         Returns the number of plant steps taken (0 or 1, rarely 2)."""
-        steps = 0
+        if self._phase == _RUN and self._awaiting and self.locked:
+            return self._service_locked(timeout_s)
         now = time.monotonic()
         if self._phase == _RUN and not self._awaiting and now >= self._send_at:
             self._send(now)
@@ -469,10 +470,43 @@ class SimBridge:
                 wait = min(wait, deadline - now)
             else:
                 wait = min(wait, self._send_at - now)
+        data = self.ep.recv_data(max(0.0, wait))
+        return self._after_recv(data, time.monotonic(), True)
+
+    def _service_locked(self, timeout_s: float) -> int:
+        """:meth:`service` while locked and awaiting the answer (the usual pass, every tick):
+        the same steps, the awaited HIL_ACTUATOR_CONTROLS alone in its read taken by one
+        compiled call and the next tick sent, without the scheduler's other branches."""
         ep = self.ep
-        data = ep.recv_data(max(0.0, wait))
-        tr = self.transport
+        if timeout_s > 0:
+            wait = min(timeout_s, self._wait_deadline - time.monotonic())
+            data = ep.recv_data(wait if wait > 0.0 else 0.0)
+        else:
+            data = ep.recv_data(0.0)
         now = time.monotonic()
+        tr = self.transport
+        if not (data and tr.epoch == self._seen_epoch and tr.connected and self.fast_read
+                and ep.framer.idle and self.handlers.get(_ID_ACT) is self._stock_act_handler):
+            return self._after_recv(data, now, True)
+        ok, t, flags, mode = read_actuator_kernel(data, CRC_EXTRA, self._meta,
+                                                  self._act_payload, self._act_controls)
+        if ok < 0:
+            return self._after_recv(data, now, False)
+        steps = self._took_actuators(data, int(t), int(flags), int(mode), now)
+        if now >= self._send_at:  # not awaiting any more
+            self._send(now)
+        if self.forwarder.enabled:
+            self.forwarder.poll(ep, now)
+        if now >= self._status_next:
+            self._status(now)
+        return steps
+
+    def _after_recv(self, data: bytes, now: float, fast: bool) -> int:
+        """:meth:`service` after its read (``data``, at ``now``); ``fast``: the compiled reader
+        may take the read (False: it refused it already)."""
+        steps = 0
+        ep = self.ep
+        tr = self.transport
         if tr.epoch != self._seen_epoch:
             self._seen_epoch = tr.epoch
             self._new_epoch(now)
@@ -485,21 +519,13 @@ class SimBridge:
         if data:
             # the awaited answer alone in its read: one compiled call (else the framer)
             ok = -1
-            if (self._awaiting and self._phase == _RUN and self.fast_read and ep.framer.idle
-                    and self.handlers.get(_ID_ACT) is self._stock_act_handler):
+            if (fast and self._awaiting and self._phase == _RUN and self.fast_read
+                    and ep.framer.idle and self.handlers.get(_ID_ACT) is self._stock_act_handler):
                 ok, t, flags, mode = read_actuator_kernel(data, CRC_EXTRA, self._meta,
-                                                    self._act_payload, self._act_controls)
+                                                          self._act_payload, self._act_controls)
             if ok >= 0:
-                ep.took_frames(data, self._meta, 1)
                 got = True
-                c = self.counters
-                c.fast_reads += 1
-                c.actuator_in += 1
-                controls, self._act_controls = self._act_controls, np.empty(N_CONTROLS)
-                mode = int(mode)
-                self._actuator_arrived(mode)
-                steps += self._apply_actuators(controls, int(t), int(flags), mode,
-                                               self._act_payload.data, now)
+                steps += self._took_actuators(data, int(t), int(flags), int(mode), now)
             else:
                 for f in ep.frames_of(data):
                     got = True
@@ -529,6 +555,21 @@ class SimBridge:
         if now >= self._status_next:
             self._status(now)
         return steps
+
+    def _took_actuators(self, data: bytes, t: int, flags: int, mode: int, now: float) -> int:
+        """The compiled reader took ``data``, the awaited HIL_ACTUATOR_CONTROLS alone (its
+        fields parsed into the reader's buffers): counted, logged, applied."""
+        ep = self.ep
+        ep.counters.frames_in += 1  # MavEndpoint.took_frames, for one frame
+        if ep.tlog is not None:
+            ep.tlog.write(data)
+        c = self.counters
+        c.fast_reads += 1
+        c.actuator_in += 1
+        controls = self._act_controls
+        self._act_controls = np.empty(N_CONTROLS)
+        self._actuator_arrived(mode)
+        return self._apply_actuators(controls, t, flags, mode, self._act_payload.data, now)
 
     def _prelock_deadline(self) -> float:
         if self.prelock_hold:

@@ -71,7 +71,10 @@ from hitl_bridge.mavlink.hil import (
     decode_hil_gps,
     decode_hil_state_quaternion,
     encode_hil_actuator_controls,
+    LOCKSTEP_FLAG,
+    MODE_FLAG_SAFETY_ARMED,
     hil_actuator_controls_frame,
+    hil_actuator_kernel,
     hil_sensor_parse,
 )
 from hitl_bridge.mavlink.mav import (
@@ -113,6 +116,8 @@ _ID_SENSOR = int(HIL_SENSOR.id)
 _ID_GPS = int(HIL_GPS.id)
 _ID_STATE = int(HIL_STATE_QUATERNION.id)
 _ZEROS16 = np.zeros(16)
+_ARMED_MODE = MODE_FLAG_SAFETY_ARMED
+_U64_HALF = 2**63
 
 
 @dataclass(slots=True)
@@ -263,9 +268,16 @@ def _state_ok(p: RBuf, min_alt_mm: int, max_alt_mm: int) -> bool:
 
 _SENSOR_LEN = int(HIL_SENSOR.unpacker.size)
 _STATE_LEN = int(HIL_STATE_QUATERNION.unpacker.size)
-#: where :func:`_peer_read` pads the sensor's and the state's payloads in its scratch buffer
+_GPS_LEN = int(HIL_GPS.unpacker.size)
+#: where :func:`_peer_read` pads the sensor's, the state's and the GPS's payloads in its
+#: scratch buffer
 _SCRATCH_STATE = 80
-_SCRATCH_LEN = _SCRATCH_STATE + _STATE_LEN
+_SCRATCH_GPS = _SCRATCH_STATE + _STATE_LEN
+_SCRATCH_LEN = _SCRATCH_GPS + _GPS_LEN
+#: :func:`_gps_read`'s output: lat deg, lon deg, alt m, velocity NED (3) m/s, eph m, epv m,
+#: fix type, satellites
+_G_LAT, _G_LON, _G_ALT, _G_VEL, _G_EPH, _G_EPV, _G_FIX, _G_SATS = 0, 1, 2, 3, 6, 7, 8, 9
+_N_G = 10
 #: the uint64 zero of :func:`_peer_read`'s time fields (one type on every return: numba
 #: would otherwise unify int64 and uint64 into float64)
 _U0: Any = np.uint64(0)
@@ -273,56 +285,97 @@ _U63: Any = np.uint64(1 << 63)
 
 
 @njit(cache=True)
+def _gps_read(p: RBuf, out: F64) -> int:
+    """A HIL_GPS payload (39 bytes, ``<Q3i3H3hH3BH``) into ``out`` (:data:`_G_LAT` ...) with
+    :func:`~hitl_bridge.mavlink.hil.decode_hil_gps`'s arithmetic, if it passes
+    :meth:`AutopilotPeer._gps_frame`'s checks (lat/lon/alt in range) and its time is below
+    2**63: returns its time_usec (an integer: float64 would round it from 2**53 on); -1
+    (nothing written) otherwise."""
+    t = get_u64(p, 0)
+    lat = get_int(p, 8, 4)
+    lon = get_int(p, 12, 4)
+    alt = get_int(p, 16, 4)
+    if not (t < _U63 and -900_000_000 <= lat <= 900_000_000
+            and -1_800_000_000 <= lon <= 1_800_000_000 and MIN_ALT_MM <= alt <= MAX_ALT_MM):
+        return -1
+    out[_G_LAT] = lat * 1e-7
+    out[_G_LON] = lon * 1e-7
+    out[_G_ALT] = alt * 1e-3
+    out[_G_EPH] = get_uint(p, 20, 2) * 0.01
+    out[_G_EPV] = get_uint(p, 22, 2) * 0.01
+    for i in range(3):
+        out[_G_VEL + i] = get_int(p, 26 + 2 * i, 2) * 0.01
+    out[_G_FIX] = get_uint(p, 34, 1)
+    out[_G_SATS] = get_uint(p, 35, 1)
+    return np.int64(t)
+
+
+@njit(cache=True)
 def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
-               sensor_out: F64, truth_buf: F64, truth_out: F64, lat0_deg: float,
-               lon0_deg: float, alt0_m: float, last_us: int, max_gap_us: int, min_alt_mm: int,
-               max_alt_mm: int) -> tuple[int, int, Any, int, Any]:
+               sensor_out: F64, truth_buf: F64, truth_out: F64, gps_out: F64,
+               lat0_deg: float, lon0_deg: float, alt0_m: float, last_us: int, max_gap_us: int,
+               min_alt_mm: int, max_alt_mm: int) -> tuple[int, int, int, Any, int, Any, int]:
     """The usual lockstep read of the stand-in (module doc of :meth:`AutopilotPeer.service`)
     checked and parsed in one call. Returns (frames k, row of the HIL_STATE_QUATERNION or -1,
-    the HIL_SENSOR's time_usec and fields_updated, the state's time_usec); k = -1 when the
-    read is anything else, before anything is written."""
+    row of the HIL_GPS or -1, the HIL_SENSOR's time_usec and fields_updated, the state's
+    time_usec, the GPS's time_usec); k = -1 when the read is anything else, before anything is written."""
     k, stop = scan_frames(data, crc_extra, meta)
     last = k - 1
     if k == 0 or stop != len(data) or meta[last, M_ID] != _ID_SENSOR:
-        return -1, -1, _U0, 0, _U0
+        return -1, -1, -1, _U0, 0, _U0, 0
     state_row = -1
+    gps_row = -1
     for i in range(last):
         mid = meta[i, M_ID]
-        if mid == _ID_SENSOR or (mid == _ID_STATE and state_row >= 0):
-            return -1, -1, _U0, 0, _U0
+        if mid == _ID_SENSOR or (mid == _ID_STATE and state_row >= 0) or (
+                mid == _ID_GPS and gps_row >= 0):
+            return -1, -1, -1, _U0, 0, _U0, 0
         if mid == _ID_STATE:
             state_row = i
+        elif mid == _ID_GPS:
+            gps_row = i
     padded_payload(data, meta, last, _SENSOR_LEN, scratch, 0)
     f = np.empty(N_SENSOR_FLOATS)  # not yet the decoder's: nothing is written before the end
     t, flags, sensor_id, finite = hil_sensor_parse(scratch[:_SENSOR_LEN], f)
     if sensor_id != 0 or not finite or t >= _U63:
-        return -1, -1, _U0, 0, _U0
+        return -1, -1, -1, _U0, 0, _U0, 0
     ti = np.int64(t)  # compared as int64: uint64 against int64 would compare in float64
     if not last_us <= ti <= last_us + max_gap_us:
-        return -1, -1, _U0, 0, _U0
+        return -1, -1, -1, _U0, 0, _U0, 0
     state = scratch[_SCRATCH_STATE:_SCRATCH_STATE + _STATE_LEN]
     if state_row >= 0:
         padded_payload(data, meta, state_row, _STATE_LEN, scratch, _SCRATCH_STATE)
         if not _state_ok(state, min_alt_mm, max_alt_mm):
-            return -1, -1, _U0, 0, _U0
+            return -1, -1, -1, _U0, 0, _U0, 0
+    g = np.empty(_N_G)
+    gps_t = 0
+    if gps_row >= 0:
+        padded_payload(data, meta, gps_row, _GPS_LEN, scratch, _SCRATCH_GPS)
+        gps_t = _gps_read(scratch[_SCRATCH_GPS:_SCRATCH_GPS + _GPS_LEN], g)
+        if gps_t < 0:
+            return -1, -1, -1, _U0, 0, _U0, 0
+        gps_out[:] = g
     sensor_out[:] = f
     state_t = _U0
     if state_row >= 0:
         state_t, truth_out[0], truth_out[1], truth_out[2], truth_out[3], truth_out[4] = \
             _truth_kernel(state, lat0_deg, lon0_deg, alt0_m, truth_buf)
-    return k, state_row, t, flags, state_t
+    return k, state_row, gps_row, t, flags, state_t, gps_t
 
 
 #: :func:`_peer_read_ws`'s float64 workspace: the sensor decoder's 13 floats, the truth
-#: decoder's 19, the truth's scalars (lat, lon, alt, tas, ias), home (lat, lon, alt)
+#: decoder's 19, the truth's scalars (lat, lon, alt, tas, ias), home (lat, lon, alt), the
+#: HIL_GPS (:data:`_G_TIME` ...)
 _F_SENSOR, _F_TRUTH, _F_TRUTH_OUT, _F_HOME = 0, N_SENSOR_FLOATS, N_SENSOR_FLOATS + _N_TRUTH, \
     N_SENSOR_FLOATS + _N_TRUTH + 5
-_N_F = _F_HOME + 3
+_F_GPS = _F_HOME + 3
+_N_F = _F_GPS + _N_G
 #: its int64 workspace: in, the last clock time, the largest gap, the altitude range (mm);
 #: out, the state's row, the sensor's time_usec and fields_updated, the state's time_usec
-#: (as int64: a time from 2**63 on reads negative)
-_I_LAST, _I_GAP, _I_MIN_ALT, _I_MAX_ALT, _I_STATE_ROW, _I_T, _I_FLAGS, _I_STATE_T = range(8)
-_N_I = 8
+#: (as int64: a time from 2**63 on reads negative), the GPS's row and time_usec
+(_I_LAST, _I_GAP, _I_MIN_ALT, _I_MAX_ALT, _I_STATE_ROW, _I_T, _I_FLAGS, _I_STATE_T,
+ _I_GPS_ROW, _I_GPS_T) = range(10)
+_N_I = 10
 
 
 @njit(cache=True)
@@ -331,16 +384,18 @@ def _peer_read_ws(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: 
     """:func:`_peer_read` with its arguments and results in two workspaces (:data:`_F_SENSOR`
     ..., :data:`_I_LAST` ...): fewer arguments for numba to unbox (0.2 of the 1.1 us the
     call took). Returns the frames k (-1: not the usual read)."""
-    k, state_row, t, flags, state_t = _peer_read(
+    k, state_row, gps_row, t, flags, state_t, gps_t = _peer_read(
         data, crc_extra, meta, scratch, fbuf[_F_SENSOR:_F_SENSOR + N_SENSOR_FLOATS],
         fbuf[_F_TRUTH:_F_TRUTH + _N_TRUTH], fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5],
-        fbuf[_F_HOME], fbuf[_F_HOME + 1], fbuf[_F_HOME + 2], ibuf[_I_LAST], ibuf[_I_GAP],
-        ibuf[_I_MIN_ALT], ibuf[_I_MAX_ALT])
+        fbuf[_F_GPS:_F_GPS + _N_G], fbuf[_F_HOME], fbuf[_F_HOME + 1], fbuf[_F_HOME + 2],
+        ibuf[_I_LAST], ibuf[_I_GAP], ibuf[_I_MIN_ALT], ibuf[_I_MAX_ALT])
     if k >= 0:
         ibuf[_I_STATE_ROW] = state_row
         ibuf[_I_T] = np.int64(t)
         ibuf[_I_FLAGS] = flags
         ibuf[_I_STATE_T] = np.int64(state_t)
+        ibuf[_I_GPS_ROW] = gps_row
+        ibuf[_I_GPS_T] = gps_t
     return k
 
 
@@ -386,6 +441,9 @@ class AutopilotPeer:
         self.handlers: dict[int, Callable[[RawFrame], int]] = {
             _ID_SENSOR: self._sensor, _ID_GPS: self._gps_frame, _ID_STATE: self._state_frame,
             ID_BATTERY_STATUS: self._battery_frame}
+        #: the sensor and state handlers :attr:`handlers` holds while the compiled read may
+        #: stand in for them (:meth:`_stock_handlers`)
+        self._stock = (self.handlers[_ID_SENSOR], self.handlers[_ID_STATE])
         self._last_sensor_us = 0
         self._last_controls: F64 = _ZEROS16
         self._last_armed = False
@@ -471,6 +529,11 @@ class AutopilotPeer:
         does their work, so a subclass or a test that replaced either must not be bypassed
         (hook :meth:`_stepped` instead)."""
         h = self.handlers
+        stock = self._stock
+        if h.get(_ID_SENSOR) is stock[0] and h.get(_ID_STATE) is stock[1]:
+            # the objects put there at construction: this class's own unless overridden
+            return type(self)._sensor is AutopilotPeer._sensor and \
+                type(self)._state_frame is AutopilotPeer._state_frame
         return (getattr(h.get(_ID_SENSOR), "__func__", None) is AutopilotPeer._sensor
                 and getattr(h.get(_ID_STATE), "__func__", None) is AutopilotPeer._state_frame)
 
@@ -495,20 +558,29 @@ class AutopilotPeer:
         k = _peer_read_ws(data, CRC_EXTRA, meta, self._scratch, self._fbuf, ibuf)
         if k < 0:
             return -1
-        _, _, _, _, state_row, t, flags, state_t = ibuf.tolist()
+        _, _, _, _, state_row, t, flags, state_t, gps_row, gps_t = ibuf.tolist()
         self.ep.took_frames(data, meta, k)
         c = self.counters
         c.fast_reads += 1
+        fbuf = self._fbuf
         if state_row >= 0:
             c.state_in += 1
-            lat, lon, alt, tas, ias = self._fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5].tolist()
+            lat, lon, alt, tas, ias = fbuf[_F_TRUTH_OUT:_F_TRUTH_OUT + 5].tolist()
             self._truth = self._truth_decoder.fill(state_t if state_t >= 0 else state_t + 2**64,
                                                    lat, lon, alt, tas, ias)
             self._state = None  # decoded already
-        if k > 1 + (state_row >= 0):  # HIL_GPS, BATTERY_STATUS, ...: in order, before the step
+        if k > 1 + (state_row >= 0) + (gps_row >= 0):
+            # BATTERY_STATUS, ...: in order, before the step (the GPS is the kernel's)
             for i, f in enumerate(Framer.frames_at(data, meta, k - 1)):
-                if i != state_row:
+                if i != state_row and i != gps_row:
                     self._dispatch(f)
+        if gps_row >= 0:
+            c.gps_in += 1
+            g = fbuf[_F_GPS:_F_GPS + _N_G]
+            lat, lon, alt, _, _, _, eph, epv, fix, sats = g.tolist()
+            self._gps = GpsSample(time_us=gps_t, lat_deg=lat, lon_deg=lon, alt_msl_m=alt,
+                                  vel_ned_m_s=g[_G_VEL:_G_VEL + 3].copy(), eph_m=eph,
+                                  epv_m=epv, fix_type=int(fix), satellites_visible=int(sats))
         c.sensors_in += 1
         self._last_sensor_us = t
         self._step(self._sensor_decoder.fill(t, flags), t)
@@ -610,8 +682,15 @@ class AutopilotPeer:
         ep = self.ep
         if ep.fast:
             mav = ep.mav
-            end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, ep.take_seq(),
-                                              mav.srcSystem, mav.srcComponent)
+            seq = ep.take_seq()
+            end = -1
+            if 0 <= t < _U64_HALF:  # the usual answer: the kernel straight
+                end = hil_actuator_kernel(ep.txbuf, 0, seq, mav.srcSystem, mav.srcComponent, t,
+                                          controls, _ARMED_MODE if armed else 0,
+                                          LOCKSTEP_FLAG)
+            if end < 0:  # the wrapper: it raises naming the value, or packs a time >= 2**63
+                end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, seq,
+                                                  mav.srcSystem, mav.srcComponent)
             ep.send_built([end])
         else:
             ep.send(encode_hil_actuator_controls(t, controls, armed))

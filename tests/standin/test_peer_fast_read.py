@@ -42,7 +42,12 @@ from hitl_bridge.mavlink.hil import (
 from hitl_bridge.mavlink.mav import Framer, MavEndpoint, TlogWriter
 from hitl_bridge.mavlink.transport import memory_pair, open_transport
 from hitl_bridge.mavlink.wire import N_META
-from hitl_bridge.standin.autopilot_peer import MAX_SENSOR_GAP_US, AutopilotPeer
+from hitl_bridge.standin.autopilot_peer import (
+    MAX_ALT_MM,
+    MAX_SENSOR_GAP_US,
+    MIN_ALT_MM,
+    AutopilotPeer,
+)
 
 TICK_US = 4000
 
@@ -127,7 +132,14 @@ VARIANTS: list[Variant] = [
     ("a command before the sensor", lambda d, p: [pack(mavlink2.MAVLink_command_long_message(
         1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)) + d], 1),
     ("a refused HIL_GPS before the sensor", lambda d, p: [pack(HIL_GPS(
-        0, 3, 950_000_000, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)) + d], 1),
+        0, 3, 950_000_000, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)) + d], 0),
+    ("a HIL_GPS at the edges of its checks", lambda d, p: [pack(HIL_GPS(
+        2**63 - 1, 255, -900_000_000, 1_800_000_000, MIN_ALT_MM, 65535, 0, 65535, -32768,
+        32767, -1, 65535, 255, 255, 65535)) + d], 1),
+    ("a HIL_GPS stamped 2**63", lambda d, p: [pack(HIL_GPS(
+        2**63, 3, 0, 0, MAX_ALT_MM, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0)) + d], 0),
+    ("two HIL_GPS in one read", lambda d, p: [pack(*[HIL_GPS(
+        0, 3, lat, 0, 0, 100, 100, 0, 0, 0, 0, 0, 10, 0, 0) for lat in (1, 2)]) + d], 0),
     ("two states in one read", lambda d, p: [two_states(d, p)], 0),
     ("a state alone, then the sensor alone", lambda d, p: split_state(d), 1),
     ("the clock one past the largest step", lambda d, p: [with_sensor(
@@ -441,3 +453,44 @@ def test_bridge_fast_read_after_a_reconnect_with_a_partial_frame_pending(how: st
     assert fs["bridge"] == ss["bridge"]
     assert fs["link"]["bad_crc"] == ss["link"]["bad_crc"] == 0
     assert fs["link"]["garbage_bytes"] == ss["link"]["garbage_bytes"] == 0
+
+
+def test_compiled_gps_read_equals_decode_hil_gps_over_random_fields() -> None:
+    """The HIL_GPS the compiled read takes (:func:`_gps_read`) gives decode_hil_gps's values
+    bit for bit over random fields, the range edges of the peer's checks included, and
+    refuses (writes nothing) what :meth:`AutopilotPeer._gps_frame` refuses or a time from
+    2**63 on."""
+    from hitl_bridge.mavlink.hil import decode_hil_gps
+    from hitl_bridge.standin.autopilot_peer import _G_VEL, _N_G, _gps_read
+
+    rng = np.random.default_rng(13)
+    mav = mavlink2.MAVLink(None, 1, 51)
+    edges = [(-900_000_000, -1_800_000_000, MIN_ALT_MM), (900_000_000, 1_800_000_000,
+                                                           MAX_ALT_MM)]
+    for i in range(600):
+        lat, lon, alt = edges[i] if i < 2 else (
+            int(rng.integers(-900_000_000, 900_000_001)),
+            int(rng.integers(-1_800_000_000, 1_800_000_001)),
+            int(rng.integers(MIN_ALT_MM, MAX_ALT_MM + 1)))
+        u16 = [int(v) for v in rng.integers(0, 65536, 4)]
+        i16 = [int(v) for v in rng.integers(-32768, 32768, 3)]
+        u8 = [int(v) for v in rng.integers(0, 256, 3)]
+        t = int(rng.integers(0, 2**63 - 1))
+        msg = HIL_GPS(t, u8[0], lat, lon, alt, u16[0], u16[1], u16[2], *i16, u16[3], u8[1],
+                      u8[2], 0)
+        (raw,) = Framer().feed(msg.pack(mav))
+        ref = decode_hil_gps(raw)
+        out = np.full(_N_G, -7.0)
+        assert _gps_read(raw.payload, out) == ref.time_us
+        got = out.tolist()
+        assert got[:3] == [ref.lat_deg, ref.lon_deg, ref.alt_msl_m]
+        assert out[_G_VEL:_G_VEL + 3].tobytes() == ref.vel_ned_m_s.tobytes()
+        assert got[6:] == [ref.eph_m, ref.epv_m, ref.fix_type, ref.satellites_visible]
+    for t, lat, lon, alt in [(0, 900_000_001, 0, 0), (0, 0, -1_800_000_001, 0),
+                             (0, 0, 0, MIN_ALT_MM - 1), (0, 0, 0, MAX_ALT_MM + 1),
+                             (2**63, 0, 0, 0)]:
+        (raw,) = Framer().feed(HIL_GPS(t, 3, lat, lon, alt, 1, 1, 0, 0, 0, 0, 0, 9, 0,
+                                       0).pack(mav))
+        out = np.full(_N_G, -7.0)
+        assert _gps_read(raw.payload, out) == -1
+        assert (out == -7.0).all()
