@@ -66,13 +66,13 @@ from hitl_bridge.mavlink.hil import (
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
+    LOCKSTEP_FLAG,
+    MODE_FLAG_SAFETY_ARMED,
     N_SENSOR_FLOATS,
     HilSensorDecoder,
     decode_hil_gps,
     decode_hil_state_quaternion,
     encode_hil_actuator_controls,
-    LOCKSTEP_FLAG,
-    MODE_FLAG_SAFETY_ARMED,
     hil_actuator_controls_frame,
     hil_actuator_kernel,
     hil_sensor_parse,
@@ -307,7 +307,8 @@ def _gps_read(p: RBuf, out: F64) -> int:
         out[_G_VEL + i] = get_int(p, 26 + 2 * i, 2) * 0.01
     out[_G_FIX] = get_uint(p, 34, 1)
     out[_G_SATS] = get_uint(p, 35, 1)
-    return np.int64(t)
+    ti: int = np.int64(t)  # type: ignore[assignment]
+    return ti
 
 
 @njit(cache=True)
@@ -318,7 +319,8 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
     """The usual lockstep read of the stand-in (module doc of :meth:`AutopilotPeer.service`)
     checked and parsed in one call. Returns (frames k, row of the HIL_STATE_QUATERNION or -1,
     row of the HIL_GPS or -1, the HIL_SENSOR's time_usec and fields_updated, the state's
-    time_usec, the GPS's time_usec); k = -1 when the read is anything else, before anything is written."""
+    time_usec, the GPS's time_usec); k = -1 when the read is anything else, before anything
+    is written."""
     k, stop = scan_frames(data, crc_extra, meta)
     last = k - 1
     if k == 0 or stop != len(data) or meta[last, M_ID] != _ID_SENSOR:
