@@ -399,6 +399,8 @@ class SimBridge:
         self.dt_s = plant.dt_s
         #: SHA-256 over every HIL_ACTUATOR_CONTROLS payload applied (the actuator stream)
         self.actuator_hash = hashlib.sha256()
+        #: the controls of the last HIL_ACTUATOR_CONTROLS applied (the compiled reader's
+        #: buffer when it read them: the next read overwrites it, copy what you keep)
         self.last_controls: F64 = np.zeros(N_CONTROLS)
         self._seen_epoch = 0
         self._phase = _IDLE
@@ -566,10 +568,9 @@ class SimBridge:
         c = self.counters
         c.fast_reads += 1
         c.actuator_in += 1
-        controls = self._act_controls
-        self._act_controls = np.empty(N_CONTROLS)
         self._actuator_arrived(mode)
-        return self._apply_actuators(controls, t, flags, mode, self._act_payload.data, now)
+        return self._apply_actuators(self._act_controls, t, flags, mode,
+                                     self._act_payload.data, now)
 
     def _prelock_deadline(self) -> float:
         if self.prelock_hold:

@@ -117,6 +117,7 @@ _ID_GPS = int(HIL_GPS.id)
 _ID_STATE = int(HIL_STATE_QUATERNION.id)
 _ZEROS16 = np.zeros(16)
 _ARMED_MODE = MODE_FLAG_SAFETY_ARMED
+_NOT_STOCK = object()  #: matches no handler
 _U64_HALF = 2**63
 
 
@@ -445,7 +446,9 @@ class AutopilotPeer:
             ID_BATTERY_STATUS: self._battery_frame}
         #: the sensor and state handlers :attr:`handlers` holds while the compiled read may
         #: stand in for them (:meth:`_stock_handlers`)
-        self._stock = (self.handlers[_ID_SENSOR], self.handlers[_ID_STATE])
+        self._stock = (self.handlers[_ID_SENSOR], self.handlers[_ID_STATE]) if (
+            type(self)._sensor is AutopilotPeer._sensor
+            and type(self)._state_frame is AutopilotPeer._state_frame) else (_NOT_STOCK,) * 2
         self._last_sensor_us = 0
         self._last_controls: F64 = _ZEROS16
         self._last_armed = False
@@ -533,9 +536,7 @@ class AutopilotPeer:
         h = self.handlers
         stock = self._stock
         if h.get(_ID_SENSOR) is stock[0] and h.get(_ID_STATE) is stock[1]:
-            # the objects put there at construction: this class's own unless overridden
-            return type(self)._sensor is AutopilotPeer._sensor and \
-                type(self)._state_frame is AutopilotPeer._state_frame
+            return True  # the objects put there at construction, this class's own
         return (getattr(h.get(_ID_SENSOR), "__func__", None) is AutopilotPeer._sensor
                 and getattr(h.get(_ID_STATE), "__func__", None) is AutopilotPeer._state_frame)
 
