@@ -495,7 +495,7 @@ class SimBridge:
         if ok < 0:
             return self._after_recv(data, now, False)
         steps = self._took_actuators(data, int(t), int(flags), int(mode), now)
-        if now >= self._send_at:  # not awaiting any more
+        if not self._awaiting and now >= self._send_at:  # stepped: the next tick is due
             self._send(now)
         if self.forwarder.enabled:
             self.forwarder.poll(ep, now)
@@ -562,7 +562,7 @@ class SimBridge:
         """The compiled reader took ``data``, the awaited HIL_ACTUATOR_CONTROLS alone (its
         fields parsed into the reader's buffers): counted, logged, applied."""
         ep = self.ep
-        ep.counters.frames_in += 1  # MavEndpoint.took_frames, for one frame
+        ep.counters.frames_in += 1  # MavEndpoint.took_frames, for its one (unsigned) frame
         if ep.tlog is not None:
             ep.tlog.write(data)
         c = self.counters

@@ -368,7 +368,7 @@ def _peer_read(data: RBuf, crc_extra: NDArray[np.int16], meta: I64, scratch: U8,
 
 #: :func:`_peer_read_ws`'s float64 workspace: the sensor decoder's 13 floats, the truth
 #: decoder's 19, the truth's scalars (lat, lon, alt, tas, ias), home (lat, lon, alt), the
-#: HIL_GPS (:data:`_G_TIME` ...)
+#: HIL_GPS (:data:`_G_LAT` ...)
 _F_SENSOR, _F_TRUTH, _F_TRUTH_OUT, _F_HOME = 0, N_SENSOR_FLOATS, N_SENSOR_FLOATS + _N_TRUTH, \
     N_SENSOR_FLOATS + _N_TRUTH + 5
 _F_GPS = _F_HOME + 3
@@ -504,9 +504,10 @@ class AutopilotPeer:
 
         The usual lockstep read, whole unsigned frames ending in the tick's one clock
         HIL_SENSOR (in time, all floats finite) with at most one valid HIL_STATE_QUATERNION
-        before it, is checked and parsed by one compiled call (:func:`_peer_read`) straight
-        into the decoders' buffers; the read's other frames (HIL_GPS, BATTERY_STATUS, ...) go
-        to their handlers in order, then the sensor steps the autopilot. Every other read
+        and at most one valid HIL_GPS before it, is checked and parsed by one compiled call
+        (:func:`_peer_read`) straight into the decoders' buffers; the read's other frames
+        (BATTERY_STATUS, ...) go to their handlers in order, then the sensor steps the
+        autopilot. Every other read
         takes the framer and the handlers frame by frame, which give the same result for the
         usual read (tests/standin/test_peer_fast_read.py holds the two together)."""
         ep = self.ep
