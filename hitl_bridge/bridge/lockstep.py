@@ -487,20 +487,14 @@ class SimBridge:
             data = ep.recv_data(0.0)
         now = time.monotonic()
         tr = self.transport
-        if not (data and tr.epoch == self._seen_epoch and tr.connected and self.fast_read
-                and ep.framer.idle and self.handlers.get(_ID_ACT) is self._stock_act_handler):
+        if not (data and tr.epoch == self._seen_epoch and tr.connected and self._reader_ok()):
             return self._after_recv(data, now, True)
         ok, t, flags, mode = read_actuator_kernel(data, CRC_EXTRA, self._meta,
                                                   self._act_payload, self._act_controls)
         if ok < 0:
             return self._after_recv(data, now, False)
         steps = self._took_actuators(data, int(t), int(flags), int(mode), now)
-        if not self._awaiting and now >= self._send_at:  # stepped: the next tick is due
-            self._send(now)
-        if self.forwarder.enabled:
-            self.forwarder.poll(ep, now)
-        if now >= self._status_next:
-            self._status(now)
+        self._send_due_and_report(now)
         return steps
 
     def _after_recv(self, data: bytes, now: float, fast: bool) -> int:
@@ -521,8 +515,7 @@ class SimBridge:
         if data:
             # the awaited answer alone in its read: one compiled call (else the framer)
             ok = -1
-            if (fast and self._awaiting and self._phase == _RUN and self.fast_read
-                    and ep.framer.idle and self.handlers.get(_ID_ACT) is self._stock_act_handler):
+            if fast and self._awaiting and self._phase == _RUN and self._reader_ok():
                 ok, t, flags, mode = read_actuator_kernel(data, CRC_EXTRA, self._meta,
                                                           self._act_payload, self._act_controls)
             if ok >= 0:
@@ -550,21 +543,29 @@ class SimBridge:
                         log.warning("sitl: no HIL_ACTUATOR_CONTROLS for %.3g s at sim %.3f s: "
                                     "plant paused, waiting (not resending; further timeouts "
                                     "are only counted)", self.timeout_s, self.sim_time_s)
-            if not self._awaiting and now >= self._send_at:
-                self._send(now)
+        self._send_due_and_report(now)
+        return steps
+
+    def _reader_ok(self) -> bool:
+        """Whether the compiled reader may take a read: it is on, no partial frame is held,
+        and the actuator handler is this class's own."""
+        return (self.fast_read and self.ep.framer.idle
+                and self.handlers.get(_ID_ACT) is self._stock_act_handler)
+
+    def _send_due_and_report(self, now: float) -> None:
+        """The end of every pass: the next tick sent if it is due, the ground stations
+        served, the status line at its interval."""
+        if self._phase == _RUN and not self._awaiting and now >= self._send_at:
+            self._send(now)
         if self.forwarder.enabled:
             self.forwarder.poll(self.ep, now)
         if now >= self._status_next:
             self._status(now)
-        return steps
 
     def _took_actuators(self, data: bytes, t: int, flags: int, mode: int, now: float) -> int:
         """The compiled reader took ``data``, the awaited HIL_ACTUATOR_CONTROLS alone (its
         fields parsed into the reader's buffers): counted, logged, applied."""
-        ep = self.ep
-        ep.counters.frames_in += 1  # MavEndpoint.took_frames, for its one (unsigned) frame
-        if ep.tlog is not None:
-            ep.tlog.write(data)
+        self.ep.took_frames(data, self._meta, 1)
         c = self.counters
         c.fast_reads += 1
         c.actuator_in += 1

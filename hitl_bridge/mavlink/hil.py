@@ -833,13 +833,6 @@ def _hil_actuator_kernel(buf: U8, off: int, seq: int, sysid: int, compid: int, t
     return finish_frame(buf, off, _ACT_LEN, _ACT_ID, _ACT_EXTRA, seq, sysid, compid)
 
 
-#: :func:`hil_actuator_controls_frame`'s kernel, for a caller that calls it straight (the
-#: stand-in's per-tick answer): ``(buf, off, seq, sysid, compid, time_us, controls, mode,
-#: flags)`` -> the offset past the frame, or < 0 if a value cannot be sent (then call the
-#: wrapper, which raises naming it); ``0 <= time_us < 2**63``
-hil_actuator_kernel = _hil_actuator_kernel
-
-
 def hil_actuator_controls_frame(time_us: int, controls: F64, armed: bool, buf: U8, off: int,
                                 seq: int, sysid: int, compid: int, lockstep: bool = True,
                                 mode: int | None = None) -> int:

@@ -66,15 +66,12 @@ from hitl_bridge.mavlink.hil import (
     HIL_GPS,
     HIL_SENSOR,
     HIL_STATE_QUATERNION,
-    LOCKSTEP_FLAG,
-    MODE_FLAG_SAFETY_ARMED,
     N_SENSOR_FLOATS,
     HilSensorDecoder,
     decode_hil_gps,
     decode_hil_state_quaternion,
     encode_hil_actuator_controls,
     hil_actuator_controls_frame,
-    hil_actuator_kernel,
     hil_sensor_parse,
 )
 from hitl_bridge.mavlink.mav import (
@@ -116,9 +113,7 @@ _ID_SENSOR = int(HIL_SENSOR.id)
 _ID_GPS = int(HIL_GPS.id)
 _ID_STATE = int(HIL_STATE_QUATERNION.id)
 _ZEROS16 = np.zeros(16)
-_ARMED_MODE = MODE_FLAG_SAFETY_ARMED
 _NOT_STOCK = object()  #: matches no handler
-_U64_HALF = 2**63
 
 
 @dataclass(slots=True)
@@ -686,15 +681,8 @@ class AutopilotPeer:
         ep = self.ep
         if ep.fast:
             mav = ep.mav
-            seq = ep.take_seq()
-            end = -1
-            if 0 <= t < _U64_HALF:  # the usual answer: the kernel straight
-                end = hil_actuator_kernel(ep.txbuf, 0, seq, mav.srcSystem, mav.srcComponent, t,
-                                          controls, _ARMED_MODE if armed else 0,
-                                          LOCKSTEP_FLAG)
-            if end < 0:  # the wrapper: it raises naming the value, or packs a time >= 2**63
-                end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, seq,
-                                                  mav.srcSystem, mav.srcComponent)
+            end = hil_actuator_controls_frame(t, controls, armed, ep.txbuf, 0, ep.take_seq(),
+                                              mav.srcSystem, mav.srcComponent)
             ep.send_built([end])
         else:
             ep.send(encode_hil_actuator_controls(t, controls, armed))
